@@ -1,0 +1,116 @@
+"""`premover-data`: one command per stage; each parses options, calls one `api` function, prints the result."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+from typing import Annotated, Optional
+
+import typer
+
+from premover_data import __version__
+from premover_data.cli.options import Out, Seed, Workers, int_list, str_list
+from premover_data.errors import PremoverError
+from premover_data.stages.demos import DEFAULT_SUITES
+
+app = typer.Typer(
+    name="premover-data",
+    help="Build Premover's training data (replayed frames with target masks, streaming prefixes, frozen pi0.5 "
+         "hidden states) and train its heads. Every stage reads the previous stage's files and writes under --out; "
+         "with no arguments a stage runs on the embedded default (synthesized demos in real LIBERO scenes).",
+    no_args_is_help=True,
+    pretty_exceptions_enable=False,
+    add_completion=False,
+)
+state = {"debug": False}
+
+
+def _version(value: bool) -> None:
+    if value:
+        typer.echo(f"premover-data {__version__}")
+        raise typer.Exit()
+
+
+@app.callback()
+def main_options(
+    version: Annotated[Optional[bool], typer.Option("--version", callback=_version, is_eager=True,
+                                                    help="Print the version and exit.")] = None,
+    debug: Annotated[bool, typer.Option("--debug", help="Show tracebacks instead of one-line errors.")] = False,
+) -> None:
+    state["debug"] = debug
+
+
+@app.command()
+def demos(
+    out: Out = Path("data/demos"),
+    suites: Annotated[str, typer.Option(help="LIBERO suites, comma-separated.")] = ",".join(DEFAULT_SUITES),
+    tasks: Annotated[str, typer.Option(help="Task indices within each suite (benchmark order), e.g. 0,2-4.")] = "0",
+    demos_per_task: Annotated[int, typer.Option(min=1, help="Demos per task; demo i starts from init state i.")] = 5,
+    steps: Annotated[int, typer.Option(min=10, help="Recorded steps per demo (after LIBERO's 5 dropped).")] = 60,
+    seed: Seed = 0,
+    workers: Workers = 1,
+) -> None:
+    """Synthesize demos in real LIBERO scenes with a scripted grasp-and-lift policy.
+
+    Writes OUT/<suite>/<task>_demo.hdf5 in the released LIBERO layout, OUT/manifest.yaml (sizes, sha256, split)
+    and OUT/meta/info.json. Re-running skips tasks already made with the same parameters.
+    """
+    from premover_data import api
+    from premover_data.stages.demos import DemosConfig
+
+    config = DemosConfig(suites=str_list(suites), tasks=int_list(tasks), demos_per_task=demos_per_task,
+                         steps=steps, seed=seed)
+    result = api.make_demos(config, out, workers=workers)
+    typer.echo(f"{result.made} task files made, {result.skipped} already done, {result.frames} frames; "
+               f"manifest: {result.manifest.source}")
+
+
+@app.command()
+def verify(
+    manifest: Annotated[Path, typer.Argument(help="Manifest YAML to check.")],
+    pin: Annotated[bool, typer.Option(help="Record size and sha256 for files the manifest does not pin yet.")] = True,
+) -> None:
+    """Check a manifest's demo files by byte size and sha256 (a truncated download fails here)."""
+    from premover_data import api
+
+    checks = api.verify(manifest, pin=pin)
+    for check in checks:
+        typer.echo(f"{check.status:18} {check.path}" + (f"  ({check.detail})" if check.detail else ""))
+    bad = [c for c in checks if c.status not in ("ok", "pinned")]
+    typer.echo(f"{len(checks) - len(bad)} of {len(checks)} files good")
+    if bad:
+        raise typer.Exit(1)
+
+
+@app.command()
+def inspect(
+    files: Annotated[list[Path], typer.Argument(help="Demo HDF5 files (LIBERO or VLA-Arena).")],
+) -> None:
+    """Read demo files with the project's readers; print one line per file and one per bad demo."""
+    from premover_data import api
+
+    bad = 0
+    for path, demos_read, problems in api.inspect_demos(files):
+        if demos_read:
+            d = demos_read[0]
+            typer.echo(f"{path}: {len(demos_read)} demos, {d.layout.value}, {d.benchmark}/{d.suite}, "
+                       f"'{d.instruction}'")
+        for problem in problems:
+            bad += 1
+            typer.echo(str(problem), err=True)
+    if bad:
+        raise typer.Exit(1)
+
+
+def main() -> None:
+    try:
+        app()
+    except PremoverError as exc:
+        if state["debug"]:
+            raise
+        typer.echo(f"error: {exc}", err=True)
+        sys.exit(2)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,134 @@
+"""Manifests (`manifests/*.yaml`): a pipeline's declared inputs, pinned by byte size and sha256, and its split rule.
+
+    name: libero
+    benchmark: libero
+    root: data/libero            # folder the file paths are relative to (relative to the manifest)
+    split:                       # demo index ranges, inclusive
+      train: [0, 9]
+      calibration: [10, 14]
+      evaluation: [15, 49]
+    files:
+      - path: libero_spatial/pick_up_the_black_bowl_..._demo.hdf5
+        bytes: 123456            # filled in by `premover-data verify` when absent
+        sha256: 0123...
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+
+import yaml
+
+from premover_data.errors import ManifestError
+from premover_data.io import sha256_file, write_text_atomic
+
+SPLITS = ("train", "calibration", "evaluation")
+LIBERO_SPLIT = {"train": (0, 9), "calibration": (10, 14), "evaluation": (15, 49)}
+VLA_ARENA_SPLIT = {"train": (0, 7), "calibration": (10, 14), "evaluation": (15, 49)}
+UNASSIGNED = "unassigned"
+
+
+def split_of(demo_index: int, rule: dict[str, tuple[int, int]]) -> str:
+    """The split a demo index falls in under an inclusive-range rule; `unassigned` outside every range."""
+    for name in SPLITS:
+        if name in rule and rule[name][0] <= demo_index <= rule[name][1]:
+            return name
+    return UNASSIGNED
+
+
+@dataclass(frozen=True)
+class ManifestFile:
+    path: str
+    bytes: int | None = None
+    sha256: str | None = None
+
+
+@dataclass(frozen=True)
+class Manifest:
+    name: str
+    benchmark: str
+    root: str
+    split: dict[str, tuple[int, int]]
+    files: tuple[ManifestFile, ...] = field(default_factory=tuple)
+    source: Path | None = None  # where it was read from; paths resolve against its folder
+
+    @property
+    def root_dir(self) -> Path:
+        base = self.source.parent if self.source else Path.cwd()
+        return (base / self.root).resolve()
+
+    def file_paths(self) -> list[Path]:
+        return [self.root_dir / f.path for f in self.files]
+
+    def to_yaml(self) -> str:
+        doc = {"name": self.name, "benchmark": self.benchmark, "root": self.root,
+               "split": {k: list(v) for k, v in self.split.items()},
+               "files": [{k: v for k, v in asdict(f).items() if v is not None} for f in self.files]}
+        return yaml.safe_dump(doc, sort_keys=False)
+
+    def save(self, path: str | Path | None = None) -> Path:
+        target = Path(path or self.source)
+        write_text_atomic(target, self.to_yaml())
+        return target
+
+
+def load_manifest(path: str | Path) -> Manifest:
+    path = Path(path)
+    try:
+        doc = yaml.safe_load(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise ManifestError(f"{path}: no such manifest") from None
+    except yaml.YAMLError as exc:
+        raise ManifestError(f"{path}: not valid YAML ({str(exc).splitlines()[0]})") from None
+    if not isinstance(doc, dict):
+        raise ManifestError(f"{path}: expected a mapping at the top level")
+    for key in ("name", "benchmark", "split", "files"):
+        if key not in doc:
+            raise ManifestError(f"{path}: missing key {key!r}")
+    split = {}
+    for name, bounds in (doc["split"] or {}).items():
+        if name not in SPLITS or not (isinstance(bounds, list) and len(bounds) == 2):
+            raise ManifestError(f"{path}: split {name!r} must be one of {SPLITS} with [first, last] demo indices")
+        split[name] = (int(bounds[0]), int(bounds[1]))
+    files = []
+    for entry in doc["files"] or []:
+        if not isinstance(entry, dict) or "path" not in entry:
+            raise ManifestError(f"{path}: every file entry needs a 'path'")
+        files.append(ManifestFile(str(entry["path"]), entry.get("bytes"), entry.get("sha256")))
+    return Manifest(name=str(doc["name"]), benchmark=str(doc["benchmark"]), root=str(doc.get("root", ".")),
+                    split=split, files=tuple(files), source=path)
+
+
+@dataclass(frozen=True)
+class FileCheck:
+    path: Path
+    status: str  # ok | pinned (size and checksum recorded now) | missing | size-mismatch | checksum-mismatch
+    detail: str = ""
+
+
+def verify_manifest(manifest: Manifest, pin: bool = True) -> tuple[Manifest, list[FileCheck]]:
+    """Check every file against its recorded size and sha256; record both for files not yet pinned."""
+    checks: list[FileCheck] = []
+    files: list[ManifestFile] = []
+    for entry, path in zip(manifest.files, manifest.file_paths()):
+        if not path.is_file():
+            checks.append(FileCheck(path, "missing", "no such file"))
+            files.append(entry)
+            continue
+        size = path.stat().st_size
+        if entry.bytes is not None and size != entry.bytes:
+            checks.append(FileCheck(path, "size-mismatch",
+                                    f"{size} bytes, manifest says {entry.bytes} (truncated download?)"))
+            files.append(entry)
+            continue
+        digest = sha256_file(path)
+        if entry.sha256 is not None and digest != entry.sha256:
+            checks.append(FileCheck(path, "checksum-mismatch", f"sha256 {digest[:12]}..., manifest says "
+                                                               f"{entry.sha256[:12]}..."))
+        elif entry.sha256 is None or entry.bytes is None:
+            checks.append(FileCheck(path, "pinned", f"{size} bytes, sha256 {digest[:12]}..."))
+        else:
+            checks.append(FileCheck(path, "ok"))
+        files.append(replace(entry, bytes=size, sha256=digest) if pin and entry.sha256 is None else entry)
+    return replace(manifest, files=tuple(files)), checks

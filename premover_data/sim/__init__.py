@@ -1,0 +1,1 @@
+"""MuJoCo scenes, rendering and segmentation. Imports MuJoCo and robosuite: load only where needed."""

@@ -1,0 +1,1 @@
+"""Readers of demonstration files and task definitions, one module per data source."""

@@ -1,0 +1,177 @@
+"""The one typed demo record every reader returns, and the entry point that picks the reader for a file."""
+
+from __future__ import annotations
+
+import enum
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable, Iterator
+
+import h5py
+import numpy as np
+
+from premover_data.errors import InputError
+from premover_data.sources.model_xml import joint_dims
+
+
+class Layout(str, enum.Enum):
+    LIBERO = "libero"  # released <task>_demo.hdf5: states, actions, obs images, model_file
+    LIBERO_RAW = "libero-raw"  # raw collection: states and actions, no obs
+    VLA_ARENA_NOOPS = "vla-arena-noops"  # regenerated: camera_names only, per-step language_instruction
+
+
+CAMERAS = ("agentview", "eye_in_hand")
+
+
+def camera_of_dataset(name: str) -> str | None:
+    """`obs/agentview_rgb` -> agentview; `eye_in_hand_rgb` (LIBERO) or `robot0_eye_in_hand_rgb` -> eye_in_hand."""
+    if not name.endswith("_rgb"):
+        return None
+    return "eye_in_hand" if "eye_in_hand" in name else name.removesuffix("_rgb")
+
+
+def stored_images(group: h5py.Group) -> dict[str, np.ndarray]:
+    """The RGB observations a demo group stores under obs/, by camera."""
+    if "obs" not in group:
+        return {}
+    out = {}
+    for name in sorted(group["obs"].keys()):
+        camera = camera_of_dataset(name)
+        if camera is not None:
+            out[camera] = np.asarray(group["obs"][name][()])
+    return out
+
+
+@dataclass(frozen=True)
+class Demo:
+    """One demonstration, as read from any supported file.
+
+    `states[k]` is the flattened MuJoCo state (time, qpos, qvel) before `actions[k]`; `images[camera][k]` (when
+    stored) is the observation rendered after it, bottom-up as robosuite writes it.
+    """
+
+    path: Path
+    layout: Layout
+    benchmark: str  # "libero" or "vla_arena"
+    suite: str  # libero_spatial, ...; VLA-Arena: <suite>/level_<n>
+    task: str  # the task's file name without .bddl
+    demo_key: str  # "demo_3"
+    demo_index: int
+    instruction: str  # policy-facing: derived from the task name, as LIBERO's benchmark does
+    bddl_language: str | None  # BDDL's (:language ...)
+    stored_instruction: str | None  # an instruction the file itself stores per demo (VLA-Arena no-noops)
+    bddl: str | None  # BDDL text
+    states: np.ndarray
+    actions: np.ndarray
+    model_xml: str | None
+    images: dict[str, np.ndarray] = field(default_factory=dict)
+    image_convention: str | None = None
+
+    @property
+    def episode(self) -> str:
+        """A key unique across benchmarks, suites and tasks."""
+        return f"{self.benchmark}/{self.suite}/{self.task}/{self.demo_key}"
+
+    @property
+    def num_steps(self) -> int:
+        return int(self.states.shape[0])
+
+
+@dataclass(frozen=True)
+class DemoProblem:
+    """A demo (or a whole file, when `demo` is None) that could not be read, and why."""
+
+    path: Path
+    demo: str | None
+    problem: str
+
+    def __str__(self) -> str:
+        return str(InputError(self.path, self.problem, self.demo))
+
+
+def demo_index(key: str) -> int:
+    try:
+        return int(key.rsplit("_", 1)[1])
+    except (IndexError, ValueError):
+        raise ValueError(f"demo group {key!r} is not named demo_<n>") from None
+
+
+def sorted_demo_keys(data: h5py.Group) -> list[str]:
+    keys = [k for k in data.keys() if k.startswith("demo_")]
+    return sorted(keys, key=lambda k: (demo_index(k) if k[5:].isdigit() else 1 << 30, k))
+
+
+def attr_text(value) -> str:
+    return value.decode("utf-8") if isinstance(value, bytes) else str(value)
+
+
+def check_arrays(states: np.ndarray, actions: np.ndarray, model_xml: str | None,
+                 images: dict[str, np.ndarray]) -> str | None:
+    """The first problem with a demo's arrays, or None."""
+    if states.ndim != 2 or states.shape[0] == 0:
+        return f"empty demo: states has shape {states.shape}"
+    if actions.ndim != 2 or actions.shape[0] != states.shape[0]:
+        return f"actions has shape {actions.shape}, expected ({states.shape[0]}, action_dim)"
+    if model_xml is not None:
+        try:
+            nq, nv = joint_dims(model_xml)
+        except Exception as exc:  # ElementTree raises several types
+            return f"model_file is not valid MuJoCo XML ({exc})"
+        if states.shape[1] != 1 + nq + nv:
+            return f"states width {states.shape[1]}, expected 1+nq+nv = {1 + nq + nv} (nq={nq}, nv={nv})"
+    for camera, frames in images.items():
+        if frames.shape[0] != states.shape[0] or frames.ndim != 4 or frames.shape[-1] != 3:
+            return f"{camera} images have shape {frames.shape}, expected ({states.shape[0]}, H, W, 3)"
+    return None
+
+
+Reader = Callable[..., Iterator["Demo | DemoProblem"]]
+
+
+def detect_layout(path: Path, f: h5py.File) -> Layout:
+    if "data" not in f:
+        raise InputError(path, "no 'data' group: not a LIBERO or VLA-Arena demo file")
+    data = f["data"]
+    keys = sorted_demo_keys(data)
+    if "problem_info" in data.attrs:
+        has_obs = any("obs" in data[k] for k in keys)
+        return Layout.LIBERO if has_obs else Layout.LIBERO_RAW
+    if keys and "language_instruction" in data[keys[0]]:
+        return Layout.VLA_ARENA_NOOPS
+    raise InputError(path, "missing attribute data.attrs['problem_info'] (and no per-demo language_instruction)")
+
+
+def iter_demos(path: str | Path, *, images: bool = True, tasks_root: Path | None = None
+               ) -> Iterator[Demo | DemoProblem]:
+    """Every demo of a file, in demo-index order, as a `Demo`, or a `DemoProblem` for one that can't be read.
+
+    A file-level problem (unreadable, truncated, not a demo file, missing attributes) yields one `DemoProblem`
+    with `demo=None`. `tasks_root` is VLA-Arena's task folder (bddl_files/, init_files/), for files that store no BDDL.
+    """
+    from premover_data.sources import libero, vla_arena
+
+    path = Path(path)
+    try:
+        f = h5py.File(path, "r")
+    except OSError as exc:
+        reason = "truncated or unreadable HDF5 file" if path.exists() else "no such file"
+        yield DemoProblem(path, None, f"{reason} ({exc.__class__.__name__}: {str(exc).splitlines()[0]})")
+        return
+    with f:
+        try:
+            layout = detect_layout(path, f)
+            reader = vla_arena.read_noops if layout is Layout.VLA_ARENA_NOOPS else libero.read_libero
+            yield from reader(path, f, layout, images=images, tasks_root=tasks_root)
+        except InputError as exc:
+            yield DemoProblem(exc.path, exc.demo, exc.problem)
+        except OSError as exc:  # h5py raises OSError reading past a truncation
+            yield DemoProblem(path, None, f"truncated or unreadable HDF5 file ({str(exc).splitlines()[0]})")
+
+
+def read_demos(path: str | Path, **kwargs) -> tuple[list[Demo], list[DemoProblem]]:
+    """All readable demos of a file, and the problems of those that are not."""
+    demos: list[Demo] = []
+    problems: list[DemoProblem] = []
+    for item in iter_demos(path, **kwargs):
+        (demos if isinstance(item, Demo) else problems).append(item)
+    return demos, problems

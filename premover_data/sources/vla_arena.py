@@ -1,0 +1,89 @@
+"""VLA-Arena's regenerated "no-noops" demo files (`level_<n>/<task>_demo.hdf5`) and its task files.
+
+Those files store no BDDL and no scene XML: the task is the file's name, its BDDL comes from VLA-Arena's task
+folder (`bddl_files/<suite>/level_<n>/<task>.bddl`), and the scene must come from another file of the same task
+that stores `model_file`. VLA-Arena's LIBERO-layout files are read by `sources.libero`.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Iterator
+
+import h5py
+import numpy as np
+
+from premover_data.errors import InputError
+from premover_data.sources.bddl import parse_bddl, policy_instruction
+from premover_data.sources.demo import (Demo, DemoProblem, Layout, attr_text, check_arrays, demo_index,
+                                        sorted_demo_keys, stored_images)
+
+TASKS_ENV = "PREMOVER_VLA_ARENA_TASKS"
+
+
+def default_tasks_root() -> Path | None:
+    """VLA-Arena's task folder: $PREMOVER_VLA_ARENA_TASKS, else `../shared/vla-arena-tasks` beside the checkout."""
+    if os.environ.get(TASKS_ENV):
+        return Path(os.environ[TASKS_ENV])
+    here = Path(__file__).resolve().parents[2]
+    candidate = here.parent / "shared" / "vla-arena-tasks"
+    return candidate if candidate.is_dir() else None
+
+
+def task_bddl_files(tasks_root: Path) -> list[Path]:
+    return sorted((tasks_root / "bddl_files").glob("*/level_*/*.bddl"))
+
+
+def find_task_bddl(tasks_root: Path, task: str, level: str | None, suite_hint: str | None) -> Path | None:
+    """The BDDL of a task by name; the level (and the suite, when the folders name it) disambiguate."""
+    candidates = [p for p in task_bddl_files(tasks_root) if p.stem == task]
+    if level:
+        candidates = [p for p in candidates if p.parent.name == level]
+    if suite_hint and len(candidates) > 1:
+        candidates = [p for p in candidates if p.parent.parent.name == suite_hint] or candidates
+    return candidates[0] if len(candidates) == 1 else None
+
+
+def read_noops(path: Path, f: h5py.File, layout: Layout, *, images: bool = True,
+               tasks_root: Path | None = None) -> Iterator[Demo | DemoProblem]:
+    task = path.name.removesuffix(".hdf5").removesuffix("_demo")
+    level = path.parent.name if path.parent.name.startswith("level_") else None
+    suite_hint = path.parent.parent.name if level else None
+    tasks_root = tasks_root or default_tasks_root()
+    if tasks_root is None:
+        raise InputError(path, f"VLA-Arena task folder not found: set ${TASKS_ENV}")
+    bddl_file = find_task_bddl(tasks_root, task, level, suite_hint)
+    if bddl_file is None:
+        raise InputError(path, f"no unique VLA-Arena task {task!r}{' at ' + level if level else ''} "
+                               f"under {tasks_root}/bddl_files (name the file <task>_demo.hdf5 in level_<n>/)")
+    bddl = bddl_file.read_text(encoding="utf-8")
+    spec = parse_bddl(bddl)
+    suite = f"{bddl_file.parent.parent.name}/{bddl_file.parent.name}"
+    keys = sorted_demo_keys(f["data"])
+    if not keys:
+        raise InputError(path, "the file holds no demo_<n> groups")
+    for key in keys:
+        group = f["data"][key]
+        try:
+            index = demo_index(key)
+            for needed in ("states", "actions"):
+                if needed not in group:
+                    raise ValueError(f"missing dataset {needed!r}")
+            states = np.asarray(group["states"][()], dtype=np.float64)
+            actions = np.asarray(group["actions"][()], dtype=np.float64)
+            stored = stored_images(group) if images else {}
+            problem = check_arrays(states, actions, None, stored)
+            if problem:
+                raise ValueError(problem)
+            language = group["language_instruction"][()] if "language_instruction" in group else None
+            if isinstance(language, np.ndarray):
+                language = language.reshape(-1)[0] if language.size else None
+            stored_instruction = attr_text(language).strip() if language is not None else None
+        except (ValueError, OSError, KeyError) as exc:
+            yield DemoProblem(path, key, str(exc).splitlines()[0])
+            continue
+        yield Demo(path=path, layout=layout, benchmark="vla_arena", suite=suite, task=task, demo_key=key,
+                   demo_index=index, instruction=policy_instruction("vla_arena", task, spec.language), bddl_language=spec.language,
+                   stored_instruction=stored_instruction, bddl=bddl, states=states, actions=actions,
+                   model_xml=None, images=stored, image_convention="opengl")

@@ -1,0 +1,78 @@
+"""Tiny demo files for tests: synthesized in a real LIBERO scene once per session, then corrupted or re-laid
+into the other supported layouts with h5py alone."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import h5py
+import numpy as np
+
+SUITE = "libero_spatial"
+TASK = "pick_up_the_black_bowl_between_the_plate_and_the_ramekin_and_place_it_on_the_plate"
+ARENA_SUITE, ARENA_LEVEL = "safety_static_obstacles", "level_1"
+ARENA_TASK = "pick_the_apple_and_place_it_on_the_bowl_1"
+
+
+def synth_config(**overrides):
+    from premover_data.stages.demos import DemosConfig
+
+    base = dict(suites=(SUITE,), tasks=(0,), demos_per_task=2, steps=40, seed=0)
+    return DemosConfig(**{**base, **overrides})
+
+
+def make_demo_dir(out: Path, **overrides) -> Path:
+    """Synthesize the test task into `out`; returns the demo file."""
+    from premover_data.stages.demos import TaskJob, synthesize_task, task_file
+
+    cfg = synth_config(**overrides)
+    synthesize_task(TaskJob(SUITE, 0, cfg, out))
+    return task_file(out, SUITE, TASK)
+
+
+def copy_file(src: Path, dst: Path) -> Path:
+    dst.parent.mkdir(parents=True, exist_ok=True)
+    shutil.copyfile(src, dst)
+    return dst
+
+
+def to_raw_layout(src: Path, dst: Path) -> Path:
+    """LIBERO's raw collection layout: data attrs env/env_info/problem_info/bddl_*, per demo states, actions,
+    model_file; no obs."""
+    dst.parent.mkdir(parents=True, exist_ok=True)
+    with h5py.File(src, "r") as f, h5py.File(dst, "w") as g:
+        data = g.create_group("data")
+        for key in ("problem_info", "bddl_file_name", "bddl_file_content"):
+            data.attrs[key] = f["data"].attrs[key]
+        data.attrs["env"] = f["data"].attrs["env_name"]
+        data.attrs["env_info"] = json.dumps(json.loads(f["data"].attrs["env_args"])["env_kwargs"])
+        for key in f["data"]:
+            demo = data.create_group(key)
+            demo.create_dataset("states", data=f["data"][key]["states"][()])
+            demo.create_dataset("actions", data=f["data"][key]["actions"][()])
+            demo.attrs["model_file"] = f["data"][key].attrs["model_file"]
+    return dst
+
+
+def to_noops_layout(src: Path, root: Path) -> Path:
+    """VLA-Arena's regenerated no-noops layout at `<root>/<suite>/level_<n>/<task>_demo.hdf5`."""
+    dst = root / ARENA_SUITE / ARENA_LEVEL / f"{ARENA_TASK}_demo.hdf5"
+    dst.parent.mkdir(parents=True, exist_ok=True)
+    with h5py.File(src, "r") as f, h5py.File(dst, "w") as g:
+        data = g.create_group("data")
+        data.attrs["camera_names"] = ["agentview", "robot0_eye_in_hand"]
+        for key in f["data"]:
+            s = f["data"][key]
+            demo = data.create_group(key)
+            n = s["states"].shape[0]
+            for name in ("states", "actions", "robot_states", "rewards", "dones"):
+                demo.create_dataset(name, data=s[name][()])
+            demo.create_dataset("language_instruction", data=np.array([b"Pick the apple and place it on the bowl"] * n))
+            obs = demo.create_group("obs")
+            obs.create_dataset("agentview_rgb", data=s["obs/agentview_rgb"][()])
+            obs.create_dataset("robot0_eye_in_hand_rgb", data=s["obs/eye_in_hand_rgb"][()])
+            demo.attrs["actions_removed"] = 0
+            demo.attrs["noops_kept_after_transitions"] = 4
+    return dst
