@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 from tqdm import tqdm
@@ -51,3 +51,75 @@ def inspect_demos(paths: list[Path]):
     for path in paths:
         demos, problems = read_demos(path, images=False)
         yield path, demos, problems
+
+
+@dataclass(frozen=True)
+class ReplayResult:
+    out: Path
+    shards: int
+    skipped: int
+    frames: int
+    demos: int
+    problems: list[dict]
+    frames_per_second: float
+
+
+def _inputs(manifest: Path | None, files: list[Path]) -> tuple[list[tuple[Path, str]], dict | None]:
+    """(path, sha256) of each input, and the manifest's split rule (None: each benchmark's own)."""
+    from premover_data.io import sha256_file
+
+    if manifest is not None:
+        m = load_manifest(manifest)
+        return [(p, f.sha256 or sha256_file(p) if p.is_file() else "missing")
+                for p, f in zip(m.file_paths(), m.files)], m.split
+    return [(Path(p), sha256_file(p) if Path(p).is_file() else "missing") for p in files], None
+
+
+def replay(out: Path, config, manifest: Path | None = None, files: list[Path] = (), workers: int = 1,
+           executor: str = "local") -> ReplayResult:
+    """Replay demos into frame shards under `out` (resumable), with meta/info.json and meta/report.json."""
+    import time
+
+    from premover_data import __version__, layout
+    from premover_data.executors import run
+    from premover_data.io import write_json_atomic
+    from premover_data.schema import FRAMES
+    from premover_data.stages import replay as stage
+    from premover_data.stages.base import remove_leftovers
+
+    out = Path(out)
+    inputs, split_rule = _inputs(manifest, list(files))
+    remove_leftovers(out)
+    jobs, problems = stage.plan(inputs, config, out, split_rule)
+    for stale in sorted(out.glob(layout.SHARD.replace("{shard:05d}", "*"))):
+        if int(stale.stem.split("-")[1]) >= len(jobs):
+            stale.unlink()
+            layout.done_path(out, int(stale.stem.split("-")[1])).unlink(missing_ok=True)
+    started = time.perf_counter()
+    results, new_frames = [], 0
+    with tqdm(total=sum(j.frames for j in jobs), desc="replay", unit="frame") as bar:
+        for result in run(stage.run_shard, jobs, executor, workers):
+            results.append(result)
+            if not result["skipped"]:
+                new_frames += result["rows"]
+            bar.update(result["rows"])
+            bar.set_postfix_str(f"{new_frames / max(time.perf_counter() - started, 1e-9):.1f} frames/s")
+    stage.close_worker()
+    elapsed = time.perf_counter() - started
+    results.sort(key=lambda r: r["shard"])
+    problems += [p for r in results for p in r["problems"]]
+    demos = [d for r in results for d in r["demos"]]
+    fps = new_frames / elapsed if elapsed > 0 else 0.0
+    write_json_atomic(out / layout.REPORT, {
+        "frames": sum(r["rows"] for r in results), "demos": len(demos), "problems": problems,
+        "shards": len(results), "skipped_shards": sum(r["skipped"] for r in results),
+        "frames_this_run": new_frames, "seconds_this_run": round(elapsed, 2), "frames_per_second": round(fps, 2),
+        "flagged_fidelity": [d["episode"] for d in demos if d.get("fidelity_ok") is False], "per_demo": demos})
+    write_json_atomic(out / layout.INFO, {
+        "stage": "replay", "version": __version__, "schema": {"name": FRAMES.name, "version": FRAMES.version,
+                                                              "columns": list(FRAMES.names)},
+        "templates": layout.templates(), "config": asdict(config), "split_rule": split_rule,
+        "inputs": {str(p): digest for p, digest in inputs}, "shards": len(jobs),
+        "rows": sum(r["rows"] for r in results), "resize": stage.RESIZE})
+    return ReplayResult(out, len(results), sum(r["skipped"] for r in results), sum(r["rows"] for r in results),
+                        len(demos), problems, fps)

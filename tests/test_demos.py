@@ -46,4 +46,5 @@ def test_rerun_skips_finished_task(demo_file, tmp_path):
     assert not first["skipped"] and second["skipped"]
     marker = json.loads(marker_file(out, SUITE, TASK).read_text())
     assert marker["sha256"] == first["sha256"] and marker["frames"] == 10
+    assert marker["outputs"] == {f"{SUITE}/{TASK}_demo.hdf5": first["bytes"]}
     assert list(out.rglob("*.tmp")) == []

@@ -23,6 +23,8 @@ app = typer.Typer(
     add_completion=False,
 )
 state = {"debug": False}
+show_app = typer.Typer(help="Pictures of stage outputs.", no_args_is_help=True)
+app.add_typer(show_app, name="show")
 
 
 def _version(value: bool) -> None:
@@ -66,6 +68,45 @@ def demos(
 
 
 @app.command()
+def replay(
+    files: Annotated[Optional[list[Path]], typer.Argument(help="Demo HDF5 files; default: the manifest's.")] = None,
+    manifest: Annotated[Optional[Path], typer.Option(help="Manifest of inputs and split rule (used when no FILES "
+                                                         "are given).")] = Path("data/demos/manifest.yaml"),
+    out: Out = Path("data/frames"),
+    frame_stride: Annotated[int, typer.Option(min=1, help="Replay every N-th recorded step.")] = 4,
+    render_size: Annotated[int, typer.Option(help="Render resolution (LIBERO's 256; a multiple of 16).")] = 256,
+    image_size: Annotated[int, typer.Option(help="Stored RGB size, the backbone's input.")] = 224,
+    mask_threshold: Annotated[float, typer.Option(help="Patch coverage at which a patch is a target patch.")] = 0.25,
+    orientation: Annotated[str, typer.Option(help="policy (robosuite's obs rotated 180 degrees, as pi0.5's LIBERO "
+                                                  "policies see it) | upright | robosuite.")] = "policy",
+    demos_per_shard: Annotated[int, typer.Option(min=1, help="Demos per Parquet shard.")] = 5,
+    fidelity_frames: Annotated[int, typer.Option(min=0, help="Frames per demo re-rendered against the stored "
+                                                             "images (0: off).")] = 3,
+    workers: Workers = 1,
+    executor: Annotated[str, typer.Option(help="local (processes) or ray ($RAY_ADDRESS, else a local Ray).")] = "local",
+) -> None:
+    """Replay demo states in segmentation-enabled MuJoCo: both cameras as the policy sees them, target masks on
+    the 16x16 patch grid, into OUT/shard-NNNNN.parquet, OUT/meta/info.json and OUT/meta/report.json.
+
+    Resumable: a re-run skips shards already written with the same inputs and parameters. A bad demo is reported
+    in one line and skipped; the others are replayed.
+    """
+    from premover_data import api
+    from premover_data.stages.replay import ReplayConfig
+
+    config = ReplayConfig(render_size=render_size, image_size=image_size, frame_stride=frame_stride,
+                          mask_threshold=mask_threshold, orientation=orientation, demos_per_shard=demos_per_shard,
+                          fidelity_frames=fidelity_frames)
+    result = api.replay(out, config, manifest=None if files else manifest, files=files or [], workers=workers,
+                        executor=executor)
+    for problem in result.problems:
+        typer.echo(f"{problem['file']}: {problem['demo'] or 'file'}: {problem['problem']}", err=True)
+    typer.echo(f"{result.frames} frames from {result.demos} demos in {result.shards} shards "
+               f"({result.skipped} already done), {result.frames_per_second:.2f} frames/s; report: "
+               f"{result.out / 'meta' / 'report.json'}")
+
+
+@app.command()
 def verify(
     manifest: Annotated[Path, typer.Argument(help="Manifest YAML to check.")],
     pin: Annotated[bool, typer.Option(help="Record size and sha256 for files the manifest does not pin yet.")] = True,
@@ -100,6 +141,18 @@ def inspect(
             typer.echo(str(problem), err=True)
     if bad:
         raise typer.Exit(1)
+
+
+@show_app.command("frames")
+def show_frames(
+    frames: Annotated[Path, typer.Argument(help="A replay output folder.")] = Path("data/frames"),
+    out: Annotated[Path, typer.Option("--out", help="PNG to write.")] = Path("data/frames/meta/frames.png"),
+    count: Annotated[int, typer.Option(min=1, help="Frames to show, spread over the dataset.")] = 4,
+) -> None:
+    """PNG grid of a few frames: per view the RGB, the target coverage per patch, the patch mask over the RGB."""
+    from premover_data.show import frames_grid
+
+    typer.echo(str(frames_grid(frames, out, count)))
 
 
 def main() -> None:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import enum
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable, Iterator
+from typing import Callable, Iterable, Iterator
 
 import h5py
 import numpy as np
@@ -101,6 +101,16 @@ def sorted_demo_keys(data: h5py.Group) -> list[str]:
     return sorted(keys, key=lambda k: (demo_index(k) if k[5:].isdigit() else 1 << 30, k))
 
 
+def select_keys(path: Path, available: list[str], wanted: Iterable[str] | None) -> list[str]:
+    if wanted is None:
+        return available
+    wanted = list(wanted)
+    absent = [k for k in wanted if k not in available]
+    if absent:
+        raise InputError(path, f"no demo group {absent[0]!r} (the file has {len(available)} demos)")
+    return [k for k in available if k in wanted]
+
+
 def attr_text(value) -> str:
     return value.decode("utf-8") if isinstance(value, bytes) else str(value)
 
@@ -141,12 +151,13 @@ def detect_layout(path: Path, f: h5py.File) -> Layout:
     raise InputError(path, "missing attribute data.attrs['problem_info'] (and no per-demo language_instruction)")
 
 
-def iter_demos(path: str | Path, *, images: bool = True, tasks_root: Path | None = None
-               ) -> Iterator[Demo | DemoProblem]:
+def iter_demos(path: str | Path, *, images: bool = True, tasks_root: Path | None = None,
+               keys: Iterable[str] | None = None) -> Iterator[Demo | DemoProblem]:
     """Every demo of a file, in demo-index order, as a `Demo`, or a `DemoProblem` for one that can't be read.
 
     A file-level problem (unreadable, truncated, not a demo file, missing attributes) yields one `DemoProblem`
     with `demo=None`. `tasks_root` is VLA-Arena's task folder (bddl_files/, init_files/), for files that store no BDDL.
+    `keys` limits the read to those demo groups (`demo_3`, ...).
     """
     from premover_data.sources import libero, vla_arena
 
@@ -161,7 +172,7 @@ def iter_demos(path: str | Path, *, images: bool = True, tasks_root: Path | None
         try:
             layout = detect_layout(path, f)
             reader = vla_arena.read_noops if layout is Layout.VLA_ARENA_NOOPS else libero.read_libero
-            yield from reader(path, f, layout, images=images, tasks_root=tasks_root)
+            yield from reader(path, f, layout, images=images, tasks_root=tasks_root, keys=keys)
         except InputError as exc:
             yield DemoProblem(exc.path, exc.demo, exc.problem)
         except OSError as exc:  # h5py raises OSError reading past a truncation

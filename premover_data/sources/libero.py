@@ -16,7 +16,7 @@ import numpy as np
 from premover_data.errors import InputError
 from premover_data.sources.bddl import parse_bddl, policy_instruction
 from premover_data.sources.demo import (Demo, DemoProblem, Layout, attr_text, check_arrays, demo_index,
-                                        sorted_demo_keys, stored_images)
+                                        select_keys, sorted_demo_keys, stored_images)
 
 REQUIRED_ATTRS = {Layout.LIBERO: ("problem_info", "bddl_file_content", "env_args"),
                   Layout.LIBERO_RAW: ("problem_info", "bddl_file_content")}
@@ -36,7 +36,7 @@ def suite_of_bddl_path(bddl_file_name: str) -> tuple[str, str]:
 
 
 def read_libero(path: Path, f: h5py.File, layout: Layout, *, images: bool = True,
-                tasks_root: Path | None = None) -> Iterator[Demo | DemoProblem]:
+                tasks_root: Path | None = None, keys=None) -> Iterator[Demo | DemoProblem]:
     data = f["data"]
     missing = [a for a in REQUIRED_ATTRS[layout] if a not in data.attrs]
     if missing:
@@ -58,10 +58,10 @@ def read_libero(path: Path, f: h5py.File, layout: Layout, *, images: bool = True
         benchmark = "vla_arena"
     task = PurePosixPath(bddl_file_name).stem if bddl_file_name else path.name.removesuffix("_demo.hdf5")
     convention = attr_text(data.attrs["macros_image_convention"]) if "macros_image_convention" in data.attrs else None
-    keys = sorted_demo_keys(data)
-    if not keys:
+    all_keys = sorted_demo_keys(data)
+    if not all_keys:
         raise InputError(path, "the file holds no demo_<n> groups")
-    for key in keys:
+    for key in select_keys(path, all_keys, keys):
         group = data[key]
         try:
             index = demo_index(key)

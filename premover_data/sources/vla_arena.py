@@ -17,7 +17,7 @@ import numpy as np
 from premover_data.errors import InputError
 from premover_data.sources.bddl import parse_bddl, policy_instruction
 from premover_data.sources.demo import (Demo, DemoProblem, Layout, attr_text, check_arrays, demo_index,
-                                        sorted_demo_keys, stored_images)
+                                        select_keys, sorted_demo_keys, stored_images)
 
 TASKS_ENV = "PREMOVER_VLA_ARENA_TASKS"
 
@@ -46,7 +46,7 @@ def find_task_bddl(tasks_root: Path, task: str, level: str | None, suite_hint: s
 
 
 def read_noops(path: Path, f: h5py.File, layout: Layout, *, images: bool = True,
-               tasks_root: Path | None = None) -> Iterator[Demo | DemoProblem]:
+               tasks_root: Path | None = None, keys=None) -> Iterator[Demo | DemoProblem]:
     task = path.name.removesuffix(".hdf5").removesuffix("_demo")
     level = path.parent.name if path.parent.name.startswith("level_") else None
     suite_hint = path.parent.parent.name if level else None
@@ -60,10 +60,10 @@ def read_noops(path: Path, f: h5py.File, layout: Layout, *, images: bool = True,
     bddl = bddl_file.read_text(encoding="utf-8")
     spec = parse_bddl(bddl)
     suite = f"{bddl_file.parent.parent.name}/{bddl_file.parent.name}"
-    keys = sorted_demo_keys(f["data"])
-    if not keys:
+    all_keys = sorted_demo_keys(f["data"])
+    if not all_keys:
         raise InputError(path, "the file holds no demo_<n> groups")
-    for key in keys:
+    for key in select_keys(path, all_keys, keys):
         group = f["data"][key]
         try:
             index = demo_index(key)

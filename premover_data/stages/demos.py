@@ -17,6 +17,7 @@ import numpy as np
 from premover_data import __version__
 from premover_data.io import atomic_path, config_hash, sha256_file, write_json_atomic
 from premover_data.manifest import Manifest, ManifestFile
+from premover_data.stages.base import finished, mark_finished
 
 DROPPED_STEPS = 5  # LIBERO's create_dataset.py skips these: the force sensor is not stable at the start
 POSITION_GAIN = 10.0  # action units per metre of error; OSC_POSE maps 1.0 to a 5 cm step
@@ -100,10 +101,9 @@ def synthesize_task(job: TaskJob) -> dict:
     target = task_file(job.out, job.suite, task)
     marker = marker_file(job.out, job.suite, task)
     fingerprint = config_hash({"suite": job.suite, "task": task, **asdict(cfg), "version": __version__})
-    if target.is_file() and marker.is_file():
-        done = json.loads(marker.read_text())
-        if done.get("config_hash") == fingerprint and done.get("sha256") == sha256_file(target):
-            return {**done, "skipped": True}
+    done = finished(marker, fingerprint, job.out)
+    if done is not None:
+        return {**done, "skipped": True}
 
     bddl_file = libero_source.bddl_path(job.suite, task)
     spec = read_bddl(bddl_file)
@@ -187,10 +187,10 @@ def synthesize_task(job: TaskJob) -> dict:
             grp.attrs["total"] = total_len
     finally:
         env.close()
-    done = {"suite": job.suite, "task": task, "path": str(target.relative_to(job.out)),
-            "bytes": target.stat().st_size, "sha256": sha256_file(target), "config_hash": fingerprint,
-            "demos": cfg.demos_per_task, "frames": total_len, "manipulated": spec.manipulated}
-    write_json_atomic(marker, done)
+    done = mark_finished(marker, fingerprint, job.out, [target], suite=job.suite, task=task,
+                         path=str(target.relative_to(job.out)), bytes=target.stat().st_size,
+                         sha256=sha256_file(target), demos=cfg.demos_per_task, frames=total_len,
+                         manipulated=spec.manipulated)
     return {**done, "skipped": False}
 
 

@@ -1,0 +1,105 @@
+"""Every artifact's schema, declared once. Writers are given the pyarrow schema built here; readers validate with it."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import pyarrow as pa
+
+GRID = 16  # the backbone's patch grid per view: 224 px / 14 px patches
+PATCHES = GRID * GRID
+STATE_DIM = 8  # eef position (3), eef axis-angle (3), gripper finger positions (2): openpi's LIBERO state
+VIEWS = ("agentview", "eye_in_hand")
+
+
+class SchemaError(ValueError):
+    """A table that does not match its declared schema; lists every mismatch."""
+
+
+@dataclass(frozen=True)
+class Field:
+    name: str
+    type: pa.DataType
+    doc: str
+    nullable: bool = False
+
+    def arrow(self) -> pa.Field:
+        return pa.field(self.name, self.type, nullable=self.nullable, metadata={"doc": self.doc})
+
+
+@dataclass(frozen=True)
+class TableSchema:
+    name: str
+    version: int
+    fields: tuple[Field, ...]
+
+    def arrow(self, metadata: dict[str, str] | None = None) -> pa.Schema:
+        meta = {"premover.schema": self.name, "premover.schema_version": str(self.version), **(metadata or {})}
+        return pa.schema([f.arrow() for f in self.fields], metadata=meta)
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        return tuple(f.name for f in self.fields)
+
+    def validate(self, schema: pa.Schema) -> None:
+        """Raise one SchemaError naming every missing, extra or mistyped column."""
+        problems = []
+        declared = {f.name: f for f in self.fields}
+        for f in self.fields:
+            if f.name not in schema.names:
+                problems.append(f"missing column {f.name}")
+            elif not schema.field(f.name).type.equals(f.type):
+                problems.append(f"column {f.name} is {schema.field(f.name).type}, expected {f.type}")
+        problems += [f"unexpected column {n}" for n in schema.names if n not in declared]
+        found = (schema.metadata or {}).get(b"premover.schema_version")
+        if found is not None and int(found) != self.version:
+            problems.append(f"schema version {found.decode()}, expected {self.version}: re-run the stage")
+        if problems:
+            raise SchemaError(f"{self.name}: " + "; ".join(problems))
+
+    def table(self, rows: list[dict], metadata: dict[str, str] | None = None) -> pa.Table:
+        schema = self.arrow(metadata)
+        return pa.Table.from_pylist(rows, schema=schema)
+
+    def markdown(self) -> str:
+        lines = ["| column | type | meaning |", "| --- | --- | --- |"]
+        lines += [f"| `{f.name}` | `{f.type}` | {f.doc} |" for f in self.fields]
+        return "\n".join(lines)
+
+
+def _view_fields(view: str) -> tuple[Field, ...]:
+    coverage = pa.list_(pa.float16(), PATCHES)
+    return (
+        Field(f"{view}_image", pa.binary(), f"{view} RGB as the policy sees it, PNG (lossless: the backbone must see "
+                                            "exactly the rendered pixels)"),
+        Field(f"{view}_coverage", coverage, "fraction of each of the 16x16 patches (row-major) covered by the union "
+                                            "of the target instances"),
+        Field(f"{view}_mask", pa.list_(pa.bool_(), PATCHES), "patch mask of the union: coverage >= mask_threshold; "
+                                                             "the focus loss's m*"),
+        Field(f"{view}_target_coverage", pa.list_(coverage), "per-target patch coverage, in `targets` order"),
+        Field(f"{view}_target_visible", pa.list_(pa.bool_()), "per target: any pixel of it in view"),
+        Field(f"{view}_empty", pa.bool_(), "no patch of the union mask is set (targets out of view): kept, flagged"),
+    )
+
+
+FRAMES = TableSchema("frames", 1, (
+    Field("frame_key", pa.string(), "<episode>/<frame_index, 5 digits>: unique key of the frame"),
+    Field("episode", pa.string(), "<benchmark>/<suite>/<task>/demo_<n>"),
+    Field("benchmark", pa.string(), "libero or vla_arena"),
+    Field("suite", pa.string(), "libero_spatial, ...; VLA-Arena: <suite>/level_<n>"),
+    Field("task", pa.string(), "the task's file name without .bddl"),
+    Field("demo_index", pa.int32(), "n of demo_<n> in the file"),
+    Field("split", pa.string(), "train, calibration, evaluation or unassigned, by the manifest's rule"),
+    Field("frame_index", pa.int32(), "k: the frame shows states[k] (the state before actions[k])"),
+    Field("num_steps", pa.int32(), "the demo's length T"),
+    Field("instruction", pa.string(), "the policy-facing instruction (LIBERO: from the task name; VLA-Arena: BDDL)"),
+    Field("bddl_language", pa.string(), "the BDDL's (:language ...)", nullable=True),
+    Field("stored_instruction", pa.string(), "an instruction the demo file stores (VLA-Arena no-noops)", nullable=True),
+    Field("targets", pa.list_(pa.string()), "target instances: :obj_of_interest, regions mapped to their fixture, "
+                                            "plus the manipulated object"),
+    Field("manipulated", pa.string(), "the instance the task moves (first argument of the first placement goal)"),
+    Field("state", pa.list_(pa.float32(), STATE_DIM), "eef position, eef axis-angle, gripper qpos (robosuite's "
+                                                      "robot0_eef_pos, quat2axisangle(robot0_eef_quat), "
+                                                      "robot0_gripper_qpos) for the backbone's prompt"),
+    *(f for view in VIEWS for f in _view_fields(view)),
+))

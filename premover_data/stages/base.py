@@ -1,0 +1,47 @@
+"""What every stage shares: completion markers that carry content, and clean-up of a killed run's leftovers.
+
+A unit of work (a task file, a shard) writes its outputs atomically, then its marker last. The marker records the
+fingerprint of everything that produced the outputs (config, inputs' checksums, code version) and each output's
+size; a unit is skipped only when its marker matches and its outputs are there, otherwise it is redone.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from premover_data.io import write_json_atomic
+
+
+def finished(marker: Path, fingerprint: str, root: Path) -> dict | None:
+    """The marker's record if it matches `fingerprint` and every file it lists exists with its recorded size."""
+    if not marker.is_file():
+        return None
+    try:
+        record = json.loads(marker.read_text())
+    except json.JSONDecodeError:
+        return None
+    if record.get("fingerprint") != fingerprint:
+        return None
+    for rel, size in record.get("outputs", {}).items():
+        path = root / rel
+        if not path.is_file() or path.stat().st_size != size:
+            return None
+    return record
+
+
+def mark_finished(marker: Path, fingerprint: str, root: Path, outputs: list[Path], **record) -> dict:
+    """Write the marker last: the fingerprint, each output's size (relative to `root`) and the stage's record."""
+    full = {"fingerprint": fingerprint,
+            "outputs": {str(p.relative_to(root)): p.stat().st_size for p in outputs}, **record}
+    write_json_atomic(marker, full)
+    return full
+
+
+def remove_leftovers(out: Path) -> int:
+    """Delete temporary files a killed run left (atomic writes use `.<name>.<pid>.tmp`)."""
+    count = 0
+    for tmp in out.rglob(".*.tmp"):
+        tmp.unlink(missing_ok=True)
+        count += 1
+    return count
