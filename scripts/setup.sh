@@ -33,5 +33,5 @@ fi
 
 [ -x .venv/bin/python ] || "$python" -m venv .venv
 .venv/bin/python -m pip install -q --upgrade pip
-.venv/bin/python -m pip install -q -e ".[dev,pipeline]"
+.venv/bin/python -m pip install -q -e ".[dev,pipeline,ray]"
 echo "setup: ready ($(.venv/bin/premover-data --version), $(.venv/bin/python --version))"

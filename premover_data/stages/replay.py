@@ -35,7 +35,7 @@ class ReplayConfig:
     orientation: str = "policy"  # policy | upright | robosuite (see sim.render.ORIENTATIONS)
     demos_per_shard: int = 5
     fidelity_frames: int = 3  # re-rendered frames per demo compared with the stored images (0: off)
-    fidelity_limit: float = 8.0  # mean absolute difference (0-255) above which a demo is flagged
+    fidelity_limit: float = 2.5  # agentview mean absolute difference (0-255) above which a demo is flagged
 
 
 @dataclass(frozen=True)
@@ -153,8 +153,10 @@ def scene_for(demo, config: ReplayConfig, report: dict):
 def fidelity(demo, scene, config: ReplayConfig) -> dict[str, float]:
     """Mean absolute difference (0-255) between stored observations and re-renders: `states[k+1]` renders `obs[k]`.
 
-    About 0.3 to 0.7 for a correctly rebuilt scene: robosuite renders right after `mj_step`, whose body poses
-    are one physics substep older than the stored state, so moving links differ by a pixel or two."""
+    Measured on synthesized demos: agentview 0.4 to 0.9 for a correctly rebuilt scene, about 5 with one fixture
+    moved by 5 cm, 17 with it moved by 30 cm. robosuite renders right after `mj_step`, whose body poses are a
+    physics substep older than the stored state, so moving links differ by a pixel or two; the wrist camera moves
+    with the arm (up to about 4 on a correct scene), so only the fixed agentview camera is judged."""
     from premover_data.sim.render import CAMERA_NAMES, ORIENTATIONS, CameraRenderer
 
     if not demo.images or config.fidelity_frames <= 0 or demo.num_steps < 2:
@@ -222,7 +224,7 @@ def replay_demo(demo, scene, config: ReplayConfig, split_rule) -> tuple[list[dic
     mad = fidelity(demo, scene, config)
     if mad:
         report["fidelity_mad"] = mad
-        report["fidelity_ok"] = all(v <= config.fidelity_limit for v in mad.values())
+        report["fidelity_ok"] = mad.get("agentview", 0.0) <= config.fidelity_limit
     return rows, report
 
 

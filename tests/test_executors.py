@@ -1,0 +1,32 @@
+"""The same shards, byte for byte, whichever executor schedules them."""
+
+import pytest
+
+from premover_data import api, layout
+from premover_data.io import sha256_file
+from premover_data.stages.replay import ReplayConfig
+
+CONFIG = ReplayConfig(frame_stride=10, fidelity_frames=0, demos_per_shard=1)
+
+
+@pytest.fixture(scope="module")
+def local_shards(demo_file, tmp_path_factory):
+    out = tmp_path_factory.mktemp("local")
+    api.replay(out, CONFIG, files=[demo_file], workers=1)
+    return [sha256_file(layout.shard_path(out, s)) for s in (0, 1)]
+
+
+def test_two_local_workers_write_the_same_bytes(demo_file, tmp_path, local_shards):
+    result = api.replay(tmp_path, CONFIG, files=[demo_file], workers=2)
+    assert result.shards == 2 and result.problems == []
+    assert [sha256_file(layout.shard_path(tmp_path, s)) for s in (0, 1)] == local_shards
+
+
+def test_ray_executor_on_a_local_cluster(demo_file, tmp_path, local_shards):
+    ray = pytest.importorskip("ray")
+    try:
+        result = api.replay(tmp_path, CONFIG, files=[demo_file], executor="ray")
+    finally:
+        ray.shutdown()
+    assert result.shards == 2 and result.problems == []
+    assert [sha256_file(layout.shard_path(tmp_path, s)) for s in (0, 1)] == local_shards
