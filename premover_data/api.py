@@ -78,35 +78,19 @@ def _inputs(manifest: Path | None, files: list[Path]) -> tuple[list[tuple[Path, 
 def replay(out: Path, config, manifest: Path | None = None, files: list[Path] = (), workers: int = 1,
            executor: str = "local") -> ReplayResult:
     """Replay demos into frame shards under `out` (resumable), with meta/info.json and meta/report.json."""
-    import time
-
     from premover_data import __version__, layout
-    from premover_data.executors import run
     from premover_data.io import write_json_atomic
     from premover_data.schema import FRAMES
     from premover_data.stages import replay as stage
-    from premover_data.stages.base import remove_leftovers
+    from premover_data.stages.base import run_shards
 
     out = Path(out)
     inputs, split_rule = _inputs(manifest, list(files))
-    remove_leftovers(out)
     jobs, problems = stage.plan(inputs, config, out, split_rule)
-    for stale in sorted(out.glob(layout.SHARD.replace("{shard:05d}", "*"))):
-        if int(stale.stem.split("-")[1]) >= len(jobs):
-            stale.unlink()
-            layout.done_path(out, int(stale.stem.split("-")[1])).unlink(missing_ok=True)
-    started = time.perf_counter()
-    results, new_frames = [], 0
-    with tqdm(total=sum(j.frames for j in jobs), desc="replay", unit="frame") as bar:
-        for result in run(stage.run_shard, jobs, executor, workers):
-            results.append(result)
-            if not result["skipped"]:
-                new_frames += result["rows"]
-            bar.update(result["rows"])
-            bar.set_postfix_str(f"{new_frames / max(time.perf_counter() - started, 1e-9):.1f} frames/s")
+    results, elapsed, new_frames = run_shards(stage.run_shard, jobs, out, executor=executor, workers=workers,
+                                              desc="replay", unit="frame", size=lambda j: j.frames,
+                                              done_size=lambda r: r["rows"])
     stage.close_worker()
-    elapsed = time.perf_counter() - started
-    results.sort(key=lambda r: r["shard"])
     problems += [p for r in results for p in r["problems"]]
     demos = [d for r in results for d in r["demos"]]
     fps = new_frames / elapsed if elapsed > 0 else 0.0
@@ -123,3 +107,54 @@ def replay(out: Path, config, manifest: Path | None = None, files: list[Path] = 
         "rows": sum(r["rows"] for r in results), "resize": stage.RESIZE})
     return ReplayResult(out, len(results), sum(r["skipped"] for r in results), sum(r["rows"] for r in results),
                         len(demos), problems, fps)
+
+
+@dataclass(frozen=True)
+class PrefixesResult:
+    out: Path
+    rows: int
+    frames: int
+    skipped: int
+    warnings: list[str]
+    label_balance: dict[str, float]
+
+
+def prefixes(frames_dir: Path, out: Path, config, workers: int = 1) -> PrefixesResult:
+    """Four prefixes per frame with readiness labels, one shard per frames shard; meta/report.json with label
+    balance per suite, referents per task and word-count coverage, and meta/emergence.png."""
+    from premover_data import __version__, layout
+    from premover_data.io import write_json_atomic
+    from premover_data.schema import PREFIXES
+    from premover_data.stages import prefixes as stage
+    from premover_data.stages.base import run_shards
+
+    frames_dir, out = Path(frames_dir), Path(out)
+    jobs = stage.plan(frames_dir, config, out)
+    results, _, _ = run_shards(stage.run_shard, jobs, out, workers=workers, desc="prefixes",
+                               done_size=lambda r: 1)
+    tasks, labels, seen = {}, {}, {}
+    for r in results:
+        tasks.update(r["tasks"])
+        for suite, (neg, pos) in r["labels"].items():
+            labels.setdefault(suite, [0, 0])
+            labels[suite][0] += neg
+            labels[suite][1] += pos
+        for task, counts in r["counts_seen"].items():
+            seen.setdefault(task, set()).update(counts)
+    notes = sorted({w for r in results for w in r["warnings"]})
+    balance = {suite: round(pos / max(neg + pos, 1), 4) for suite, (neg, pos) in sorted(labels.items())}
+    uncovered = {task: sorted(set(range(1, tasks[task]["num_words"] + 1)) - counts) for task, counts in seen.items()}
+    uncovered = {task: missing for task, missing in uncovered.items() if missing}
+    if tasks:
+        stage.emergence_histogram(tasks, out / "meta" / "emergence.png")
+    write_json_atomic(out / layout.REPORT, {
+        "rows": sum(r["rows"] for r in results), "frames": sum(r["frames"] for r in results),
+        "label_balance_positive_fraction": balance, "labels_neg_pos": labels, "tasks": tasks,
+        "warnings": notes, "word_counts_missing": uncovered})
+    write_json_atomic(out / layout.INFO, {
+        "stage": "prefixes", "version": __version__, "config": asdict(config),
+        "schema": {"name": PREFIXES.name, "version": PREFIXES.version, "columns": list(PREFIXES.names)},
+        "templates": layout.templates(), "inputs": {str(j.frames_file): j.sha256 for j in jobs},
+        "shards": len(jobs), "rows": sum(r["rows"] for r in results)})
+    return PrefixesResult(out, sum(r["rows"] for r in results), sum(r["frames"] for r in results),
+                          sum(r["skipped"] for r in results), notes, balance)

@@ -103,3 +103,26 @@ FRAMES = TableSchema("frames", 1, (
                                                       "robot0_gripper_qpos) for the backbone's prompt"),
     *(f for view in VIEWS for f in _view_fields(view)),
 ))
+
+
+PREFIXES = TableSchema("prefixes", 1, (
+    Field("frame_key", pa.string(), "the frame this prefix belongs to (frames.frame_key)"),
+    Field("episode", pa.string(), "<benchmark>/<suite>/<task>/demo_<n>"),
+    Field("suite", pa.string(), "as in frames"),
+    Field("task", pa.string(), "as in frames"),
+    Field("split", pa.string(), "as in frames"),
+    Field("frame_index", pa.int32(), "as in frames"),
+    Field("prefix_id", pa.int8(), "0..3, in order of increasing length"),
+    Field("prefix", pa.string(), "the first `prefix_words` whitespace words of the instruction"),
+    Field("prefix_words", pa.int32(), "words in the prefix"),
+    Field("num_words", pa.int32(), "words in the full instruction"),
+    Field("instruction", pa.string(), "the instruction the prefixes are cut from"),
+    Field("instruction_source", pa.string(), "policy | bddl | stored: which instruction (a stage parameter)"),
+    Field("label", pa.bool_(), "readiness label y: the prefix contains the primary target's referent"),
+    Field("focus_applies", pa.bool_(), "whether the focus loss applies (= label)"),
+    Field("emergence", pa.int32(), "words in the first prefix that names the primary target"),
+    Field("primary", pa.string(), "the instance whose referent decides readiness (normally the manipulated one)"),
+    Field("referent_status", pa.string(), "manipulated | other-target | fallback (see language/referents.py)"),
+    Field("referent_start", pa.int32(), "first word of the primary referent (-1 when not found)"),
+    Field("referent_end", pa.int32(), "one past its last word (-1 when not found)"),
+))

@@ -76,3 +76,10 @@ def to_noops_layout(src: Path, root: Path) -> Path:
             demo.attrs["actions_removed"] = 0
             demo.attrs["noops_kept_after_transitions"] = 4
     return dst
+
+
+def fast_replay_config():
+    """Every 8th step, 2 fidelity frames, one demo per shard: the tests' replay."""
+    from premover_data.stages.replay import ReplayConfig
+
+    return ReplayConfig(frame_stride=8, fidelity_frames=2, demos_per_shard=1)

@@ -23,17 +23,10 @@ from premover_data.schema import FRAMES, GRID, PATCHES
 from premover_data.stages.replay import ReplayConfig
 from tests.factories import SUITE, TASK, copy_file
 
-FAST = ReplayConfig(frame_stride=8, fidelity_frames=2, demos_per_shard=1)
 
 
 def read_frames(out):
     return ds.dataset(out / "data", format="parquet").to_table()
-
-
-@pytest.fixture(scope="module")
-def replayed(demo_file, tmp_path_factory):
-    out = tmp_path_factory.mktemp("frames")
-    return api.replay(out, FAST, files=[demo_file]), out
 
 
 def test_frames_schema_keys_and_split(replayed, demo_file):

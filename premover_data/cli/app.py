@@ -107,6 +107,33 @@ def replay(
 
 
 @app.command()
+def prefixes(
+    frames: Annotated[Path, typer.Argument(help="A replay output folder.")] = Path("data/frames"),
+    out: Out = Path("data/prefixes"),
+    instruction: Annotated[str, typer.Option(help="Which instruction to cut: policy (the benchmark's prompt: LIBERO's "
+                                                  "from the task name, VLA-Arena's BDDL), bddl (BDDL's :language) "
+                                                  "or stored (the demo's own).")] = "policy",
+    seed: Seed = 0,
+    workers: Workers = 1,
+) -> None:
+    """Four word-level prefixes per frame with readiness labels, into OUT/data/shard-NNNNN.parquet.
+
+    A prefix is labelled ready (y = 1, focus loss applies) iff it contains the words naming the task's primary
+    target, the manipulated object. OUT/meta/report.json has the label balance per suite and each task's referent;
+    OUT/meta/emergence.png the histogram of emergence points.
+    """
+    from premover_data import api
+    from premover_data.stages.prefixes import PrefixesConfig
+
+    result = api.prefixes(frames, out, PrefixesConfig(instruction=instruction, seed=seed), workers=workers)
+    for note in result.warnings:
+        typer.echo(f"warning: {note}", err=True)
+    balance = ", ".join(f"{suite} {share:.0%}" for suite, share in result.label_balance.items())
+    typer.echo(f"{result.rows} prefixes for {result.frames} frames ({result.skipped} shards already done); "
+               f"ready: {balance}; report: {result.out / 'meta' / 'report.json'}")
+
+
+@app.command()
 def verify(
     manifest: Annotated[Path, typer.Argument(help="Manifest YAML to check.")],
     pin: Annotated[bool, typer.Option(help="Record size and sha256 for files the manifest does not pin yet.")] = True,

@@ -12,6 +12,7 @@ import numpy as np
 from premover_data.sim.scene import mujoco
 
 BACKGROUND = -1
+GEOM = int(mujoco.mjtObj.mjOBJ_GEOM)  # a plain int: comparing an array with the enum falls back to Python objects
 
 
 def root_body_instance(model: mujoco.MjModel, body: int) -> str | None:
@@ -38,7 +39,7 @@ def geom_instance_lookup(model: mujoco.MjModel, instances: list[str]) -> np.ndar
 def instance_map(segmentation: np.ndarray, lookup: np.ndarray) -> np.ndarray:
     """(H, W) instance index per pixel from a (H, W, 2) [object id, object type] segmentation image."""
     objid, objtype = segmentation[..., 0], segmentation[..., 1]
-    is_geom = (objtype == mujoco.mjtObj.mjOBJ_GEOM) & (objid >= 0)
+    is_geom = (objtype == GEOM) & (objid >= 0)
     return np.where(is_geom, lookup[np.clip(objid, 0, len(lookup) - 1)], BACKGROUND)
 
 

@@ -45,3 +45,39 @@ def remove_leftovers(out: Path) -> int:
         tmp.unlink(missing_ok=True)
         count += 1
     return count
+
+
+def remove_stale_shards(out: Path, keep: int) -> None:
+    """Delete shards (and their markers) numbered `keep` or above: left by an earlier run with more shards."""
+    from premover_data import layout
+
+    for stale in sorted(out.glob(layout.SHARD.replace("{shard:05d}", "*"))):
+        shard = int(stale.stem.split("-")[1])
+        if shard >= keep:
+            stale.unlink()
+            layout.done_path(out, shard).unlink(missing_ok=True)
+
+
+def run_shards(fn, jobs: list, out: Path, *, executor: str = "local", workers: int = 1, desc: str = "",
+               unit: str = "shard", size=lambda job: 1, done_size=lambda result: 1) -> tuple[list[dict], float, int]:
+    """Run every shard job through one executor with a progress bar; returns the results in shard order, the
+    seconds taken and the units done this run (not skipped)."""
+    import time
+
+    from tqdm import tqdm
+
+    from premover_data.executors import run
+
+    remove_leftovers(out)
+    remove_stale_shards(out, len(jobs))
+    started = time.perf_counter()
+    results, fresh = [], 0
+    with tqdm(total=sum(size(j) for j in jobs), desc=desc, unit=unit) as bar:
+        for result in run(fn, jobs, executor, workers):
+            results.append(result)
+            if not result["skipped"]:
+                fresh += done_size(result)
+            bar.update(done_size(result))
+            bar.set_postfix_str(f"{fresh / max(time.perf_counter() - started, 1e-9):.1f} {unit}s/s")
+    results.sort(key=lambda r: r["shard"])
+    return results, time.perf_counter() - started, fresh

@@ -1,0 +1,1 @@
+"""Instruction language: which words name which target, and the streaming prefixes built from them."""

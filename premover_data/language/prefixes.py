@@ -1,0 +1,52 @@
+"""Streaming prefixes: word-level cumulative truncations of an instruction, four per frame, with readiness labels.
+
+The rule, for an instruction of n words whose primary referent emerges at word e (the prefix of e words is the
+first that names it; e = n when no referent is found):
+
+- a frame gets min(4, n) prefixes of distinct word counts, always including the full instruction (n words);
+- when e > 1 it includes one prefix before the referent emerges: 1 + (h + r) mod (e - 1) words;
+- the rest walk the counts 1..n-1 cyclically from 1 + (h + 2r) mod (n - 1), skipping counts already taken;
+  so every episode with at least (n - 1) / 2 frames, and so its task, shows every word count from 1 to n;
+- h is a hash of (seed, episode) and r the frame's rank within its episode: the set is a deterministic function
+  of (episode, frame, instruction, seed);
+- label y = 1 iff the prefix has at least e words (it contains the primary target's referent); the focus loss
+  applies iff y = 1 (before the referent emerges only the readiness loss is used, as in the paper).
+"""
+
+from __future__ import annotations
+
+import hashlib
+
+PREFIXES_PER_FRAME = 4
+
+
+def episode_offset(seed: int, episode: str) -> int:
+    return int.from_bytes(hashlib.sha256(f"{seed}:{episode}".encode()).digest()[:8], "big")
+
+
+def prefix_word_counts(num_words: int, emergence: int, episode: str, rank: int, seed: int = 0) -> list[int]:
+    """The word counts of a frame's prefixes, ascending."""
+    if num_words < 1:
+        raise ValueError("empty instruction")
+    if not 1 <= emergence <= num_words:
+        raise ValueError(f"emergence {emergence} outside 1..{num_words}")
+    h = episode_offset(seed, episode)
+    counts = [num_words]
+    if emergence > 1:
+        counts.append(1 + (h + rank) % (emergence - 1))
+    step = 0
+    while len(counts) < min(PREFIXES_PER_FRAME, num_words):
+        candidate = 1 + (h + 2 * rank + step) % (num_words - 1)
+        step += 1
+        if candidate not in counts:
+            counts.append(candidate)
+    return sorted(counts)
+
+
+def prefix_text(instruction: str, count: int) -> str:
+    return " ".join(instruction.split()[:count])
+
+
+def is_ready(count: int, emergence: int) -> bool:
+    """The readiness label y: the prefix names the primary target."""
+    return count >= emergence

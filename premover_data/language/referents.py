@@ -1,0 +1,154 @@
+"""Referent finding: the words of an instruction that name a target instance, and when the primary one emerges.
+
+An instance (`akita_black_bowl_1`) has a category (`akita_black_bowl`); a category has referent phrases: those of
+the alias table (`aliases.yaml`, one entry per object category of LIBERO's and VLA-Arena's BDDL files, for the
+names instructions use that the category does not spell: "ramekin", "yellow and white mug", "book") followed by
+the rule for any category: its words without modifiers that never appear in instructions (`rotated`, `n`, `pi`,
+numbers), every run of them that ends with the head noun, longest first ("red coffee mug", "coffee mug", "mug").
+Words compare after normalisation: lower case, punctuation dropped, hyphens split, plurals singular.
+
+The referent of an instance is the first match of its most specific phrase found; the emergence point is the
+number of words of the shortest prefix that contains the primary target's referent. No match: a warning, and the
+documented fallback that the referent emerges with the full instruction (no positive prefix before it).
+"""
+
+from __future__ import annotations
+
+import re
+import warnings
+from dataclasses import dataclass
+from functools import lru_cache
+from pathlib import Path
+
+import yaml
+
+ALIASES_FILE = Path(__file__).with_name("aliases.yaml")
+# Category words that name no visible property (LIBERO-PRO variants, sizes, brands).
+NOISE_WORDS = frozenset({"n", "pi", "x", "rotated", "no", "rotation", "new", "bigger", "chefmate", "akita",
+                         "glazed", "rim", "libero"})
+
+
+class ReferentWarning(UserWarning):
+    """A target whose referent could not be found in the instruction."""
+
+
+def singular(word: str) -> str:
+    if len(word) <= 3 or word.endswith("ss"):
+        return word
+    if word.endswith("ies"):
+        return word[:-3] + "y"
+    if word.endswith(("oes", "xes", "ches", "shes")):
+        return word[:-2]
+    if word.endswith("s") and not word.endswith(("us", "is")):
+        return word[:-1]
+    return word
+
+
+def normalize_words(text: str) -> list[str]:
+    """Words of a text, normalised for matching; the list aligns with `text.split()` only after hyphen splitting,
+    so use `instruction_words` for positions."""
+    return [singular(w) for w in re.sub(r"[^a-z0-9\s-]", " ", text.lower()).replace("-", " ").split()]
+
+
+def instruction_words(instruction: str) -> list[list[str]]:
+    """Per whitespace word of the instruction (the unit of prefixes), its normalised sub-words."""
+    return [normalize_words(w) for w in instruction.split()]
+
+
+def category_of(instance: str) -> str:
+    """`akita_black_bowl_1` -> `akita_black_bowl`; `wooden_cabinet_1_top_region` is not an instance: map regions to
+    their owner first (TaskSpec.owner)."""
+    return re.sub(r"_\d+$", "", instance)
+
+
+def rule_phrases(category: str) -> list[str]:
+    """Runs of the category's meaningful words that end with its head noun, longest first."""
+    words = [w for w in category.split("_") if w not in NOISE_WORDS and not w.isdigit()]
+    if not words:
+        return []
+    return [" ".join(words[i:]) for i in range(len(words))]
+
+
+@lru_cache(maxsize=1)
+def alias_table() -> dict[str, tuple[str, ...]]:
+    table = yaml.safe_load(ALIASES_FILE.read_text(encoding="utf-8")) or {}
+    return {category: tuple(phrases or ()) for category, phrases in table.items()}
+
+
+def phrases_for(category: str) -> list[str]:
+    out: list[str] = []
+    for phrase in [*alias_table().get(category, ()), *rule_phrases(category)]:
+        if phrase not in out:
+            out.append(phrase)
+    return out
+
+
+@dataclass(frozen=True)
+class Referent:
+    instance: str
+    start: int  # first word (0-based, whitespace words of the instruction)
+    end: int  # one past the last word: the prefix of `end` words is the first that names the instance
+    phrase: str
+
+    def words(self, instruction: str) -> list[str]:
+        return instruction.split()[self.start:self.end]
+
+
+def find_referent(instruction: str, instance: str) -> Referent | None:
+    """The first mention of the instance by its most specific phrase that the instruction uses: phrases are tried
+    in order (specific first), so "mug" cannot claim the "white mug" of another instance when "yellow and white
+    mug" names this one later."""
+    words = instruction_words(instruction)
+    flat: list[str] = []
+    owner: list[int] = []  # flat sub-word -> whitespace word index
+    for i, subs in enumerate(words):
+        flat += subs
+        owner += [i] * len(subs)
+    for phrase in phrases_for(category_of(instance)):
+        target = normalize_words(phrase)
+        n = len(target)
+        for j in range(len(flat) - n + 1):
+            if flat[j:j + n] == target:
+                return Referent(instance, owner[j], owner[j + n - 1] + 1, phrase)
+    return None
+
+
+@dataclass(frozen=True)
+class TaskReferents:
+    instruction: str
+    manipulated: str  # the instance the task moves, by its BDDL goal
+    primary: str  # the instance whose referent decides readiness (the manipulated one when it is named)
+    referents: dict[str, Referent | None]  # per target instance
+    emergence: int  # words in the shortest prefix naming the primary target (fallback: all of them)
+    status: str  # "manipulated" | "other-target" (the manipulated object is not named) | "fallback" (none is)
+
+    @property
+    def found(self) -> bool:
+        return self.status != "fallback"
+
+    @property
+    def num_words(self) -> int:
+        return len(self.instruction.split())
+
+
+def task_referents(instruction: str, targets: list[str], manipulated: str, task: str = "") -> TaskReferents:
+    """Referents of every target and the emergence point of the primary one.
+
+    The primary target is the manipulated object. When the instruction does not name it (LIBERO-PRO's perturbed
+    tasks change the words but not the goal, or the reverse), the earliest-named other target stands in, with a
+    ReferentWarning; when no target is named, the fallback: the referent emerges with the full instruction."""
+    referents = {t: find_referent(instruction, t) for t in dict.fromkeys([manipulated, *targets])}
+    n = len(instruction.split())
+    if referents[manipulated] is not None:
+        return TaskReferents(instruction, manipulated, manipulated, referents, referents[manipulated].end,
+                             "manipulated")
+    named = sorted((r.end, t) for t, r in referents.items() if r is not None)
+    where = task or repr(instruction)
+    if named:
+        end, stand_in = named[0]
+        warnings.warn(f"{where}: the instruction does not name the manipulated {manipulated}; readiness follows "
+                      f"{stand_in} ({referents[stand_in].phrase!r})", ReferentWarning, stacklevel=2)
+        return TaskReferents(instruction, manipulated, stand_in, referents, end, "other-target")
+    warnings.warn(f"{where}: no words of the instruction name any target ({', '.join(referents)}); the referent "
+                  f"is taken to emerge with the full instruction", ReferentWarning, stacklevel=2)
+    return TaskReferents(instruction, manipulated, manipulated, referents, n, "fallback")

@@ -1,0 +1,87 @@
+import json
+
+import pyarrow.dataset as ds
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from premover_data import api, layout
+from premover_data.io import sha256_file
+from premover_data.language.prefixes import PREFIXES_PER_FRAME, is_ready, prefix_word_counts
+from premover_data.schema import PREFIXES
+from premover_data.stages.prefixes import PrefixesConfig
+
+lengths = st.integers(min_value=1, max_value=30)
+
+
+@settings(max_examples=300, deadline=None)
+@given(n=lengths, data=st.data(), episode=st.text(max_size=20), rank=st.integers(0, 500), seed=st.integers(0, 9))
+def test_a_frames_prefixes(n, data, episode, rank, seed):
+    e = data.draw(st.integers(1, n))
+    counts = prefix_word_counts(n, e, episode, rank, seed)
+    assert counts == sorted(set(counts)), "distinct, ascending"
+    assert len(counts) == min(PREFIXES_PER_FRAME, n)
+    assert counts[-1] == n, "the full instruction is always there"
+    assert all(1 <= c <= n for c in counts)
+    if e > 1:
+        assert any(c < e for c in counts), "a prefix before the referent emerges"
+    assert counts == prefix_word_counts(n, e, episode, rank, seed), "deterministic"
+
+
+@settings(max_examples=200, deadline=None)
+@given(n=st.integers(2, 30), data=st.data(), episode=st.text(max_size=20), seed=st.integers(0, 9))
+def test_an_episode_covers_every_word_count(n, data, episode, seed):
+    e = data.draw(st.integers(1, n))
+    frames = -(-(n - 1) // 2)  # ceil((n - 1) / 2)
+    seen = set()
+    for rank in range(frames):
+        seen.update(prefix_word_counts(n, e, episode, rank, seed))
+    assert seen == set(range(1, n + 1))
+
+
+def test_labels():
+    assert [is_ready(c, 5) for c in (1, 4, 5, 9)] == [False, False, True, True]
+
+
+def test_prefixes_stage_keyed_to_frames(replayed, tmp_path):
+    _, frames_dir = replayed
+    result = api.prefixes(frames_dir, tmp_path, PrefixesConfig())
+    table = ds.dataset(tmp_path / "data", format="parquet").to_table()
+    PREFIXES.validate(table.schema)
+    frames = ds.dataset(frames_dir / "data", format="parquet").to_table(columns=["frame_key"])
+    keys = table["frame_key"].to_pylist()
+    assert sorted(set(keys)) == sorted(frames["frame_key"].to_pylist())
+    assert all(keys.count(k) == 4 for k in set(keys))
+    rows = table.to_pylist()
+    instruction = "pick up the black bowl between the plate and the ramekin and place it on the plate"
+    for row in rows:
+        assert row["instruction"] == instruction and row["instruction_source"] == "policy"
+        assert row["prefix"] == " ".join(instruction.split()[:row["prefix_words"]])
+        assert row["emergence"] == 5 and (row["referent_start"], row["referent_end"]) == (3, 5)
+        assert row["label"] == (row["prefix_words"] >= 5) == row["focus_applies"]
+        assert row["primary"] == "akita_black_bowl_1" and row["referent_status"] == "manipulated"
+    by_frame = {}
+    for row in rows:
+        by_frame.setdefault(row["frame_key"], []).append(row)
+    for group in by_frame.values():
+        assert [r["prefix_id"] for r in group] == [0, 1, 2, 3]
+        assert group[-1]["prefix_words"] == 17 and not group[0]["label"]
+    report = json.loads((tmp_path / layout.REPORT).read_text())
+    assert report["tasks"][f"libero_spatial/{rows[0]['task']}"]["referent"] == "black bowl"
+    assert report["label_balance_positive_fraction"] == result.label_balance
+    assert 0 < result.label_balance["libero_spatial"] < 1
+    assert (tmp_path / "meta" / "emergence.png").stat().st_size > 1000
+    # resumable and deterministic: a second run skips everything; a fresh run gives the same bytes
+    again = api.prefixes(frames_dir, tmp_path, PrefixesConfig())
+    assert again.skipped == 2
+    fresh = tmp_path / "fresh"
+    api.prefixes(frames_dir, fresh, PrefixesConfig())
+    assert sha256_file(layout.shard_path(fresh, 0)) == sha256_file(layout.shard_path(tmp_path, 0))
+
+
+def test_instruction_source_parameter(replayed, tmp_path):
+    _, frames_dir = replayed
+    api.prefixes(frames_dir, tmp_path, PrefixesConfig(instruction="bddl"))
+    row = ds.dataset(tmp_path / "data", format="parquet").to_table().slice(0, 1).to_pylist()[0]
+    assert row["instruction_source"] == "bddl"
+    assert row["instruction"] == "pick the akita black bowl between the plate and the ramekin and place it on the plate"
+    assert row["emergence"] == 5  # "pick the akita black bowl": "black bowl" ends at word 5

@@ -1,0 +1,112 @@
+import glob
+import warnings
+from pathlib import Path
+
+import pytest
+import yaml
+
+from premover_data.language.referents import (ALIASES_FILE, ReferentWarning, find_referent, normalize_words,
+                                              rule_phrases, task_referents)
+from premover_data.sources import libero as libero_source
+from premover_data.sources.bddl import policy_instruction, read_bddl
+from premover_data.sources.vla_arena import default_tasks_root, task_bddl_files
+
+MAIN_SUITES = ("libero_spatial", "libero_object", "libero_goal", "libero_10", "libero_90")
+
+# (suite, task, {target instance: the words naming it}, emergence in words)
+EXPECTED = [
+    ("libero_spatial", "pick_up_the_black_bowl_between_the_plate_and_the_ramekin_and_place_it_on_the_plate",
+     {"akita_black_bowl_1": "black bowl", "plate_1": "plate"}, 5),
+    ("libero_object", "pick_up_the_alphabet_soup_and_place_it_in_the_basket",
+     {"alphabet_soup_1": "alphabet soup", "basket_1": "basket"}, 5),
+    ("libero_goal", "open_the_middle_drawer_of_the_cabinet", {"wooden_cabinet_1": "middle drawer"}, 4),
+    ("libero_goal", "put_the_wine_bottle_on_top_of_the_cabinet",
+     {"wine_bottle_1": "wine bottle", "wooden_cabinet_1": "cabinet"}, 4),
+    ("libero_goal", "turn_on_the_stove", {"flat_stove_1": "stove"}, 4),
+    ("libero_goal", "open_the_top_drawer_and_put_the_bowl_inside",
+     {"wooden_cabinet_1": "top drawer", "akita_black_bowl_1": "bowl"}, 8),
+    ("libero_10", "KITCHEN_SCENE3_turn_on_the_stove_and_put_the_moka_pot_on_it",
+     {"moka_pot_1": "moka pot", "flat_stove_1": "stove"}, 9),
+    ("libero_10", "KITCHEN_SCENE4_put_the_black_bowl_in_the_bottom_drawer_of_the_cabinet_and_close_it",
+     {"akita_black_bowl_1": "black bowl", "white_cabinet_1": "bottom drawer"}, 4),
+    ("libero_10", "LIVING_ROOM_SCENE5_put_the_white_mug_on_the_left_plate_and_put_the_yellow_and_white_mug_on_the_right_plate",
+     {"porcelain_mug_1": "white mug", "white_yellow_mug_1": "yellow and white mug"}, 4),
+    ("libero_10", "STUDY_SCENE1_pick_up_the_book_and_place_it_in_the_back_compartment_of_the_caddy",
+     {"black_book_1": "book", "desk_caddy_1": "caddy"}, 4),
+    ("libero_10", "LIVING_ROOM_SCENE2_put_both_the_cream_cheese_box_and_the_butter_in_the_basket",
+     {"cream_cheese_1": "cream cheese box", "butter_1": "butter", "basket_1": "basket"}, 6),
+    ("libero_90", "KITCHEN_SCENE10_put_the_butter_at_the_back_in_the_top_drawer_of_the_cabinet_and_close_it",
+     {"butter_2": "butter", "wooden_cabinet_1": "top drawer"}, 3),
+]
+
+
+@pytest.mark.parametrize("suite, task, words, emergence", EXPECTED, ids=[e[1][:40] for e in EXPECTED])
+def test_expected_referents(suite, task, words, emergence):
+    spec = read_bddl(libero_source.bddl_path(suite, task))
+    instruction = policy_instruction("libero", task, spec.language)
+    refs = task_referents(instruction, list(spec.targets), spec.manipulated, task)
+    assert refs.status == "manipulated"
+    for instance, expected in words.items():
+        assert instance in refs.referents, (instance, list(refs.referents))
+        assert " ".join(refs.referents[instance].words(instruction)) == expected
+    assert refs.emergence == emergence
+    assert " ".join(instruction.split()[:emergence]).endswith(words[spec.manipulated].split()[-1])
+
+
+def test_normalisation_plural_articles_hyphens():
+    assert normalize_words("Put both moka-pots, then the Tomatoes.") == ["put", "both", "moka", "pot", "then",
+                                                                         "the", "tomato"]
+    ref = find_referent("put both moka pots on the stove", "moka_pot_1")
+    assert (ref.start, ref.end) == (2, 4)
+
+
+def test_rule_for_unseen_categories():
+    assert rule_phrases("red_coffee_mug") == ["red coffee mug", "coffee mug", "mug"]
+    assert rule_phrases("rotated_toy_motorbike_x") == ["toy motorbike", "motorbike"]
+    ref = find_referent("grab the shiny teal kettles now", "teal_kettle_3")
+    assert ref is not None and ref.words("grab the shiny teal kettles now") == ["teal", "kettles"]
+
+
+def test_missing_referent_warns_and_falls_back():
+    with pytest.warns(ReferentWarning, match="no words of the instruction name any target"):
+        refs = task_referents("do the thing now", ["plate_1"], "akita_black_bowl_1", "some_task")
+    assert refs.status == "fallback" and refs.emergence == 4 and not refs.found
+
+
+def test_alias_table_covers_every_category():
+    table = yaml.safe_load(ALIASES_FILE.read_text())
+    files = sorted((libero_source.package_root() / "bddl_files").rglob("*.bddl"))
+    root = default_tasks_root()
+    if root is not None:
+        files += task_bddl_files(root)
+    categories = {c for f in files for c in read_bddl(f).instances.values()}
+    assert len(categories) > 100
+    assert sorted(categories - set(table)) == []
+    assert all(table[c] for c in categories)
+
+
+def all_tasks():
+    for f in sorted((libero_source.package_root() / "bddl_files").rglob("*.bddl")):
+        yield "libero", f.parent.name, f
+    root = default_tasks_root()
+    if root is not None:
+        for f in task_bddl_files(root):
+            yield "vla_arena", f"{f.parent.parent.name}/{f.parent.name}", f
+
+
+def test_every_task_processed_and_main_suites_name_the_manipulated_object():
+    statuses = {}
+    for benchmark, suite, f in all_tasks():
+        spec = read_bddl(f)
+        instruction = policy_instruction(benchmark, f.stem, spec.language)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", ReferentWarning)
+            refs = task_referents(instruction, list(spec.targets), spec.manipulated, f.stem)
+        assert 1 <= refs.emergence <= refs.num_words
+        statuses[(benchmark, suite, f.stem)] = refs.status
+    main = {k: v for k, v in statuses.items() if k[0] == "vla_arena" or k[1] in MAIN_SUITES}
+    assert len(main) == 130 + 170 and set(main.values()) == {"manipulated"}
+    # LIBERO-PRO's perturbed suites change words but not goals; a referent is still found for all but
+    # libero_study_table (truncated file names) and one task whose instruction names no target at all
+    fallback = sorted(k[1:] for k, v in statuses.items() if v == "fallback")
+    assert [s for s, _ in fallback] == ["libero_goal_task"] + ["libero_study_table"] * 5
