@@ -1,5 +1,6 @@
-# The embedded default: synthesized demos in real LIBERO scenes -> ... (later stages are wired in as they land).
-# Outputs are whole folders (DVC slows down with many tracked files); stages are resumable, so outputs persist.
+# The embedded default: synthesized demos in real LIBERO scenes -> replay -> prefixes (later stages are wired in as
+# they land). Outputs are whole folders (DVC slows down with many tracked files); the stages are resumable (their
+# completion markers decide what is redone), so outputs persist between runs.
 stages:
   demos:
     cmd: >-
@@ -11,4 +12,34 @@ stages:
       - demos
     outs:
       - data/demos:
+          persist: true
+  replay:
+    cmd: >-
+      premover-data replay --manifest data/demos/manifest.yaml --out data/frames
+      --frame-stride ${replay.frame_stride} --render-size ${replay.render_size} --image-size ${replay.image_size}
+      --mask-threshold ${replay.mask_threshold} --orientation ${replay.orientation}
+      --demos-per-shard ${replay.demos_per_shard} --fidelity-frames ${replay.fidelity_frames}
+      --workers ${replay.workers}
+      && premover-data show frames data/frames --out data/frames/meta/frames.png
+    deps:
+      - data/demos
+      - premover_data/stages/replay.py
+      - premover_data/sim
+    params:
+      - replay
+    outs:
+      - data/frames:
+          persist: true
+  prefixes:
+    cmd: >-
+      premover-data prefixes data/frames --out data/prefixes --instruction ${prefixes.instruction}
+      --seed ${prefixes.seed}
+    deps:
+      - data/frames
+      - premover_data/stages/prefixes.py
+      - premover_data/language
+    params:
+      - prefixes
+    outs:
+      - data/prefixes:
           persist: true

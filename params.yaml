@@ -6,3 +6,15 @@ demos:
   steps: 60
   seed: 0
   workers: 2
+replay:
+  frame_stride: 4
+  render_size: 256
+  image_size: 224
+  mask_threshold: 0.25
+  orientation: policy
+  demos_per_shard: 5
+  fidelity_frames: 3
+  workers: 2
+prefixes:
+  instruction: policy
+  seed: 0

@@ -4,6 +4,12 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 export PATH="$PWD/.venv/bin:$PATH"
 dvc repro "$@"
-echo
-echo "Embedded default done:"
-echo "  demos      data/demos/      (LIBERO-layout HDF5 per task, manifest.yaml, meta/info.json)"
+cat <<'TXT'
+
+Embedded default done:
+  demos      data/demos/                 LIBERO-layout HDF5 per task, manifest.yaml (sizes, sha256, split)
+  frames     data/frames/data/*.parquet  RGB as the policy sees it, target masks on the 16x16 patch grid
+             data/frames/meta/report.json (fidelity, empty masks, problems), data/frames/meta/frames.png
+  prefixes   data/prefixes/data/*.parquet four prefixes per frame with readiness labels
+             data/prefixes/meta/report.json (label balance, referents), data/prefixes/meta/emergence.png
+TXT

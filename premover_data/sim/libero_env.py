@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import contextlib
 import io
-import logging
+import sys
+import types
 from pathlib import Path
 
 from premover_data.sim.gl import configure_offscreen_gl
@@ -13,14 +14,15 @@ configure_offscreen_gl()
 
 
 def quiet_robosuite() -> None:
-    logging.getLogger("robosuite").setLevel(logging.ERROR)
-    for handler in logging.getLogger("robosuite").handlers:
-        handler.setLevel(logging.ERROR)
+    """robosuite warns at every import that it has no private macro file; an empty one keeps its defaults."""
+    sys.modules.setdefault("robosuite.macros_private", types.ModuleType("robosuite.macros_private"))
+
+
+quiet_robosuite()
 
 
 def make_env(bddl_file: str | Path, camera_size: int = 128, segmentation: str | None = None):
     """LIBERO's OffScreenRenderEnv for a BDDL file, with both cameras at `camera_size` px."""
-    quiet_robosuite()
     with contextlib.redirect_stdout(io.StringIO()):
         from libero.libero.envs import OffScreenRenderEnv
 

@@ -81,3 +81,23 @@ def run_shards(fn, jobs: list, out: Path, *, executor: str = "local", workers: i
             bar.set_postfix_str(f"{fresh / max(time.perf_counter() - started, 1e-9):.1f} {unit}s/s")
     results.sort(key=lambda r: r["shard"])
     return results, time.perf_counter() - started, fresh
+
+
+def shard_done(out: Path, shard: int, fingerprint: str) -> dict | None:
+    """A Parquet shard's marker record, if the shard is finished with this fingerprint."""
+    from premover_data import layout
+
+    return finished(layout.done_path(out, shard), fingerprint, out)
+
+
+def write_parquet_shard(out: Path, shard: int, table, fingerprint: str, **record) -> dict:
+    """Write a shard atomically, then its marker; returns the marker's record."""
+    import pyarrow.parquet as pq
+
+    from premover_data import layout
+    from premover_data.io import atomic_path
+
+    target = layout.shard_path(out, shard)
+    with atomic_path(target) as tmp:
+        pq.write_table(table, tmp, compression="zstd")
+    return mark_finished(layout.done_path(out, shard), fingerprint, out, [target], shard=shard, **record)

@@ -16,7 +16,7 @@ from premover_data.io import atomic_path, canonical_json, config_hash, sha256_fi
 from premover_data.language.prefixes import is_ready, prefix_text, prefix_word_counts
 from premover_data.language.referents import ReferentWarning, task_referents
 from premover_data.schema import PREFIXES
-from premover_data.stages.base import finished, mark_finished
+from premover_data.stages.base import shard_done, write_parquet_shard
 
 INSTRUCTION_SOURCES = ("policy", "bddl", "stored")
 FRAME_COLUMNS = ["frame_key", "episode", "suite", "task", "split", "frame_index", "instruction", "bddl_language",
@@ -70,9 +70,7 @@ def choose_instruction(row: dict, source: str) -> tuple[str, str]:
 def run_shard(job: PrefixShardJob) -> dict:
     import pyarrow.parquet as pq
 
-    target = layout.shard_path(job.out, job.shard)
-    marker = layout.done_path(job.out, job.shard)
-    done = finished(marker, job.fingerprint, job.out)
+    done = shard_done(job.out, job.shard, job.fingerprint)
     if done is not None:
         return {**done, "skipped": True}
     frames = pq.read_table(job.frames_file, columns=FRAME_COLUMNS).to_pylist()
@@ -106,8 +104,6 @@ def run_shard(job: PrefixShardJob) -> dict:
                 "referent_start": span.start if span else -1, "referent_end": span.end if span else -1})
     metadata = {"premover.config": canonical_json(asdict(job.config)),
                 "premover.inputs": canonical_json({str(job.frames_file): job.sha256}), "premover.version": __version__}
-    with atomic_path(target) as tmp:
-        pq.write_table(PREFIXES.table(rows, metadata), tmp, compression="zstd")
     tasks = {k[0]: {"instruction": v.instruction, "emergence": v.emergence, "num_words": v.num_words,
                          "primary": v.primary, "status": v.status,
                          "referent": " ".join(v.referents[v.primary].words(v.instruction)) if v.found else None}
@@ -115,10 +111,10 @@ def run_shard(job: PrefixShardJob) -> dict:
     labels = defaultdict(lambda: [0, 0])
     for r in rows:
         labels[r["suite"]][int(r["label"])] += 1
-    return {**mark_finished(marker, job.fingerprint, job.out, [target], shard=job.shard, frames=len(frames),
-                            rows=len(rows), tasks=tasks, warnings=notes, labels=dict(labels),
-                            counts_seen={k: sorted(v) for k, v in counts_seen.items()}),
-            "skipped": False}
+    record = write_parquet_shard(job.out, job.shard, PREFIXES.table(rows, metadata), job.fingerprint,
+                                 frames=len(frames), rows=len(rows), tasks=tasks, warnings=notes,
+                                 labels=dict(labels), counts_seen={k: sorted(v) for k, v in counts_seen.items()})
+    return {**record, "skipped": False}
 
 
 def emergence_histogram(tasks: dict[str, dict], out_png: Path) -> Path:

@@ -17,11 +17,11 @@ from pathlib import Path
 
 import numpy as np
 
-from premover_data import __version__, layout
-from premover_data.io import atomic_path, canonical_json, config_hash
+from premover_data import __version__
+from premover_data.io import canonical_json, config_hash
 from premover_data.manifest import LIBERO_SPLIT, VLA_ARENA_SPLIT, split_of
 from premover_data.schema import FRAMES, GRID, VIEWS
-from premover_data.stages.base import finished, mark_finished
+from premover_data.stages.base import shard_done, write_parquet_shard
 
 RESIZE = "bilinear, half-pixel centres, no antialiasing (cv2.INTER_LINEAR, as torch's F.interpolate bilinear)"
 
@@ -230,14 +230,10 @@ def replay_demo(demo, scene, config: ReplayConfig, split_rule) -> tuple[list[dic
 
 def run_shard(job: ShardJob) -> dict:
     """Replay one shard's demos into `shard-NNNNN.parquet`; bad demos are reported and skipped."""
-    import pyarrow.parquet as pq
-
     from premover_data.sim.scene import SceneError
     from premover_data.sources.demo import DemoProblem, iter_demos
 
-    target = layout.shard_path(job.out, job.shard)
-    marker = layout.done_path(job.out, job.shard)
-    done = finished(marker, job.fingerprint, job.out)
+    done = shard_done(job.out, job.shard, job.fingerprint)
     if done is not None:
         return {**done, "skipped": True}
     rows, demos, problems = [], [], []
@@ -257,12 +253,10 @@ def run_shard(job: ShardJob) -> dict:
     metadata = {"premover.config": canonical_json(asdict(job.config)),
                 "premover.inputs": canonical_json({str(job.path): job.sha256}),
                 "premover.version": __version__}
-    table = FRAMES.table(rows, metadata)
-    with atomic_path(target) as tmp:
-        pq.write_table(table, tmp, compression="zstd")
-    return {**mark_finished(marker, job.fingerprint, job.out, [target], shard=job.shard, file=str(job.path),
-                            keys=list(job.keys), rows=len(rows), demos=demos, problems=problems),
-            "skipped": False}
+    record = write_parquet_shard(job.out, job.shard, FRAMES.table(rows, metadata), job.fingerprint,
+                                 file=str(job.path), keys=list(job.keys), rows=len(rows), demos=demos,
+                                 problems=problems)
+    return {**record, "skipped": False}
 
 
 def close_worker() -> None:
