@@ -178,3 +178,34 @@ def test_resume_after_kill_and_same_bytes(demo_file, tmp_path):
     full.communicate(timeout=300)
     for shard in (0, 1):
         assert sha256_file(layout.shard_path(killed, shard)) == sha256_file(layout.shard_path(clean, shard))
+
+
+def test_manifest_split_rule_and_show_frames(demo_file, tmp_path):
+    from premover_data.manifest import Manifest, ManifestFile
+    from premover_data.show import frames_grid
+
+    manifest = Manifest("t", "libero", str(demo_file.parent), {"train": (0, 0), "evaluation": (1, 1)},
+                        (ManifestFile(demo_file.name),), tmp_path / "m.yaml")
+    manifest.save()
+    api.replay(tmp_path / "out", ReplayConfig(frame_stride=20, fidelity_frames=0), manifest=tmp_path / "m.yaml")
+    table = read_frames(tmp_path / "out")
+    splits = dict(zip(table["episode"].to_pylist(), table["split"].to_pylist()))
+    assert splits == {f"libero/{SUITE}/{TASK}/demo_0": "train", f"libero/{SUITE}/{TASK}/demo_1": "evaluation"}
+    png = frames_grid(tmp_path / "out", tmp_path / "grid.png", count=2)
+    grid = np.asarray(Image.open(png))
+    assert grid.shape == (18 + 2 * (18 + 224), 6 * 224, 3)
+
+
+def test_unresolvable_assets_fall_back_to_libero_bddl_scene(demo_file, tmp_path):
+    """A demo whose model XML names assets this machine does not have is rebuilt from its BDDL through LIBERO;
+    its fixture poses still come from the demo's XML."""
+    bad = copy_file(demo_file, tmp_path / f"{TASK}_demo.hdf5")
+    with h5py.File(bad, "a") as f:
+        for key in f["data"]:
+            xml = f["data"][key].attrs["model_file"]
+            f["data"][key].attrs["model_file"] = xml.replace("/assets/", "/gone/", 1)
+    result = api.replay(tmp_path / "out", ReplayConfig(frame_stride=40, fidelity_frames=2), files=[bad])
+    report = json.loads((tmp_path / "out" / layout.REPORT).read_text())
+    assert result.problems == []
+    assert all(d["scene"].startswith("built from LIBERO's BDDL (1 asset(s) not found locally") for d in report["per_demo"][:1])
+    assert all(d["fidelity_ok"] for d in report["per_demo"])
