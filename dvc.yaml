@@ -1,5 +1,5 @@
-# The embedded default: synthesized demos in real LIBERO scenes -> replay -> prefixes (later stages are wired in as
-# they land). Outputs are whole folders (DVC slows down with many tracked files); the stages are resumable (their
+# The embedded default: synthesized demos in real LIBERO scenes -> replay -> prefixes -> cache-hidden on a tiny
+# random-init pi05 (later stages are wired in as they land). Outputs are whole folders (DVC slows down with many tracked files); the stages are resumable (their
 # completion markers decide what is redone), so outputs persist between runs.
 stages:
   demos:
@@ -42,4 +42,28 @@ stages:
       - prefixes
     outs:
       - data/prefixes:
+          persist: true
+  backbone:
+    cmd: premover-data backbone --out data/backbone --seed ${backbone.seed}
+    deps:
+      - premover_data/backbones/tiny.py
+    params:
+      - backbone
+    outs:
+      - data/backbone:
+          persist: true
+  cache-hidden:
+    cmd: >-
+      premover-data cache-hidden data/frames data/prefixes --checkpoint data/backbone --out data/hidden
+      --layer ${cache.layer} --prompt-format ${cache.prompt_format} --batch-size ${cache.batch_size}
+    deps:
+      - data/frames
+      - data/prefixes
+      - data/backbone
+      - premover_data/stages/cache.py
+      - premover_data/backbones
+    params:
+      - cache
+    outs:
+      - data/hidden:
           persist: true

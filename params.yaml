@@ -18,3 +18,9 @@ replay:
 prefixes:
   instruction: policy
   seed: 0
+backbone:
+  seed: 0
+cache:
+  layer: 12
+  prompt_format: openpi
+  batch_size: 16

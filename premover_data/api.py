@@ -158,3 +158,68 @@ def prefixes(frames_dir: Path, out: Path, config, workers: int = 1) -> PrefixesR
         "shards": len(jobs), "rows": sum(r["rows"] for r in results)})
     return PrefixesResult(out, sum(r["rows"] for r in results), sum(r["frames"] for r in results),
                           sum(r["skipped"] for r in results), notes, balance)
+
+
+@dataclass(frozen=True)
+class CacheResult:
+    out: Path
+    pairs: int
+    shards: int
+    skipped: int
+    projected_bytes: int
+    samples_per_second: float
+
+
+def cache_hidden(frames_dir: Path, prefixes_dir: Path, out: Path, config, executor: str = "local") -> CacheResult:
+    """Hidden states of every (frame, prefix) pair at one layer, sharded and resumable; refuses to start when the
+    projected size exceeds the free disk space."""
+    import shutil
+
+    import pyarrow.parquet as pq
+
+    from premover_data import __version__, layout
+    from premover_data.errors import PremoverError
+    from premover_data.io import write_json_atomic
+    from premover_data.schema import HIDDEN_INDEX
+    from premover_data.stages import cache as stage
+    from premover_data.stages.base import run_shards
+
+    frames_dir, prefixes_dir, out = Path(frames_dir), Path(prefixes_dir), Path(out)
+    jobs = stage.plan(frames_dir, prefixes_dir, config, out)
+    encoder, _ = stage.encoder_for(config)
+    texts = [t for j in jobs for t in pq.read_table(j.prefixes_file, columns=["prefix"])["prefix"].to_pylist()]
+    mean_tokens = sum(len(encoder.tokenizer.encode(t, add_bos=False).ids) for t in set(texts)) / max(len(set(texts)), 1)
+    itemsize = 2 if "16" in str(encoder.dtype) else 4
+    image_tokens = 256 * min(2, len(encoder.image_keys))
+    projected = stage.projected_bytes(jobs, image_tokens, encoder.width, itemsize, mean_tokens)
+    out.mkdir(parents=True, exist_ok=True)
+    free = shutil.disk_usage(out).free
+    print(f"cache-hidden: {sum(j.pairs for j in jobs)} (frame, prefix) pairs x ({image_tokens} + ~{mean_tokens:.1f}) "
+          f"tokens x {encoder.width} x {itemsize} B = {projected / 2**30:.2f} GiB projected, {free / 2**30:.1f} GiB free")
+    if projected > free:
+        raise PremoverError(f"{out}: the cache needs {projected / 2**30:.2f} GiB but only {free / 2**30:.2f} GiB is "
+                            f"free; free space, or cache fewer frames (replay --frame-stride)")
+    results, elapsed, fresh = run_shards(stage.run_shard, jobs, out, executor=executor, desc="cache-hidden",
+                                         unit="pair", size=lambda j: j.pairs, done_size=lambda r: r["rows"])
+    rate = fresh / elapsed if elapsed > 0 and fresh else 0.0
+    total_bytes = sum(r["bytes"] for r in results)
+    pairs = sum(r["rows"] for r in results)
+    write_json_atomic(out / layout.REPORT, {
+        "pairs": pairs, "pairs_this_run": fresh, "seconds_this_run": round(elapsed, 2),
+        "samples_per_second": round(rate, 3), "bytes": total_bytes,
+        "bytes_per_sample": round(total_bytes / max(pairs, 1)), "projected_bytes": projected})
+    write_json_atomic(out / layout.INFO, {
+        "stage": "cache-hidden", "version": __version__, "config": asdict(config),
+        "schema": {"name": HIDDEN_INDEX.name, "version": HIDDEN_INDEX.version, "columns": list(HIDDEN_INDEX.names)},
+        "templates": layout.cache_templates(), "backbone": jobs[0].backbone if jobs else None,
+        "tokenizer": encoder.tokenizer.name, "width": encoder.width, "image_tokens": image_tokens,
+        "dtype": str(encoder.dtype), "inputs": {str(j.frames_file): j.inputs[0] for j in jobs} |
+        {str(j.prefixes_file): j.inputs[1] for j in jobs}, "shards": len(jobs), "pairs": pairs})
+    return CacheResult(out, pairs, len(results), sum(r["skipped"] for r in results), projected, rate)
+
+
+def make_backbone(out: Path, seed: int = 0) -> Path:
+    """The embedded default backbone: a seeded tiny random-init pi05 checkpoint directory."""
+    from premover_data.backbones.tiny import make_tiny_checkpoint
+
+    return make_tiny_checkpoint(Path(out), seed=seed)

@@ -8,6 +8,8 @@ SHARD = "data/shard-{shard:05d}.parquet"
 INFO = "meta/info.json"
 REPORT = "meta/report.json"
 DONE = "meta/done/shard-{shard:05d}.json"
+TENSORS = "data/shard-{shard:05d}.safetensors"  # cache-hidden: the hidden states
+INDEX = "index/shard-{shard:05d}.parquet"  # cache-hidden: one row per (frame, prefix) pointing into TENSORS
 
 
 def shard_path(out: Path, shard: int) -> Path:
@@ -18,5 +20,17 @@ def done_path(out: Path, shard: int) -> Path:
     return out / DONE.format(shard=shard)
 
 
+def tensors_path(out: Path, shard: int) -> Path:
+    return out / TENSORS.format(shard=shard)
+
+
+def index_path(out: Path, shard: int) -> Path:
+    return out / INDEX.format(shard=shard)
+
+
 def templates() -> dict[str, str]:
     return {"shard": SHARD, "info": INFO, "report": REPORT, "done": DONE}
+
+
+def cache_templates() -> dict[str, str]:
+    return {"tensors": TENSORS, "index": INDEX, "info": INFO, "report": REPORT, "done": DONE}

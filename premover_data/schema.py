@@ -126,3 +126,20 @@ PREFIXES = TableSchema("prefixes", 1, (
     Field("referent_start", pa.int32(), "first word of the primary referent (-1 when not found)"),
     Field("referent_end", pa.int32(), "one past its last word (-1 when not found)"),
 ))
+
+
+HIDDEN_INDEX = TableSchema("hidden_index", 1, (
+    Field("frame_key", pa.string(), "the frame (frames.frame_key)"),
+    Field("prefix_id", pa.int8(), "the prefix (prefixes.prefix_id)"),
+    Field("split", pa.string(), "as in frames"),
+    Field("label", pa.bool_(), "readiness label y (prefixes.label)"),
+    Field("shard", pa.int32(), "tensors shard number (templates.tensors)"),
+    Field("row", pa.int32(), "row of this pair in the shard's `image` tensor"),
+    Field("lang_offset", pa.int64(), "first row of this pair's prefix tokens in the shard's `lang` tensor"),
+    Field("lang_len", pa.int32(), "number of prefix tokens (the instruction prefix's own tokens)"),
+    Field("token_start", pa.int32(), "position of the first prefix token in the prompt (BOS is 0)"),
+    Field("token_end", pa.int32(), "one past the last prefix token in the prompt"),
+    Field("layer", pa.int32(), "language-model layer: the output of language_model.layers[layer]"),
+    Field("backbone", pa.string(), "sha256 of the checkpoint's weights"),
+    Field("prompt_format", pa.string(), "openpi (text only) or lerobot (text and discretised state)"),
+))

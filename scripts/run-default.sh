@@ -12,4 +12,6 @@ Embedded default done:
              data/frames/meta/report.json (fidelity, empty masks, problems), data/frames/meta/frames.png
   prefixes   data/prefixes/data/*.parquet four prefixes per frame with readiness labels
              data/prefixes/meta/report.json (label balance, referents), data/prefixes/meta/emergence.png
+  backbone   data/backbone/              tiny random-init pi05 checkpoint (LeRobot's architecture, small widths)
+  hidden     data/hidden/data/*.safetensors + data/hidden/index/*.parquet   layer-12 hidden states per (frame, prefix)
 TXT

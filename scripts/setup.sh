@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Set up premover-data on a fresh Debian/Ubuntu machine with Python 3.12: the Debian packages for offscreen GL
-# (EGL and OSMesa, software rendering on a CPU), a virtual environment in .venv, the package with its test and
-# pipeline extras. Idempotent: a second run installs nothing new.
+# (EGL and OSMesa, software rendering on a CPU), a virtual environment in .venv, the package with its test,
+# pipeline, Ray and backbone extras (the backbone extra brings torch: several GB). Idempotent: a second run
+# installs nothing new.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -33,5 +34,5 @@ fi
 
 [ -x .venv/bin/python ] || "$python" -m venv .venv
 .venv/bin/python -m pip install -q --upgrade pip
-.venv/bin/python -m pip install -q -e ".[dev,pipeline,ray]"
+.venv/bin/python -m pip install -q -e ".[dev,pipeline,ray,backbone]"
 echo "setup: ready ($(.venv/bin/premover-data --version), $(.venv/bin/python --version))"

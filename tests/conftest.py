@@ -20,3 +20,12 @@ def replayed(demo_file, tmp_path_factory):
 
     out = tmp_path_factory.mktemp("frames")
     return api.replay(out, fast_replay_config(), files=[demo_file]), out
+
+
+@pytest.fixture(scope="session")
+def backbone_dir(tmp_path_factory):
+    """The tiny random-init pi05 checkpoint (seed 0)."""
+    pytest.importorskip("lerobot")
+    from premover_data.backbones.tiny import make_tiny_checkpoint
+
+    return make_tiny_checkpoint(tmp_path_factory.mktemp("backbone"))

@@ -133,6 +133,47 @@ def prefixes(
                f"ready: {balance}; report: {result.out / 'meta' / 'report.json'}")
 
 
+@app.command("cache-hidden")
+def cache_hidden(
+    frames: Annotated[Path, typer.Argument(help="A replay output folder.")] = Path("data/frames"),
+    prefixes: Annotated[Path, typer.Argument(help="A prefixes output folder.")] = Path("data/prefixes"),
+    checkpoint: Annotated[str, typer.Option(help="pi05 checkpoint: a local directory or a hub id.")] = "data/backbone",
+    out: Out = Path("data/hidden"),
+    layer: Annotated[int, typer.Option(help="Language-model layer k: the output of language_model.layers[k].")] = 12,
+    prompt_format: Annotated[str, typer.Option(help="openpi (text only, as openpi's pi05_libero) or lerobot (text "
+                                                    "and the 256-bin state, as LeRobot's pi05 processor).")] = "openpi",
+    batch_size: Annotated[int, typer.Option(min=1, help="(frame, prefix) pairs per forward.")] = 16,
+    device: Annotated[str, typer.Option(help="auto (cuda when available), cpu, cuda, cuda:1, ...")] = "auto",
+    dtype: Annotated[str, typer.Option(help="auto (bfloat16 on GPU, float32 on CPU), bfloat16, float32.")] = "auto",
+    executor: Annotated[str, typer.Option(help="local or ray (one GPU per shard task on a cluster).")] = "local",
+) -> None:
+    """Run the frozen pi0.5 backbone over every (frame, prefix) pair and cache layer-k hidden states: image patches
+    and the prefix's own tokens, into OUT/data/shard-NNNNN.safetensors with OUT/index/shard-NNNNN.parquet.
+
+    Prints the projected size first and refuses to start when the disk cannot hold it. Resumable like replay.
+    """
+    from premover_data import api
+    from premover_data.stages.cache import CacheConfig
+
+    config = CacheConfig(checkpoint=checkpoint, layer=layer, prompt_format=prompt_format, batch_size=batch_size,
+                         device=device, dtype=dtype)
+    result = api.cache_hidden(frames, prefixes, out, config, executor=executor)
+    typer.echo(f"{result.pairs} pairs in {result.shards} shards ({result.skipped} already done), "
+               f"{result.samples_per_second:.2f} samples/s; index: {result.out / 'index'}")
+
+
+@app.command()
+def backbone(
+    out: Out = Path("data/backbone"),
+    seed: Seed = 0,
+) -> None:
+    """Write the embedded default backbone: a tiny random-init pi05 of LeRobot's exact architecture (small widths,
+    the same 18 layers), as a checkpoint directory that loads like a real one."""
+    from premover_data import api
+
+    typer.echo(str(api.make_backbone(out, seed=seed)))
+
+
 @app.command()
 def verify(
     manifest: Annotated[Path, typer.Argument(help="Manifest YAML to check.")],

@@ -1,0 +1,93 @@
+"""A tiny random-init pi0.5 of LeRobot's exact architecture, for tests and the embedded default.
+
+LeRobot's `PI05Pytorch` hard-codes Gemma 2B / SigLIP So400m (`get_gemma_config`, and fixed SigLIP sizes written
+into the PaliGemma config). `shrunk()` replaces exactly those sizes while LeRobot's own classes are built, so the
+model is LeRobot's code path with small widths (same depth: layer 12 exists in both). The checkpoint is written with
+LeRobot's `save_pretrained` plus `premover_backbone.json` naming the sizes, and loads through the same loader as a
+real checkpoint (`backbones.pi05.load_policy`), which re-applies the sizes.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+MARKER = "premover_backbone.json"
+
+
+@dataclass(frozen=True)
+class TinySizes:
+    width: int = 64  # Gemma 2B: 2048
+    mlp_dim: int = 128
+    num_heads: int = 2
+    head_dim: int = 32
+    depth: int = 18  # as Gemma 2B, so the same layers exist
+    expert_width: int = 32  # Gemma 300M: 1024
+    expert_mlp_dim: int = 64
+    expert_head_dim: int = 16
+    vision_width: int = 32  # So400m: 1152
+    vision_mlp_dim: int = 64
+    vision_layers: int = 2
+    vision_heads: int = 2
+
+
+@contextlib.contextmanager
+def shrunk(sizes: TinySizes):
+    """While active, LeRobot's pi05 builds a model of these sizes."""
+    from lerobot.policies.pi05 import modeling_pi05 as m
+
+    def gemma_config(variant: str):
+        if variant == "gemma_2b":
+            return m.GemmaConfig(width=sizes.width, depth=sizes.depth, mlp_dim=sizes.mlp_dim,
+                                 num_heads=sizes.num_heads, num_kv_heads=1, head_dim=sizes.head_dim)
+        return m.GemmaConfig(width=sizes.expert_width, depth=sizes.depth, mlp_dim=sizes.expert_mlp_dim,
+                             num_heads=sizes.num_heads, num_kv_heads=1, head_dim=sizes.expert_head_dim)
+
+    original_vlm, original_gemma = m.PaliGemmaForConditionalGenerationWithPiGemma, m.get_gemma_config
+
+    def vlm(config):  # LeRobot writes So400m's sizes into the config just before this call
+        vision = config.vision_config
+        vision.hidden_size, vision.intermediate_size = sizes.vision_width, sizes.vision_mlp_dim
+        vision.num_hidden_layers, vision.num_attention_heads = sizes.vision_layers, sizes.vision_heads
+        vision.projection_dim = sizes.width
+        return original_vlm(config=config)
+
+    m.PaliGemmaForConditionalGenerationWithPiGemma, m.get_gemma_config = vlm, gemma_config
+    try:
+        yield
+    finally:
+        m.PaliGemmaForConditionalGenerationWithPiGemma, m.get_gemma_config = original_vlm, original_gemma
+
+
+def image_features(views: int = 2) -> dict:
+    from lerobot.configs.types import FeatureType, PolicyFeature
+
+    names = ["observation.images.image", "observation.images.wrist_image"][:views]
+    features = {name: PolicyFeature(type=FeatureType.VISUAL, shape=(3, 224, 224)) for name in names}
+    features["observation.state"] = PolicyFeature(type=FeatureType.STATE, shape=(8,))
+    return features
+
+
+def make_tiny_checkpoint(out: Path, seed: int = 0, sizes: TinySizes = TinySizes()) -> Path:
+    """Write a seeded random-init tiny pi05 checkpoint to `out` (idempotent for a seed and sizes)."""
+    import torch
+    from lerobot.configs.types import FeatureType, PolicyFeature
+    from lerobot.policies.pi05.configuration_pi05 import PI05Config
+    from lerobot.policies.pi05.modeling_pi05 import PI05Policy
+
+    out = Path(out)
+    record = {"kind": "tiny-random-init", "seed": seed, "sizes": asdict(sizes)}
+    marker = out / MARKER
+    if marker.is_file() and json.loads(marker.read_text()) == record and (out / "model.safetensors").is_file():
+        return out
+    torch.manual_seed(seed)
+    config = PI05Config(device="cpu", dtype="float32", input_features=image_features(),
+                        output_features={"action": PolicyFeature(type=FeatureType.ACTION, shape=(7,))})
+    with shrunk(sizes):
+        policy = PI05Policy(config)
+    out.mkdir(parents=True, exist_ok=True)
+    policy.save_pretrained(out)
+    marker.write_text(json.dumps(record, indent=2) + "\n")
+    return out

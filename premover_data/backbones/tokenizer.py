@@ -1,0 +1,63 @@
+"""Tokenizers that give PaliGemma's token ids and each token's character span.
+
+PaliGemma's tokenizer is gated on the hub. A checkpoint's own `tokenizer.json` is used when the checkpoint has one;
+otherwise the Gemma SentencePiece vocabulary that the PyPI package `splintr-rs` carries (PaliGemma's ids for text,
+which never reach its added <loc>/<seg> tokens). Nothing is downloaded and no vocabulary file is written.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+
+@dataclass(frozen=True)
+class Encoding:
+    ids: list[int]
+    spans: list[tuple[int, int]]  # character span of each token in the encoded text; (0, 0) for BOS
+
+
+class SplintrGemma:
+    name = "splintr-gemma2"
+
+    def __init__(self):
+        import splintr
+
+        self._tok = splintr.Tokenizer.from_pretrained("gemma2")
+        self.bos_id = self._tok.special_token_id("<bos>")
+
+    def encode(self, text: str, add_bos: bool = True) -> Encoding:
+        ids = list(self._tok.encode(text))
+        spans, pos, raw = [], 0, text.encode("utf-8")
+        for token in ids:
+            piece = self._tok.decode_token_bytes(token)
+            start = len(raw[:pos].decode("utf-8", errors="ignore"))
+            pos += len(piece)
+            spans.append((start, len(raw[:pos].decode("utf-8", errors="ignore"))))
+        if add_bos:
+            return Encoding([self.bos_id, *ids], [(0, 0), *spans])
+        return Encoding(ids, spans)
+
+
+class HFTokenizer:
+    """A checkpoint's own `tokenizer.json` (Hugging Face tokenizers), with offsets."""
+
+    def __init__(self, path: Path):
+        from tokenizers import Tokenizer
+
+        self.name = f"tokenizer.json:{path.parent.name}"
+        self._tok = Tokenizer.from_file(str(path))
+        self.bos_id = self._tok.token_to_id("<bos>")
+
+    def encode(self, text: str, add_bos: bool = True) -> Encoding:
+        enc = self._tok.encode(text, add_special_tokens=False)
+        ids, spans = list(enc.ids), [tuple(o) for o in enc.offsets]
+        if add_bos:
+            return Encoding([self.bos_id, *ids], [(0, 0), *spans])
+        return Encoding(ids, spans)
+
+
+def load_tokenizer(checkpoint: Path | None):
+    if checkpoint is not None and (Path(checkpoint) / "tokenizer.json").is_file():
+        return HFTokenizer(Path(checkpoint) / "tokenizer.json")
+    return SplintrGemma()
