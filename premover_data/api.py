@@ -65,14 +65,19 @@ class ReplayResult:
 
 
 def _inputs(manifest: Path | None, files: list[Path]) -> tuple[list[tuple[Path, str]], dict | None]:
-    """(path, sha256) of each input, and the manifest's split rule (None: each benchmark's own)."""
+    """(path, sha256) of each input, and the manifest's split rule (None: each benchmark's own). A manifest's
+    pinned checksum is taken as it is (`premover-data verify` checks files against it); others are computed."""
     from premover_data.io import sha256_file
+
+    def digest(path: Path, pinned: str | None = None) -> str:
+        if pinned:
+            return pinned
+        return sha256_file(path) if path.is_file() else "missing"
 
     if manifest is not None:
         m = load_manifest(manifest)
-        return [(p, f.sha256 or sha256_file(p) if p.is_file() else "missing")
-                for p, f in zip(m.file_paths(), m.files)], m.split
-    return [(Path(p), sha256_file(p) if Path(p).is_file() else "missing") for p in files], None
+        return [(p, digest(p, f.sha256)) for p, f in zip(m.file_paths(), m.files)], m.split
+    return [(Path(p), digest(Path(p))) for p in files], None
 
 
 def replay(out: Path, config, manifest: Path | None = None, files: list[Path] = (), workers: int = 1,
@@ -199,8 +204,10 @@ def cache_hidden(frames_dir: Path, prefixes_dir: Path, out: Path, config, execut
     if projected > free:
         raise PremoverError(f"{out}: the cache needs {projected / 2**30:.2f} GiB but only {free / 2**30:.2f} GiB is "
                             f"free; free space, or cache fewer frames (replay --frame-stride)")
+    on_gpu = encoder.device.type == "cuda"
     results, elapsed, fresh = run_shards(stage.run_shard, jobs, out, executor=executor, desc="cache-hidden",
-                                         unit="pair", size=lambda j: j.pairs, done_size=lambda r: r["rows"])
+                                         unit="pair", size=lambda j: j.pairs, done_size=lambda r: r["rows"],
+                                         num_gpus=1.0 if on_gpu else 0.0)
     rate = fresh / elapsed if elapsed > 0 and fresh else 0.0
     total_bytes = sum(r["bytes"] for r in results)
     pairs = sum(r["rows"] for r in results)

@@ -1,6 +1,4 @@
-import glob
 import warnings
-from pathlib import Path
 
 import pytest
 import yaml

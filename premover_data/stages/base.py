@@ -59,7 +59,8 @@ def remove_stale_shards(out: Path, keep: int) -> None:
 
 
 def run_shards(fn, jobs: list, out: Path, *, executor: str = "local", workers: int = 1, desc: str = "",
-               unit: str = "shard", size=lambda job: 1, done_size=lambda result: 1) -> tuple[list[dict], float, int]:
+               unit: str = "shard", size=lambda job: 1, done_size=lambda result: 1,
+               num_gpus: float = 0.0) -> tuple[list[dict], float, int]:
     """Run every shard job through one executor with a progress bar; returns the results in shard order, the
     seconds taken and the units done this run (not skipped)."""
     import time
@@ -73,7 +74,7 @@ def run_shards(fn, jobs: list, out: Path, *, executor: str = "local", workers: i
     started = time.perf_counter()
     results, fresh = [], 0
     with tqdm(total=sum(size(j) for j in jobs), desc=desc, unit=unit) as bar:
-        for result in run(fn, jobs, executor, workers):
+        for result in run(fn, jobs, executor, workers, num_gpus=num_gpus):
             results.append(result)
             if not result["skipped"]:
                 fresh += done_size(result)

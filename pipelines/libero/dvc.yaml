@@ -1,0 +1,45 @@
+# libero: the same chain as the embedded default, over the real demo files that manifests/libero.yaml pins.
+# Run from the repository root: dvc repro pipelines/libero/dvc.yaml
+stages:
+  verify:
+    cmd: premover-data verify ../../manifests/libero.yaml --no-pin
+    deps:
+      - ../../manifests/libero.yaml
+  replay:
+    cmd: >-
+      premover-data replay --manifest ../../manifests/libero.yaml --out ../../data/libero/frames
+      --frame-stride ${replay.frame_stride} --workers ${replay.workers} --executor ${replay.executor}
+    deps:
+      - ../../manifests/libero.yaml
+      - ../../premover_data/stages/replay.py
+    params:
+      - replay
+    outs:
+      - ../../data/libero/frames:
+          persist: true
+          cache: false
+  prefixes:
+    cmd: >-
+      premover-data prefixes ../../data/libero/frames --out ../../data/libero/prefixes
+      --instruction ${prefixes.instruction} --seed ${prefixes.seed}
+    deps:
+      - ../../data/libero/frames
+    params:
+      - prefixes
+    outs:
+      - ../../data/libero/prefixes:
+          persist: true
+  cache-hidden:
+    cmd: >-
+      premover-data cache-hidden ../../data/libero/frames ../../data/libero/prefixes --checkpoint ${cache.checkpoint}
+      --out ../../data/libero/hidden --layer ${cache.layer} --prompt-format ${cache.prompt_format}
+      --batch-size ${cache.batch_size} --executor ${cache.executor}
+    deps:
+      - ../../data/libero/frames
+      - ../../data/libero/prefixes
+    params:
+      - cache
+    outs:
+      - ../../data/libero/hidden:
+          persist: true
+          cache: false

@@ -1,0 +1,45 @@
+# vla_arena: the same chain as the embedded default, over the real demo files that manifests/vla_arena.yaml pins.
+# Run from the repository root: dvc repro pipelines/vla_arena/dvc.yaml
+stages:
+  verify:
+    cmd: premover-data verify ../../manifests/vla_arena.yaml --no-pin
+    deps:
+      - ../../manifests/vla_arena.yaml
+  replay:
+    cmd: >-
+      premover-data replay --manifest ../../manifests/vla_arena.yaml --out ../../data/vla_arena/frames
+      --frame-stride ${replay.frame_stride} --workers ${replay.workers} --executor ${replay.executor}
+    deps:
+      - ../../manifests/vla_arena.yaml
+      - ../../premover_data/stages/replay.py
+    params:
+      - replay
+    outs:
+      - ../../data/vla_arena/frames:
+          persist: true
+          cache: false
+  prefixes:
+    cmd: >-
+      premover-data prefixes ../../data/vla_arena/frames --out ../../data/vla_arena/prefixes
+      --instruction ${prefixes.instruction} --seed ${prefixes.seed}
+    deps:
+      - ../../data/vla_arena/frames
+    params:
+      - prefixes
+    outs:
+      - ../../data/vla_arena/prefixes:
+          persist: true
+  cache-hidden:
+    cmd: >-
+      premover-data cache-hidden ../../data/vla_arena/frames ../../data/vla_arena/prefixes --checkpoint ${cache.checkpoint}
+      --out ../../data/vla_arena/hidden --layer ${cache.layer} --prompt-format ${cache.prompt_format}
+      --batch-size ${cache.batch_size} --executor ${cache.executor}
+    deps:
+      - ../../data/vla_arena/frames
+      - ../../data/vla_arena/prefixes
+    params:
+      - cache
+    outs:
+      - ../../data/vla_arena/hidden:
+          persist: true
+          cache: false

@@ -1,0 +1,16 @@
+# The chain over the real VLA-Arena files: put the LIBERO-layout <task>_demo.hdf5 files under
+# data/vla_arena/<suite>/level_1/ (manifests/vla_arena.yaml; `premover-data verify manifests/vla_arena.yaml`),
+# and a pi05 checkpoint directory (e.g. a local copy of a LIBERO-finetuned pi05) at `cache.checkpoint`.
+replay:
+  frame_stride: 4
+  workers: 8
+  executor: local  # or ray: set RAY_ADDRESS to the cluster's head
+prefixes:
+  instruction: policy
+  seed: 0
+cache:
+  checkpoint: ../../data/checkpoints/pi05_vla_arena
+  layer: 12
+  prompt_format: openpi
+  batch_size: 64
+  executor: local
