@@ -1,6 +1,7 @@
 # The embedded default: synthesized demos in real LIBERO scenes -> replay -> prefixes -> cache-hidden on a tiny
-# random-init pi05 (later stages are wired in as they land). Outputs are whole folders (DVC slows down with many tracked files); the stages are resumable (their
-# completion markers decide what is redone), so outputs persist between runs.
+# random-init pi05 -> train-heads (evaluate is wired in when it lands). Outputs are whole folders (DVC slows down
+# with many tracked files); the stages are resumable (their completion markers decide what is redone), so outputs
+# persist between runs. The heads train with lr 1e-3 here (the paper's 1e-4 needs far more steps than 2 cores give).
 stages:
   demos:
     cmd: >-
@@ -67,3 +68,24 @@ stages:
     outs:
       - data/hidden:
           persist: true
+  train-heads:
+    cmd: >-
+      premover-data train-heads data/hidden data/frames --out data/heads --epochs ${heads.epochs}
+      --batch-size ${heads.batch_size} --lr ${heads.lr} --seed ${heads.seed}
+    deps:
+      - data/hidden
+      - premover_data/focus.py
+      - premover_data/stages/heads.py
+    params:
+      - heads
+    outs:
+      - data/heads/heads.safetensors
+      - data/heads/config.json
+    metrics:
+      - data/heads/metrics.json:
+          cache: false
+    plots:
+      - data/heads/plots/curves.json:
+          cache: false
+          x: epoch
+          y: [train_loss, eval_loss]

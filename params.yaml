@@ -24,3 +24,8 @@ cache:
   layer: 12
   prompt_format: openpi
   batch_size: 16
+heads:
+  epochs: 5
+  batch_size: 32
+  lr: 0.001
+  seed: 0

@@ -230,3 +230,12 @@ def make_backbone(out: Path, seed: int = 0) -> Path:
     from premover_data.backbones.tiny import make_tiny_checkpoint
 
     return make_tiny_checkpoint(Path(out), seed=seed)
+
+
+def train_heads(hidden_dir: Path, frames_dir: Path, out: Path, config) -> dict:
+    """Train Premover's heads on the cache; heads.safetensors, config.json, metrics.json, plots/curves.json."""
+    from premover_data.stages import heads as stage
+
+    samples = stage.CacheSamples(hidden_dir, frames_dir, config.train_split)
+    with tqdm(total=len(samples) * config.epochs, desc="train-heads", unit="sample") as bar:
+        return stage.train(hidden_dir, frames_dir, out, config, progress=bar.update)

@@ -14,4 +14,5 @@ Embedded default done:
              data/prefixes/meta/report.json (label balance, referents), data/prefixes/meta/emergence.png
   backbone   data/backbone/              tiny random-init pi05 checkpoint (LeRobot's architecture, small widths)
   hidden     data/hidden/data/*.safetensors + data/hidden/index/*.parquet   layer-12 hidden states per (frame, prefix)
+  heads      data/heads/heads.safetensors, config.json, metrics.json (dvc metrics show), plots/curves.json (dvc plots show)
 TXT

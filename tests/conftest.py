@@ -29,3 +29,24 @@ def backbone_dir(tmp_path_factory):
     from premover_data.backbones.tiny import make_tiny_checkpoint
 
     return make_tiny_checkpoint(tmp_path_factory.mktemp("backbone"))
+
+
+@pytest.fixture(scope="session")
+def prefixes_dir(replayed, tmp_path_factory):
+    from premover_data import api
+    from premover_data.stages.prefixes import PrefixesConfig
+
+    out = tmp_path_factory.mktemp("prefixes")
+    api.prefixes(replayed[1], out, PrefixesConfig())
+    return out
+
+
+@pytest.fixture(scope="session")
+def cached(replayed, prefixes_dir, backbone_dir, tmp_path_factory):
+    """(CacheResult, cache folder, CacheConfig) of the test frames and prefixes on the tiny backbone."""
+    from premover_data import api
+    from premover_data.stages.cache import CacheConfig
+
+    out = tmp_path_factory.mktemp("hidden")
+    config = CacheConfig(checkpoint=str(backbone_dir), batch_size=8)
+    return api.cache_hidden(replayed[1], prefixes_dir, out, config), out, config

@@ -14,21 +14,6 @@ from premover_data import api, layout  # noqa: E402
 from premover_data.io import sha256_file  # noqa: E402
 from premover_data.schema import HIDDEN_INDEX  # noqa: E402
 from premover_data.stages.cache import CacheConfig, read_pair  # noqa: E402
-from premover_data.stages.prefixes import PrefixesConfig  # noqa: E402
-
-
-@pytest.fixture(scope="module")
-def prefixes_dir(replayed, tmp_path_factory):
-    out = tmp_path_factory.mktemp("prefixes")
-    api.prefixes(replayed[1], out, PrefixesConfig())
-    return out
-
-
-@pytest.fixture(scope="module")
-def cached(replayed, prefixes_dir, backbone_dir, tmp_path_factory):
-    out = tmp_path_factory.mktemp("hidden")
-    config = CacheConfig(checkpoint=str(backbone_dir), batch_size=8)
-    return api.cache_hidden(replayed[1], prefixes_dir, out, config), out, config
 
 
 def test_index_covers_every_pair(cached, prefixes_dir):

@@ -162,6 +162,35 @@ def cache_hidden(
                f"{result.samples_per_second:.2f} samples/s; index: {result.out / 'index'}")
 
 
+@app.command("train-heads")
+def train_heads(
+    hidden: Annotated[Path, typer.Argument(help="A cache-hidden output folder.")] = Path("data/hidden"),
+    frames: Annotated[Path, typer.Argument(help="The replay output the cache was built from (target masks).")] = Path(
+        "data/frames"),
+    out: Out = Path("data/heads"),
+    epochs: Annotated[int, typer.Option(min=1)] = 5,
+    batch_size: Annotated[int, typer.Option(min=1)] = 32,
+    lr: Annotated[float, typer.Option(help="AdamW learning rate (the paper: 1e-4).")] = 1e-4,
+    weight_decay: Annotated[float, typer.Option()] = 1e-4,
+    seed: Seed = 0,
+    train_split: Annotated[str, typer.Option()] = "train",
+    eval_split: Annotated[str, typer.Option(help="Evaluated after every epoch.")] = "calibration",
+) -> None:
+    """Train f_img, f_lang and tau on the cache (read through memory maps): OUT/heads.safetensors,
+    OUT/config.json (every hyperparameter, the cache's identity, the code revision), OUT/metrics.json (dvc metrics)
+    and OUT/plots/curves.json (dvc plots)."""
+    from premover_data import api
+    from premover_data.stages.heads import TrainConfig
+
+    config = TrainConfig(epochs=epochs, batch_size=batch_size, lr=lr, weight_decay=weight_decay, seed=seed,
+                         train_split=train_split, eval_split=eval_split)
+    result = api.train_heads(hidden, frames, out, config)
+    last = result["curves"][-1]
+    typer.echo(f"{result['train_samples']} training pairs, {epochs} epochs; {eval_split}: loss "
+               f"{last.get('eval_loss', float('nan')):.3f}, readiness accuracy "
+               f"{last.get('eval_ready_accuracy', float('nan')):.3f}; heads: {out / 'heads.safetensors'}")
+
+
 @app.command()
 def backbone(
     out: Out = Path("data/backbone"),
