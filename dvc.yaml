@@ -88,4 +88,4 @@ stages:
       - data/heads/plots/curves.json:
           cache: false
           x: epoch
-          y: [train_loss, eval_loss]
+          y: eval_loss

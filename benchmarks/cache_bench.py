@@ -37,6 +37,7 @@ def raw_forward_rate(encoder, frames, pairs, batch_size: int) -> float:
                   for v in VIEWS]
         batches.append((images, encoder.tokenize([p["prefix"] for p in chunk], [None] * len(chunk))))
     layers = encoder.lm.layers
+    encoder.lm.config._attn_implementation = encoder.attention  # the same attention as the stage  # noqa: SLF001
     start = time.perf_counter()
     with torch.inference_mode():
         for images, tokens in batches:
@@ -53,7 +54,7 @@ def raw_forward_rate(encoder, frames, pairs, batch_size: int) -> float:
     return len(pairs) / (time.perf_counter() - start)
 
 
-def full_size(batch_size: int, steps: int) -> None:
+def full_size(batch_size: int, steps: int, attention: str) -> None:
     """Full-size random-init pi05 in bf16 at layer 12 (no weights needed): samples/s and achieved TFLOP/s."""
     import numpy as np
     import torch
@@ -69,7 +70,7 @@ def full_size(batch_size: int, steps: int) -> None:
                         output_features={"action": PolicyFeature(type=FeatureType.ACTION, shape=(7,))})
     with torch.device("cuda"):
         policy = PI05Policy(config).eval()
-    encoder = Pi05Prefix(policy, SplintrGemma(), layer=12)
+    encoder = Pi05Prefix(policy, SplintrGemma(), layer=12, attention=attention)
     rng = np.random.default_rng(0)
     views = [rng.integers(0, 256, (batch_size, 224, 224, 3), dtype=np.uint8) for _ in range(2)]
     prompt = "put the white mug on the left plate and put the yellow and white mug on the right plate " * 3
@@ -97,9 +98,10 @@ def main() -> None:
     parser.add_argument("--batch-size", type=int, default=16)
     parser.add_argument("--full-size", action="store_true")
     parser.add_argument("--steps", type=int, default=10)
+    parser.add_argument("--attention", default="eager", help="eager (LeRobot's inference) or sdpa")
     args = parser.parse_args()
     if args.full_size:
-        return full_size(args.batch_size, args.steps)
+        return full_size(args.batch_size, args.steps, args.attention)
 
     import pyarrow.parquet as pq
 
@@ -107,7 +109,7 @@ def main() -> None:
     from premover_data.stages import cache as stage
     from premover_data.stages.cache import CacheConfig
 
-    config = CacheConfig(checkpoint=args.checkpoint, batch_size=args.batch_size)
+    config = CacheConfig(checkpoint=args.checkpoint, batch_size=args.batch_size, attention=args.attention)
     encoder, _ = stage.encoder_for(config)
     frames = pq.read_table(layout.shard_path(args.frames, 0)).to_pylist()
     pairs = pq.read_table(layout.shard_path(args.prefixes, 0)).to_pylist()
@@ -121,7 +123,8 @@ def main() -> None:
             (one_shard / name / layout.INFO).write_text((src / layout.INFO).read_text())
         result = api.cache_hidden(one_shard / "frames", one_shard / "prefixes", Path(tmp) / "out", config)
         size = layout.tensors_path(Path(tmp) / "out", 0).stat().st_size
-    print(f"{len(pairs)} pairs (one shard), batch {args.batch_size}, width {encoder.width}, {encoder.dtype}")
+    print(f"{len(pairs)} pairs (one shard), batch {args.batch_size}, width {encoder.width}, {encoder.dtype}, "
+          f"{args.attention} attention")
     print(f"raw backbone forward  {raw:7.2f} samples/s")
     print(f"cache-hidden          {result.samples_per_second:7.2f} samples/s   cache / raw: "
           f"{result.samples_per_second / raw:.2f}x (target >= 0.8x)")

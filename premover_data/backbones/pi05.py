@@ -63,7 +63,8 @@ class Tokens:
 class Pi05Prefix:
     """LeRobot pi05's prefix embedding and language model, stopped after layer `layer`."""
 
-    def __init__(self, policy, tokenizer, layer: int = DEFAULT_LAYER, prompt_format: str = "openpi"):
+    def __init__(self, policy, tokenizer, layer: int = DEFAULT_LAYER, prompt_format: str = "openpi",
+                 attention: str = "eager"):
         self.model = policy.model
         self.config = policy.config
         self.tokenizer = tokenizer
@@ -72,6 +73,9 @@ class Pi05Prefix:
         if not 0 <= layer < len(self.lm.layers):
             raise ValueError(f"layer {layer} outside 0..{len(self.lm.layers) - 1}")
         self.layer = layer
+        # eager: what LeRobot's pi05 runs the prefix with at inference (`sample_actions`); sdpa is faster, and equal
+        # to float tolerance
+        self.attention = attention
         self.image_keys = list(self.config.image_features)
         self.device = next(policy.parameters()).device
         self.dtype = self.lm.layers[0].self_attn.q_proj.weight.dtype
@@ -138,7 +142,7 @@ class Pi05Prefix:
         att = torch.zeros_like(pad)  # 0: bidirectional inside the prefix, as LeRobot's embed_prefix
         att_4d = prepare_attention_masks_4d(make_att_2d_masks(pad, att))
         positions = torch.cumsum(pad, dim=1) - 1
-        self.lm.config._attn_implementation = "eager"  # as LeRobot's sample_actions  # noqa: SLF001
+        self.lm.config._attn_implementation = self.attention  # noqa: SLF001
         captured = {}
 
         def grab(_module, _inputs, output):

@@ -145,6 +145,8 @@ def cache_hidden(
     batch_size: Annotated[int, typer.Option(min=1, help="(frame, prefix) pairs per forward.")] = 16,
     device: Annotated[str, typer.Option(help="auto (cuda when available), cpu, cuda, cuda:1, ...")] = "auto",
     dtype: Annotated[str, typer.Option(help="auto (bfloat16 on GPU, float32 on CPU), bfloat16, float32.")] = "auto",
+    attention: Annotated[str, typer.Option(help="eager (as LeRobot's pi05 runs the prefix at inference) or sdpa "
+                                                "(faster; equal to float tolerance).")] = "eager",
     executor: Annotated[str, typer.Option(help="local or ray (one GPU per shard task on a cluster).")] = "local",
 ) -> None:
     """Run the frozen pi0.5 backbone over every (frame, prefix) pair and cache layer-k hidden states: image patches
@@ -156,7 +158,7 @@ def cache_hidden(
     from premover_data.stages.cache import CacheConfig
 
     config = CacheConfig(checkpoint=checkpoint, layer=layer, prompt_format=prompt_format, batch_size=batch_size,
-                         device=device, dtype=dtype)
+                         device=device, dtype=dtype, attention=attention)
     result = api.cache_hidden(frames, prefixes, out, config, executor=executor)
     typer.echo(f"{result.pairs} pairs in {result.shards} shards ({result.skipped} already done), "
                f"{result.samples_per_second:.2f} samples/s; index: {result.out / 'index'}")

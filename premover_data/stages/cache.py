@@ -36,6 +36,7 @@ class CacheConfig:
     batch_size: int = 16  # (frame, prefix) pairs per forward
     device: str = "auto"  # auto: cuda when available
     dtype: str = "auto"  # auto: bfloat16 on GPU, float32 on CPU
+    attention: str = "eager"  # eager (as LeRobot's pi05 at inference) | sdpa (faster, equal to float tolerance)
 
 
 @dataclass(frozen=True)
@@ -113,7 +114,7 @@ _ENCODER: dict = {}
 
 def encoder_for(config: CacheConfig):
     """The worker's backbone, loaded once per process."""
-    key = (config.checkpoint, config.layer, config.prompt_format, config.device, config.dtype)
+    key = (config.checkpoint, config.layer, config.prompt_format, config.device, config.dtype, config.attention)
     if _ENCODER.get("key") != key:
         from premover_data.backbones.pi05 import Pi05Prefix, load_policy
         from premover_data.backbones.tokenizer import load_tokenizer
@@ -122,7 +123,7 @@ def encoder_for(config: CacheConfig):
         policy = load_policy(config.checkpoint, device=device, dtype=dtype)
         local = Path(config.checkpoint) if Path(config.checkpoint).is_dir() else None
         _ENCODER.update(key=key, encoder=Pi05Prefix(policy, load_tokenizer(local), config.layer,
-                                                    config.prompt_format),
+                                                    config.prompt_format, config.attention),
                         normalize=state_normalizer(config.checkpoint) if config.prompt_format == "lerobot" else None)
     return _ENCODER["encoder"], _ENCODER["normalize"]
 
