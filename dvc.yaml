@@ -1,5 +1,5 @@
 # The embedded default: synthesized demos in real LIBERO scenes -> replay -> prefixes -> cache-hidden on a tiny
-# random-init pi05 -> train-heads (evaluate is wired in when it lands). Outputs are whole folders (DVC slows down
+# random-init pi05 -> train-heads -> evaluate (on the evaluation split). Outputs are whole folders (DVC slows down
 # with many tracked files); the stages are resumable (their completion markers decide what is redone), so outputs
 # persist between runs. The heads train with lr 1e-3 here (the paper's 1e-4 needs far more steps than 2 cores give).
 stages:
@@ -89,3 +89,14 @@ stages:
           cache: false
           x: epoch
           y: eval_loss
+  evaluate:
+    cmd: premover-data evaluate data/heads/heads.safetensors data/hidden data/frames data/prefixes --out data/eval
+    deps:
+      - data/heads/heads.safetensors
+      - data/hidden
+      - premover_data/stages/evaluate.py
+    metrics:
+      - data/eval/metrics.json:
+          cache: false
+    outs:
+      - data/eval/focus.png

@@ -239,3 +239,10 @@ def train_heads(hidden_dir: Path, frames_dir: Path, out: Path, config) -> dict:
     samples = stage.CacheSamples(hidden_dir, frames_dir, config.train_split)
     with tqdm(total=len(samples) * config.epochs, desc="train-heads", unit="sample") as bar:
         return stage.train(hidden_dir, frames_dir, out, config, progress=bar.update)
+
+
+def evaluate(heads_file: Path, hidden_dir: Path, frames_dir: Path, prefixes_dir: Path, out: Path, config) -> dict:
+    """Focus-map and readiness quality of trained heads on a split; metrics.json and focus.png under `out`."""
+    from premover_data.stages.evaluate import evaluate as run
+
+    return run(Path(heads_file), Path(hidden_dir), Path(frames_dir), Path(prefixes_dir), Path(out), config)

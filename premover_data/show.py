@@ -67,3 +67,39 @@ def frames_grid(frames_dir: Path, out_png: Path, count: int = 4) -> Path:
     out_png.parent.mkdir(parents=True, exist_ok=True)
     Image.fromarray(np.concatenate([np.asarray(header), *rows], axis=0)).save(out_png)
     return out_png
+
+
+def focus_grid(frames_dir: Path, maps: dict[str, np.ndarray], out_png: Path, count: int = 4,
+               threshold: float = 0.8) -> Path:
+    """As the paper's qualitative figure: per frame and view the RGB, the focus map, the patches with p >= threshold
+    over the RGB, and the target mask over the RGB. `maps` holds each frame's focus map (both views' patches)."""
+    import pyarrow.compute as pc
+    import pyarrow.dataset as ds
+    from PIL import Image, ImageDraw
+
+    keys = sorted(maps)[:: max(1, len(maps) // count)][:count]
+    table = ds.dataset(Path(frames_dir) / "data", format="parquet").to_table(
+        filter=pc.field("frame_key").isin(keys))
+    rows = []
+    for row in sorted(table.to_pylist(), key=lambda r: r["frame_key"]):
+        p = np.asarray(maps[row["frame_key"]], dtype=np.float32).reshape(len(VIEWS), -1)
+        tiles = []
+        for v, view in enumerate(VIEWS):
+            rgb = _decode_png(row[f"{view}_image"])
+            size = rgb.shape[0] - rgb.shape[0] % GRID
+            rgb = rgb[:size, :size]
+            tiles += [rgb, _heat(p[v], size), _overlay(rgb, p[v] >= threshold), _overlay(rgb, row[f"{view}_mask"])]
+        strip = np.concatenate(tiles, axis=1)
+        label = Image.fromarray(np.full((18, strip.shape[1], 3), 255, np.uint8))
+        ImageDraw.Draw(label).text((4, 3), f"{row['frame_key']}  targets: {', '.join(row['targets'])}", fill=(0, 0, 0))
+        rows += [np.asarray(label), strip]
+    header = Image.fromarray(np.full((18, rows[1].shape[1], 3), 230, np.uint8))
+    tile_w = rows[1].shape[1] // (4 * len(VIEWS))
+    draw = ImageDraw.Draw(header)
+    for j, name in enumerate(f"{v}: {kind}" for v in VIEWS for kind in ("RGB", "focus map", f"p >= {threshold}",
+                                                                          "target mask")):
+        draw.text((j * tile_w + 4, 3), name, fill=(0, 0, 0))
+    out_png = Path(out_png)
+    out_png.parent.mkdir(parents=True, exist_ok=True)
+    Image.fromarray(np.concatenate([np.asarray(header), *rows], axis=0)).save(out_png)
+    return out_png

@@ -15,4 +15,5 @@ Embedded default done:
   backbone   data/backbone/              tiny random-init pi05 checkpoint (LeRobot's architecture, small widths)
   hidden     data/hidden/data/*.safetensors + data/hidden/index/*.parquet   layer-12 hidden states per (frame, prefix)
   heads      data/heads/heads.safetensors, config.json, metrics.json (dvc metrics show), plots/curves.json (dvc plots show)
+  evaluate   data/eval/metrics.json (focus IoU, AUROC, readiness, seconds saved), data/eval/focus.png
 TXT

@@ -83,11 +83,11 @@ def test_heads_solve_a_separable_problem_and_only_they_learn():
     assert (heads.ready(r) == labels).float().mean().item() == 1.0
 
 
-@pytest.fixture()
-def split_cache(cached, tmp_path):
+@pytest.fixture(scope="module")
+def split_cache(cached, tmp_path_factory):
     """The test cache with demo_1's pairs moved to the calibration split."""
     _, out, _ = cached
-    copy = tmp_path / "hidden"
+    copy = tmp_path_factory.mktemp("split") / "hidden"
     shutil.copytree(out, copy)
     for path in sorted((copy / "index").glob("*.parquet")):
         table = pq.read_table(path)
@@ -116,3 +116,30 @@ def test_trained_heads_beat_untrained_on_calibration(split_cache, replayed, tmp_
     again = tmp_path / "again"
     train(split_cache, replayed[1], again, TrainConfig(epochs=4, lr=1e-3, batch_size=16))
     assert (again / "heads.safetensors").read_bytes() == (out / "heads.safetensors").read_bytes()
+
+
+def test_auroc_precision_and_timeline_against_hand_computation():
+    from premover_data.stages.evaluate import auroc, precision_at_k, seconds_for
+
+    scores = np.array([0.9, 0.8, 0.3, 0.3, 0.1])
+    truth = np.array([1, 0, 1, 0, 0])
+    # positive ranks (1-based, ties averaged): 0.9 -> 5, 0.3 -> 2.5; (7.5 - 3) / (2 * 3)
+    assert auroc(scores, truth) == pytest.approx(0.75)
+    assert auroc(scores, np.zeros(5)) is None
+    assert precision_at_k(scores, truth, 2) == 0.5
+    assert seconds_for(13) == pytest.approx(12.0)  # 12 simulator steps per token at 13 Hz
+
+
+def test_evaluate_trained_heads(split_cache, replayed, prefixes_dir, tmp_path):
+    pytest.importorskip("lerobot")
+    from premover_data.stages.evaluate import EvaluateConfig, evaluate
+    from premover_data.stages.heads import TrainConfig, train
+
+    train(split_cache, replayed[1], tmp_path / "heads", TrainConfig(epochs=2, lr=1e-3, batch_size=16))
+    m = evaluate(tmp_path / "heads" / "heads.safetensors", split_cache, replayed[1], prefixes_dir, tmp_path / "eval",
+                 EvaluateConfig(split="calibration", figures=2))
+    assert m["pairs"] == 4 * m["frames"] > 0
+    for key in ("focus_iou", "focus_auroc", "focus_precision_at_10", "ready_accuracy", "ready_f1"):
+        assert 0.0 <= m[key] <= 1.0, key
+    assert 0.0 <= m["never_committed_fraction"] <= 1.0 and m["seconds_saved_per_frame"] >= 0.0
+    assert (tmp_path / "eval" / "focus.png").stat().st_size > 10_000

@@ -194,6 +194,33 @@ def train_heads(
 
 
 @app.command()
+def evaluate(
+    heads: Annotated[Path, typer.Argument(help="heads.safetensors from train-heads.")] = Path("data/heads/heads.safetensors"),
+    hidden: Annotated[Path, typer.Argument(help="The cache-hidden folder.")] = Path("data/hidden"),
+    frames: Annotated[Path, typer.Argument(help="The replay folder (masks, images).")] = Path("data/frames"),
+    prefixes: Annotated[Path, typer.Argument(help="The prefixes folder (word counts, emergence).")] = Path(
+        "data/prefixes"),
+    out: Out = Path("data/eval"),
+    split: Annotated[str, typer.Option(help="evaluation or calibration.")] = "evaluation",
+    top_k: Annotated[int, typer.Option(min=1, help="K of precision at K.")] = 10,
+) -> None:
+    """Measure trained heads on held-out episodes: focus IoU, AUROC and precision at K against the target masks,
+    readiness accuracy and F1, the commit point against the referent's emergence, and the seconds the gate saves
+    on the streaming timeline (one token every 12 simulator steps at ~13 Hz). OUT/metrics.json, OUT/focus.png."""
+    from premover_data import api
+    from premover_data.stages.evaluate import EvaluateConfig
+
+    m = api.evaluate(heads, hidden, frames, prefixes, out, EvaluateConfig(split=split, top_k=top_k))
+
+    def fmt(value):
+        return "n/a" if value is None else f"{value:.3f}"
+
+    typer.echo(f"{m['pairs']} pairs ({split}): focus IoU {fmt(m['focus_iou'])}, AUROC {fmt(m['focus_auroc'])}, "
+               f"readiness accuracy {fmt(m['ready_accuracy'])}, F1 {fmt(m['ready_f1'])}, "
+               f"{fmt(m['seconds_saved_per_frame'])} s saved per frame; {out / 'metrics.json'}")
+
+
+@app.command()
 def backbone(
     out: Out = Path("data/backbone"),
     seed: Seed = 0,
