@@ -43,3 +43,34 @@ stages:
       - ../../data/libero/hidden:
           persist: true
           cache: false
+  train-heads:
+    cmd: >-
+      premover-data train-heads ../../data/libero/hidden ../../data/libero/frames --out ../../data/libero/heads
+      --epochs ${heads.epochs} --batch-size ${heads.batch_size} --lr ${heads.lr} --seed ${heads.seed}
+    deps:
+      - ../../data/libero/hidden
+    params:
+      - heads
+    outs:
+      - ../../data/libero/heads/heads.safetensors
+      - ../../data/libero/heads/config.json
+    metrics:
+      - ../../data/libero/heads/metrics.json:
+          cache: false
+    plots:
+      - ../../data/libero/heads/plots/curves.json:
+          cache: false
+          x: epoch
+          y: eval_loss
+  evaluate:
+    cmd: >-
+      premover-data evaluate ../../data/libero/heads/heads.safetensors ../../data/libero/hidden ../../data/libero/frames
+      ../../data/libero/prefixes --out ../../data/libero/eval
+    deps:
+      - ../../data/libero/heads/heads.safetensors
+      - ../../data/libero/hidden
+    metrics:
+      - ../../data/libero/eval/metrics.json:
+          cache: false
+    outs:
+      - ../../data/libero/eval/focus.png

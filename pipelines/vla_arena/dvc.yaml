@@ -43,3 +43,34 @@ stages:
       - ../../data/vla_arena/hidden:
           persist: true
           cache: false
+  train-heads:
+    cmd: >-
+      premover-data train-heads ../../data/vla_arena/hidden ../../data/vla_arena/frames --out ../../data/vla_arena/heads
+      --epochs ${heads.epochs} --batch-size ${heads.batch_size} --lr ${heads.lr} --seed ${heads.seed}
+    deps:
+      - ../../data/vla_arena/hidden
+    params:
+      - heads
+    outs:
+      - ../../data/vla_arena/heads/heads.safetensors
+      - ../../data/vla_arena/heads/config.json
+    metrics:
+      - ../../data/vla_arena/heads/metrics.json:
+          cache: false
+    plots:
+      - ../../data/vla_arena/heads/plots/curves.json:
+          cache: false
+          x: epoch
+          y: eval_loss
+  evaluate:
+    cmd: >-
+      premover-data evaluate ../../data/vla_arena/heads/heads.safetensors ../../data/vla_arena/hidden ../../data/vla_arena/frames
+      ../../data/vla_arena/prefixes --out ../../data/vla_arena/eval
+    deps:
+      - ../../data/vla_arena/heads/heads.safetensors
+      - ../../data/vla_arena/hidden
+    metrics:
+      - ../../data/vla_arena/eval/metrics.json:
+          cache: false
+    outs:
+      - ../../data/vla_arena/eval/focus.png

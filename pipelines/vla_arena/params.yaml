@@ -14,3 +14,8 @@ cache:
   prompt_format: openpi
   batch_size: 64
   executor: local
+heads:  # the paper's recipe (Appendix A)
+  epochs: 10
+  batch_size: 64
+  lr: 0.0001
+  seed: 0

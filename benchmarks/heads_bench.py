@@ -1,0 +1,60 @@
+"""Training throughput of the heads reading the cache through memory maps, against the same loop on tensors already
+in memory, in one run.
+
+    .venv/bin/python benchmarks/heads_bench.py [--hidden data/hidden --frames data/frames]
+
+Target: memory-mapped >= 0.8x in-memory.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--hidden", type=Path, default=Path("data/hidden"))
+    parser.add_argument("--frames", type=Path, default=Path("data/frames"))
+    parser.add_argument("--batch-size", type=int, default=32)
+    args = parser.parse_args()
+
+    import numpy as np
+    import torch
+
+    from premover_data.focus import HeadsConfig, PremoverHeads
+    from premover_data.schema import VIEWS
+    from premover_data.stages.heads import CacheSamples
+
+    samples = CacheSamples(args.hidden, args.frames, "train")
+    order = np.random.default_rng(0).permutation(len(samples))
+
+    def loop(batches) -> float:
+        torch.manual_seed(0)
+        model = PremoverHeads(HeadsConfig(width=samples.width))
+        optimizer = torch.optim.AdamW(model.parameters(), lr=1e-4, weight_decay=1e-4)
+        start, n = time.perf_counter(), 0
+        for batch in batches:
+            p, r = model(batch["h_img"], batch["h_lang"], batch["lang_mask"], views=len(VIEWS))
+            loss = model.loss(p, r, batch["masks"], batch["labels"])["loss"]
+            optimizer.zero_grad()
+            loss.backward()
+            torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
+            optimizer.step()
+            n += len(r)
+        return n / (time.perf_counter() - start)
+
+    in_memory = list(samples.batches(args.batch_size, order))
+    memory = loop(in_memory)
+    mapped = loop(samples.batches(args.batch_size, order))
+    print(f"{len(samples)} training pairs, width {samples.width}, batch {args.batch_size}")
+    print(f"in memory      {memory:8.1f} samples/s")
+    print(f"memory-mapped  {mapped:8.1f} samples/s   mapped / in memory: {mapped / memory:.2f}x (target >= 0.8x)")
+
+
+if __name__ == "__main__":
+    main()
