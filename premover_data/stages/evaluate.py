@@ -18,7 +18,7 @@ import torch
 
 from premover_data.io import write_json_atomic
 from premover_data.schema import VIEWS
-from premover_data.stages.heads import CacheSamples, iou, load_heads
+from premover_data.stages.heads import CacheSamples, ReadinessCounts, iou, load_heads
 
 STEPS_PER_TOKEN = 12
 POLICY_HZ = 13.0
@@ -73,15 +73,13 @@ def evaluate(heads_file: Path, hidden_dir: Path, frames_dir: Path, prefixes_dir:
         columns=["frame_key", "prefix_id", "prefix_words", "num_words", "emergence"]).to_pylist()
     words = {(p["frame_key"], p["prefix_id"]): p for p in prefixes}
     ious, aurocs, precisions, per_frame = [], [], [], defaultdict(list)
-    tp = fp = fn = correct = 0
-    maps = {}
+    counts, maps = ReadinessCounts(), {}
     for start in range(0, len(samples), config.batch_size):
         picks = list(range(start, min(start + config.batch_size, len(samples))))
         batch = samples.batch(picks)
         p, r = model(batch["h_img"], batch["h_lang"], batch["lang_mask"], views=len(VIEWS))
         decision, y = model.ready(r).numpy(), batch["labels"].numpy()
-        correct += int((decision == y).sum())
-        tp, fp, fn = tp + int((decision & y).sum()), fp + int((decision & ~y).sum()), fn + int((~decision & y).sum())
+        counts.add(decision, y)
         for i, row in enumerate(samples.rows[j] for j in picks):
             pi, mi = p[i].numpy(), batch["masks"][i].numpy().astype(bool)
             if y[i]:
@@ -106,7 +104,7 @@ def evaluate(heads_file: Path, hidden_dir: Path, frames_dir: Path, prefixes_dir:
     metrics = {
         "split": config.split, "pairs": n, "frames": len(per_frame),
         "focus_iou": _mean(ious), "focus_auroc": _mean(aurocs), f"focus_precision_at_{config.top_k}": _mean(precisions),
-        "ready_accuracy": correct / n, "ready_f1": 2 * tp / max(2 * tp + fp + fn, 1),
+        "ready_accuracy": counts.accuracy, "ready_f1": counts.f1,
         "commit_minus_emergence_words": _mean(early),
         "commit_before_referent_fraction": float(np.mean([c < 0 for c in early])) if early else None,
         "never_committed_fraction": float(np.mean([c is None for c in commits])),

@@ -97,24 +97,47 @@ def iou(pred: np.ndarray, truth: np.ndarray) -> float:
     return float(np.logical_and(pred, truth).sum() / union) if union else 1.0
 
 
+@dataclass
+class ReadinessCounts:
+    """Readiness decisions against labels, accumulated over batches."""
+
+    correct: int = 0
+    tp: int = 0
+    fp: int = 0
+    fn: int = 0
+    n: int = 0
+
+    def add(self, decision: np.ndarray, y: np.ndarray) -> None:
+        self.correct += int((decision == y).sum())
+        self.tp += int((decision & y).sum())
+        self.fp += int((decision & ~y).sum())
+        self.fn += int((~decision & y).sum())
+        self.n += len(y)
+
+    @property
+    def accuracy(self) -> float:
+        return self.correct / max(self.n, 1)
+
+    @property
+    def f1(self) -> float:
+        return 2 * self.tp / max(2 * self.tp + self.fp + self.fn, 1)
+
+
 @torch.no_grad()
 def evaluate_split(model: PremoverHeads, samples: CacheSamples, batch_size: int) -> dict:
     """Loss, focus IoU (p >= 0.5 against the mask, prefixes that name the target), readiness accuracy and F1."""
     model.eval()
-    losses, ious, correct, tp, fp, fn, n = [], [], 0, 0, 0, 0, 0
+    losses, ious, counts = [], [], ReadinessCounts()
     for batch in samples.batches(batch_size):
         p, r = model(batch["h_img"], batch["h_lang"], batch["lang_mask"], views=len(VIEWS))
         losses.append(float(model.loss(p, r, batch["masks"], batch["labels"])["loss"]) * len(r))
-        decision, y = model.ready(r).numpy(), batch["labels"].numpy()
-        correct += int((decision == y).sum())
-        tp, fp, fn = tp + int((decision & y).sum()), fp + int((decision & ~y).sum()), fn + int((~decision & y).sum())
-        n += len(y)
+        y = batch["labels"].numpy()
+        counts.add(model.ready(r).numpy(), y)
         for pi, mi, yi in zip(p.numpy(), batch["masks"].numpy(), y):
             if yi:
                 ious.append(iou(pi >= 0.5, mi))
-    f1 = 2 * tp / max(2 * tp + fp + fn, 1)
-    return {"loss": sum(losses) / max(n, 1), "focus_iou": float(np.mean(ious)) if ious else None,
-            "ready_accuracy": correct / max(n, 1), "ready_f1": f1, "samples": n}
+    return {"loss": sum(losses) / max(counts.n, 1), "focus_iou": float(np.mean(ious)) if ious else None,
+            "ready_accuracy": counts.accuracy, "ready_f1": counts.f1, "samples": counts.n}
 
 
 def code_revision() -> str:
