@@ -28,6 +28,14 @@ def index_path(out: Path, shard: int) -> Path:
     return out / INDEX.format(shard=shard)
 
 
+def shard_files(folder: Path) -> list[Path]:
+    """A stage output's Parquet shards, located through the template its meta/info.json records."""
+    import json
+
+    info = json.loads((Path(folder) / INFO).read_text())
+    return sorted(Path(folder).glob(info["templates"]["shard"].replace("{shard:05d}", "*")))
+
+
 def templates() -> dict[str, str]:
     return {"shard": SHARD, "info": INFO, "report": REPORT, "done": DONE}
 

@@ -91,14 +91,18 @@ def shard_done(out: Path, shard: int, fingerprint: str) -> dict | None:
     return finished(layout.done_path(out, shard), fingerprint, out)
 
 
-def write_parquet_shard(out: Path, shard: int, table, fingerprint: str, **record) -> dict:
-    """Write a shard atomically, then its marker; returns the marker's record."""
+def write_parquet_shard(out: Path, shard: int, schema, table_rows: list[dict], fingerprint: str, config: dict,
+                        inputs: dict[str, str], **record) -> dict:
+    """Write a shard atomically, its file metadata carrying the parameters and the input checksums, then its
+    marker; returns the marker's record."""
     import pyarrow.parquet as pq
 
-    from premover_data import layout
-    from premover_data.io import atomic_path
+    from premover_data import __version__, layout
+    from premover_data.io import atomic_path, canonical_json
 
+    metadata = {"premover.config": canonical_json(config), "premover.inputs": canonical_json(inputs),
+                "premover.version": __version__}
     target = layout.shard_path(out, shard)
     with atomic_path(target) as tmp:
-        pq.write_table(table, tmp, compression="zstd")
+        pq.write_table(schema.table(table_rows, metadata), tmp, compression="zstd")
     return mark_finished(layout.done_path(out, shard), fingerprint, out, [target], shard=shard, **record)

@@ -25,7 +25,7 @@ from premover_data.io import atomic_path, canonical_json, config_hash, sha256_fi
 from premover_data.schema import HIDDEN_INDEX, VIEWS
 from premover_data.stages.base import mark_finished, shard_done
 
-STATE_STATS_KEYS = ("observation.state",)
+STATE_KEY = "observation.state"
 
 
 @dataclass(frozen=True)
@@ -79,12 +79,11 @@ def state_normalizer(checkpoint: str):
 
     for path in sorted(Path(checkpoint).glob("policy_preprocessor*normalizer*.safetensors")):
         stats = load_file(str(path))
-        key = STATE_STATS_KEYS[0]
-        if f"{key}.q01" in stats:
-            lo, hi = stats[f"{key}.q01"], stats[f"{key}.q99"]
+        if f"{STATE_KEY}.q01" in stats:
+            lo, hi = stats[f"{STATE_KEY}.q01"], stats[f"{STATE_KEY}.q99"]
             return lambda s: 2.0 * (s - lo) / np.maximum(hi - lo, 1e-8) - 1.0
-        if f"{key}.mean" in stats:
-            mean, std = stats[f"{key}.mean"], stats[f"{key}.std"]
+        if f"{STATE_KEY}.mean" in stats:
+            mean, std = stats[f"{STATE_KEY}.mean"], stats[f"{STATE_KEY}.std"]
             return lambda s: (s - mean) / np.maximum(std, 1e-8)
     raise FileNotFoundError(f"{checkpoint}: no state normalizer statistics (policy_preprocessor*normalizer*."
                             f"safetensors) for the lerobot prompt format; use --prompt-format openpi")
@@ -93,10 +92,8 @@ def state_normalizer(checkpoint: str):
 def plan(frames_dir: Path, prefixes_dir: Path, config: CacheConfig, out: Path) -> list[CacheShardJob]:
     import pyarrow.parquet as pq
 
-    from premover_data.stages.prefixes import frame_shards
-
-    frames = frame_shards(frames_dir)
-    prefixes = frame_shards(prefixes_dir)
+    frames = layout.shard_files(frames_dir)
+    prefixes = layout.shard_files(prefixes_dir)
     if len(frames) != len(prefixes):
         raise ValueError(f"{len(frames)} frames shards but {len(prefixes)} prefixes shards: re-run prefixes")
     backbone = backbone_checksum(config.checkpoint)

@@ -42,8 +42,6 @@ class CacheSamples:
         import pyarrow.dataset as ds
         import pyarrow.parquet as pq
 
-        from premover_data.stages.prefixes import frame_shards
-
         self.hidden_dir = Path(hidden_dir)
         info = json.loads((self.hidden_dir / layout.INFO).read_text())
         self.info = info
@@ -51,7 +49,7 @@ class CacheSamples:
         self.rows = [r for r in index.to_pylist() if r["split"] == split]
         keys = {r["frame_key"] for r in self.rows}
         self.masks = {}
-        for shard in frame_shards(Path(frames_dir)):
+        for shard in layout.shard_files(frames_dir):
             table = pq.read_table(shard, columns=["frame_key", *[f"{v}_mask" for v in VIEWS]])
             for row in table.to_pylist():
                 if row["frame_key"] in keys:

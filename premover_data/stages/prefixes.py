@@ -12,7 +12,7 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 
 from premover_data import __version__, layout
-from premover_data.io import atomic_path, canonical_json, config_hash, sha256_file
+from premover_data.io import atomic_path, config_hash, sha256_file
 from premover_data.language.prefixes import is_ready, prefix_text, prefix_word_counts
 from premover_data.language.referents import ReferentWarning, task_referents
 from premover_data.schema import PREFIXES
@@ -43,19 +43,10 @@ class PrefixShardJob:
                             "version": __version__})
 
 
-def frame_shards(frames_dir: Path) -> list[Path]:
-    """The frames shards, located through the template their meta/info.json records."""
-    import json
-
-    info = json.loads((frames_dir / layout.INFO).read_text())
-    pattern = info["templates"]["shard"].replace("{shard:05d}", "*")
-    return sorted(frames_dir.glob(pattern))
-
-
 def plan(frames_dir: Path, config: PrefixesConfig, out: Path) -> list[PrefixShardJob]:
     if config.instruction not in INSTRUCTION_SOURCES:
         raise ValueError(f"instruction must be one of {INSTRUCTION_SOURCES}, not {config.instruction!r}")
-    return [PrefixShardJob(i, path, sha256_file(path), config, out) for i, path in enumerate(frame_shards(frames_dir))]
+    return [PrefixShardJob(i, path, sha256_file(path), config, out) for i, path in enumerate(layout.shard_files(frames_dir))]
 
 
 def choose_instruction(row: dict, source: str) -> tuple[str, str]:
@@ -102,8 +93,6 @@ def run_shard(job: PrefixShardJob) -> dict:
                 "instruction": instruction, "instruction_source": source, "label": ready, "focus_applies": ready,
                 "emergence": ref.emergence, "primary": ref.primary, "referent_status": ref.status,
                 "referent_start": span.start if span else -1, "referent_end": span.end if span else -1})
-    metadata = {"premover.config": canonical_json(asdict(job.config)),
-                "premover.inputs": canonical_json({str(job.frames_file): job.sha256}), "premover.version": __version__}
     tasks = {k[0]: {"instruction": v.instruction, "emergence": v.emergence, "num_words": v.num_words,
                          "primary": v.primary, "status": v.status,
                          "referent": " ".join(v.referents[v.primary].words(v.instruction)) if v.found else None}
@@ -111,9 +100,10 @@ def run_shard(job: PrefixShardJob) -> dict:
     labels = defaultdict(lambda: [0, 0])
     for r in rows:
         labels[r["suite"]][int(r["label"])] += 1
-    record = write_parquet_shard(job.out, job.shard, PREFIXES.table(rows, metadata), job.fingerprint,
-                                 frames=len(frames), rows=len(rows), tasks=tasks, warnings=notes,
-                                 labels=dict(labels), counts_seen={k: sorted(v) for k, v in counts_seen.items()})
+    record = write_parquet_shard(job.out, job.shard, PREFIXES, rows, job.fingerprint, asdict(job.config),
+                                 {str(job.frames_file): job.sha256}, frames=len(frames), rows=len(rows), tasks=tasks,
+                                 warnings=notes, labels=dict(labels),
+                                 counts_seen={k: sorted(v) for k, v in counts_seen.items()})
     return {**record, "skipped": False}
 
 

@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from premover_data import __version__
-from premover_data.io import canonical_json, config_hash
+from premover_data.io import config_hash
 from premover_data.manifest import LIBERO_SPLIT, VLA_ARENA_SPLIT, split_of
 from premover_data.schema import FRAMES, GRID, VIEWS
 from premover_data.stages.base import shard_done, write_parquet_shard
@@ -250,12 +250,9 @@ def run_shard(job: ShardJob) -> dict:
             continue
         rows += demo_rows
         demos.append({**report, **demo_report})
-    metadata = {"premover.config": canonical_json(asdict(job.config)),
-                "premover.inputs": canonical_json({str(job.path): job.sha256}),
-                "premover.version": __version__}
-    record = write_parquet_shard(job.out, job.shard, FRAMES.table(rows, metadata), job.fingerprint,
-                                 file=str(job.path), keys=list(job.keys), rows=len(rows), demos=demos,
-                                 problems=problems)
+    record = write_parquet_shard(job.out, job.shard, FRAMES, rows, job.fingerprint, asdict(job.config),
+                                 {str(job.path): job.sha256}, file=str(job.path), keys=list(job.keys),
+                                 rows=len(rows), demos=demos, problems=problems)
     return {**record, "skipped": False}
 
 
