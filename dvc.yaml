@@ -9,6 +9,14 @@ stages:
       --demos-per-task ${demos.demos_per_task} --steps ${demos.steps} --seed ${demos.seed} --workers ${demos.workers}
     deps:
       - premover_data/stages/demos.py
+      - premover_data/api.py
+      - premover_data/stages/base.py
+      - premover_data/schema.py
+      - premover_data/artifacts
+      - premover_data/io.py
+      - premover_data/layout.py
+      - premover_data/errors.py
+      - premover_data/executors
     params:
       - demos
     outs:
@@ -26,6 +34,15 @@ stages:
       - data/demos
       - premover_data/stages/replay.py
       - premover_data/sim
+      - premover_data/sources
+      - premover_data/api.py
+      - premover_data/stages/base.py
+      - premover_data/schema.py
+      - premover_data/artifacts
+      - premover_data/io.py
+      - premover_data/layout.py
+      - premover_data/errors.py
+      - premover_data/executors
     params:
       - replay
     outs:
@@ -39,6 +56,14 @@ stages:
       - data/frames
       - premover_data/stages/prefixes.py
       - premover_data/language
+      - premover_data/api.py
+      - premover_data/stages/base.py
+      - premover_data/schema.py
+      - premover_data/artifacts
+      - premover_data/io.py
+      - premover_data/layout.py
+      - premover_data/errors.py
+      - premover_data/executors
     params:
       - prefixes
     outs:
@@ -48,6 +73,14 @@ stages:
     cmd: premover-data backbone --out data/backbone --seed ${backbone.seed}
     deps:
       - premover_data/backbones/tiny.py
+      - premover_data/api.py
+      - premover_data/stages/base.py
+      - premover_data/schema.py
+      - premover_data/artifacts
+      - premover_data/io.py
+      - premover_data/layout.py
+      - premover_data/errors.py
+      - premover_data/executors
     params:
       - backbone
     outs:
@@ -63,6 +96,14 @@ stages:
       - data/backbone
       - premover_data/stages/cache.py
       - premover_data/backbones
+      - premover_data/api.py
+      - premover_data/stages/base.py
+      - premover_data/schema.py
+      - premover_data/artifacts
+      - premover_data/io.py
+      - premover_data/layout.py
+      - premover_data/errors.py
+      - premover_data/executors
     params:
       - cache
     outs:
@@ -74,8 +115,16 @@ stages:
       --batch-size ${heads.batch_size} --lr ${heads.lr} --seed ${heads.seed}
     deps:
       - data/hidden
-      - premover_data/focus.py
+      - premover_data/heads
       - premover_data/stages/heads.py
+      - premover_data/api.py
+      - premover_data/stages/base.py
+      - premover_data/schema.py
+      - premover_data/artifacts
+      - premover_data/io.py
+      - premover_data/layout.py
+      - premover_data/errors.py
+      - premover_data/executors
     params:
       - heads
     outs:
@@ -95,6 +144,17 @@ stages:
       - data/heads/heads.safetensors
       - data/hidden
       - premover_data/stages/evaluate.py
+      - premover_data/stages/heads.py
+      - premover_data/heads
+      - premover_data/show.py
+      - premover_data/api.py
+      - premover_data/stages/base.py
+      - premover_data/schema.py
+      - premover_data/artifacts
+      - premover_data/io.py
+      - premover_data/layout.py
+      - premover_data/errors.py
+      - premover_data/executors
     metrics:
       - data/eval/metrics.json:
           cache: false

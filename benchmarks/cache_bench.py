@@ -26,14 +26,14 @@ def raw_forward_rate(encoder, frames, pairs, batch_size: int) -> float:
     import torch
 
     from premover_data.schema import VIEWS
-    from premover_data.stages.cache import decode_png
+    from premover_data.artifacts.frames import decode_image
     from lerobot.policies.common.vla_utils import make_att_2d_masks, prepare_attention_masks_4d
 
     by_key = {f["frame_key"]: f for f in frames}
     batches = []
     for b in range(0, len(pairs), batch_size):
         chunk = pairs[b:b + batch_size]
-        images = [encoder.preprocess(np.stack([decode_png(by_key[p["frame_key"]][f"{v}_image"]) for p in chunk]))
+        images = [encoder.preprocess(np.stack([decode_image(by_key[p["frame_key"]][f"{v}_image"]) for p in chunk]))
                   for v in VIEWS]
         batches.append((images, encoder.tokenize([p["prefix"] for p in chunk], [None] * len(chunk))))
     layers = encoder.lm.layers
@@ -103,31 +103,27 @@ def main() -> None:
     if args.full_size:
         return full_size(args.batch_size, args.steps, args.attention)
 
-    import pyarrow.parquet as pq
-
-    from premover_data import api, layout
-    from premover_data.stages import cache as stage
-    from premover_data.stages.cache import CacheConfig
+    from premover_data.artifacts.frames import Frames
+    from premover_data.artifacts.prefixes import Prefixes
+    from premover_data.stages.base import execute
+    from premover_data.stages.cache import CacheConfig, CacheStage
 
     config = CacheConfig(checkpoint=args.checkpoint, batch_size=args.batch_size, attention=args.attention)
-    encoder, _ = stage.encoder_for(config)
-    frames = pq.read_table(layout.shard_path(args.frames, 0)).to_pylist()
-    pairs = pq.read_table(layout.shard_path(args.prefixes, 0)).to_pylist()
-    raw = raw_forward_rate(encoder, frames, pairs, args.batch_size)
+    frames, pairs = Frames(args.frames).read_shard(0), Prefixes(args.prefixes).read_shard(0)
     with tempfile.TemporaryDirectory() as tmp:
-        one_shard = Path(tmp) / "in"
-        for name, src in (("frames", args.frames), ("prefixes", args.prefixes)):
-            (one_shard / name / "data").mkdir(parents=True)
-            (one_shard / name / "meta").mkdir()
-            (one_shard / name / "data" / "shard-00000.parquet").symlink_to(layout.shard_path(src, 0).resolve())
-            (one_shard / name / layout.INFO).write_text((src / layout.INFO).read_text())
-        result = api.cache_hidden(one_shard / "frames", one_shard / "prefixes", Path(tmp) / "out", config)
-        size = layout.tensors_path(Path(tmp) / "out", 0).stat().st_size
+        stage = CacheStage(config, Path(tmp), args.frames, args.prefixes)
+        job = stage.plan().jobs[0]
+        with stage.worker() as state:
+            encoder, _ = state.get()
+            raw = raw_forward_rate(encoder, frames, pairs, args.batch_size)
+            start = time.perf_counter()
+            result = execute(stage, state, job)  # the stage's own per-shard work, the same core every executor runs
+            cached = result.rows / (time.perf_counter() - start)
+        size = result.stats["bytes"]
     print(f"{len(pairs)} pairs (one shard), batch {args.batch_size}, width {encoder.width}, {encoder.dtype}, "
           f"{args.attention} attention")
     print(f"raw backbone forward  {raw:7.2f} samples/s")
-    print(f"cache-hidden          {result.samples_per_second:7.2f} samples/s   cache / raw: "
-          f"{result.samples_per_second / raw:.2f}x (target >= 0.8x)")
+    print(f"cache-hidden          {cached:7.2f} samples/s   cache / raw: {cached / raw:.2f}x (target >= 0.8x)")
     print(f"bytes per sample      {size / len(pairs):,.0f}")
 
 

@@ -26,11 +26,12 @@ def main() -> None:
     import numpy as np
     import torch
 
-    from premover_data.focus import HeadsConfig, PremoverHeads
+    from premover_data.artifacts.frames import Frames
+    from premover_data.artifacts.hidden import HiddenCache
+    from premover_data.heads.model import HeadsConfig, PremoverHeads
     from premover_data.schema import VIEWS
-    from premover_data.stages.heads import CacheSamples
 
-    samples = CacheSamples(args.hidden, args.frames, "train")
+    samples = HiddenCache(args.hidden).samples("train", Frames(args.frames))
     order = np.random.default_rng(0).permutation(len(samples))
 
     def loop(batches) -> float:

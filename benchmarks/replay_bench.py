@@ -54,8 +54,9 @@ def main() -> None:
     frames = list(range(0, demo.num_steps, config.frame_stride))
     print(f"demo {demo.episode}: {len(frames)} frames, render {config.render_size} px, both cameras")
 
-    scene = stage.scene_for(demo, config, {})
-    renderer = stage._WORKER.renderer
+    worker = stage.WorkerScene()
+    scene = stage.scene_for(worker, demo, config, {})
+    renderer = worker.renderer
 
     def renderer_alone():
         for k in frames:
@@ -65,8 +66,8 @@ def main() -> None:
 
     renderer_alone()  # warm-up
     bound = timed(renderer_alone)
-    ours = timed(lambda: stage.replay_demo(demo, scene, config, None))
-    stage.close_worker()
+    ours = timed(lambda: stage.replay_demo(worker, demo, scene, config, None))
+    worker.close()
 
     env = make_env(libero_source.bddl_path(demo.suite, demo.task), camera_size=config.render_size,
                    segmentation="instance")

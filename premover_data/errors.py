@@ -1,7 +1,12 @@
-"""Errors a user sees as one line: which file, which demo, what is wrong."""
+"""Errors a user sees as one line (which file, which demo, what is wrong), and the one printed form of a problem.
+
+Every user-facing error is a `PremoverError`: the CLI prints its message alone and exits 2; anything else is a bug
+and keeps its traceback. `DemoProblem` is a bad input that does not stop a run: reported, skipped, counted.
+"""
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
 
 
@@ -16,9 +21,46 @@ class InputError(PremoverError):
         self.path = Path(path)
         self.demo = demo
         self.problem = problem
-        where = f"{self.path}: {demo}" if demo else str(self.path)
-        super().__init__(f"{where}: {problem}")
+        super().__init__(problem_line(self.path, demo, problem))
+
+    def __reduce__(self):  # picklable across worker processes
+        return type(self), (self.path, self.problem, self.demo)
 
 
 class ManifestError(PremoverError):
     """A manifest that is malformed or whose files do not match it."""
+
+
+class ArtifactError(PremoverError):
+    """A stage output folder that is missing, unfinished, stale or of another stage or schema version."""
+
+
+class ConfigError(PremoverError):
+    """A parameter outside what the stage accepts."""
+
+
+class SceneError(PremoverError):
+    """The scene cannot be rebuilt (unresolvable assets, wrong state width, ...)."""
+
+
+def problem_line(path: str | Path, demo: str | None, problem: str) -> str:
+    return f"{path}: {demo}: {problem}" if demo else f"{path}: {problem}"
+
+
+@dataclass(frozen=True)
+class DemoProblem:
+    """A demo (or a whole file, when `demo` is None) that could not be used, and why: reported and skipped."""
+
+    path: Path
+    demo: str | None
+    problem: str
+
+    def __str__(self) -> str:
+        return problem_line(self.path, self.demo, self.problem)
+
+    def to_json(self) -> dict:
+        return {"file": str(self.path), "demo": self.demo, "problem": self.problem}
+
+    @classmethod
+    def from_json(cls, record: dict) -> "DemoProblem":
+        return cls(Path(record["file"]), record["demo"], record["problem"])

@@ -1,4 +1,5 @@
-"""Where each stage's files go, as templates; copied into each output's meta/info.json so readers never guess."""
+"""Where each stage's files go, as templates; a stage declares the ones it writes (`Stage.templates`), and they are
+copied into its output's meta/info.json so readers never guess."""
 
 from __future__ import annotations
 
@@ -26,19 +27,3 @@ def tensors_path(out: Path, shard: int) -> Path:
 
 def index_path(out: Path, shard: int) -> Path:
     return out / INDEX.format(shard=shard)
-
-
-def shard_files(folder: Path) -> list[Path]:
-    """A stage output's Parquet shards, located through the template its meta/info.json records."""
-    import json
-
-    info = json.loads((Path(folder) / INFO).read_text())
-    return sorted(Path(folder).glob(info["templates"]["shard"].replace("{shard:05d}", "*")))
-
-
-def templates() -> dict[str, str]:
-    return {"shard": SHARD, "info": INFO, "report": REPORT, "done": DONE}
-
-
-def cache_templates() -> dict[str, str]:
-    return {"tensors": TENSORS, "index": INDEX, "info": INFO, "report": REPORT, "done": DONE}

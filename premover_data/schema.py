@@ -1,18 +1,40 @@
-"""Every artifact's schema, declared once. Writers are given the pyarrow schema built here; readers validate with it."""
+"""Every artifact's schema and every number of the data contract, declared once. Writers are given the pyarrow
+schema built here; the readers in `artifacts/` validate with it."""
 
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass
 
 import pyarrow as pa
 
+from premover_data.errors import ArtifactError
+
 GRID = 16  # the backbone's patch grid per view: 224 px / 14 px patches
-PATCHES = GRID * GRID
+PATCHES = GRID * GRID  # image tokens per view
 STATE_DIM = 8  # eef position (3), eef axis-angle (3), gripper finger positions (2): openpi's LIBERO state
 VIEWS = ("agentview", "eye_in_hand")
 
+# The hidden-state cache's safetensors keys.
+TENSOR_IMAGE = "image"  # (pairs, image tokens, d): image-patch hidden states of each pair
+TENSOR_LANG = "lang"  # (prefix tokens of all pairs, d): each prefix's own tokens, packed
+BYTES_PER_ELEMENT = {"bfloat16": 2, "float16": 2, "float32": 4}
 
-class SchemaError(ValueError):
+# Heads and their evaluation.
+FOCUS_THRESHOLD = 0.5  # a patch is in the focus map when p >= this (IoU against the target mask)
+FIGURE_THRESHOLD = 0.8  # the qualitative figure's highlighted patches, as the paper's figure
+TOP_K = 10  # K of readiness's top-K mean and of precision at K
+
+# The streaming clock (paper Appendix D): one tokenizer token every 12 simulator steps, the policy at ~13 Hz.
+STEPS_PER_TOKEN = 12
+POLICY_HZ = 13.0
+
+# Hugging Face `datasets`' Image feature: a struct of the encoded bytes and an optional path, declared in the
+# Parquet schema's "huggingface" metadata so `load_dataset("parquet")` and the Hub viewer decode it as an image.
+IMAGE_STRUCT = pa.struct([pa.field("bytes", pa.binary()), pa.field("path", pa.string())])
+
+
+class SchemaError(ArtifactError):
     """A table that does not match its declared schema; lists every mismatch."""
 
 
@@ -22,6 +44,7 @@ class Field:
     type: pa.DataType
     doc: str
     nullable: bool = False
+    hf_feature: dict | None = None  # the column's Hugging Face `datasets` feature, where inference would miss it
 
     def arrow(self) -> pa.Field:
         return pa.field(self.name, self.type, nullable=self.nullable, metadata={"doc": self.doc})
@@ -35,14 +58,17 @@ class TableSchema:
 
     def arrow(self, metadata: dict[str, str] | None = None) -> pa.Schema:
         meta = {"premover.schema": self.name, "premover.schema_version": str(self.version), **(metadata or {})}
+        features = {f.name: f.hf_feature for f in self.fields if f.hf_feature}
+        if features:
+            meta["huggingface"] = json.dumps({"info": {"features": features}}, sort_keys=True)
         return pa.schema([f.arrow() for f in self.fields], metadata=meta)
 
     @property
     def names(self) -> tuple[str, ...]:
         return tuple(f.name for f in self.fields)
 
-    def validate(self, schema: pa.Schema) -> None:
-        """Raise one SchemaError naming every missing, extra or mistyped column."""
+    def validate(self, schema: pa.Schema, where=None) -> None:
+        """Raise one SchemaError naming every missing, extra or mistyped column (and `where`, a file)."""
         problems = []
         declared = {f.name: f for f in self.fields}
         for f in self.fields:
@@ -55,7 +81,7 @@ class TableSchema:
         if found is not None and int(found) != self.version:
             problems.append(f"schema version {found.decode()}, expected {self.version}: re-run the stage")
         if problems:
-            raise SchemaError(f"{self.name}: " + "; ".join(problems))
+            raise SchemaError((f"{where}: " if where else "") + f"{self.name}: " + "; ".join(problems))
 
     def table(self, rows: list[dict], metadata: dict[str, str] | None = None) -> pa.Table:
         schema = self.arrow(metadata)
@@ -70,8 +96,9 @@ class TableSchema:
 def _view_fields(view: str) -> tuple[Field, ...]:
     coverage = pa.list_(pa.float16(), PATCHES)
     return (
-        Field(f"{view}_image", pa.binary(), f"{view} RGB as the policy sees it, PNG (lossless: the backbone must see "
-                                            "exactly the rendered pixels)"),
+        Field(f"{view}_image", IMAGE_STRUCT, f"{view} RGB as the policy sees it: {{bytes: PNG, path: null}}, the "
+                                             "Hugging Face Image feature (PNG: lossless, the backbone must see exactly "
+                                             "the rendered pixels)", nullable=True, hf_feature={"_type": "Image"}),
         Field(f"{view}_coverage", coverage, "fraction of each of the 16x16 patches (row-major) covered by the union "
                                             "of the target instances"),
         Field(f"{view}_mask", pa.list_(pa.bool_(), PATCHES), "patch mask of the union: coverage >= mask_threshold; "
@@ -82,7 +109,7 @@ def _view_fields(view: str) -> tuple[Field, ...]:
     )
 
 
-FRAMES = TableSchema("frames", 1, (
+FRAMES = TableSchema("frames", 2, (
     Field("frame_key", pa.string(), "<episode>/<frame_index, 5 digits>: unique key of the frame"),
     Field("episode", pa.string(), "<benchmark>/<suite>/<task>/demo_<n>"),
     Field("benchmark", pa.string(), "libero or vla_arena"),

@@ -2,18 +2,13 @@
 
 from __future__ import annotations
 
-import io
 from pathlib import Path
 
 import numpy as np
 
-from premover_data.schema import GRID, VIEWS
-
-
-def _decode_png(blob: bytes) -> np.ndarray:
-    from PIL import Image
-
-    return np.asarray(Image.open(io.BytesIO(blob)).convert("RGB"))
+from premover_data.artifacts.frames import Frames, decode_image
+from premover_data.errors import ArtifactError
+from premover_data.schema import FIGURE_THRESHOLD, GRID, VIEWS
 
 
 def _heat(values: np.ndarray, size: int) -> np.ndarray:
@@ -35,71 +30,65 @@ def _overlay(rgb: np.ndarray, mask: np.ndarray) -> np.ndarray:
     return out.astype(np.uint8)
 
 
-def frames_grid(frames_dir: Path, out_png: Path, count: int = 4) -> Path:
-    """PNG grid: a row per frame, per view RGB | target coverage | patch mask over RGB; frames spread evenly."""
-    import pyarrow.dataset as ds
+def _rgb(row: dict, view: str) -> np.ndarray:
+    rgb = decode_image(row[f"{view}_image"])
+    size = rgb.shape[0] - rgb.shape[0] % GRID
+    return rgb[:size, :size]
+
+
+def _figure(rows: list[tuple[str, list[np.ndarray]]], columns: list[str], out_png: Path) -> Path:
+    """One labelled strip of equal tiles per row, under a header naming the columns; written atomically."""
     from PIL import Image, ImageDraw
 
-    table = ds.dataset(Path(frames_dir) / "data", format="parquet").to_table()
+    from premover_data.io import atomic_path
+
+    strips = [(label, np.concatenate(tiles, axis=1)) for label, tiles in rows]
+    width, tile_w = strips[0][1].shape[1], strips[0][1].shape[1] // len(columns)
+    header = Image.fromarray(np.full((18, width, 3), 230, np.uint8))
+    draw = ImageDraw.Draw(header)
+    for j, name in enumerate(columns):
+        draw.text((j * tile_w + 4, 3), name, fill=(0, 0, 0))
+    parts = [np.asarray(header)]
+    for text, strip in strips:
+        label = Image.fromarray(np.full((18, width, 3), 255, np.uint8))
+        ImageDraw.Draw(label).text((4, 3), text, fill=(0, 0, 0))
+        parts += [np.asarray(label), strip]
+    with atomic_path(out_png) as tmp:
+        Image.fromarray(np.concatenate(parts, axis=0)).save(tmp, format="png")
+    return Path(out_png)
+
+
+def frames_grid(frames_dir: Path, out_png: Path, count: int = 4) -> Path:
+    """PNG grid: a row per frame, per view RGB | target coverage | patch mask over RGB; frames spread evenly."""
+    table = Frames(frames_dir).table()
     if table.num_rows == 0:
-        raise ValueError(f"{frames_dir}: no frames")
+        raise ArtifactError(f"{frames_dir}: no frames to show")
     picks = np.unique(np.linspace(0, table.num_rows - 1, num=min(count, table.num_rows)).round().astype(int))
     rows = []
     for i in picks.tolist():
         row = table.slice(i, 1).to_pylist()[0]
         tiles = []
         for view in VIEWS:
-            rgb = _decode_png(row[f"{view}_image"])
-            size = rgb.shape[0] - rgb.shape[0] % GRID
-            rgb = rgb[:size, :size]
-            tiles += [rgb, _heat(row[f"{view}_coverage"], size), _overlay(rgb, row[f"{view}_mask"])]
-        strip = np.concatenate(tiles, axis=1)
-        label = Image.fromarray(np.full((18, strip.shape[1], 3), 255, np.uint8))
-        ImageDraw.Draw(label).text((4, 3), f"{row['frame_key']}  [{row['split']}]  targets: "
-                                            f"{', '.join(row['targets'])}", fill=(0, 0, 0))
-        rows += [np.asarray(label), strip]
-    header = Image.fromarray(np.full((18, rows[1].shape[1], 3), 230, np.uint8))
-    tile_w = rows[1].shape[1] // (3 * len(VIEWS))
-    draw = ImageDraw.Draw(header)
-    for j, name in enumerate(f"{v}: {kind}" for v in VIEWS for kind in ("RGB", "target coverage", "patch mask")):
-        draw.text((j * tile_w + 4, 3), name, fill=(0, 0, 0))
-    out_png = Path(out_png)
-    out_png.parent.mkdir(parents=True, exist_ok=True)
-    Image.fromarray(np.concatenate([np.asarray(header), *rows], axis=0)).save(out_png)
-    return out_png
+            rgb = _rgb(row, view)
+            tiles += [rgb, _heat(row[f"{view}_coverage"], rgb.shape[0]), _overlay(rgb, row[f"{view}_mask"])]
+        rows.append((f"{row['frame_key']}  [{row['split']}]  targets: {', '.join(row['targets'])}", tiles))
+    return _figure(rows, [f"{v}: {kind}" for v in VIEWS for kind in ("RGB", "target coverage", "patch mask")],
+                   out_png)
 
 
-def focus_grid(frames_dir: Path, maps: dict[str, np.ndarray], out_png: Path, count: int = 4,
-               threshold: float = 0.8) -> Path:
+def focus_grid(frames: Frames, maps: dict[str, np.ndarray], out_png: Path, count: int = 4,
+               threshold: float = FIGURE_THRESHOLD) -> Path:
     """As the paper's qualitative figure: per frame and view the RGB, the focus map, the patches with p >= threshold
     over the RGB, and the target mask over the RGB. `maps` holds each frame's focus map (both views' patches)."""
-    import pyarrow.compute as pc
-    import pyarrow.dataset as ds
-    from PIL import Image, ImageDraw
-
     keys = sorted(maps)[:: max(1, len(maps) // count)][:count]
-    table = ds.dataset(Path(frames_dir) / "data", format="parquet").to_table(
-        filter=pc.field("frame_key").isin(keys))
     rows = []
-    for row in sorted(table.to_pylist(), key=lambda r: r["frame_key"]):
+    for row in frames.rows_by_key(keys):
         p = np.asarray(maps[row["frame_key"]], dtype=np.float32).reshape(len(VIEWS), -1)
         tiles = []
         for v, view in enumerate(VIEWS):
-            rgb = _decode_png(row[f"{view}_image"])
-            size = rgb.shape[0] - rgb.shape[0] % GRID
-            rgb = rgb[:size, :size]
-            tiles += [rgb, _heat(p[v], size), _overlay(rgb, p[v] >= threshold), _overlay(rgb, row[f"{view}_mask"])]
-        strip = np.concatenate(tiles, axis=1)
-        label = Image.fromarray(np.full((18, strip.shape[1], 3), 255, np.uint8))
-        ImageDraw.Draw(label).text((4, 3), f"{row['frame_key']}  targets: {', '.join(row['targets'])}", fill=(0, 0, 0))
-        rows += [np.asarray(label), strip]
-    header = Image.fromarray(np.full((18, rows[1].shape[1], 3), 230, np.uint8))
-    tile_w = rows[1].shape[1] // (4 * len(VIEWS))
-    draw = ImageDraw.Draw(header)
-    for j, name in enumerate(f"{v}: {kind}" for v in VIEWS for kind in ("RGB", "focus map", f"p >= {threshold}",
-                                                                          "target mask")):
-        draw.text((j * tile_w + 4, 3), name, fill=(0, 0, 0))
-    out_png = Path(out_png)
-    out_png.parent.mkdir(parents=True, exist_ok=True)
-    Image.fromarray(np.concatenate([np.asarray(header), *rows], axis=0)).save(out_png)
-    return out_png
+            rgb = _rgb(row, view)
+            tiles += [rgb, _heat(p[v], rgb.shape[0]), _overlay(rgb, p[v] >= threshold),
+                      _overlay(rgb, row[f"{view}_mask"])]
+        rows.append((f"{row['frame_key']}  targets: {', '.join(row['targets'])}", tiles))
+    return _figure(rows, [f"{v}: {kind}" for v in VIEWS for kind in ("RGB", "focus map", f"p >= {threshold}",
+                                                                       "target mask")], out_png)

@@ -25,10 +25,9 @@ def synth_config(**overrides):
 
 def make_demo_dir(out: Path, **overrides) -> Path:
     """Synthesize the test task into `out`; returns the demo file."""
-    from premover_data.stages.demos import TaskJob, synthesize_task, task_file
+    from premover_data.stages.demos import synthesize_task, task_file
 
-    cfg = synth_config(**overrides)
-    synthesize_task(TaskJob(SUITE, 0, cfg, out))
+    synthesize_task(SUITE, 0, synth_config(**overrides), out)
     return task_file(out, SUITE, TASK)
 
 

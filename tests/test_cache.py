@@ -13,7 +13,8 @@ pytest.importorskip("lerobot")
 from premover_data import api, layout  # noqa: E402
 from premover_data.io import sha256_file  # noqa: E402
 from premover_data.schema import HIDDEN_INDEX  # noqa: E402
-from premover_data.stages.cache import CacheConfig, read_pair  # noqa: E402
+from premover_data.artifacts.hidden import HiddenCache  # noqa: E402
+from premover_data.stages.cache import CacheConfig, Encoder  # noqa: E402
 
 
 def test_index_covers_every_pair(cached, prefixes_dir):
@@ -24,10 +25,10 @@ def test_index_covers_every_pair(cached, prefixes_dir):
                                                                                      "label"])
     assert sorted(zip(index["frame_key"].to_pylist(), index["prefix_id"].to_pylist())) == \
         sorted(zip(prefixes["frame_key"].to_pylist(), prefixes["prefix_id"].to_pylist()))
-    assert result.pairs == index.num_rows
+    assert result.rows == index.num_rows
     assert set(index["layer"].to_pylist()) == {12} and set(index["prompt_format"].to_pylist()) == {"openpi"}
     info = json.loads((out / layout.INFO).read_text())
-    assert info["backbone"] == index["backbone"][0].as_py() and info["width"] == 64
+    assert info["details"]["backbone"] == index["backbone"][0].as_py() and info["details"]["width"] == 64
     assert info["templates"]["tensors"] == layout.TENSORS
 
 
@@ -41,13 +42,14 @@ def test_cache_round_trip_is_bit_exact(cached, replayed, prefixes_dir):
     _, out, config = cached
     frames = pq.read_table(layout.shard_path(replayed[1], 0)).to_pylist()
     pairs = pq.read_table(layout.shard_path(prefixes_dir, 0)).to_pylist()
-    encoder, normalize = stage.encoder_for(config)
+    encoder, normalize = Encoder(config).get()
+    cache = HiddenCache(out)
     computed = {(p["frame_key"], p["prefix_id"]): (img, lang, span) for p, img, lang, span in
                 stage.encode_pairs(encoder, normalize, frames, pairs, config.batch_size)}
     index = pq.read_table(layout.index_path(out, 0)).to_pylist()
     assert len(index) == len(computed) == len(pairs)
     for row in index:
-        image, lang = read_pair(out, row)
+        image, lang = cache.pair(row)
         img, lng, span = computed[(row["frame_key"], row["prefix_id"])]
         assert span == (row["token_start"], row["token_end"]) and lang.shape == (row["lang_len"], 64)
         assert image.shape == (512, 64)
@@ -56,7 +58,7 @@ def test_cache_round_trip_is_bit_exact(cached, replayed, prefixes_dir):
     pair = next(p for p in pairs if (p["frame_key"], p["prefix_id"]) == (row["frame_key"], row["prefix_id"]))
     frame = next(f for f in frames if f["frame_key"] == row["frame_key"])
     (_, alone_img, alone_lang, _), = stage.encode_pairs(encoder, normalize, [frame], [pair], batch_size=1)
-    image, lang = read_pair(out, row)
+    image, lang = cache.pair(row)
     torch.testing.assert_close(image, alone_img.cpu(), rtol=1e-4, atol=1e-4)
     torch.testing.assert_close(lang, alone_lang.cpu(), rtol=1e-4, atol=1e-4)
 

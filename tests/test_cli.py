@@ -33,3 +33,131 @@ def test_inspect_reports_bad_demo_as_one_line(demo_file, tmp_path):
     assert lines[0].startswith(f"{demo_file}: 2 demos, libero, libero/libero_spatial, 'pick up the black bowl")
     assert f"{bad}: demo_0: missing attribute 'model_file'" in lines
     assert any(line.startswith(f"{bad}: 1 demos") for line in lines)
+
+
+# --- per command: the CLI and the API give the same outputs for the same arguments -------------------------------
+
+def cli(*args: str) -> str:
+    result = runner.invoke(app, [str(a) for a in args], catch_exceptions=False)
+    assert result.exit_code == 0, result.output
+    return result.output
+
+
+def same_files(a, b, pattern: str) -> None:
+    from premover_data.io import sha256_file
+
+    left, right = sorted(a.glob(pattern)), sorted(b.glob(pattern))
+    assert [p.relative_to(a) for p in left] == [p.relative_to(b) for p in right] and left
+    assert [sha256_file(p) for p in left] == [sha256_file(p) for p in right]
+
+
+@pytest.mark.slow
+def test_demos_cli_equals_api(tmp_path):
+    from premover_data import api
+    from tests.factories import SUITE, synth_config
+
+    output = cli("demos", "--out", tmp_path / "cli", "--suites", SUITE, "--tasks", "0", "--demos-per-task", "1",
+                 "--steps", "10")
+    report = api.make_demos(synth_config(demos_per_task=1, steps=10), tmp_path / "api")
+    assert report.headline.replace(str(tmp_path / "api"), str(tmp_path / "cli")) in output
+    same_files(tmp_path / "cli", tmp_path / "api", "**/*.hdf5")
+
+
+def test_verify_and_inspect_cli_equal_api(demo_file, tmp_path):
+    from premover_data import api
+    from premover_data.manifest import Manifest, ManifestFile
+
+    Manifest("t", "libero", str(demo_file.parent), {"train": (0, 1)}, (ManifestFile(demo_file.name),),
+             tmp_path / "m.yaml").save()
+    output = cli("verify", tmp_path / "m.yaml", "--no-pin")
+    checks = api.verify(tmp_path / "m.yaml", pin=False)
+    assert [line.split()[0] for line in output.splitlines()[:-1]] == [c.status for c in checks] == ["pinned"]
+    (path, demos, problems), = api.inspect_demos([demo_file])
+    assert cli("inspect", demo_file).startswith(f"{path}: {len(demos)} demos, libero") and problems == []
+
+
+def test_replay_and_show_cli_equal_api(replayed, demo_file, tmp_path):
+    from premover_data import api
+
+    cli("replay", demo_file, "--out", tmp_path / "frames", "--frame-stride", "8", "--fidelity-frames", "2",
+        "--demos-per-shard", "1")
+    same_files(tmp_path / "frames", replayed[1], "data/*.parquet")
+    cli("show", "frames", replayed[1], "--out", tmp_path / "cli.png", "--count", "2")
+    api.show_frames(replayed[1], tmp_path / "api.png", count=2)
+    assert (tmp_path / "cli.png").read_bytes() == (tmp_path / "api.png").read_bytes()
+
+
+def test_prefixes_cli_equals_api(replayed, prefixes_dir, tmp_path):
+    cli("prefixes", replayed[1], "--out", tmp_path)
+    same_files(tmp_path, prefixes_dir, "data/*.parquet")
+
+
+def test_backbone_cache_heads_and_evaluate_cli_equal_api(backbone_dir, replayed, prefixes_dir, cached, tmp_path):
+    from premover_data import api
+    from premover_data.stages.evaluate import EvaluateConfig
+    from premover_data.stages.heads import TrainConfig
+
+    cli("backbone", "--out", tmp_path / "backbone")
+    same_files(tmp_path / "backbone", backbone_dir, "*.safetensors")
+    _, hidden, _ = cached
+    cli("cache-hidden", replayed[1], prefixes_dir, "--checkpoint", backbone_dir, "--batch-size", "8", "--out",
+        tmp_path / "hidden")
+    same_files(tmp_path / "hidden", hidden, "data/*.safetensors")
+    same_files(tmp_path / "hidden", hidden, "index/*.parquet")
+    cli("train-heads", hidden, replayed[1], "--out", tmp_path / "cli-heads", "--epochs", "1", "--lr", "1e-3")
+    api.train_heads(hidden, replayed[1], tmp_path / "api-heads", TrainConfig(epochs=1, lr=1e-3))
+    same_files(tmp_path / "cli-heads", tmp_path / "api-heads", "*.safetensors")
+    heads = tmp_path / "api-heads" / "heads.safetensors"
+    output = cli("evaluate", heads, hidden, replayed[1], prefixes_dir, "--out", tmp_path / "cli-eval",
+                 "--split", "train")
+    metrics = api.evaluate(heads, hidden, replayed[1], prefixes_dir, tmp_path / "api-eval",
+                           EvaluateConfig(split="train"))
+    assert output.startswith(metrics.headline)
+    same_files(tmp_path / "cli-eval", tmp_path / "api-eval", "metrics.json")
+
+
+def test_bad_choice_and_bad_folder_are_one_line(tmp_path):
+    from premover_data.cli.app import main
+
+    result = runner.invoke(app, ["replay", "--orientation", "sideways", "--out", str(tmp_path)])
+    assert result.exit_code == 2 and "sideways" in result.output
+    with pytest.raises(SystemExit) as exit_:
+        main(["prefixes", str(tmp_path / "nowhere"), "--out", str(tmp_path / "p")])
+    assert exit_.value.code == 2
+
+
+def test_params_yaml_documents_the_config_defaults():
+    """params.yaml names only config fields (and `workers`), and departs from a default only where its comment
+    says so."""
+    from dataclasses import fields
+    from pathlib import Path
+
+    import yaml
+
+    from premover_data.stages.cache import CacheConfig
+    from premover_data.stages.demos import DemosConfig
+    from premover_data.stages.heads import TrainConfig
+    from premover_data.stages.prefixes import PrefixesConfig
+    from premover_data.stages.replay import ReplayConfig
+
+    root = Path(__file__).parent.parent
+    params = yaml.safe_load((root / "params.yaml").read_text())
+    configs = {"demos": DemosConfig(), "replay": ReplayConfig(), "prefixes": PrefixesConfig(),
+               "cache": CacheConfig(), "heads": TrainConfig()}
+    overrides = {("heads", "lr"): 1e-3, ("demos", "workers"): 2, ("replay", "workers"): 2}
+    for section, values in params.items():
+        if section == "backbone":
+            assert values == {"seed": 0}
+            continue
+        config = configs[section]
+        names = {f.name for f in fields(config)}
+        for key, value in values.items():
+            if (section, key) in overrides:
+                assert value == overrides[(section, key)], (section, key)
+                continue
+            assert key in names, (section, key)
+            default = getattr(config, key)
+            if isinstance(default, tuple):
+                default = ",".join(map(str, default))
+            assert str(value) == str(default), (section, key, value, default)
+    assert "lr 1e-3" in (root / "dvc.yaml").read_text()  # the one override, explained where the pipeline is

@@ -37,14 +37,18 @@ def test_scripted_policy_approaches_the_manipulated_object(demo_file):
 
 
 def test_rerun_skips_finished_task(demo_file, tmp_path):
-    from premover_data.stages.demos import TaskJob, marker_file, synthesize_task
+    from premover_data import api, layout
+    from premover_data.manifest import load_manifest
     from tests.factories import synth_config
 
     out = tmp_path / "resume"
-    first = synthesize_task(TaskJob(SUITE, 0, synth_config(demos_per_task=1, steps=10), out))
-    second = synthesize_task(TaskJob(SUITE, 0, synth_config(demos_per_task=1, steps=10), out))
-    assert not first["skipped"] and second["skipped"]
-    marker = json.loads(marker_file(out, SUITE, TASK).read_text())
-    assert marker["sha256"] == first["sha256"] and marker["frames"] == 10
-    assert marker["outputs"] == {f"{SUITE}/{TASK}_demo.hdf5": first["bytes"]}
+    first = api.make_demos(synth_config(demos_per_task=1, steps=10), out)
+    second = api.make_demos(synth_config(demos_per_task=1, steps=10), out)
+    assert (first.skipped, second.skipped) == (0, 1) and first.rows == second.rows == 10
+    made = f"{SUITE}/{TASK}_demo.hdf5"
+    marker = json.loads(layout.done_path(out, 0).read_text())
+    assert marker["stats"]["made"]["sha256"] == sha256_file(out / made) and marker["rows"] == 10
+    assert marker["outputs"] == {made: (out / made).stat().st_size}
+    manifest = load_manifest(out / "manifest.yaml")
+    assert [(f.path, f.sha256) for f in manifest.files] == [(made, sha256_file(out / made))]
     assert list(out.rglob("*.tmp")) == []

@@ -18,7 +18,7 @@ def local_shards(demo_file, tmp_path_factory):
 
 def test_two_local_workers_write_the_same_bytes(demo_file, tmp_path, local_shards):
     result = api.replay(tmp_path, CONFIG, files=[demo_file], workers=2)
-    assert result.shards == 2 and result.problems == []
+    assert result.shards == 2 and result.problems == ()
     assert [sha256_file(layout.shard_path(tmp_path, s)) for s in (0, 1)] == local_shards
 
 
@@ -28,5 +28,17 @@ def test_ray_executor_on_a_local_cluster(demo_file, tmp_path, local_shards):
         result = api.replay(tmp_path, CONFIG, files=[demo_file], executor="ray")
     finally:
         ray.shutdown()
-    assert result.shards == 2 and result.problems == []
+    assert result.shards == 2 and result.problems == ()
     assert [sha256_file(layout.shard_path(tmp_path, s)) for s in (0, 1)] == local_shards
+
+
+def test_workers_close_their_gl_contexts_before_exit(demo_file, tmp_path):
+    """A good `replay --workers 2` run: exit 0 and not one GL-context error from the workers' exit."""
+    import subprocess
+    import sys
+
+    args = [sys.executable, "-m", "premover_data.cli.app", "replay", str(demo_file), "--out", str(tmp_path),
+            "--frame-stride", "20", "--fidelity-frames", "0", "--demos-per-shard", "1", "--workers", "2"]
+    done = subprocess.run(args, capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr
+    assert "EGL" not in done.stderr and "Exception ignored" not in done.stderr, done.stderr[-2000:]

@@ -7,7 +7,7 @@ import pyarrow.parquet as pq
 import pytest
 import torch
 
-from premover_data.focus import HeadsConfig, PremoverHeads, focus_loss, parameter_count, readiness_score
+from premover_data.heads.model import HeadsConfig, PremoverHeads, focus_loss, parameter_count, readiness_score
 
 
 def test_paper_parameter_count():
@@ -62,7 +62,7 @@ def separable(n, d=16, patches=32, seed=0):
 
 def test_heads_solve_a_separable_problem_and_only_they_learn():
     torch.manual_seed(0)
-    heads = PremoverHeads(HeadsConfig(width=16, hidden=32, out=16, top_k=4))
+    heads = PremoverHeads(HeadsConfig(width=16, hidden=32, embedding=16, top_k=4))
     h_img, h_lang, lang_mask, masks, labels = separable(256)
     opt = torch.optim.AdamW(heads.parameters(), lr=1e-2, weight_decay=1e-4)
     for _ in range(300):
@@ -100,7 +100,8 @@ def split_cache(cached, tmp_path_factory):
 
 def test_trained_heads_beat_untrained_on_calibration(split_cache, replayed, tmp_path):
     pytest.importorskip("lerobot")
-    from premover_data.stages.heads import TrainConfig, load_heads, train
+    from premover_data.artifacts.heads import load_heads
+    from premover_data.stages.heads import TrainConfig, train
 
     out = tmp_path / "heads"
     result = train(split_cache, replayed[1], out, TrainConfig(epochs=4, lr=1e-3, batch_size=16))
@@ -110,7 +111,7 @@ def test_trained_heads_beat_untrained_on_calibration(split_cache, replayed, tmp_
     config = json.loads((out / "config.json").read_text())
     assert config["heads"]["scale"] == 6.0 and config["train"]["epochs"] == 4 and config["cache"]["layer"] == 12
     assert len(json.loads((out / "plots" / "curves.json").read_text())) == 5
-    assert result["eval_samples"] > 0
+    assert result.eval_samples > 0 and len(result.curves) == 5
     heads = load_heads(out / "heads.safetensors")
     assert heads.config.width == 64
     again = tmp_path / "again"
@@ -119,7 +120,7 @@ def test_trained_heads_beat_untrained_on_calibration(split_cache, replayed, tmp_
 
 
 def test_auroc_precision_and_timeline_against_hand_computation():
-    from premover_data.stages.evaluate import auroc, precision_at_k, seconds_for
+    from premover_data.heads.metrics import auroc, precision_at_k, seconds_for
 
     scores = np.array([0.9, 0.8, 0.3, 0.3, 0.1])
     truth = np.array([1, 0, 1, 0, 0])
@@ -138,8 +139,9 @@ def test_evaluate_trained_heads(split_cache, replayed, prefixes_dir, tmp_path):
     train(split_cache, replayed[1], tmp_path / "heads", TrainConfig(epochs=2, lr=1e-3, batch_size=16))
     m = evaluate(tmp_path / "heads" / "heads.safetensors", split_cache, replayed[1], prefixes_dir, tmp_path / "eval",
                  EvaluateConfig(split="calibration", figures=2))
-    assert m["pairs"] == 4 * m["frames"] > 0
-    for key in ("focus_iou", "focus_auroc", "focus_precision_at_10", "ready_accuracy", "ready_f1"):
-        assert 0.0 <= m[key] <= 1.0, key
-    assert 0.0 <= m["never_committed_fraction"] <= 1.0 and m["seconds_saved_per_frame"] >= 0.0
+    assert m.pairs == 4 * m.frames > 0
+    for key in ("focus_iou", "focus_auroc", "focus_precision_at_k", "ready_accuracy", "ready_f1"):
+        assert 0.0 <= getattr(m, key) <= 1.0, key
+    assert 0.0 <= m.never_committed_fraction <= 1.0 and m.seconds_saved_per_frame >= 0.0
+    assert json.loads((tmp_path / "eval" / "metrics.json").read_text())["pairs"] == m.pairs
     assert (tmp_path / "eval" / "focus.png").stat().st_size > 10_000

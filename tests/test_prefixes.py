@@ -67,8 +67,9 @@ def test_prefixes_stage_keyed_to_frames(replayed, tmp_path):
         assert group[-1]["prefix_words"] == 17 and not group[0]["label"]
     report = json.loads((tmp_path / layout.REPORT).read_text())
     assert report["tasks"][f"libero_spatial/{rows[0]['task']}"]["referent"] == "black bowl"
-    assert report["label_balance_positive_fraction"] == result.label_balance
-    assert 0 < result.label_balance["libero_spatial"] < 1
+    balance = result.details["label_balance_positive_fraction"]
+    assert report["label_balance_positive_fraction"] == balance and 0 < balance["libero_spatial"] < 1
+    assert result.headline.startswith(f"{len(rows)} prefixes for {len(set(keys))} frames")
     assert (tmp_path / "meta" / "emergence.png").stat().st_size > 1000
     # resumable and deterministic: a second run skips everything; a fresh run gives the same bytes
     again = api.prefixes(frames_dir, tmp_path, PrefixesConfig())

@@ -35,7 +35,7 @@ def test_frames_schema_keys_and_split(replayed, demo_file):
     n = h5py.File(demo_file, "r")["data/demo_0/states"].shape[0]
     expected = [f"libero/{SUITE}/{TASK}/demo_{d}/{k:05d}" for d in (0, 1) for k in range(0, n, 8)]
     assert table["frame_key"].to_pylist() == expected
-    assert result.frames == len(expected) and result.problems == []
+    assert result.rows == len(expected) and result.problems == ()
     assert set(table["split"].to_pylist()) == {"train"}
     assert table["targets"][0].as_py() == ["akita_black_bowl_1", "plate_1"]
     assert table["manipulated"][0].as_py() == "akita_black_bowl_1"
@@ -48,6 +48,7 @@ def test_frames_schema_keys_and_split(replayed, demo_file):
     meta = pq.read_schema(layout.shard_path(out, 0)).metadata
     assert json.loads(meta[b"premover.config"])["frame_stride"] == 8
     assert json.loads(meta[b"premover.inputs"]) == {str(demo_file): sha256_file(demo_file)}
+    assert [meta[b"premover.fingerprint"].decode()] == [s["fingerprint"] for s in info["shards"] if s["shard"] == 0]
 
 
 def test_readable_by_hugging_face_datasets(replayed):
@@ -56,6 +57,10 @@ def test_readable_by_hugging_face_datasets(replayed):
     loaded = datasets.load_dataset("parquet", data_files=str(out / "data" / "*.parquet"), split="train")
     assert loaded.num_rows == read_frames(out).num_rows
     assert len(loaded[0]["agentview_coverage"]) == PATCHES
+    # the Image feature: decoded to the very pixels the PNG holds
+    assert isinstance(loaded.features["agentview_image"], datasets.Image)
+    stored = read_frames(out)["agentview_image"][0].as_py()["bytes"]
+    assert np.array_equal(np.asarray(loaded[0]["agentview_image"]), np.asarray(Image.open(io.BytesIO(stored))))
 
 
 def test_fidelity_against_stored_images(replayed):
@@ -79,7 +84,7 @@ def test_misplaced_fixture_is_caught_by_fidelity(demo_file, tmp_path):
             f["data"][key].attrs["model_file"] = xml[:start] + f"{x + 0.3:.6f}" + xml[xml.index(" ", start):]
     result = api.replay(tmp_path / "out", ReplayConfig(frame_stride=40, fidelity_frames=2), files=[bad])
     report = json.loads((tmp_path / "out" / layout.REPORT).read_text())
-    assert result.problems == []
+    assert result.problems == ()
     assert min(d["fidelity_mad"]["agentview"] for d in report["per_demo"]) > 10.0
     assert len(report["flagged_fidelity"]) == 2
 
@@ -94,6 +99,7 @@ def test_masks_and_orientation_match_robosuites_own_observation(tmp_path):
     from premover_data.sources.bddl import read_bddl
     from premover_data.sources.demo import Demo, Layout
     from premover_data.stages import replay as stage
+    from premover_data.stages.replay import WorkerScene
 
     bddl_file = libero_source.bddl_path(SUITE, TASK)
     spec = read_bddl(bddl_file)
@@ -112,14 +118,12 @@ def test_masks_and_orientation_match_robosuites_own_observation(tmp_path):
                 demo_key="demo_0", demo_index=0, instruction="x", bddl_language=None, stored_instruction=None,
                 bddl=bddl_file.read_text(), states=flat[None], actions=np.zeros((1, 7)), model_xml=xml)
     config = ReplayConfig(image_size=256, fidelity_frames=0)
-    try:
-        scene = stage.scene_for(demo, config, {})
-        rows, _ = stage.replay_demo(demo, scene, config, None)
-    finally:
-        stage.close_worker()
+    with WorkerScene() as worker:
+        scene = stage.scene_for(worker, demo, config, {})
+        rows, _ = stage.replay_demo(worker, demo, scene, config, None)
     row = rows[0]
     for view, key in (("agentview", "agentview"), ("eye_in_hand", "robot0_eye_in_hand")):
-        ours = np.asarray(Image.open(io.BytesIO(row[f"{view}_image"])).convert("RGB")).astype(int)
+        ours = np.asarray(Image.open(io.BytesIO(row[f"{view}_image"]["bytes"])).convert("RGB")).astype(int)
         theirs = obs[f"{key}_image"][::-1, ::-1].astype(int)
         assert np.abs(ours - theirs).mean() < 0.05, view
         seg = obs[f"{key}_segmentation_instance"][::-1, ::-1, 0]
@@ -143,7 +147,7 @@ def test_bad_demo_among_good_ones(demo_file, tmp_path):
         del f["data/demo_0/states"]
         f["data/demo_0"].create_dataset("states", data=states[:, :-2])
     result = api.replay(tmp_path / "out", ReplayConfig(frame_stride=20, fidelity_frames=0), files=[bad])
-    assert [(p["demo"], p["problem"]) for p in result.problems] == [
+    assert [(p.demo, p.problem) for p in result.problems] == [
         ("demo_0", "states width 90, expected 1+nq+nv = 92 (nq=48, nv=43)")]
     keys = read_frames(tmp_path / "out")["episode"].to_pylist()
     assert set(keys) == {f"libero/{SUITE}/{TASK}/demo_1"}
@@ -205,6 +209,6 @@ def test_unresolvable_assets_fall_back_to_libero_bddl_scene(demo_file, tmp_path)
             f["data"][key].attrs["model_file"] = xml.replace("/assets/", "/gone/", 1)
     result = api.replay(tmp_path / "out", ReplayConfig(frame_stride=40, fidelity_frames=2), files=[bad])
     report = json.loads((tmp_path / "out" / layout.REPORT).read_text())
-    assert result.problems == []
+    assert result.problems == ()
     assert all(d["scene"].startswith("built from LIBERO's BDDL (1 asset(s) not found locally") for d in report["per_demo"][:1])
     assert all(d["fidelity_ok"] for d in report["per_demo"])

@@ -5,6 +5,10 @@ stages:
     cmd: premover-data verify ../../manifests/libero.yaml --no-pin
     deps:
       - ../../manifests/libero.yaml
+      - ../../premover_data/manifest.py
+      - ../../premover_data/api.py
+      - ../../premover_data/io.py
+      - ../../premover_data/errors.py
   replay:
     cmd: >-
       premover-data replay --manifest ../../manifests/libero.yaml --out ../../data/libero/frames
@@ -12,6 +16,16 @@ stages:
     deps:
       - ../../manifests/libero.yaml
       - ../../premover_data/stages/replay.py
+      - ../../premover_data/sim
+      - ../../premover_data/sources
+      - ../../premover_data/api.py
+      - ../../premover_data/stages/base.py
+      - ../../premover_data/schema.py
+      - ../../premover_data/artifacts
+      - ../../premover_data/io.py
+      - ../../premover_data/layout.py
+      - ../../premover_data/errors.py
+      - ../../premover_data/executors
     params:
       - replay
     outs:
@@ -24,6 +38,16 @@ stages:
       --instruction ${prefixes.instruction} --seed ${prefixes.seed}
     deps:
       - ../../data/libero/frames
+      - ../../premover_data/stages/prefixes.py
+      - ../../premover_data/language
+      - ../../premover_data/api.py
+      - ../../premover_data/stages/base.py
+      - ../../premover_data/schema.py
+      - ../../premover_data/artifacts
+      - ../../premover_data/io.py
+      - ../../premover_data/layout.py
+      - ../../premover_data/errors.py
+      - ../../premover_data/executors
     params:
       - prefixes
     outs:
@@ -37,6 +61,16 @@ stages:
     deps:
       - ../../data/libero/frames
       - ../../data/libero/prefixes
+      - ../../premover_data/stages/cache.py
+      - ../../premover_data/backbones
+      - ../../premover_data/api.py
+      - ../../premover_data/stages/base.py
+      - ../../premover_data/schema.py
+      - ../../premover_data/artifacts
+      - ../../premover_data/io.py
+      - ../../premover_data/layout.py
+      - ../../premover_data/errors.py
+      - ../../premover_data/executors
     params:
       - cache
     outs:
@@ -49,6 +83,16 @@ stages:
       --epochs ${heads.epochs} --batch-size ${heads.batch_size} --lr ${heads.lr} --seed ${heads.seed}
     deps:
       - ../../data/libero/hidden
+      - ../../premover_data/stages/heads.py
+      - ../../premover_data/heads
+      - ../../premover_data/api.py
+      - ../../premover_data/stages/base.py
+      - ../../premover_data/schema.py
+      - ../../premover_data/artifacts
+      - ../../premover_data/io.py
+      - ../../premover_data/layout.py
+      - ../../premover_data/errors.py
+      - ../../premover_data/executors
     params:
       - heads
     outs:
@@ -69,6 +113,18 @@ stages:
     deps:
       - ../../data/libero/heads/heads.safetensors
       - ../../data/libero/hidden
+      - ../../premover_data/stages/evaluate.py
+      - ../../premover_data/stages/heads.py
+      - ../../premover_data/heads
+      - ../../premover_data/show.py
+      - ../../premover_data/api.py
+      - ../../premover_data/stages/base.py
+      - ../../premover_data/schema.py
+      - ../../premover_data/artifacts
+      - ../../premover_data/io.py
+      - ../../premover_data/layout.py
+      - ../../premover_data/errors.py
+      - ../../premover_data/executors
     metrics:
       - ../../data/libero/eval/metrics.json:
           cache: false

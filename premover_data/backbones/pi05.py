@@ -17,8 +17,9 @@ from pathlib import Path
 import numpy as np
 import torch
 
-PROMPT_FORMATS = ("openpi", "lerobot")
-DEFAULT_LAYER = 12
+from premover_data.backbones.options import DEFAULT_LAYER, PromptFormat
+from premover_data.errors import ConfigError
+
 STATE_BINS = 256
 
 
@@ -39,6 +40,39 @@ def load_policy(checkpoint: str | Path, device: str = "cpu", dtype: torch.dtype 
     return policy
 
 
+@dataclass(frozen=True)
+class CheckpointFacts:
+    """What a checkpoint's config.json says, read without loading its weights."""
+
+    width: int  # the language model's hidden width d
+    image_views: int  # the image features the policy takes
+
+
+def checkpoint_facts(checkpoint: str | Path) -> CheckpointFacts:
+    """Width and camera count from config.json (a local directory, else the hub snapshot's); a tiny checkpoint's
+    width from its premover_backbone.json."""
+    from lerobot.policies.pi05.modeling_pi05 import get_gemma_config
+
+    from premover_data.backbones.tiny import MARKER
+
+    local = Path(checkpoint)
+    if local.is_dir():
+        config_file = local / "config.json"
+    else:
+        from huggingface_hub import hf_hub_download
+
+        config_file = Path(hf_hub_download(str(checkpoint), "config.json"))
+    try:
+        config = json.loads(config_file.read_text())
+        views = sum(f.get("type") == "VISUAL" for f in config["input_features"].values())
+        tiny = local / MARKER
+        width = (json.loads(tiny.read_text())["sizes"]["width"] if tiny.is_file()
+                 else get_gemma_config(config["paligemma_variant"]).width)
+    except (OSError, json.JSONDecodeError, KeyError, AttributeError) as exc:
+        raise ConfigError(f"{config_file}: not a pi05 checkpoint config ({exc.__class__.__name__}: {exc})") from None
+    return CheckpointFacts(int(width), int(views))
+
+
 def prompt_text(prefix: str, state: np.ndarray | None, prompt_format: str) -> tuple[str, int]:
     """The prompt string and where the instruction prefix starts in it.
 
@@ -50,7 +84,7 @@ def prompt_text(prefix: str, state: np.ndarray | None, prompt_format: str) -> tu
         return f"Task: {cleaned}, State: {' '.join(map(str, bins))};\nAction: ", len("Task: ")
     if prompt_format == "openpi":
         return cleaned, 0
-    raise ValueError(f"prompt format must be one of {PROMPT_FORMATS}")
+    raise ConfigError(f"prompt format must be one of {', '.join(PromptFormat)}, not {prompt_format!r}")
 
 
 @dataclass(frozen=True)
@@ -71,7 +105,7 @@ class Pi05Prefix:
         self.prompt_format = prompt_format
         self.lm = self.model.paligemma_with_expert.paligemma.model.language_model
         if not 0 <= layer < len(self.lm.layers):
-            raise ValueError(f"layer {layer} outside 0..{len(self.lm.layers) - 1}")
+            raise ConfigError(f"--layer {layer} outside the backbone's 0..{len(self.lm.layers) - 1}")
         self.layer = layer
         # eager: what LeRobot's pi05 runs the prefix with at inference (`sample_actions`); sdpa is faster, and equal
         # to float tolerance

@@ -1,17 +1,27 @@
-"""`premover-data`: one command per stage; each parses options, calls one `api` function, prints the result."""
+"""`premover-data`: one command per stage; each parses options, calls one `api` function, prints the result.
+Defaults and choices are the stages' config dataclasses' own."""
 
 from __future__ import annotations
 
 import sys
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Annotated, Optional
 
 import typer
 
 from premover_data import __version__
-from premover_data.cli.options import Out, Seed, Workers, int_list, str_list
+from premover_data.backbones.options import Attention, PromptFormat
+from premover_data.cli.options import ExecutorOption, Out, Seed, Workers, int_list, str_list
 from premover_data.errors import PremoverError
-from premover_data.stages.demos import DEFAULT_SUITES
+from premover_data.executors import Executor
+from premover_data.sim.orientation import Orientation
+from premover_data.stages.cache import CacheConfig
+from premover_data.stages.demos import DemosConfig
+from premover_data.stages.evaluate import EvaluateConfig
+from premover_data.stages.heads import TrainConfig
+from premover_data.stages.prefixes import InstructionSource, PrefixesConfig
+from premover_data.stages.replay import ReplayConfig
 
 app = typer.Typer(
     name="premover-data",
@@ -22,9 +32,13 @@ app = typer.Typer(
     pretty_exceptions_enable=False,
     add_completion=False,
 )
-state = {"debug": False}
 show_app = typer.Typer(help="Pictures of stage outputs.", no_args_is_help=True)
 app.add_typer(show_app, name="show")
+
+
+@dataclass
+class Settings:
+    debug: bool = False
 
 
 def _version(value: bool) -> None:
@@ -33,24 +47,38 @@ def _version(value: bool) -> None:
         raise typer.Exit()
 
 
+def _print(report) -> None:
+    for problem in report.problems:
+        typer.echo(str(problem), err=True)
+    for note in report.warnings:
+        typer.echo(f"warning: {note}", err=True)
+    typer.echo(report.headline)
+
+
 @app.callback()
 def main_options(
+    ctx: typer.Context,
     version: Annotated[Optional[bool], typer.Option("--version", callback=_version, is_eager=True,
                                                     help="Print the version and exit.")] = None,
     debug: Annotated[bool, typer.Option("--debug", help="Show tracebacks instead of one-line errors.")] = False,
 ) -> None:
-    state["debug"] = debug
+    if isinstance(ctx.obj, Settings):
+        ctx.obj.debug = debug
 
 
 @app.command()
 def demos(
     out: Out = Path("data/demos"),
-    suites: Annotated[str, typer.Option(help="LIBERO suites, comma-separated.")] = ",".join(DEFAULT_SUITES),
-    tasks: Annotated[str, typer.Option(help="Task indices within each suite (benchmark order), e.g. 0,2-4.")] = "0",
-    demos_per_task: Annotated[int, typer.Option(min=1, help="Demos per task; demo i starts from init state i.")] = 5,
-    steps: Annotated[int, typer.Option(min=10, help="Recorded steps per demo (after LIBERO's 5 dropped).")] = 60,
-    seed: Seed = 0,
+    suites: Annotated[str, typer.Option(help="LIBERO suites, comma-separated.")] = ",".join(DemosConfig.suites),
+    tasks: Annotated[str, typer.Option(help="Task indices within each suite (benchmark order), e.g. 0,2-4.")] = (
+        ",".join(map(str, DemosConfig.tasks))),
+    demos_per_task: Annotated[int, typer.Option(min=1, help="Demos per task; demo i starts from init state i.")] = (
+        DemosConfig.demos_per_task),
+    steps: Annotated[int, typer.Option(min=10, help="Recorded steps per demo (after LIBERO's 5 dropped).")] = (
+        DemosConfig.steps),
+    seed: Seed = DemosConfig.seed,
     workers: Workers = 1,
+    executor: ExecutorOption = Executor.local,
 ) -> None:
     """Synthesize demos in real LIBERO scenes with a scripted grasp-and-lift policy.
 
@@ -58,13 +86,10 @@ def demos(
     and OUT/meta/info.json. Re-running skips tasks already made with the same parameters.
     """
     from premover_data import api
-    from premover_data.stages.demos import DemosConfig
 
     config = DemosConfig(suites=str_list(suites), tasks=int_list(tasks), demos_per_task=demos_per_task,
                          steps=steps, seed=seed)
-    result = api.make_demos(config, out, workers=workers)
-    typer.echo(f"{result.made} task files made, {result.skipped} already done, {result.frames} frames; "
-               f"manifest: {result.manifest.source}")
+    _print(api.make_demos(config, out, workers=workers, executor=executor))
 
 
 @app.command()
@@ -73,47 +98,46 @@ def replay(
     manifest: Annotated[Optional[Path], typer.Option(help="Manifest of inputs and split rule (used when no FILES "
                                                          "are given).")] = Path("data/demos/manifest.yaml"),
     out: Out = Path("data/frames"),
-    frame_stride: Annotated[int, typer.Option(min=1, help="Replay every N-th recorded step.")] = 4,
-    render_size: Annotated[int, typer.Option(help="Render resolution (LIBERO's 256; a multiple of 16).")] = 256,
-    image_size: Annotated[int, typer.Option(help="Stored RGB size, the backbone's input.")] = 224,
-    mask_threshold: Annotated[float, typer.Option(help="Patch coverage at which a patch is a target patch.")] = 0.25,
-    orientation: Annotated[str, typer.Option(help="policy (robosuite's obs rotated 180 degrees, as pi0.5's LIBERO "
-                                                  "policies see it) | upright | robosuite.")] = "policy",
-    demos_per_shard: Annotated[int, typer.Option(min=1, help="Demos per Parquet shard.")] = 5,
+    frame_stride: Annotated[int, typer.Option(min=1, help="Replay every N-th recorded step.")] = (
+        ReplayConfig.frame_stride),
+    render_size: Annotated[int, typer.Option(help="Render resolution (LIBERO's 256; a multiple of 16).")] = (
+        ReplayConfig.render_size),
+    image_size: Annotated[int, typer.Option(help="Stored RGB size, the backbone's input.")] = ReplayConfig.image_size,
+    mask_threshold: Annotated[float, typer.Option(help="Patch coverage at which a patch is a target patch.")] = (
+        ReplayConfig.mask_threshold),
+    orientation: Annotated[Orientation, typer.Option(help="policy (robosuite's obs rotated 180 degrees, as pi0.5's "
+                                                          "LIBERO policies see it), upright or robosuite.")] = (
+        ReplayConfig.orientation),
+    demos_per_shard: Annotated[int, typer.Option(min=1, help="Demos per Parquet shard.")] = (
+        ReplayConfig.demos_per_shard),
     fidelity_frames: Annotated[int, typer.Option(min=0, help="Frames per demo re-rendered against the stored "
-                                                             "images (0: off).")] = 3,
+                                                             "images (0: off).")] = ReplayConfig.fidelity_frames,
     workers: Workers = 1,
-    executor: Annotated[str, typer.Option(help="local (processes) or ray ($RAY_ADDRESS, else a local Ray).")] = "local",
+    executor: ExecutorOption = Executor.local,
 ) -> None:
     """Replay demo states in segmentation-enabled MuJoCo: both cameras as the policy sees them, target masks on
-    the 16x16 patch grid, into OUT/shard-NNNNN.parquet, OUT/meta/info.json and OUT/meta/report.json.
+    the 16x16 patch grid, into OUT/data/shard-NNNNN.parquet, OUT/meta/info.json and OUT/meta/report.json.
 
     Resumable: a re-run skips shards already written with the same inputs and parameters. A bad demo is reported
     in one line and skipped; the others are replayed.
     """
     from premover_data import api
-    from premover_data.stages.replay import ReplayConfig
 
     config = ReplayConfig(render_size=render_size, image_size=image_size, frame_stride=frame_stride,
                           mask_threshold=mask_threshold, orientation=orientation, demos_per_shard=demos_per_shard,
                           fidelity_frames=fidelity_frames)
-    result = api.replay(out, config, manifest=None if files else manifest, files=files or [], workers=workers,
-                        executor=executor)
-    for problem in result.problems:
-        typer.echo(f"{problem['file']}: {problem['demo'] or 'file'}: {problem['problem']}", err=True)
-    typer.echo(f"{result.frames} frames from {result.demos} demos in {result.shards} shards "
-               f"({result.skipped} already done), {result.frames_per_second:.2f} frames/s; report: "
-               f"{result.out / 'meta' / 'report.json'}")
+    _print(api.replay(out, config, manifest=None if files else manifest, files=files or [], workers=workers,
+                      executor=executor))
 
 
 @app.command()
 def prefixes(
     frames: Annotated[Path, typer.Argument(help="A replay output folder.")] = Path("data/frames"),
     out: Out = Path("data/prefixes"),
-    instruction: Annotated[str, typer.Option(help="Which instruction to cut: policy (the benchmark's prompt: LIBERO's "
-                                                  "from the task name, VLA-Arena's BDDL), bddl (BDDL's :language) "
-                                                  "or stored (the demo's own).")] = "policy",
-    seed: Seed = 0,
+    instruction: Annotated[InstructionSource, typer.Option(
+        help="Which instruction to cut: policy (the benchmark's prompt: LIBERO's from the task name, VLA-Arena's "
+             "BDDL), bddl (BDDL's :language) or stored (the demo's own).")] = PrefixesConfig.instruction,
+    seed: Seed = PrefixesConfig.seed,
     workers: Workers = 1,
 ) -> None:
     """Four word-level prefixes per frame with readiness labels, into OUT/data/shard-NNNNN.parquet.
@@ -123,31 +147,31 @@ def prefixes(
     OUT/meta/emergence.png the histogram of emergence points.
     """
     from premover_data import api
-    from premover_data.stages.prefixes import PrefixesConfig
 
-    result = api.prefixes(frames, out, PrefixesConfig(instruction=instruction, seed=seed), workers=workers)
-    for note in result.warnings:
-        typer.echo(f"warning: {note}", err=True)
-    balance = ", ".join(f"{suite} {share:.0%}" for suite, share in result.label_balance.items())
-    typer.echo(f"{result.rows} prefixes for {result.frames} frames ({result.skipped} shards already done); "
-               f"ready: {balance}; report: {result.out / 'meta' / 'report.json'}")
+    _print(api.prefixes(frames, out, PrefixesConfig(instruction=instruction, seed=seed), workers=workers))
 
 
 @app.command("cache-hidden")
 def cache_hidden(
     frames: Annotated[Path, typer.Argument(help="A replay output folder.")] = Path("data/frames"),
     prefixes: Annotated[Path, typer.Argument(help="A prefixes output folder.")] = Path("data/prefixes"),
-    checkpoint: Annotated[str, typer.Option(help="pi05 checkpoint: a local directory or a hub id.")] = "data/backbone",
+    checkpoint: Annotated[str, typer.Option(help="pi05 checkpoint: a local directory or a hub id.")] = (
+        CacheConfig.checkpoint),
     out: Out = Path("data/hidden"),
-    layer: Annotated[int, typer.Option(help="Language-model layer k: the output of language_model.layers[k].")] = 12,
-    prompt_format: Annotated[str, typer.Option(help="openpi (text only, as openpi's pi05_libero) or lerobot (text "
-                                                    "and the 256-bin state, as LeRobot's pi05 processor).")] = "openpi",
-    batch_size: Annotated[int, typer.Option(min=1, help="(frame, prefix) pairs per forward.")] = 16,
-    device: Annotated[str, typer.Option(help="auto (cuda when available), cpu, cuda, cuda:1, ...")] = "auto",
-    dtype: Annotated[str, typer.Option(help="auto (bfloat16 on GPU, float32 on CPU), bfloat16, float32.")] = "auto",
-    attention: Annotated[str, typer.Option(help="eager (as LeRobot's pi05 runs the prefix at inference) or sdpa "
-                                                "(faster; equal to float tolerance).")] = "eager",
-    executor: Annotated[str, typer.Option(help="local or ray (one GPU per shard task on a cluster).")] = "local",
+    layer: Annotated[int, typer.Option(help="Language-model layer k: the output of language_model.layers[k].")] = (
+        CacheConfig.layer),
+    prompt_format: Annotated[PromptFormat, typer.Option(help="openpi (text only, as openpi's pi05_libero) or lerobot "
+                                                             "(text and the 256-bin state, as LeRobot's pi05 "
+                                                             "processor).")] = CacheConfig.prompt_format,
+    batch_size: Annotated[int, typer.Option(min=1, help="(frame, prefix) pairs per forward.")] = CacheConfig.batch_size,
+    device: Annotated[str, typer.Option(help="auto (cuda when available), cpu, cuda, cuda:1, ...")] = (
+        CacheConfig.device),
+    dtype: Annotated[str, typer.Option(help="auto (bfloat16 on GPU, float32 on CPU), bfloat16, float32.")] = (
+        CacheConfig.dtype),
+    attention: Annotated[Attention, typer.Option(help="eager (as LeRobot's pi05 runs the prefix at inference) or "
+                                                      "sdpa (faster; equal to float tolerance).")] = (
+        CacheConfig.attention),
+    executor: ExecutorOption = Executor.local,
 ) -> None:
     """Run the frozen pi0.5 backbone over every (frame, prefix) pair and cache layer-k hidden states: image patches
     and the prefix's own tokens, into OUT/data/shard-NNNNN.safetensors with OUT/index/shard-NNNNN.parquet.
@@ -155,13 +179,10 @@ def cache_hidden(
     Prints the projected size first and refuses to start when the disk cannot hold it. Resumable like replay.
     """
     from premover_data import api
-    from premover_data.stages.cache import CacheConfig
 
     config = CacheConfig(checkpoint=checkpoint, layer=layer, prompt_format=prompt_format, batch_size=batch_size,
                          device=device, dtype=dtype, attention=attention)
-    result = api.cache_hidden(frames, prefixes, out, config, executor=executor)
-    typer.echo(f"{result.pairs} pairs in {result.shards} shards ({result.skipped} already done), "
-               f"{result.samples_per_second:.2f} samples/s; index: {result.out / 'index'}")
+    _print(api.cache_hidden(frames, prefixes, out, config, executor=executor))
 
 
 @app.command("train-heads")
@@ -170,54 +191,43 @@ def train_heads(
     frames: Annotated[Path, typer.Argument(help="The replay output the cache was built from (target masks).")] = Path(
         "data/frames"),
     out: Out = Path("data/heads"),
-    epochs: Annotated[int, typer.Option(min=1)] = 5,
-    batch_size: Annotated[int, typer.Option(min=1)] = 32,
-    lr: Annotated[float, typer.Option(help="AdamW learning rate (the paper: 1e-4).")] = 1e-4,
-    weight_decay: Annotated[float, typer.Option()] = 1e-4,
-    seed: Seed = 0,
-    train_split: Annotated[str, typer.Option()] = "train",
-    eval_split: Annotated[str, typer.Option(help="Evaluated after every epoch.")] = "calibration",
+    epochs: Annotated[int, typer.Option(min=1)] = TrainConfig.epochs,
+    batch_size: Annotated[int, typer.Option(min=1)] = TrainConfig.batch_size,
+    lr: Annotated[float, typer.Option(help="AdamW learning rate (the paper: 1e-4).")] = TrainConfig.lr,
+    weight_decay: Annotated[float, typer.Option()] = TrainConfig.weight_decay,
+    seed: Seed = TrainConfig.seed,
+    train_split: Annotated[str, typer.Option()] = TrainConfig.train_split,
+    eval_split: Annotated[str, typer.Option(help="Evaluated after every epoch.")] = TrainConfig.eval_split,
 ) -> None:
     """Train f_img, f_lang and tau on the cache (read through memory maps): OUT/heads.safetensors,
     OUT/config.json (every hyperparameter, the cache's identity, the code revision), OUT/metrics.json (dvc metrics)
     and OUT/plots/curves.json (dvc plots)."""
     from premover_data import api
-    from premover_data.stages.heads import TrainConfig
 
     config = TrainConfig(epochs=epochs, batch_size=batch_size, lr=lr, weight_decay=weight_decay, seed=seed,
                          train_split=train_split, eval_split=eval_split)
-    result = api.train_heads(hidden, frames, out, config)
-    last = result["curves"][-1]
-    typer.echo(f"{result['train_samples']} training pairs, {epochs} epochs; {eval_split}: loss "
-               f"{last.get('eval_loss', float('nan')):.3f}, readiness accuracy "
-               f"{last.get('eval_ready_accuracy', float('nan')):.3f}; heads: {out / 'heads.safetensors'}")
+    typer.echo(api.train_heads(hidden, frames, out, config).headline)
 
 
 @app.command()
 def evaluate(
-    heads: Annotated[Path, typer.Argument(help="heads.safetensors from train-heads.")] = Path("data/heads/heads.safetensors"),
+    heads: Annotated[Path, typer.Argument(help="heads.safetensors from train-heads.")] = Path(
+        "data/heads/heads.safetensors"),
     hidden: Annotated[Path, typer.Argument(help="The cache-hidden folder.")] = Path("data/hidden"),
     frames: Annotated[Path, typer.Argument(help="The replay folder (masks, images).")] = Path("data/frames"),
     prefixes: Annotated[Path, typer.Argument(help="The prefixes folder (word counts, emergence).")] = Path(
         "data/prefixes"),
     out: Out = Path("data/eval"),
-    split: Annotated[str, typer.Option(help="evaluation or calibration.")] = "evaluation",
-    top_k: Annotated[int, typer.Option(min=1, help="K of precision at K.")] = 10,
+    split: Annotated[str, typer.Option(help="evaluation or calibration.")] = EvaluateConfig.split,
+    top_k: Annotated[int, typer.Option(min=1, help="K of precision at K.")] = EvaluateConfig.top_k,
 ) -> None:
     """Measure trained heads on held-out episodes: focus IoU, AUROC and precision at K against the target masks,
     readiness accuracy and F1, the commit point against the referent's emergence, and the seconds the gate saves
     on the streaming timeline (one token every 12 simulator steps at ~13 Hz). OUT/metrics.json, OUT/focus.png."""
     from premover_data import api
-    from premover_data.stages.evaluate import EvaluateConfig
 
-    m = api.evaluate(heads, hidden, frames, prefixes, out, EvaluateConfig(split=split, top_k=top_k))
-
-    def fmt(value):
-        return "n/a" if value is None else f"{value:.3f}"
-
-    typer.echo(f"{m['pairs']} pairs ({split}): focus IoU {fmt(m['focus_iou'])}, AUROC {fmt(m['focus_auroc'])}, "
-               f"readiness accuracy {fmt(m['ready_accuracy'])}, F1 {fmt(m['ready_f1'])}, "
-               f"{fmt(m['seconds_saved_per_frame'])} s saved per frame; {out / 'metrics.json'}")
+    metrics = api.evaluate(heads, hidden, frames, prefixes, out, EvaluateConfig(split=split, top_k=top_k))
+    typer.echo(f"{metrics.headline}; {out / 'metrics.json'}")
 
 
 @app.command()
@@ -276,16 +286,17 @@ def show_frames(
     count: Annotated[int, typer.Option(min=1, help="Frames to show, spread over the dataset.")] = 4,
 ) -> None:
     """PNG grid of a few frames: per view the RGB, the target coverage per patch, the patch mask over the RGB."""
-    from premover_data.show import frames_grid
+    from premover_data import api
 
-    typer.echo(str(frames_grid(frames, out, count)))
+    typer.echo(str(api.show_frames(frames, out, count)))
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> None:
+    settings = Settings()
     try:
-        app()
+        app(args=argv, obj=settings)
     except PremoverError as exc:
-        if state["debug"]:
+        if settings.debug:
             raise
         typer.echo(f"error: {exc}", err=True)
         sys.exit(2)

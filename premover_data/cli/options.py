@@ -1,4 +1,4 @@
-"""Options shared by every command, defined once."""
+"""Options shared by every command, defined once; defaults come from the stages' config dataclasses."""
 
 from __future__ import annotations
 
@@ -7,20 +7,28 @@ from typing import Annotated
 
 import typer
 
+from premover_data.errors import ConfigError
+from premover_data.executors import Executor
+
 Out = Annotated[Path, typer.Option("--out", help="Folder the stage writes its outputs under.")]
 Workers = Annotated[int, typer.Option("--workers", min=1, help="Local worker processes (one GL context each).")]
 Seed = Annotated[int, typer.Option("--seed", help="Seed: same inputs, parameters and seed give the same bytes.")]
+ExecutorOption = Annotated[Executor, typer.Option("--executor", help="local (processes) or ray ($RAY_ADDRESS, else "
+                                                                     "a local Ray; one GPU per job on a cluster).")]
 
 
 def int_list(text: str) -> tuple[int, ...]:
     """'0,2,5-7' -> (0, 2, 5, 6, 7)."""
     out: list[int] = []
-    for part in filter(None, (p.strip() for p in text.split(","))):
-        if "-" in part:
-            a, b = part.split("-", 1)
-            out.extend(range(int(a), int(b) + 1))
-        else:
-            out.append(int(part))
+    try:
+        for part in filter(None, (p.strip() for p in text.split(","))):
+            if "-" in part:
+                a, b = part.split("-", 1)
+                out.extend(range(int(a), int(b) + 1))
+            else:
+                out.append(int(part))
+    except ValueError:
+        raise ConfigError(f"{text!r} is not a list of integers and ranges such as 0,2,5-7") from None
     return tuple(out)
 
 

@@ -1,22 +1,19 @@
-"""Local processes. `spawn`, so each worker gets a fresh GL context instead of a forked copy of one."""
+"""Local processes. `spawn`, so each worker gets a fresh GL context instead of a forked copy of one; each worker
+enters the stage's worker state once, pulls jobs from a queue until it gets the end marker, then closes the state
+before it exits (a GL context left to the interpreter's exit raises EGL errors there)."""
 
 from __future__ import annotations
 
 import multiprocessing as mp
 import os
-from concurrent.futures import ProcessPoolExecutor, as_completed
-from typing import Callable, Iterable, Iterator, TypeVar
-
-T = TypeVar("T")
-R = TypeVar("R")
+import pickle
+import queue
+import traceback
+from typing import Any, Callable, Iterator
 
 # Mesa's software rasterizer (llvmpipe) runs as many threads as there are cores in every process; with several
 # workers that oversubscribes the cores, so each worker gets its share unless the user chose a number.
 SOFTWARE_GL_THREADS = "LP_NUM_THREADS"
-
-
-def _set_env(env: dict[str, str]) -> None:
-    os.environ.update(env)
 
 
 def worker_env(workers: int) -> dict[str, str]:
@@ -25,16 +22,62 @@ def worker_env(workers: int) -> dict[str, str]:
     return {SOFTWARE_GL_THREADS: str(max(1, (os.cpu_count() or 1) // workers))}
 
 
-def run_local(fn: Callable[[T], R], items: Iterable[T], workers: int = 1) -> Iterator[R]:
-    """Apply `fn` to each item, in this process when workers == 1, else in `workers` spawned processes.
-    Results come back as they complete. `fn` must be a module-level function."""
-    items = list(items)
-    if workers <= 1 or len(items) <= 1:
-        for item in items:
-            yield fn(item)
+def _portable(exc: BaseException) -> BaseException:
+    """The exception itself when it survives pickling, else a RuntimeError carrying its traceback."""
+    try:
+        pickle.loads(pickle.dumps(exc))
+        return exc
+    except Exception:
+        return RuntimeError("".join(traceback.format_exception(exc)))
+
+
+def _worker(fn, stage, env: dict[str, str], todo, done) -> None:
+    os.environ.update(env)
+    with stage.worker() as state:
+        while (item := todo.get()) is not None:
+            index, job = item
+            try:
+                done.put((index, fn(stage, state, job), None))
+            except BaseException as exc:  # reported to the driver, which stops the run
+                done.put((index, None, _portable(exc)))
+                return
+
+
+def run_local(fn: Callable, stage, jobs: list, workers: int = 1) -> Iterator[Any]:
+    """`fn(stage, state, job)` for each job, in this process when workers == 1, else in `workers` spawned
+    processes; results come back as they complete."""
+    if workers <= 1 or len(jobs) <= 1:
+        with stage.worker() as state:
+            for job in jobs:
+                yield fn(stage, state, job)
         return
-    with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"), initializer=_set_env,
-                             initargs=(worker_env(workers),)) as pool:
-        futures = [pool.submit(fn, item) for item in items]
-        for future in as_completed(futures):
-            yield future.result()
+    ctx = mp.get_context("spawn")
+    todo, done = ctx.Queue(), ctx.Queue()
+    count = min(workers, len(jobs))
+    for item in enumerate(jobs):
+        todo.put(item)
+    for _ in range(count):
+        todo.put(None)
+    procs = [ctx.Process(target=_worker, args=(fn, stage, worker_env(workers), todo, done)) for _ in range(count)]
+    for proc in procs:
+        proc.start()
+    finished = False
+    try:
+        for _ in jobs:
+            while True:
+                try:
+                    _, result, error = done.get(timeout=1.0)
+                    break
+                except queue.Empty:
+                    dead = [p.exitcode for p in procs if p.exitcode not in (None, 0)]
+                    if dead:
+                        raise RuntimeError(f"a worker process died (exit code {dead[0]})") from None
+            if error is not None:
+                raise error
+            yield result
+        finished = True
+    finally:
+        for proc in procs:
+            if not finished:
+                proc.terminate()
+            proc.join()

@@ -1,9 +1,5 @@
-"""Offscreen RGB and segmentation of a scene's cameras, and the image orientation the policy sees.
-
-MuJoCo's `Renderer` returns top-down images. robosuite's observations are bottom-up (OpenGL rows), and the pi0.5
-LIBERO policies are fed `obs[::-1, ::-1]`: robosuite's image rotated by 180 degrees, which is the top-down image
-mirrored left-right. Masks get exactly the same transform as the pixels they label.
-"""
+"""Offscreen RGB and segmentation of a scene's cameras (top-down images; `sim.orientation` turns them into what
+the policy sees)."""
 
 from __future__ import annotations
 
@@ -13,13 +9,6 @@ from premover_data.sim.scene import mujoco
 from premover_data.sim.segmentation import hide_transparent_geoms
 
 HIDDEN_GROUP = 5
-
-# Top-down Renderer image -> the orientation named.
-ORIENTATIONS = {
-    "policy": lambda img: img[:, ::-1],  # what pi0.5's LIBERO policies see: robosuite's obs rotated 180 degrees
-    "upright": lambda img: img,  # MuJoCo's own top-down image
-    "robosuite": lambda img: img[::-1],  # robosuite's bottom-up observation, as LIBERO's HDF5 files store it
-}
 
 # robosuite's camera names in LIBERO scenes, by the short view names used in outputs.
 CAMERA_NAMES = {"agentview": "agentview", "eye_in_hand": "robot0_eye_in_hand"}

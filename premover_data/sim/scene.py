@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
+from premover_data.errors import SceneError
 from premover_data.sim.gl import configure_offscreen_gl
 
 configure_offscreen_gl()
@@ -25,10 +26,6 @@ import mujoco  # noqa: E402
 FILE_ATTR = re.compile(r'(\sfile=")([^"]+)(")')
 BODY_TAG = re.compile(r"<body\b[^>]*>")
 POSE_ATTR = re.compile(r'\s(pos|quat)="[^"]*"')
-
-
-class SceneError(Exception):
-    """The scene cannot be rebuilt (unresolvable assets, wrong state width, ...)."""
 
 
 @lru_cache(maxsize=1)

@@ -10,7 +10,7 @@ from typing import Callable, Iterable, Iterator
 import h5py
 import numpy as np
 
-from premover_data.errors import InputError
+from premover_data.errors import DemoProblem, InputError  # noqa: F401  (DemoProblem: readers return it)
 from premover_data.sources.model_xml import joint_dims
 
 
@@ -75,18 +75,6 @@ class Demo:
     @property
     def num_steps(self) -> int:
         return int(self.states.shape[0])
-
-
-@dataclass(frozen=True)
-class DemoProblem:
-    """A demo (or a whole file, when `demo` is None) that could not be read, and why."""
-
-    path: Path
-    demo: str | None
-    problem: str
-
-    def __str__(self) -> str:
-        return str(InputError(self.path, self.problem, self.demo))
 
 
 def demo_index(key: str) -> int:

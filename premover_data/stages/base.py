@@ -1,16 +1,203 @@
-"""What every stage shares: completion markers that carry content, and clean-up of a killed run's leftovers.
+"""The stage protocol: what every sharded stage declares, and the one runner that drives it.
 
-A unit of work (a task file, a shard) writes its outputs atomically, then its marker last. The marker records the
-fingerprint of everything that produced the outputs (config, inputs' checksums, code version) and each output's
-size; a unit is skipped only when its marker matches and its outputs are there, otherwise it is redone.
+A stage is a config dataclass and its inputs, and four things of its own:
+
+- `plan() -> Plan`: the jobs (one `Job` type for every stage, fingerprinted by the base), plus problems found
+  while planning (an unreadable file) and notes to print before the run (a projected size);
+- `worker()`: a context manager holding what one worker process keeps between jobs (a compiled scene and its GL
+  renderers, a loaded backbone); entered and closed by the executor, in the process that runs the jobs;
+- `run_one(job, state) -> ShardResult`: the job's work, every output written atomically;
+- `finish(results, run) -> Report`: the stage's aggregation, written as meta/info.json and meta/report.json.
+
+The base owns what is the same everywhere: a job is skipped when its completion marker matches its fingerprint and
+its files are there (`execute`, the one per-job core that every executor calls), the marker is written last and
+records the files, stale shards of an earlier run with more shards are removed through the stage's own output
+templates, meta/info.json is removed when a run starts and written when it finishes (a folder without one is an
+unfinished run, which the readers in `artifacts/` refuse).
 """
 
 from __future__ import annotations
 
+import contextlib
 import json
+import sys
+import time
+from abc import ABC, abstractmethod
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
+from typing import Any, ClassVar, ContextManager, Generic, TypeVar
 
-from premover_data.io import write_json_atomic
+from premover_data import __version__, layout
+from premover_data.errors import ConfigError, DemoProblem
+from premover_data.io import atomic_path, canonical_json, config_hash, write_json_atomic
+
+C = TypeVar("C")
+
+
+@dataclass(frozen=True)
+class Job:
+    """One unit of work: a shard number, the files it reads with their sha256, and what to do (JSON-able)."""
+
+    shard: int
+    inputs: dict[str, str]
+    work: dict[str, Any] = field(default_factory=dict)
+    size: int = 1  # progress units (frames, pairs, demos)
+    fingerprint: str = ""  # set by Stage.job from everything that decides the outputs
+
+
+@dataclass(frozen=True)
+class Plan:
+    jobs: list[Job]
+    problems: tuple[DemoProblem, ...] = ()  # inputs that could not be planned (reported, not run)
+    notes: tuple[str, ...] = ()  # printed before the run
+
+
+@dataclass(frozen=True)
+class ShardResult:
+    """What one job produced; its JSON form is the completion marker's record."""
+
+    shard: int
+    fingerprint: str
+    rows: int
+    files: dict[str, int]  # output path relative to the stage's folder -> bytes
+    problems: tuple[DemoProblem, ...] = ()
+    stats: dict[str, Any] = field(default_factory=dict)  # stage-specific, JSON-able, aggregated by `finish`
+    skipped: bool = False
+
+    def to_json(self) -> dict:
+        return {"shard": self.shard, "fingerprint": self.fingerprint, "rows": self.rows, "outputs": self.files,
+                "problems": [p.to_json() for p in self.problems], "stats": self.stats}
+
+    @classmethod
+    def from_json(cls, record: dict, skipped: bool = False) -> "ShardResult":
+        return cls(record["shard"], record["fingerprint"], record["rows"], record["outputs"],
+                   tuple(DemoProblem.from_json(p) for p in record["problems"]), record["stats"], skipped)
+
+
+@dataclass(frozen=True)
+class Run:
+    """How the run went, beside the shard results: given to `finish`."""
+
+    seconds: float  # wall time of the run
+    units_done: int  # progress units done this run (not skipped)
+    plan_problems: tuple[DemoProblem, ...] = ()  # inputs that could not be planned
+
+    @property
+    def rate(self) -> float:
+        """Units per second this run, over the units not skipped."""
+        return self.units_done / self.seconds if self.seconds > 0 and self.units_done else 0.0
+
+
+@dataclass(frozen=True)
+class Report:
+    """A finished stage run, as the API returns it and the CLI prints it."""
+
+    stage: str
+    out: Path
+    shards: int
+    skipped: int  # shards already done with the same fingerprint
+    rows: int
+    units_per_second: float
+    headline: str  # the one line the CLI prints last
+    problems: tuple[DemoProblem, ...] = ()
+    warnings: tuple[str, ...] = ()
+    details: dict[str, Any] = field(default_factory=dict)  # what meta/report.json holds beyond the common fields
+
+
+class Stage(ABC, Generic[C]):
+    """A sharded stage. Subclasses set `name`, `schema` (or None), `templates` and `unit`, and implement `plan`,
+    `run_one` and `finish`; `worker` is optional. Instances are pickled to worker processes and Ray tasks."""
+
+    name: ClassVar[str]
+    schema: ClassVar[Any] = None  # the TableSchema of its rows, when it writes any
+    templates: ClassVar[dict[str, str]] = {}  # the per-shard outputs; those with {shard} drive stale clean-up
+    unit: ClassVar[str] = "shard"
+    num_gpus: float = 0.0  # per job, on Ray
+
+    def __init__(self, config: C, out: Path):
+        self.config = config
+        self.out = Path(out)
+
+    @abstractmethod
+    def plan(self) -> Plan: ...
+
+    def worker(self) -> ContextManager[Any]:
+        return contextlib.nullcontext()
+
+    @abstractmethod
+    def run_one(self, job: Job, state: Any) -> ShardResult: ...
+
+    @abstractmethod
+    def finish(self, results: list[ShardResult], run: Run) -> Report: ...
+
+    # --- helpers for subclasses ---------------------------------------------------------------------------------
+
+    def job(self, shard: int, inputs: dict[str, str], work: dict | None = None, size: int = 1) -> Job:
+        work = work or {}
+        fingerprint = config_hash({"stage": self.name, "config": asdict(self.config), "inputs": inputs,
+                                   "work": work, "schema": self.schema.version if self.schema else None,
+                                   "version": __version__})
+        return Job(shard, dict(inputs), work, size, fingerprint)
+
+    def result(self, job: Job, rows: int, files: list[Path], problems=(), **stats) -> ShardResult:
+        return ShardResult(job.shard, job.fingerprint, rows, {str(p.relative_to(self.out)): p.stat().st_size
+                                                              for p in files}, tuple(problems), stats)
+
+    def provenance(self, job: Job) -> dict[str, str]:
+        """What each output file's own metadata records: the parameters, the input checksums, the fingerprint."""
+        return {"premover.config": canonical_json(asdict(self.config)), "premover.inputs": canonical_json(job.inputs),
+                "premover.fingerprint": job.fingerprint, "premover.version": __version__}
+
+    def write_rows(self, job: Job, rows: list[dict]) -> Path:
+        """The job's rows as `data/shard-NNNNN.parquet`, atomically, its metadata carrying the provenance."""
+        import pyarrow.parquet as pq
+
+        target = layout.shard_path(self.out, job.shard)
+        with atomic_path(target) as tmp:
+            pq.write_table(self.schema.table(rows, self.provenance(job)), tmp, compression="zstd")
+        return target
+
+    def conclude(self, results: list[ShardResult], run: Run, *, headline: str, info: dict | None = None,
+                 report: dict | None = None, problems=(), warnings=()) -> Report:
+        """Write meta/report.json (common totals + `report`) and then meta/info.json (the `StageInfo`, with the
+        stage's own `info` facts), and return the Report."""
+        from premover_data.artifacts.base import StageInfo
+
+        problems = run.plan_problems + tuple(problems) + tuple(p for r in results for p in r.problems)
+        rows, rate = sum(r.rows for r in results), run.rate
+        details = report or {}
+        write_json_atomic(self.out / layout.REPORT, {
+            "stage": self.name, "rows": rows, "shards": len(results), "skipped_shards": sum(r.skipped for r in results),
+            f"{self.unit}s_this_run": run.units_done, "seconds_this_run": round(run.seconds, 2),
+            f"{self.unit}s_per_second": round(rate, 3), "problems": [p.to_json() for p in problems],
+            "warnings": list(warnings), **details})
+        inputs = {path: digest for r in results for path, digest in r.stats.get("inputs", {}).items()}
+        StageInfo.for_run(self, results, inputs, info or {}).write(self.out)
+        return Report(self.name, self.out, len(results), sum(r.skipped for r in results), rows, rate, headline,
+                      problems, tuple(warnings), details)
+
+
+def check_choices(config) -> None:
+    """Coerce a config's Enum-typed fields from their values (a CLI string, a params.yaml entry), refusing others
+    in one line: call from a config dataclass's __post_init__."""
+    import typing
+    from dataclasses import fields
+    from enum import Enum
+
+    hints = typing.get_type_hints(type(config))
+    for f in fields(config):
+        kind = hints[f.name]
+        if isinstance(kind, type) and issubclass(kind, Enum):
+            value = getattr(config, f.name)
+            try:
+                object.__setattr__(config, f.name, kind(value))
+            except ValueError:
+                raise ConfigError(f"{f.name.replace('_', '-')} must be one of {', '.join(m.value for m in kind)}, "
+                                  f"not {value!r}") from None
+
+
+def marker_path(out: Path, shard: int) -> Path:
+    return layout.done_path(out, shard)
 
 
 def finished(marker: Path, fingerprint: str, root: Path) -> dict | None:
@@ -19,9 +206,9 @@ def finished(marker: Path, fingerprint: str, root: Path) -> dict | None:
         return None
     try:
         record = json.loads(marker.read_text())
-    except json.JSONDecodeError:
+    except (json.JSONDecodeError, UnicodeDecodeError):
         return None
-    if record.get("fingerprint") != fingerprint:
+    if not isinstance(record, dict) or record.get("fingerprint") != fingerprint:
         return None
     for rel, size in record.get("outputs", {}).items():
         path = root / rel
@@ -30,79 +217,61 @@ def finished(marker: Path, fingerprint: str, root: Path) -> dict | None:
     return record
 
 
-def mark_finished(marker: Path, fingerprint: str, root: Path, outputs: list[Path], **record) -> dict:
-    """Write the marker last: the fingerprint, each output's size (relative to `root`) and the stage's record."""
-    full = {"fingerprint": fingerprint,
-            "outputs": {str(p.relative_to(root)): p.stat().st_size for p in outputs}, **record}
-    write_json_atomic(marker, full)
-    return full
+def execute(stage: Stage, state: Any, job: Job) -> ShardResult:
+    """The one per-job core every executor runs: skip a job whose marker matches, else run it and write its marker
+    last. The marker also records the job's inputs, so `finish` can list every input checksum."""
+    marker = marker_path(stage.out, job.shard)
+    done = finished(marker, job.fingerprint, stage.out)
+    if done is not None:
+        try:
+            return ShardResult.from_json(done, skipped=True)
+        except (KeyError, TypeError):
+            pass  # a marker of an older layout: redo the job
+    result = stage.run_one(job, state)
+    result = ShardResult(result.shard, result.fingerprint, result.rows, result.files, result.problems,
+                         {**result.stats, "inputs": job.inputs})
+    write_json_atomic(marker, result.to_json())
+    return result
 
 
-def remove_leftovers(out: Path) -> int:
+def remove_leftovers(out: Path) -> None:
     """Delete temporary files a killed run left (atomic writes use `.<name>.<pid>.tmp`)."""
-    count = 0
     for tmp in out.rglob(".*.tmp"):
         tmp.unlink(missing_ok=True)
-        count += 1
-    return count
 
 
-def remove_stale_shards(out: Path, keep: int) -> None:
-    """Delete shards (and their markers) numbered `keep` or above: left by an earlier run with more shards."""
-    from premover_data import layout
+def remove_stale_shards(out: Path, templates: list[str], planned: set[int]) -> None:
+    """Delete every shard-numbered output (and marker) of a shard this run does not plan: an earlier run's."""
+    for template in templates:
+        if "{shard" not in template:
+            continue
+        prefix, suffix = template.split("{shard:05d}")
+        for path in out.glob(prefix + "*" + suffix):
+            number = path.name[len(Path(prefix).name):len(path.name) - len(suffix)]
+            if number.isdigit() and int(number) not in planned:
+                path.unlink()
 
-    for stale in sorted(out.glob(layout.SHARD.replace("{shard:05d}", "*"))):
-        shard = int(stale.stem.split("-")[1])
-        if shard >= keep:
-            stale.unlink()
-            layout.done_path(out, shard).unlink(missing_ok=True)
 
-
-def run_shards(fn, jobs: list, out: Path, *, executor: str = "local", workers: int = 1, desc: str = "",
-               unit: str = "shard", size=lambda job: 1, done_size=lambda result: 1,
-               num_gpus: float = 0.0) -> tuple[list[dict], float, int]:
-    """Run every shard job through one executor with a progress bar; returns the results in shard order, the
-    seconds taken and the units done this run (not skipped)."""
-    import time
-
+def run_stage(stage: Stage, *, executor: str = "local", workers: int = 1) -> Report:
+    """Plan, run every job through one executor with a progress bar (units/s), and finish."""
     from tqdm import tqdm
 
     from premover_data.executors import run
 
-    remove_leftovers(out)
-    remove_stale_shards(out, len(jobs))
-    started = time.perf_counter()
-    results, fresh = [], 0
-    with tqdm(total=sum(size(j) for j in jobs), desc=desc, unit=unit) as bar:
-        for result in run(fn, jobs, executor, workers, num_gpus=num_gpus):
+    plan = stage.plan()
+    for note in plan.notes:
+        print(f"{stage.name}: {note}", file=sys.stderr)
+    stage.out.mkdir(parents=True, exist_ok=True)
+    remove_leftovers(stage.out)
+    remove_stale_shards(stage.out, [*stage.templates.values(), layout.DONE], {j.shard for j in plan.jobs})
+    (stage.out / layout.INFO).unlink(missing_ok=True)
+    size = {j.shard: j.size for j in plan.jobs}
+    started, done, results = time.perf_counter(), 0, []
+    with tqdm(total=sum(size.values()), desc=stage.name, unit=stage.unit) as bar:
+        for result in run(execute, stage, plan.jobs, executor=executor, workers=workers, num_gpus=stage.num_gpus):
             results.append(result)
-            if not result["skipped"]:
-                fresh += done_size(result)
-            bar.update(done_size(result))
-            bar.set_postfix_str(f"{fresh / max(time.perf_counter() - started, 1e-9):.1f} {unit}s/s")
-    results.sort(key=lambda r: r["shard"])
-    return results, time.perf_counter() - started, fresh
-
-
-def shard_done(out: Path, shard: int, fingerprint: str) -> dict | None:
-    """A Parquet shard's marker record, if the shard is finished with this fingerprint."""
-    from premover_data import layout
-
-    return finished(layout.done_path(out, shard), fingerprint, out)
-
-
-def write_parquet_shard(out: Path, shard: int, schema, table_rows: list[dict], fingerprint: str, config: dict,
-                        inputs: dict[str, str], **record) -> dict:
-    """Write a shard atomically, its file metadata carrying the parameters and the input checksums, then its
-    marker; returns the marker's record."""
-    import pyarrow.parquet as pq
-
-    from premover_data import __version__, layout
-    from premover_data.io import atomic_path, canonical_json
-
-    metadata = {"premover.config": canonical_json(config), "premover.inputs": canonical_json(inputs),
-                "premover.version": __version__}
-    target = layout.shard_path(out, shard)
-    with atomic_path(target) as tmp:
-        pq.write_table(schema.table(table_rows, metadata), tmp, compression="zstd")
-    return mark_finished(layout.done_path(out, shard), fingerprint, out, [target], shard=shard, **record)
+            done += 0 if result.skipped else size[result.shard]
+            bar.update(size[result.shard])
+            bar.set_postfix_str(f"{done / max(time.perf_counter() - started, 1e-9):.1f} {stage.unit}s/s")
+    results.sort(key=lambda r: r.shard)
+    return stage.finish(results, Run(time.perf_counter() - started, done, tuple(plan.problems)))

@@ -13,7 +13,7 @@ and a Parquet index (`HIDDEN_INDEX`) pointing each (frame_key, prefix_id) at its
 
 from __future__ import annotations
 
-import io
+import shutil
 from collections import defaultdict
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -21,39 +21,28 @@ from pathlib import Path
 import numpy as np
 
 from premover_data import __version__, layout
-from premover_data.io import atomic_path, canonical_json, config_hash, sha256_file
-from premover_data.schema import HIDDEN_INDEX, VIEWS
-from premover_data.stages.base import mark_finished, shard_done
+from premover_data.artifacts.frames import decode_image
+from premover_data.backbones.options import DEFAULT_LAYER, Attention, PromptFormat
+from premover_data.errors import ArtifactError, ConfigError, PremoverError
+from premover_data.io import atomic_path, canonical_json, sha256_file
+from premover_data.schema import BYTES_PER_ELEMENT, HIDDEN_INDEX, PATCHES, TENSOR_IMAGE, TENSOR_LANG, VIEWS
+from premover_data.stages.base import Job, Plan, Report, Run, ShardResult, Stage, check_choices
 
 STATE_KEY = "observation.state"
 
 
 @dataclass(frozen=True)
 class CacheConfig:
-    checkpoint: str  # local checkpoint directory or hub id
-    layer: int = 12
-    prompt_format: str = "openpi"  # openpi (text only) | lerobot (text and the 256-bin state)
+    checkpoint: str = "data/backbone"  # local checkpoint directory or hub id
+    layer: int = DEFAULT_LAYER  # the output of language_model.layers[layer]
+    prompt_format: PromptFormat = PromptFormat.openpi
     batch_size: int = 16  # (frame, prefix) pairs per forward
     device: str = "auto"  # auto: cuda when available
     dtype: str = "auto"  # auto: bfloat16 on GPU, float32 on CPU
-    attention: str = "eager"  # eager (as LeRobot's pi05 at inference) | sdpa (faster, equal to float tolerance)
+    attention: Attention = Attention.eager
 
-
-@dataclass(frozen=True)
-class CacheShardJob:
-    shard: int
-    frames_file: Path
-    prefixes_file: Path
-    inputs: tuple[str, str]  # sha256 of the two files
-    backbone: str  # sha256 of the checkpoint's weights
-    config: CacheConfig
-    out: Path
-    pairs: int
-
-    @property
-    def fingerprint(self) -> str:
-        return config_hash({"config": asdict(self.config), "inputs": self.inputs, "backbone": self.backbone,
-                            "schema": HIDDEN_INDEX.version, "version": __version__})
+    def __post_init__(self):
+        check_choices(self)
 
 
 def backbone_checksum(checkpoint: str) -> str:
@@ -85,50 +74,42 @@ def state_normalizer(checkpoint: str):
         if f"{STATE_KEY}.mean" in stats:
             mean, std = stats[f"{STATE_KEY}.mean"], stats[f"{STATE_KEY}.std"]
             return lambda s: (s - mean) / np.maximum(std, 1e-8)
-    raise FileNotFoundError(f"{checkpoint}: no state normalizer statistics (policy_preprocessor*normalizer*."
+    raise ConfigError(f"{checkpoint}: no state normalizer statistics (policy_preprocessor*normalizer*."
                             f"safetensors) for the lerobot prompt format; use --prompt-format openpi")
 
 
-def plan(frames_dir: Path, prefixes_dir: Path, config: CacheConfig, out: Path) -> list[CacheShardJob]:
-    import pyarrow.parquet as pq
+class Encoder:
+    """A worker's backbone, loaded on the first job that is not skipped, freed when the worker closes."""
 
-    frames = layout.shard_files(frames_dir)
-    prefixes = layout.shard_files(prefixes_dir)
-    if len(frames) != len(prefixes):
-        raise ValueError(f"{len(frames)} frames shards but {len(prefixes)} prefixes shards: re-run prefixes")
-    backbone = backbone_checksum(config.checkpoint)
-    return [CacheShardJob(i, f, p, (sha256_file(f), sha256_file(p)), backbone, config, out,
-                          pq.read_metadata(p).num_rows) for i, (f, p) in enumerate(zip(frames, prefixes))]
+    def __init__(self, config: CacheConfig):
+        self.config = config
+        self.loaded = None
 
+    def get(self):
+        """(Pi05Prefix, state normalizer or None)."""
+        if self.loaded is None:
+            from premover_data.backbones.pi05 import Pi05Prefix, load_policy
+            from premover_data.backbones.tokenizer import load_tokenizer
 
-def projected_bytes(jobs: list[CacheShardJob], image_tokens: int, width: int, itemsize: int,
-                    mean_prefix_tokens: float) -> int:
-    return int(sum(j.pairs for j in jobs) * (image_tokens + mean_prefix_tokens) * width * itemsize)
+            config = self.config
+            device, dtype = resolve_device(config)
+            policy = load_policy(config.checkpoint, device=device, dtype=dtype)
+            local = Path(config.checkpoint) if Path(config.checkpoint).is_dir() else None
+            lerobot = config.prompt_format == PromptFormat.lerobot
+            self.loaded = (Pi05Prefix(policy, load_tokenizer(local), config.layer, config.prompt_format,
+                                      config.attention),
+                           state_normalizer(config.checkpoint) if lerobot else None)
+        return self.loaded
 
+    def __enter__(self) -> "Encoder":
+        return self
 
-_ENCODER: dict = {}
+    def __exit__(self, *exc) -> None:
+        self.loaded = None
+        import torch
 
-
-def encoder_for(config: CacheConfig):
-    """The worker's backbone, loaded once per process."""
-    key = (config.checkpoint, config.layer, config.prompt_format, config.device, config.dtype, config.attention)
-    if _ENCODER.get("key") != key:
-        from premover_data.backbones.pi05 import Pi05Prefix, load_policy
-        from premover_data.backbones.tokenizer import load_tokenizer
-
-        device, dtype = resolve_device(config)
-        policy = load_policy(config.checkpoint, device=device, dtype=dtype)
-        local = Path(config.checkpoint) if Path(config.checkpoint).is_dir() else None
-        _ENCODER.update(key=key, encoder=Pi05Prefix(policy, load_tokenizer(local), config.layer,
-                                                    config.prompt_format, config.attention),
-                        normalize=state_normalizer(config.checkpoint) if config.prompt_format == "lerobot" else None)
-    return _ENCODER["encoder"], _ENCODER["normalize"]
-
-
-def decode_png(blob: bytes) -> np.ndarray:
-    from PIL import Image
-
-    return np.asarray(Image.open(io.BytesIO(blob)).convert("RGB"))
+        if torch.cuda.is_available():
+            torch.cuda.empty_cache()
 
 
 def encode_pairs(encoder, normalize, frames: list[dict], pairs: list[dict], batch_size: int):
@@ -143,7 +124,7 @@ def encode_pairs(encoder, normalize, frames: list[dict], pairs: list[dict], batc
     image_tokens = None
     for start in range(0, len(frames), per_frame):
         group = frames[start:start + per_frame]
-        views = [np.stack([decode_png(f[f"{view}_image"]) for f in group]) for view in VIEWS]
+        views = [np.stack([decode_image(f[f"{view}_image"]) for f in group]) for view in VIEWS]
         embs, masks = encoder.embed_images(views)
         image_tokens = len(VIEWS) * (embs.shape[1] // len(encoder.image_keys))
         batch = [(i, p) for i, f in enumerate(group) for p in by_frame[f["frame_key"]]]
@@ -160,52 +141,101 @@ def encode_pairs(encoder, normalize, frames: list[dict], pairs: list[dict], batc
                 yield pair, hidden[j, :image_tokens], hidden[j, n_img + a:n_img + e], (a, e)
 
 
-def run_shard(job: CacheShardJob) -> dict:
-    import pyarrow.parquet as pq
-    import torch
-    from safetensors.torch import save_file
+class CacheStage(Stage[CacheConfig]):
+    """Frames and prefixes in, hidden-state shards out: one per prefixes shard (itself one per frames shard)."""
 
-    done = shard_done(job.out, job.shard, job.fingerprint)
-    if done is not None:
-        return {**done, "skipped": True}
-    encoder, normalize = encoder_for(job.config)
-    frames = pq.read_table(job.frames_file, columns=["frame_key", "split", "state",
+    name = "cache-hidden"
+    schema = HIDDEN_INDEX
+    templates = {"tensors": layout.TENSORS, "index": layout.INDEX}
+    unit = "pair"
+
+    def __init__(self, config: CacheConfig, out: Path, frames_dir: Path, prefixes_dir: Path):
+        super().__init__(config, out)
+        self.frames_dir, self.prefixes_dir = Path(frames_dir), Path(prefixes_dir)
+        self.num_gpus = 1.0 if resolve_device(config)[0].startswith("cuda") else 0.0
+
+    def plan(self) -> Plan:
+        """One job per (frames, prefixes) shard pair; refuses to start, with the numbers, when the projected
+        size exceeds the free disk space."""
+        from premover_data.artifacts.frames import Frames
+        from premover_data.artifacts.prefixes import Prefixes
+        from premover_data.backbones.pi05 import checkpoint_facts
+        from premover_data.backbones.tokenizer import load_tokenizer
+
+        frames, prefixes = Frames(self.frames_dir), Prefixes(self.prefixes_dir)
+        if len(frames.files) != len(prefixes.files):
+            raise ArtifactError(f"{self.prefixes_dir}: {len(prefixes.files)} prefixes shards for {len(frames.files)} "
+                                f"frames shards in {self.frames_dir}: re-run prefixes on these frames")
+        backbone = backbone_checksum(self.config.checkpoint)
+        jobs = [self.job(i, {str(f): sha256_file(f), str(p): sha256_file(p)}, {"backbone": backbone}, size=rows)
+                for i, (f, p, rows) in enumerate(zip(frames.files, prefixes.files, prefixes.rows_per_shard()))]
+        facts = checkpoint_facts(self.config.checkpoint)
+        tokenizer = load_tokenizer(Path(self.config.checkpoint) if Path(self.config.checkpoint).is_dir() else None)
+        texts = set(prefixes.table(columns=["prefix"])["prefix"].to_pylist())
+        mean_tokens = sum(len(tokenizer.encode(t, add_bos=False).ids) for t in texts) / max(len(texts), 1)
+        itemsize = BYTES_PER_ELEMENT[str(resolve_device(self.config)[1]).removeprefix("torch.")]
+        image_tokens = PATCHES * min(len(VIEWS), facts.image_views)
+        pairs = sum(j.size for j in jobs)
+        projected = int(pairs * (image_tokens + mean_tokens) * facts.width * itemsize)
+        self.out.mkdir(parents=True, exist_ok=True)
+        free = shutil.disk_usage(self.out).free
+        if projected > free:
+            raise PremoverError(f"{self.out}: the cache needs {projected / 2**30:.2f} GiB but only "
+                                f"{free / 2**30:.2f} GiB is free; free space, or cache fewer frames "
+                                f"(replay --frame-stride)")
+        self.facts = {"backbone": backbone, "tokenizer": tokenizer.name, "width": facts.width,
+                      "image_tokens": image_tokens, "projected_bytes": projected}
+        return Plan(jobs, notes=(f"{pairs} (frame, prefix) pairs x ({image_tokens} + ~{mean_tokens:.1f}) tokens x "
+                                 f"{facts.width} x {itemsize} B = {projected / 2**30:.2f} GiB projected, "
+                                 f"{free / 2**30:.1f} GiB free",))
+
+    def worker(self) -> Encoder:
+        return Encoder(self.config)
+
+    def run_one(self, job: Job, encoder: Encoder) -> ShardResult:
+        import pyarrow.parquet as pq
+        import torch
+        from safetensors.torch import save_file
+
+        prefix, normalize = encoder.get()
+        (frames_file, _), (prefixes_file, _) = job.inputs.items()
+        frames = pq.read_table(frames_file, columns=["frame_key", "split", "state",
                                                      *[f"{v}_image" for v in VIEWS]]).to_pylist()
-    pairs = pq.read_table(job.prefixes_file, columns=["frame_key", "prefix_id", "prefix", "label"]).to_pylist()
-    split_of = {f["frame_key"]: f["split"] for f in frames}
-    images, langs, index, offset = [], [], [], 0
-    for pair, h_img, h_lang, (a, e) in encode_pairs(encoder, normalize, frames, pairs, job.config.batch_size):
-        index.append({"frame_key": pair["frame_key"], "prefix_id": pair["prefix_id"],
-                      "split": split_of[pair["frame_key"]], "label": pair["label"], "shard": job.shard,
-                      "row": len(images), "lang_offset": offset, "lang_len": e - a, "token_start": a,
-                      "token_end": e, "layer": job.config.layer, "backbone": job.backbone,
-                      "prompt_format": job.config.prompt_format})
-        images.append(h_img.cpu())
-        langs.append(h_lang.cpu())
-        offset += e - a
-    width = encoder.width
-    tensors = {"image": torch.stack(images).contiguous() if images else torch.zeros((0, 0, width)),
-               "lang": torch.cat(langs).contiguous() if langs else torch.zeros((0, width))}
-    tensors_file, index_file = layout.tensors_path(job.out, job.shard), layout.index_path(job.out, job.shard)
-    provenance = canonical_json({"config": asdict(job.config), "backbone": job.backbone, "version": __version__,
-                                 "inputs": {str(job.frames_file): job.inputs[0], str(job.prefixes_file): job.inputs[1]}})
-    with atomic_path(tensors_file) as tmp:
-        # one metadata key: safetensors writes its metadata map in a per-process random order
-        save_file(tensors, str(tmp), metadata={"premover": provenance})
-    with atomic_path(index_file) as tmp:
-        pq.write_table(HIDDEN_INDEX.table(index, {"premover.provenance": provenance}), tmp, compression="zstd")
-    record = mark_finished(layout.done_path(job.out, job.shard), job.fingerprint, job.out,
-                           [tensors_file, index_file], shard=job.shard, rows=len(index), lang_tokens=offset,
-                           bytes=tensors_file.stat().st_size, width=width,
-                           image_tokens=int(tensors["image"].shape[1]) if images else 0)
-    return {**record, "skipped": False}
+        pairs = pq.read_table(prefixes_file, columns=["frame_key", "prefix_id", "prefix", "label"]).to_pylist()
+        split_of = {f["frame_key"]: f["split"] for f in frames}
+        backbone = job.work["backbone"]
+        images, langs, index, offset = [], [], [], 0
+        for pair, h_img, h_lang, (a, e) in encode_pairs(prefix, normalize, frames, pairs, self.config.batch_size):
+            index.append({"frame_key": pair["frame_key"], "prefix_id": pair["prefix_id"],
+                          "split": split_of[pair["frame_key"]], "label": pair["label"], "shard": job.shard,
+                          "row": len(images), "lang_offset": offset, "lang_len": e - a, "token_start": a,
+                          "token_end": e, "layer": self.config.layer, "backbone": backbone,
+                          "prompt_format": str(self.config.prompt_format)})
+            images.append(h_img.cpu())
+            langs.append(h_lang.cpu())
+            offset += e - a
+        width = prefix.width
+        tensors = {TENSOR_IMAGE: torch.stack(images).contiguous() if images else torch.zeros((0, 0, width)),
+                   TENSOR_LANG: torch.cat(langs).contiguous() if langs else torch.zeros((0, width))}
+        tensors_file, index_file = layout.tensors_path(self.out, job.shard), layout.index_path(self.out, job.shard)
+        provenance = canonical_json({"config": asdict(self.config), "backbone": backbone, "inputs": job.inputs,
+                                     "fingerprint": job.fingerprint, "version": __version__})
+        with atomic_path(tensors_file) as tmp:
+            # one metadata key: safetensors writes its metadata map in a per-process random order
+            save_file(tensors, str(tmp), metadata={"premover": provenance})
+        with atomic_path(index_file) as tmp:
+            pq.write_table(HIDDEN_INDEX.table(index, self.provenance(job)), tmp, compression="zstd")
+        return self.result(job, len(index), [tensors_file, index_file], lang_tokens=offset,
+                           bytes=tensors_file.stat().st_size, width=width, dtype=str(tensors[TENSOR_IMAGE].dtype))
 
-
-def read_pair(out: Path, row: dict):
-    """(image hidden, prefix-token hidden) of one index row, read through a memory map."""
-    from safetensors import safe_open
-
-    with safe_open(str(layout.tensors_path(out, row["shard"])), framework="pt") as f:
-        image = f.get_slice("image")[row["row"]]
-        lang = f.get_slice("lang")[row["lang_offset"]:row["lang_offset"] + row["lang_len"]]
-    return image, lang
+    def finish(self, results: list[ShardResult], run: Run) -> Report:
+        pairs = sum(r.rows for r in results)
+        total = sum(r.stats["bytes"] for r in results)
+        dtypes = sorted({r.stats["dtype"] for r in results})
+        return self.conclude(
+            results, run,
+            headline=f"{pairs} pairs in {len(results)} shards ({sum(r.skipped for r in results)} already done), "
+                     f"{run.rate:.2f} samples/s; index: {self.out / 'index'}",
+            info={**self.facts, "dtype": dtypes[0] if len(dtypes) == 1 else dtypes},
+            report={"pairs": pairs, "bytes": total, "bytes_per_sample": round(total / max(pairs, 1)),
+                    "projected_bytes": self.facts["projected_bytes"]})

@@ -9,15 +9,14 @@ The recording mirrors LIBERO's `scripts/create_dataset.py`: `states[k]` is the s
 from __future__ import annotations
 
 import json
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from premover_data import __version__
-from premover_data.io import atomic_path, config_hash, sha256_file, write_json_atomic
+from premover_data.io import atomic_path, sha256_file
 from premover_data.manifest import Manifest, ManifestFile
-from premover_data.stages.base import finished, mark_finished
+from premover_data.stages.base import Job, Plan, Report, Run, ShardResult, Stage
 
 DROPPED_STEPS = 5  # LIBERO's create_dataset.py skips these: the force sensor is not stable at the start
 POSITION_GAIN = 10.0  # action units per metre of error; OSC_POSE maps 1.0 to a 5 cm step
@@ -36,20 +35,12 @@ class DemosConfig:
         default_factory=lambda: {"train": (0, 2), "calibration": (3, 3), "evaluation": (4, 4)})
 
 
-@dataclass(frozen=True)
-class TaskJob:
-    suite: str
-    task_index: int
-    config: DemosConfig
-    out: Path
+TASK_FILE = "{suite}/{task}_demo.hdf5"
+MANIFEST = "manifest.yaml"
 
 
 def task_file(out: Path, suite: str, task: str) -> Path:
-    return out / suite / f"{task}_demo.hdf5"
-
-
-def marker_file(out: Path, suite: str, task: str) -> Path:
-    return out / "meta" / "done" / suite / f"{task}.json"
+    return out / TASK_FILE.format(suite=suite, task=task)
 
 
 @dataclass(frozen=True)
@@ -87,8 +78,9 @@ def scripted_action(step: int, total: int, eef: np.ndarray, obj_pos: np.ndarray,
     return action
 
 
-def synthesize_task(job: TaskJob) -> dict:
-    """Roll out `demos_per_task` scripted demos of one task and write its `<task>_demo.hdf5` atomically."""
+def synthesize_task(suite: str, task_index: int, cfg: DemosConfig, out: Path) -> dict:
+    """Roll out `demos_per_task` scripted demos of one task and write its `<task>_demo.hdf5` atomically; returns
+    what the manifest records of it."""
     import h5py
 
     from premover_data.sim.libero_env import make_env
@@ -96,23 +88,16 @@ def synthesize_task(job: TaskJob) -> dict:
     from premover_data.sources.bddl import read_bddl
     import robosuite.utils.transform_utils as T
 
-    cfg = job.config
-    task = libero_source.suite_tasks(job.suite)[job.task_index]
-    target = task_file(job.out, job.suite, task)
-    marker = marker_file(job.out, job.suite, task)
-    fingerprint = config_hash({"suite": job.suite, "task": task, **asdict(cfg), "version": __version__})
-    done = finished(marker, fingerprint, job.out)
-    if done is not None:
-        return {**done, "skipped": True}
-
-    bddl_file = libero_source.bddl_path(job.suite, task)
+    task = libero_source.suite_tasks(suite)[task_index]
+    target = task_file(out, suite, task)
+    bddl_file = libero_source.bddl_path(suite, task)
     spec = read_bddl(bddl_file)
-    inits = libero_source.init_states(job.suite, task)
+    inits = libero_source.init_states(suite, task)
     env = make_env(bddl_file, camera_size=cfg.camera_size)
     try:
         # Fixture placement is sampled at reset() from numpy's global generator, and fixtures are not part of the
         # recorded states: seed it so the scene (and so the file) is a function of the seed.
-        np.random.seed([cfg.seed, job.task_index])
+        np.random.seed([cfg.seed, task_index])
         env.seed(cfg.seed)
         env.reset()
         inner = env.env
@@ -134,7 +119,7 @@ def synthesize_task(job: TaskJob) -> dict:
             grp.attrs["bddl_file_content"] = bddl_file.read_text(encoding="utf-8")
             grp.attrs["env_args"] = json.dumps(env_args)
             for d in range(cfg.demos_per_task):
-                rng = np.random.default_rng([cfg.seed, job.task_index, d])
+                rng = np.random.default_rng([cfg.seed, task_index, d])
                 obs = env.set_init_state(inits[d % len(inits)])
                 env.env.timestep = 0
                 points = Waypoints.sample(rng)
@@ -187,26 +172,42 @@ def synthesize_task(job: TaskJob) -> dict:
             grp.attrs["total"] = total_len
     finally:
         env.close()
-    done = mark_finished(marker, fingerprint, job.out, [target], suite=job.suite, task=task,
-                         path=str(target.relative_to(job.out)), bytes=target.stat().st_size,
-                         sha256=sha256_file(target), demos=cfg.demos_per_task, frames=total_len,
-                         manipulated=spec.manipulated)
-    return {**done, "skipped": False}
+    return {"suite": suite, "task": task, "path": str(target.relative_to(out)), "bytes": target.stat().st_size,
+            "sha256": sha256_file(target), "demos": cfg.demos_per_task, "frames": total_len,
+            "manipulated": spec.manipulated}
 
 
-def plan(config: DemosConfig, out: Path) -> list[TaskJob]:
-    return [TaskJob(suite, t, config, out) for suite in config.suites for t in config.tasks]
+class DemosStage(Stage[DemosConfig]):
+    """LIBERO's packaged task files in, one demo HDF5 per task out, and the manifest of them."""
 
+    name = "demos"
+    templates = {"demo_file": TASK_FILE, "manifest": MANIFEST}
+    unit = "task"
 
-def write_outputs(config: DemosConfig, out: Path, results: list[dict]) -> Manifest:
-    """The manifest of the files made (so later stages read them like any other input) and meta/info.json."""
-    results = sorted(results, key=lambda r: r["path"])
-    manifest = Manifest(name="embedded-default", benchmark="libero", root=".", split=config.split,
-                        files=tuple(ManifestFile(r["path"], r["bytes"], r["sha256"]) for r in results),
-                        source=out / "manifest.yaml")
-    manifest.save()
-    write_json_atomic(out / "meta" / "info.json", {
-        "stage": "demos", "version": __version__, "config": asdict(config), "config_hash": config_hash(asdict(config)),
-        "files": [{k: r[k] for k in ("path", "bytes", "sha256", "demos", "frames", "manipulated")} for r in results],
-    })
-    return manifest
+    def plan(self) -> Plan:
+        from premover_data.sources import libero as libero_source
+
+        jobs = []
+        for suite in self.config.suites:
+            tasks = libero_source.suite_tasks(suite)
+            for t in self.config.tasks:
+                bddl = libero_source.bddl_path(suite, tasks[t])
+                jobs.append(self.job(len(jobs), {str(bddl): sha256_file(bddl)}, {"suite": suite, "task_index": t}))
+        return Plan(jobs)
+
+    def run_one(self, job: Job, state) -> ShardResult:
+        made = synthesize_task(job.work["suite"], job.work["task_index"], self.config, self.out)
+        return self.result(job, made["frames"], [self.out / made["path"]], made=made)
+
+    def finish(self, results: list[ShardResult], run: Run) -> Report:
+        """The manifest of the files made (so later stages read them like any other input)."""
+        made = sorted((r.stats["made"] for r in results), key=lambda m: m["path"])
+        manifest = Manifest(name="embedded-default", benchmark="libero", root=".", split=self.config.split,
+                            files=tuple(ManifestFile(m["path"], m["bytes"], m["sha256"]) for m in made),
+                            source=self.out / MANIFEST)
+        manifest.save()
+        skipped = sum(r.skipped for r in results)
+        return self.conclude(
+            results, run, headline=f"{len(results) - skipped} task files made, {skipped} already done, "
+                                   f"{sum(r.rows for r in results)} frames; manifest: {manifest.source}",
+            info={"manifest": MANIFEST}, report={"files": made})

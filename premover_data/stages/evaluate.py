@@ -14,62 +14,70 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
-import torch
 
+from premover_data.artifacts.frames import Frames
+from premover_data.artifacts.heads import load_heads
+from premover_data.artifacts.hidden import HiddenCache
+from premover_data.artifacts.prefixes import Prefixes
+from premover_data.errors import ArtifactError
+from premover_data.heads.metrics import ReadinessCounts, auroc, iou, mean_or_none, precision_at_k, seconds_for
 from premover_data.io import write_json_atomic
-from premover_data.schema import VIEWS
-from premover_data.stages.heads import CacheSamples, ReadinessCounts, iou, load_heads
-
-STEPS_PER_TOKEN = 12
-POLICY_HZ = 13.0
+from premover_data.schema import FOCUS_THRESHOLD, TOP_K, VIEWS
 
 
 @dataclass(frozen=True)
 class EvaluateConfig:
-    split: str = "evaluation"
+    split: str = "evaluation"  # evaluation or calibration
     batch_size: int = 32
-    top_k: int = 10  # precision at K
+    top_k: int = TOP_K  # precision at K
     figures: int = 4  # frames drawn in the qualitative figure
 
 
-def auroc(scores: np.ndarray, truth: np.ndarray) -> float | None:
-    """Area under the ROC curve by the rank-sum (Mann-Whitney) formula, ties averaged; None with one class."""
-    truth = truth.astype(bool)
-    positives, negatives = truth.sum(), (~truth).sum()
-    if positives == 0 or negatives == 0:
-        return None
-    order = np.argsort(scores, kind="mergesort")
-    ranks = np.empty(len(scores))
-    sorted_scores = scores[order]
-    i = 0
-    while i < len(scores):
-        j = i
-        while j + 1 < len(scores) and sorted_scores[j + 1] == sorted_scores[i]:
-            j += 1
-        ranks[order[i:j + 1]] = (i + j) / 2.0 + 1.0
-        i = j + 1
-    return float((ranks[truth].sum() - positives * (positives + 1) / 2.0) / (positives * negatives))
+@dataclass(frozen=True)
+class EvalMetrics:
+    """metrics.json, field for field."""
+
+    split: str
+    pairs: int
+    frames: int
+    focus_iou: float | None
+    focus_auroc: float | None
+    focus_precision_at_k: float | None
+    ready_accuracy: float
+    ready_f1: float
+    commit_minus_emergence_words: float | None
+    commit_before_referent_fraction: float | None
+    never_committed_fraction: float
+    seconds_saved_per_frame: float | None
+    seconds_per_token: float
+    config: dict
+
+    @property
+    def headline(self) -> str:
+        def fmt(value):
+            return "n/a" if value is None else f"{value:.3f}"
+
+        return (f"{self.pairs} pairs ({self.split}): focus IoU {fmt(self.focus_iou)}, AUROC {fmt(self.focus_auroc)}, "
+                f"readiness accuracy {fmt(self.ready_accuracy)}, F1 {fmt(self.ready_f1)}, "
+                f"{fmt(self.seconds_saved_per_frame)} s saved per frame")
 
 
-def precision_at_k(scores: np.ndarray, truth: np.ndarray, k: int) -> float:
-    top = np.argsort(-scores, kind="mergesort")[:k]
-    return float(truth[top].mean())
-
-
-def seconds_for(tokens: int) -> float:
-    return tokens * STEPS_PER_TOKEN / POLICY_HZ
-
-
-@torch.no_grad()
 def evaluate(heads_file: Path, hidden_dir: Path, frames_dir: Path, prefixes_dir: Path, out: Path,
-             config: EvaluateConfig) -> dict:
-    import pyarrow.dataset as ds
+             config: EvaluateConfig) -> EvalMetrics:
+    import torch
 
+    with torch.no_grad():
+        return _evaluate(heads_file, hidden_dir, frames_dir, prefixes_dir, out, config)
+
+
+def _evaluate(heads_file: Path, hidden_dir: Path, frames_dir: Path, prefixes_dir: Path, out: Path,
+              config: EvaluateConfig) -> EvalMetrics:
     model = load_heads(heads_file)
-    samples = CacheSamples(hidden_dir, frames_dir, config.split)
+    frames = Frames(frames_dir)
+    samples = HiddenCache(hidden_dir).samples(config.split, frames)
     if not len(samples):
-        raise ValueError(f"{hidden_dir}: no cached pairs in split {config.split!r}")
-    prefixes = ds.dataset(Path(prefixes_dir) / "data", format="parquet").to_table(
+        raise ArtifactError(f"{hidden_dir}: no cached pairs in split {config.split!r}")
+    prefixes = Prefixes(prefixes_dir).table(
         columns=["frame_key", "prefix_id", "prefix_words", "num_words", "emergence"]).to_pylist()
     words = {(p["frame_key"], p["prefix_id"]): p for p in prefixes}
     ious, aurocs, precisions, per_frame = [], [], [], defaultdict(list)
@@ -83,7 +91,7 @@ def evaluate(heads_file: Path, hidden_dir: Path, frames_dir: Path, prefixes_dir:
         for i, row in enumerate(samples.rows[j] for j in picks):
             pi, mi = p[i].numpy(), batch["masks"][i].numpy().astype(bool)
             if y[i]:
-                ious.append(iou(pi >= 0.5, mi))
+                ious.append(iou(pi >= FOCUS_THRESHOLD, mi))
                 precisions.append(precision_at_k(pi, mi, config.top_k))
                 if (score := auroc(pi, mi)) is not None:
                     aurocs.append(score)
@@ -101,23 +109,17 @@ def evaluate(heads_file: Path, hidden_dir: Path, frames_dir: Path, prefixes_dir:
         saved.append(0.0 if committed is None else seconds_for(full_tokens - committed[2]))
     early = [c for c in commits if c is not None]
     n = len(samples)
-    metrics = {
-        "split": config.split, "pairs": n, "frames": len(per_frame),
-        "focus_iou": _mean(ious), "focus_auroc": _mean(aurocs), f"focus_precision_at_{config.top_k}": _mean(precisions),
-        "ready_accuracy": counts.accuracy, "ready_f1": counts.f1,
-        "commit_minus_emergence_words": _mean(early),
-        "commit_before_referent_fraction": float(np.mean([c < 0 for c in early])) if early else None,
-        "never_committed_fraction": float(np.mean([c is None for c in commits])),
-        "seconds_saved_per_frame": _mean(saved), "seconds_per_token": round(seconds_for(1), 4),
-        "config": asdict(config)}
+    metrics = EvalMetrics(
+        split=config.split, pairs=n, frames=len(per_frame), focus_iou=mean_or_none(ious),
+        focus_auroc=mean_or_none(aurocs), focus_precision_at_k=mean_or_none(precisions),
+        ready_accuracy=counts.accuracy, ready_f1=counts.f1, commit_minus_emergence_words=mean_or_none(early),
+        commit_before_referent_fraction=float(np.mean([c < 0 for c in early])) if early else None,
+        never_committed_fraction=float(np.mean([c is None for c in commits])),
+        seconds_saved_per_frame=mean_or_none(saved), seconds_per_token=round(seconds_for(1), 4), config=asdict(config))
     out = Path(out)
-    write_json_atomic(out / "metrics.json", metrics)
+    write_json_atomic(out / "metrics.json", asdict(metrics))
     if maps:
         from premover_data.show import focus_grid
 
-        focus_grid(frames_dir, maps, out / "focus.png", config.figures)
+        focus_grid(frames, maps, out / "focus.png", config.figures)
     return metrics
-
-
-def _mean(values) -> float | None:
-    return float(np.mean(values)) if len(values) else None

@@ -8,45 +8,35 @@ from __future__ import annotations
 
 import warnings
 from collections import defaultdict
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
+from enum import StrEnum
 from pathlib import Path
 
-from premover_data import __version__, layout
-from premover_data.io import atomic_path, config_hash, sha256_file
+from premover_data import layout
+from premover_data.io import atomic_path, sha256_file
 from premover_data.language.prefixes import is_ready, prefix_text, prefix_word_counts
 from premover_data.language.referents import ReferentWarning, task_referents
 from premover_data.schema import PREFIXES
-from premover_data.stages.base import shard_done, write_parquet_shard
+from premover_data.stages.base import Job, Plan, Report, Run, ShardResult, Stage, check_choices
 
-INSTRUCTION_SOURCES = ("policy", "bddl", "stored")
+
+class InstructionSource(StrEnum):
+    policy = "policy"  # what the benchmark prompts with: LIBERO's from the task name, VLA-Arena's BDDL
+    bddl = "bddl"  # the BDDL's :language
+    stored = "stored"  # the demo file's own (VLA-Arena no-noops)
+
+
 FRAME_COLUMNS = ["frame_key", "episode", "suite", "task", "split", "frame_index", "instruction", "bddl_language",
                  "stored_instruction", "targets", "manipulated"]
 
 
 @dataclass(frozen=True)
 class PrefixesConfig:
-    instruction: str = "policy"  # policy (the benchmark's prompt) | bddl (BDDL's :language) | stored (in the demo)
+    instruction: InstructionSource = InstructionSource.policy
     seed: int = 0
 
-
-@dataclass(frozen=True)
-class PrefixShardJob:
-    shard: int
-    frames_file: Path
-    sha256: str
-    config: PrefixesConfig
-    out: Path
-
-    @property
-    def fingerprint(self) -> str:
-        return config_hash({"config": asdict(self.config), "input": self.sha256, "schema": PREFIXES.version,
-                            "version": __version__})
-
-
-def plan(frames_dir: Path, config: PrefixesConfig, out: Path) -> list[PrefixShardJob]:
-    if config.instruction not in INSTRUCTION_SOURCES:
-        raise ValueError(f"instruction must be one of {INSTRUCTION_SOURCES}, not {config.instruction!r}")
-    return [PrefixShardJob(i, path, sha256_file(path), config, out) for i, path in enumerate(layout.shard_files(frames_dir))]
+    def __post_init__(self):
+        check_choices(self)
 
 
 def choose_instruction(row: dict, source: str) -> tuple[str, str]:
@@ -58,13 +48,9 @@ def choose_instruction(row: dict, source: str) -> tuple[str, str]:
     return row["instruction"], "policy"
 
 
-def run_shard(job: PrefixShardJob) -> dict:
-    import pyarrow.parquet as pq
-
-    done = shard_done(job.out, job.shard, job.fingerprint)
-    if done is not None:
-        return {**done, "skipped": True}
-    frames = pq.read_table(job.frames_file, columns=FRAME_COLUMNS).to_pylist()
+def prefix_rows(frames: list[dict], config: PrefixesConfig) -> tuple[list[dict], dict]:
+    """The prefix rows of one shard's frames, and the shard's stats (referents per task, warnings, label counts,
+    word counts seen)."""
     ranks: dict[str, list[int]] = defaultdict(list)
     for row in frames:
         ranks[row["episode"]].append(row["frame_index"])
@@ -72,7 +58,7 @@ def run_shard(job: PrefixShardJob) -> dict:
     referents, notes, rows = {}, [], []
     counts_seen: dict[str, set[int]] = defaultdict(set)
     for row in frames:
-        instruction, source = choose_instruction(row, job.config.instruction)
+        instruction, source = choose_instruction(row, config.instruction)
         key = (f"{row['suite']}/{row['task']}", instruction, row["manipulated"], tuple(row["targets"]))
         if key not in referents:
             with warnings.catch_warnings(record=True) as caught:
@@ -82,7 +68,7 @@ def run_shard(job: PrefixShardJob) -> dict:
         ref = referents[key]
         span = ref.referents[ref.primary] if ref.found else None
         counts = prefix_word_counts(ref.num_words, ref.emergence, row["episode"],
-                                    rank_of[(row["episode"], row["frame_index"])], job.config.seed)
+                                    rank_of[(row["episode"], row["frame_index"])], config.seed)
         counts_seen[f"{row['suite']}/{row['task']}"].update(counts)
         for prefix_id, count in enumerate(counts):
             ready = is_ready(count, ref.emergence)
@@ -100,11 +86,58 @@ def run_shard(job: PrefixShardJob) -> dict:
     labels = defaultdict(lambda: [0, 0])
     for r in rows:
         labels[r["suite"]][int(r["label"])] += 1
-    record = write_parquet_shard(job.out, job.shard, PREFIXES, rows, job.fingerprint, asdict(job.config),
-                                 {str(job.frames_file): job.sha256}, frames=len(frames), rows=len(rows), tasks=tasks,
-                                 warnings=notes, labels=dict(labels),
-                                 counts_seen={k: sorted(v) for k, v in counts_seen.items()})
-    return {**record, "skipped": False}
+    return rows, {"frames": len(frames), "tasks": tasks, "warnings": notes, "labels": dict(labels),
+                  "counts_seen": {k: sorted(v) for k, v in counts_seen.items()}}
+
+
+class PrefixesStage(Stage[PrefixesConfig]):
+    """Frames in (keys and instructions only), prefix shards out: one per frames shard."""
+
+    name = "prefixes"
+    schema = PREFIXES
+    templates = {"shard": layout.SHARD}
+
+    def __init__(self, config: PrefixesConfig, out: Path, frames_dir: Path):
+        super().__init__(config, out)
+        self.frames_dir = Path(frames_dir)
+
+    def plan(self) -> Plan:
+        from premover_data.artifacts.frames import Frames
+
+        files = Frames(self.frames_dir).files
+        return Plan([self.job(i, {str(path): sha256_file(path)}) for i, path in enumerate(files)])
+
+    def run_one(self, job: Job, state) -> ShardResult:
+        import pyarrow.parquet as pq
+
+        (path, _), = job.inputs.items()
+        rows, stats = prefix_rows(pq.read_table(path, columns=FRAME_COLUMNS).to_pylist(), self.config)
+        return self.result(job, len(rows), [self.write_rows(job, rows)], **stats)
+
+    def finish(self, results: list[ShardResult], run: Run) -> Report:
+        tasks, labels, seen = {}, {}, {}
+        for r in results:
+            tasks.update(r.stats["tasks"])
+            for suite, (neg, pos) in r.stats["labels"].items():
+                labels.setdefault(suite, [0, 0])
+                labels[suite][0] += neg
+                labels[suite][1] += pos
+            for task, counts in r.stats["counts_seen"].items():
+                seen.setdefault(task, set()).update(counts)
+        notes = sorted({w for r in results for w in r.stats["warnings"]})
+        balance = {suite: round(pos / max(neg + pos, 1), 4) for suite, (neg, pos) in sorted(labels.items())}
+        uncovered = {task: sorted(set(range(1, tasks[task]["num_words"] + 1)) - counts)
+                     for task, counts in seen.items()}
+        if tasks:
+            emergence_histogram(tasks, self.out / "meta" / "emergence.png")
+        frames = sum(r.stats["frames"] for r in results)
+        shares = ", ".join(f"{suite} {share:.0%}" for suite, share in balance.items())
+        return self.conclude(
+            results, run, warnings=notes,
+            headline=f"{sum(r.rows for r in results)} prefixes for {frames} frames ({sum(r.skipped for r in results)} "
+                     f"shards already done); ready: {shares}; report: {self.out / layout.REPORT}",
+            report={"frames": frames, "label_balance_positive_fraction": balance, "labels_neg_pos": labels,
+                    "tasks": tasks, "word_counts_missing": {t: m for t, m in uncovered.items() if m}})
 
 
 def emergence_histogram(tasks: dict[str, dict], out_png: Path) -> Path:

@@ -18,14 +18,16 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from premover_data.schema import TOP_K
+
 
 @dataclass(frozen=True)
 class HeadsConfig:
     width: int  # the backbone's hidden width d
     hidden: int = 512
-    out: int = 256
+    embedding: int = 256  # the shared image-language space
     scale: float = 6.0  # s
-    top_k: int = 10  # K
+    top_k: int = TOP_K  # K
     temperature: float = 0.10  # T
     lambda_focus: float = 1.0
     lambda_ready: float = 1.0
@@ -36,16 +38,16 @@ class HeadsConfig:
         return asdict(self)
 
 
-def projection(width: int, hidden: int, out: int) -> nn.Sequential:
-    return nn.Sequential(nn.Linear(width, hidden), nn.GELU(), nn.Linear(hidden, out))
+def projection(width: int, hidden: int, embedding: int) -> nn.Sequential:
+    return nn.Sequential(nn.Linear(width, hidden), nn.GELU(), nn.Linear(hidden, embedding))
 
 
 class PremoverHeads(nn.Module):
     def __init__(self, config: HeadsConfig):
         super().__init__()
         self.config = config
-        self.f_img = projection(config.width, config.hidden, config.out)
-        self.f_lang = projection(config.width, config.hidden, config.out)
+        self.f_img = projection(config.width, config.hidden, config.embedding)
+        self.f_lang = projection(config.width, config.hidden, config.embedding)
         self.tau = nn.Parameter(torch.tensor(float(config.tau_init)))
 
     def focus(self, h_img: torch.Tensor, h_lang: torch.Tensor, lang_mask: torch.Tensor) -> torch.Tensor:

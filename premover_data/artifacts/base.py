@@ -1,0 +1,118 @@
+"""meta/info.json as one dataclass, and the checks every reader makes when it opens a stage's folder."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+from premover_data import __version__, layout
+from premover_data.errors import ArtifactError
+from premover_data.io import config_hash, write_json_atomic
+
+
+@dataclass(frozen=True)
+class ShardEntry:
+    shard: int
+    fingerprint: str
+    rows: int
+    files: dict[str, int]  # relative path -> bytes
+
+
+@dataclass(frozen=True)
+class StageInfo:
+    """What a finished run wrote: meta/info.json, field for field."""
+
+    stage: str
+    version: str
+    schema: dict[str, Any] | None  # {name, version, columns}
+    templates: dict[str, str]
+    config: dict[str, Any]
+    inputs: dict[str, str]  # path -> sha256 of every file the run read
+    shards: list[ShardEntry]
+    rows: int
+    fingerprint: str  # of the shard fingerprints together: the folder's identity
+    details: dict[str, Any] = field(default_factory=dict)  # the stage's own facts (split rule, backbone, width)
+
+    @classmethod
+    def for_run(cls, stage, results, inputs: dict[str, str], details: dict) -> "StageInfo":
+        schema = stage.schema
+        shards = [ShardEntry(r.shard, r.fingerprint, r.rows, r.files) for r in results]
+        return cls(stage.name, __version__,
+                   {"name": schema.name, "version": schema.version, "columns": list(schema.names)} if schema else None,
+                   {**stage.templates, "info": layout.INFO, "report": layout.REPORT, "done": layout.DONE},
+                   asdict(stage.config), dict(sorted(inputs.items())), shards, sum(r.rows for r in results),
+                   config_hash([s.fingerprint for s in shards]), details)
+
+    def write(self, folder: Path) -> None:
+        write_json_atomic(Path(folder) / layout.INFO, asdict(self))
+
+    @classmethod
+    def read(cls, folder: Path) -> "StageInfo":
+        path = Path(folder) / layout.INFO
+        try:
+            doc = json.loads(path.read_text(encoding="utf-8"))
+            doc["shards"] = [ShardEntry(**s) for s in doc["shards"]]
+            return cls(**doc)
+        except (json.JSONDecodeError, UnicodeDecodeError, KeyError, TypeError) as exc:
+            raise ArtifactError(f"{path}: not a meta/info.json this version reads ({exc.__class__.__name__}: "
+                                f"{str(exc).splitlines()[0] if str(exc) else ''}); re-run the stage") from None
+
+
+def check_file(path: Path, fingerprint: str, schema=None) -> None:
+    """An output file's own metadata carries `fingerprint` (Parquet schema metadata; safetensors header), and a
+    Parquet file matches the stage's schema (every stage folder's Parquet files hold its rows or its index)."""
+    if path.suffix == ".parquet":
+        import pyarrow.parquet as pq
+
+        arrow = pq.read_schema(path)
+        carried = (arrow.metadata or {}).get(b"premover.fingerprint", b"").decode()
+        if schema is not None:
+            schema.validate(arrow, where=path)
+    elif path.suffix == ".safetensors":
+        from safetensors import safe_open
+
+        with safe_open(str(path), framework="np") as f:
+            carried = json.loads((f.metadata() or {}).get("premover", "{}")).get("fingerprint")
+    else:
+        return
+    if carried != fingerprint:
+        raise ArtifactError(f"{path}: written by another run than {layout.INFO} records (a re-run that did not "
+                            f"finish?): re-run the stage")
+
+
+def open_folder(folder: Path, stage: str, schema=None) -> StageInfo:
+    """The folder's StageInfo, after checking it is a finished `stage` output of this schema version whose every
+    shard is present, carries its recorded fingerprint, and is the only one of its number."""
+    folder = Path(folder)
+    if not folder.exists():
+        raise ArtifactError(f"{folder}: no such folder; run `premover-data {stage}` to make it")
+    if not folder.is_dir():
+        raise ArtifactError(f"{folder}: a file, not a {stage} output folder")
+    if not (folder / layout.INFO).is_file():
+        raise ArtifactError(f"{folder}: no {layout.INFO}, so not a finished {stage} output (an empty folder, "
+                            f"another kind of folder, or a run that did not finish): run `premover-data {stage}`")
+    info = StageInfo.read(folder)
+    if info.stage != stage:
+        raise ArtifactError(f"{folder}: a {info.stage} output, expected a {stage} output")
+    if schema is not None and (info.schema or {}).get("version") != schema.version:
+        raise ArtifactError(f"{folder}: {schema.name} schema version {(info.schema or {}).get('version')}, this "
+                            f"version of premover-data reads {schema.version}: re-run `premover-data {stage}`")
+    listed = set()
+    for entry in info.shards:
+        for rel in entry.files:
+            path = folder / rel
+            listed.add(rel)
+            if not path.is_file():
+                raise ArtifactError(f"{path}: listed in {layout.INFO} but missing: re-run `premover-data {stage}`")
+            check_file(path, entry.fingerprint, schema)
+    for template in info.templates.values():
+        if "{shard" in template and template != info.templates.get("done"):
+            prefix, suffix = template.split("{shard:05d}")
+            extra = sorted(str(p.relative_to(folder)) for p in folder.glob(prefix + "*" + suffix))
+            extra = [rel for rel in extra if rel not in listed]
+            if extra:
+                raise ArtifactError(f"{folder / extra[0]}: a shard {layout.INFO} does not list (a stale run's): "
+                                    f"re-run `premover-data {stage}`")
+    return info

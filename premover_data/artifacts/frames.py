@@ -1,0 +1,57 @@
+"""The replay stage's output: frames with RGB, target masks and the robot state (schema FRAMES)."""
+
+from __future__ import annotations
+
+import io
+from pathlib import Path
+
+import numpy as np
+
+from premover_data import layout
+from premover_data.artifacts.base import open_folder
+from premover_data.schema import FRAMES, VIEWS
+
+STAGE = "replay"
+
+
+def decode_image(cell) -> np.ndarray:
+    """(H, W, 3) uint8 RGB of a frames image cell: the Image feature's {bytes, path} struct."""
+    from PIL import Image
+
+    return np.asarray(Image.open(io.BytesIO(cell["bytes"])).convert("RGB"))
+
+
+def image_cell(png: bytes) -> dict:
+    return {"bytes": png, "path": None}
+
+
+class Frames:
+    """A replay output folder, opened and checked."""
+
+    def __init__(self, folder: Path):
+        self.folder = Path(folder)
+        self.info = open_folder(self.folder, STAGE, FRAMES)
+        self.files = [layout.shard_path(self.folder, s.shard) for s in self.info.shards]
+
+    def table(self, columns: list[str] | None = None, filter=None):
+        import pyarrow.dataset as ds
+
+        return ds.dataset([str(f) for f in self.files], schema=FRAMES.arrow(), format="parquet").to_table(
+            columns=columns, filter=filter)
+
+    def read_shard(self, index: int, columns: list[str] | None = None) -> list[dict]:
+        import pyarrow.parquet as pq
+
+        return pq.read_table(self.files[index], columns=columns).to_pylist()
+
+    def masks(self, keys: set[str] | None = None) -> dict[str, np.ndarray]:
+        """Each frame's target patch mask, both views concatenated in VIEWS order (the cache's image tokens)."""
+        table = self.table(columns=["frame_key", *[f"{v}_mask" for v in VIEWS]])
+        return {row["frame_key"]: np.concatenate([row[f"{v}_mask"] for v in VIEWS]) for row in table.to_pylist()
+                if keys is None or row["frame_key"] in keys}
+
+    def rows_by_key(self, keys) -> list[dict]:
+        import pyarrow.compute as pc
+
+        return sorted(self.table(filter=pc.field("frame_key").isin(sorted(keys))).to_pylist(),
+                      key=lambda r: r["frame_key"])

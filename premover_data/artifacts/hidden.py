@@ -1,0 +1,87 @@
+"""The cache-hidden stage's output, its one reader: per shard `data/shard-NNNNN.safetensors` (TENSOR_IMAGE,
+TENSOR_LANG) and `index/shard-NNNNN.parquet` (HIDDEN_INDEX) pointing each (frame, prefix) pair at its rows. Tensors
+are read through safetensors memory maps, a pair or a batch at a time, never the whole cache."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from premover_data import layout
+from premover_data.artifacts.base import open_folder
+from premover_data.schema import HIDDEN_INDEX, TENSOR_IMAGE, TENSOR_LANG
+
+STAGE = "cache-hidden"
+
+
+class HiddenCache:
+    """A cache-hidden output folder, opened and checked; only the shards its meta/info.json lists are read."""
+
+    def __init__(self, folder: Path):
+        import pyarrow.parquet as pq
+
+        self.folder = Path(folder)
+        self.info = open_folder(self.folder, STAGE, HIDDEN_INDEX)
+        self.index = [row for s in self.info.shards
+                      for row in pq.read_table(layout.index_path(self.folder, s.shard)).to_pylist()]
+        self.width = int(self.info.details["width"])
+        self._files: dict = {}
+
+    def rows(self, split: str | None = None) -> list[dict]:
+        return [r for r in self.index if split is None or r["split"] == split]
+
+    def _file(self, shard: int):
+        from safetensors import safe_open
+
+        if shard not in self._files:
+            self._files[shard] = safe_open(str(layout.tensors_path(self.folder, shard)), framework="pt")
+        return self._files[shard]
+
+    def pair(self, row: dict):
+        """(image hidden (image tokens, d), prefix-token hidden (lang_len, d)) of one index row."""
+        f = self._file(row["shard"])
+        return (f.get_slice(TENSOR_IMAGE)[row["row"]],
+                f.get_slice(TENSOR_LANG)[row["lang_offset"]:row["lang_offset"] + row["lang_len"]])
+
+    def samples(self, split: str, frames) -> "Samples":
+        """The pairs of one split with their frames' target masks (`frames`: the artifacts.frames.Frames the cache
+        was built from)."""
+        from premover_data.errors import ArtifactError
+        from premover_data.manifest import SPLITS
+
+        if split not in SPLITS:
+            raise ArtifactError(f"split {split!r} is not one of {', '.join(SPLITS)}")
+        rows = self.rows(split)
+        return Samples(self, rows, frames.masks({r["frame_key"] for r in rows}))
+
+
+class Samples:
+    """The (frame, prefix) pairs of one split with their target masks, batched for the heads."""
+
+    def __init__(self, cache: HiddenCache, rows: list[dict], masks: dict[str, np.ndarray]):
+        self.cache, self.rows, self.masks, self.width = cache, rows, masks, cache.width
+
+    def __len__(self) -> int:
+        return len(self.rows)
+
+    def batch(self, picks) -> dict:
+        """h_img (B, image tokens, d), h_lang (B, L, d) right-padded with lang_mask (B, L), masks, labels."""
+        import torch
+
+        rows = [self.rows[i] for i in picks]
+        images, langs = zip(*(self.cache.pair(r) for r in rows))
+        longest = max(1, max(len(x) for x in langs))
+        lang = torch.zeros((len(rows), longest, self.width), dtype=images[0].dtype)
+        lang_mask = torch.zeros((len(rows), longest), dtype=torch.bool)
+        for i, x in enumerate(langs):
+            lang[i, :len(x)] = x
+            lang_mask[i, :len(x)] = True
+        return {"h_img": torch.stack(images), "h_lang": lang, "lang_mask": lang_mask,
+                "masks": torch.as_tensor(np.stack([self.masks[r["frame_key"]] for r in rows])),
+                "labels": torch.tensor([r["label"] for r in rows])}
+
+    def batches(self, batch_size: int, order=None):
+        order = np.arange(len(self)) if order is None else order
+        for start in range(0, len(order), batch_size):
+            yield self.batch(order[start:start + batch_size])
