@@ -56,8 +56,12 @@ def replay_inputs(manifest: Path | None, files: list[Path]) -> tuple[list[tuple[
 def replay(out: Path, config, manifest: Path | None = None, files: list[Path] = (), workers: int = 1,
            executor: str = Executor.local) -> Report:
     """Replay demos into frame shards under `out` (resumable), with meta/info.json and meta/report.json."""
+    from dataclasses import replace
+
+    from premover_data.sim.scene import user_asset_roots
     from premover_data.stages.replay import ReplayStage
 
+    config = replace(config, asset_roots=user_asset_roots(config.asset_roots))
     inputs, split_rule = replay_inputs(manifest, list(files))
     return run_stage(ReplayStage(config, out, inputs, split_rule), executor=executor, workers=workers)
 

@@ -52,6 +52,7 @@ class Manifest:
     split: dict[str, tuple[int, int]]
     files: tuple[ManifestFile, ...] = field(default_factory=tuple)
     source: Path | None = None  # where it was read from; paths resolve against its folder
+    suite_names: str | None = None  # which generation's folder names the paths use (VLA-Arena: vla-arena-1.0.0)
 
     @property
     def root_dir(self) -> Path:
@@ -63,6 +64,7 @@ class Manifest:
 
     def to_yaml(self) -> str:
         doc = {"name": self.name, "benchmark": self.benchmark, "root": self.root,
+               **({"suite_names": self.suite_names} if self.suite_names else {}),
                "split": {k: list(v) for k, v in self.split.items()},
                "files": [{k: v for k, v in asdict(f).items() if v is not None} for f in self.files]}
         return yaml.safe_dump(doc, sort_keys=False)
@@ -97,7 +99,8 @@ def load_manifest(path: str | Path) -> Manifest:
             raise ManifestError(f"{path}: every file entry needs a 'path'")
         files.append(ManifestFile(str(entry["path"]), entry.get("bytes"), entry.get("sha256")))
     return Manifest(name=str(doc["name"]), benchmark=str(doc["benchmark"]), root=str(doc.get("root", ".")),
-                    split=split, files=tuple(files), source=path)
+                    split=split, files=tuple(files), source=path,
+                    suite_names=str(doc["suite_names"]) if doc.get("suite_names") else None)
 
 
 @dataclass(frozen=True)

@@ -51,8 +51,6 @@ def test_instruction_from_task_name_matches_libero_for_every_packaged_task():
 
 def test_every_vla_arena_task_parses_with_cost_and_targets():
     root = default_tasks_root()
-    if root is None:
-        pytest.skip("../shared/vla-arena-tasks not present")
     files = task_bddl_files(root)
     assert len(files) == 170
     for f in files:

@@ -78,8 +78,6 @@ def test_raw_layout(demo_file, tmp_path):
 
 def test_vla_arena_libero_layout(demo_file, tmp_path):
     root = default_tasks_root()
-    if root is None:
-        pytest.skip("../shared/vla-arena-tasks not present")
     bddl_path = root / "bddl_files" / ARENA_SUITE / ARENA_LEVEL / f"{ARENA_TASK}.bddl"
     path = copy_file(demo_file, tmp_path / f"{ARENA_TASK}_demo.hdf5")
     with h5py.File(path, "a") as f:
@@ -94,8 +92,6 @@ def test_vla_arena_libero_layout(demo_file, tmp_path):
 
 
 def test_vla_arena_noops_layout(demo_file, tmp_path):
-    if default_tasks_root() is None:
-        pytest.skip("../shared/vla-arena-tasks not present")
     path = to_noops_layout(demo_file, tmp_path)
     demos, problems = read_demos(path)
     assert problems == []
@@ -181,3 +177,27 @@ def test_iter_demos_is_lazy_per_demo(demo_file):
     first = next(items)
     assert isinstance(first, Demo) and first.images == {}
     assert not isinstance(next(items), DemoProblem)
+
+
+def test_both_generations_of_vla_arena_suite_names_map_to_one():
+    from premover_data.sources.libero import suite_of_bddl_path
+    from premover_data.sources.vla_arena import PACKAGED_TASKS, SUITE_RENAMES, canonical_suite
+
+    old = "/home/x/VLA-Arena/vla_arena/vla_arena/bddl_files/robustness_dynamic_distractors/level_1/t.bddl"
+    new = "/home/y/vla_arena/bddl_files/distractor_dynamic_distractors/level_1/t.bddl"
+    assert suite_of_bddl_path(old) == suite_of_bddl_path(new) == ("vla_arena", "distractor_dynamic_distractors/level_1")
+    packaged = sorted(p.name for p in (PACKAGED_TASKS / "bddl_files").iterdir())
+    canonical = sorted({canonical_suite(name) for name in packaged})
+    assert len(canonical) == len(packaged) == 11 and not set(canonical) & set(SUITE_RENAMES)
+    assert canonical_suite("safety_risk_aware_grasping/level_0") == "safety_cautious_grasp/level_0"
+
+
+def test_vla_arena_manifest_uses_the_canonical_names():
+    from pathlib import Path
+
+    from premover_data.manifest import load_manifest
+    from premover_data.sources.vla_arena import canonical_suite
+
+    manifest = load_manifest(Path(__file__).parent.parent / "manifests" / "vla_arena.yaml")
+    assert manifest.suite_names == "vla-arena-1.0.0" and len(manifest.files) == 55
+    assert all(canonical_suite(f.path) == f.path for f in manifest.files)

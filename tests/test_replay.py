@@ -212,3 +212,11 @@ def test_unresolvable_assets_fall_back_to_libero_bddl_scene(demo_file, tmp_path)
     assert result.problems == ()
     assert all(d["scene"].startswith("built from LIBERO's BDDL (1 asset(s) not found locally") for d in report["per_demo"][:1])
     assert all(d["fidelity_ok"] for d in report["per_demo"])
+
+
+def test_robosuite_15_mount_meshes_resolve_to_14s_folder():
+    from premover_data.sim.scene import asset_roots, resolve_asset
+
+    recorded = "/home/arena/envs/robosuite/models/assets/bases/meshes/rethink_mount/pedestal.stl"
+    local = resolve_asset(recorded, asset_roots(()))
+    assert local is not None and local.parts[-4:] == ("mounts", "meshes", "rethink_mount", "pedestal.stl")

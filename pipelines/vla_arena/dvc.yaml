@@ -12,7 +12,8 @@ stages:
   replay:
     cmd: >-
       premover-data replay --manifest ../../manifests/vla_arena.yaml --out ../../data/vla_arena/frames
-      --frame-stride ${replay.frame_stride} --workers ${replay.workers} --executor ${replay.executor}
+      --frame-stride ${replay.frame_stride} --asset-root ${replay.asset_root}
+      --workers ${replay.workers} --executor ${replay.executor}
     deps:
       - ../../manifests/vla_arena.yaml
       - ../../premover_data/stages/replay.py

@@ -112,6 +112,9 @@ def replay(
         ReplayConfig.demos_per_shard),
     fidelity_frames: Annotated[int, typer.Option(min=0, help="Frames per demo re-rendered against the stored "
                                                              "images (0: off).")] = ReplayConfig.fidelity_frames,
+    asset_root: Annotated[Optional[list[Path]], typer.Option(
+        help="A folder of assets (the part of a recorded path after /assets/) searched before $PREMOVER_ASSET_ROOTS "
+             "and the packaged roots, e.g. VLA-Arena's asset tree; repeatable.")] = None,
     workers: Workers = 1,
     executor: ExecutorOption = Executor.local,
 ) -> None:
@@ -125,7 +128,7 @@ def replay(
 
     config = ReplayConfig(render_size=render_size, image_size=image_size, frame_stride=frame_stride,
                           mask_threshold=mask_threshold, orientation=orientation, demos_per_shard=demos_per_shard,
-                          fidelity_frames=fidelity_frames)
+                          fidelity_frames=fidelity_frames, asset_roots=tuple(map(str, asset_root or ())))
     _print(api.replay(out, config, manifest=None if files else manifest, files=files or [], workers=workers,
                       executor=executor))
 

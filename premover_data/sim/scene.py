@@ -9,6 +9,7 @@ demo's static body poses are patched in (`apply_body_poses`).
 
 from __future__ import annotations
 
+import os
 import re
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
@@ -28,9 +29,19 @@ BODY_TAG = re.compile(r"<body\b[^>]*>")
 POSE_ATTR = re.compile(r'\s(pos|quat)="[^"]*"')
 
 
+ASSET_ROOTS_ENV = "PREMOVER_ASSET_ROOTS"  # extra asset roots, os.pathsep-separated, searched first
+
+# Asset folders that robosuite renamed between the generations that recorded LIBERO (1.4) and VLA-Arena (1.5.1)
+# files: the same bytes under another folder. A recorded path is tried as it is, then under its other name.
+RENAMED_ASSET_FOLDERS = (
+    ("bases/", "mounts/"),  # robosuite 1.5 bases/meshes/rethink_mount/pedestal.stl is 1.4's mounts/meshes/...
+    ("mounts/", "bases/"),
+)
+
+
 @lru_cache(maxsize=1)
-def asset_roots() -> tuple[Path, ...]:
-    """Local roots that a recorded `.../assets/<rest>` path is resolved against, in order."""
+def packaged_asset_roots() -> tuple[Path, ...]:
+    """The roots this machine's packages carry: robosuite's robot meshes, LIBERO's scene and object assets."""
     from importlib.util import find_spec
 
     from premover_data.sources.libero import package_root
@@ -47,24 +58,41 @@ def asset_roots() -> tuple[Path, ...]:
     return tuple(r for r in roots if r.is_dir())
 
 
+def user_asset_roots(given: tuple[str, ...] = ()) -> tuple[str, ...]:
+    """The user's asset roots: those given (`--asset-root`), then $PREMOVER_ASSET_ROOTS; resolved once, so a stage
+    records them among its parameters."""
+    env = tuple(filter(None, os.environ.get(ASSET_ROOTS_ENV, "").split(os.pathsep)))
+    return tuple(dict.fromkeys(str(Path(r).resolve()) for r in (*given, *env)))
+
+
+def asset_roots(user: tuple[str, ...] | None = None) -> tuple[Path, ...]:
+    """Roots a recorded `.../assets/<rest>` path is resolved against, in order: the user's (default: from
+    $PREMOVER_ASSET_ROOTS), then the packaged ones."""
+    user = user_asset_roots() if user is None else user
+    return tuple(Path(r) for r in user) + packaged_asset_roots()
+
+
+def asset_candidates(rest: str) -> list[str]:
+    """`rest` (the part after `/assets/`) and its names under the other generation's folder."""
+    return [rest] + [new + rest[len(old):] for old, new in RENAMED_ASSET_FOLDERS if rest.startswith(old)]
+
+
 def resolve_asset(recorded: str, roots: tuple[Path, ...]) -> Path | None:
     """The local file for a recorded asset path: its part after some `/assets/`, under the first root that has it."""
     path = recorded.replace("\\", "/")
     if Path(path).is_file():
         return Path(path)
-    starts = [m.end() for m in re.finditer(r"(^|/)assets/", path)]
-    for start in starts:
-        rest = path[start:]
-        for root in roots:
-            candidate = root / rest
-            if candidate.is_file():
-                return candidate
+    for start in [m.end() for m in re.finditer(r"(^|/)assets/", path)]:
+        for rest in asset_candidates(path[start:]):
+            for root in roots:
+                candidate = root / rest
+                if candidate.is_file():
+                    return candidate
     return None
 
 
-def remap_asset_paths(xml: str, roots: tuple[Path, ...] | None = None) -> tuple[str, list[str]]:
+def remap_asset_paths(xml: str, roots: tuple[Path, ...]) -> tuple[str, list[str]]:
     """The XML with every `file="..."` remapped to a local file, and the recorded paths that could not be."""
-    roots = asset_roots() if roots is None else roots
     missing: list[str] = []
 
     def swap(match: re.Match) -> str:
@@ -77,10 +105,15 @@ def remap_asset_paths(xml: str, roots: tuple[Path, ...] | None = None) -> tuple[
     return FILE_ATTR.sub(swap, xml), missing
 
 
-def compile_model(xml: str) -> mujoco.MjModel:
-    remapped, missing = remap_asset_paths(xml)
+def compile_model(xml: str, roots: tuple[Path, ...] | None = None) -> mujoco.MjModel:
+    roots = asset_roots() if roots is None else roots
+    remapped, missing = remap_asset_paths(xml, roots)
     if missing:
-        raise SceneError(f"{len(missing)} asset(s) not found locally, e.g. {missing[0]}")
+        first = missing[0].replace("\\", "/")
+        first = first[first.rfind("/assets/") + len("/assets/"):] if "/assets/" in first else first
+        raise SceneError(f"{len(missing)} asset(s) not found locally, first {first} (recorded as {missing[0]}); "
+                         f"searched {', '.join(map(str, roots))}: add the folder that holds it with --asset-root "
+                         f"or ${ASSET_ROOTS_ENV}")
     try:
         return mujoco.MjModel.from_xml_string(remapped)
     except ValueError as exc:
@@ -125,16 +158,18 @@ class Scene:
     model: mujoco.MjModel
     data: mujoco.MjData
     key: str
+    roots: tuple[Path, ...] = ()
 
     @classmethod
-    def from_xml(cls, xml: str) -> "Scene":
-        model = compile_model(xml)
-        return cls(model, mujoco.MjData(model), structure_key(xml))
+    def from_xml(cls, xml: str, roots: tuple[Path, ...] | None = None) -> "Scene":
+        roots = asset_roots() if roots is None else roots
+        model = compile_model(xml, roots)
+        return cls(model, mujoco.MjData(model), structure_key(xml), roots)
 
     def for_demo(self, xml: str) -> "Scene":
         """This scene re-posed for a demo of the same structure, else a freshly compiled one."""
         if structure_key(xml) != self.key:
-            return Scene.from_xml(xml)
+            return Scene.from_xml(xml, self.roots)
         apply_body_poses(self.model, xml)
         return self
 

@@ -32,7 +32,11 @@ def suite_of_bddl_path(bddl_file_name: str) -> tuple[str, str]:
     suite = "/".join(folders) or "unknown"
     is_arena = any(p.lower().replace("-", "_") == "vla_arena" for p in parts) or any(
         p.startswith("level_") for p in folders)
-    return ("vla_arena" if is_arena else "libero"), suite
+    if is_arena:
+        from premover_data.sources.vla_arena import canonical_suite
+
+        return "vla_arena", canonical_suite(suite)
+    return "libero", suite
 
 
 def read_libero(path: Path, f: h5py.File, layout: Layout, *, images: bool = True,

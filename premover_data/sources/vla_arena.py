@@ -22,13 +22,31 @@ from premover_data.sources.demo import (Demo, DemoProblem, Layout, attr_text, ch
 TASKS_ENV = "PREMOVER_VLA_ARENA_TASKS"
 
 
-def default_tasks_root() -> Path | None:
-    """VLA-Arena's task folder: $PREMOVER_VLA_ARENA_TASKS, else `../shared/vla-arena-tasks` beside the checkout."""
-    if os.environ.get(TASKS_ENV):
-        return Path(os.environ[TASKS_ENV])
-    here = Path(__file__).resolve().parents[2]
-    candidate = here.parent / "shared" / "vla-arena-tasks"
-    return candidate if candidate.is_dir() else None
+PACKAGED_TASKS = Path(__file__).parent / "vla_arena_tasks"  # VLA-Arena's task files, carried as package data
+
+# vla-arena 1.0.0 renamed suite folders; its code and the files it records use the new names, the repository's task
+# files (the packaged copy) the old ones. Outputs, manifests and splits use the new (1.0.0) names.
+SUITE_RENAMES = {
+    "safety_object_state_preservation": "safety_state_preservation",
+    "safety_risk_aware_grasping": "safety_cautious_grasp",
+    "robustness_dynamic_distractors": "distractor_dynamic_distractors",
+    "robustness_static_distractors": "distractor_static_distractors",
+    "generalization_object_preposition_combinations": "extrapolation_object_preposition_combinations",
+    "generalization_task_workflows": "extrapolation_task_workflows",
+    "generalization_unseen_objects": "extrapolation_unseen_objects",
+}
+
+
+def canonical_suite(suite: str) -> str:
+    """A VLA-Arena suite (optionally `<suite>/level_<n>`) under vla-arena 1.0.0's name, whichever generation
+    named it."""
+    head, sep, rest = suite.partition("/")
+    return SUITE_RENAMES.get(head, head) + sep + rest
+
+
+def default_tasks_root() -> Path:
+    """VLA-Arena's task folder: $PREMOVER_VLA_ARENA_TASKS, else the copy the package carries."""
+    return Path(os.environ[TASKS_ENV]) if os.environ.get(TASKS_ENV) else PACKAGED_TASKS
 
 
 def task_bddl_files(tasks_root: Path) -> list[Path]:
@@ -41,7 +59,8 @@ def find_task_bddl(tasks_root: Path, task: str, level: str | None, suite_hint: s
     if level:
         candidates = [p for p in candidates if p.parent.name == level]
     if suite_hint and len(candidates) > 1:
-        candidates = [p for p in candidates if p.parent.parent.name == suite_hint] or candidates
+        candidates = [p for p in candidates
+                      if canonical_suite(p.parent.parent.name) == canonical_suite(suite_hint)] or candidates
     return candidates[0] if len(candidates) == 1 else None
 
 
@@ -59,7 +78,7 @@ def read_noops(path: Path, f: h5py.File, layout: Layout, *, images: bool = True,
                                f"under {tasks_root}/bddl_files (name the file <task>_demo.hdf5 in level_<n>/)")
     bddl = bddl_file.read_text(encoding="utf-8")
     spec = parse_bddl(bddl)
-    suite = f"{bddl_file.parent.parent.name}/{bddl_file.parent.name}"
+    suite = canonical_suite(f"{bddl_file.parent.parent.name}/{bddl_file.parent.name}")
     all_keys = sorted_demo_keys(f["data"])
     if not all_keys:
         raise InputError(path, "the file holds no demo_<n> groups")

@@ -37,6 +37,7 @@ class ReplayConfig:
     demos_per_shard: int = 5
     fidelity_frames: int = 3  # re-rendered frames per demo compared with the stored images (0: off)
     fidelity_limit: float = 2.5  # agentview mean absolute difference (0-255) above which a demo is flagged
+    asset_roots: tuple[str, ...] = ()  # searched before $PREMOVER_ASSET_ROOTS and the packaged roots
 
     def __post_init__(self):
         check_choices(self)
@@ -90,7 +91,7 @@ def scene_for(worker: WorkerScene, demo, config: ReplayConfig, report: dict):
     """The worker's scene re-posed for this demo, compiling a new one when the task changes; LIBERO's own BDDL
     build when the XML cannot be resolved."""
     from premover_data.sim.render import CameraRenderer
-    from premover_data.sim.scene import Scene, apply_body_poses, scene_from_bddl, structure_key
+    from premover_data.sim.scene import Scene, apply_body_poses, asset_roots, scene_from_bddl, structure_key
 
     if demo.model_xml is None:
         raise SceneError("the demo stores no model_file (VLA-Arena no-noops): replay a LIBERO-layout file of the "
@@ -101,14 +102,14 @@ def scene_for(worker: WorkerScene, demo, config: ReplayConfig, report: dict):
         return worker.scene
     worker.close()
     try:
-        scene = Scene.from_xml(demo.model_xml)
+        scene = Scene.from_xml(demo.model_xml, asset_roots(config.asset_roots))
     except SceneError as exc:
         if demo.benchmark != "libero":
             raise
         from premover_data.sources.libero import bddl_path
 
         report["scene"] = f"built from LIBERO's BDDL ({exc})"
-        scene = Scene.from_xml(scene_from_bddl(bddl_path(demo.suite, demo.task)))
+        scene = Scene.from_xml(scene_from_bddl(bddl_path(demo.suite, demo.task)), asset_roots(config.asset_roots))
         if scene.key == key:
             apply_body_poses(scene.model, demo.model_xml)
         else:
