@@ -109,7 +109,7 @@ def _view_fields(view: str) -> tuple[Field, ...]:
     )
 
 
-FRAMES = TableSchema("frames", 2, (
+FRAMES = TableSchema("frames", 3, (
     Field("frame_key", pa.string(), "<episode>/<frame_index, 5 digits>: unique key of the frame"),
     Field("episode", pa.string(), "<benchmark>/<suite>/<task>/demo_<n>"),
     Field("benchmark", pa.string(), "libero or vla_arena"),
@@ -125,6 +125,10 @@ FRAMES = TableSchema("frames", 2, (
     Field("targets", pa.list_(pa.string()), "target instances: :obj_of_interest, regions mapped to their fixture, "
                                             "plus the manipulated object"),
     Field("manipulated", pa.string(), "the instance the task moves (first argument of the first placement goal)"),
+    Field("scene", pa.string(), "where the scene's fixture poses come from: recorded (the demo's own model_file), "
+                                "recorded-poses (LIBERO's BDDL build, the demo's poses patched in), borrowed "
+                                "(another file's model_file: --scene-from) or bddl (a fresh build from the BDDL: "
+                                "guessed poses); the last two are flagged"),
     Field("state", pa.list_(pa.float32(), STATE_DIM), "eef position, eef axis-angle, gripper qpos (robosuite's "
                                                       "robot0_eef_pos, quat2axisangle(robot0_eef_quat), "
                                                       "robot0_gripper_qpos) for the backbone's prompt"),

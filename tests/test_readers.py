@@ -2,7 +2,6 @@ import json
 
 import h5py
 import numpy as np
-import pytest
 
 from premover_data.sources.demo import Demo, DemoProblem, Layout, iter_demos, read_demos
 from premover_data.sources.model_xml import joint_dims

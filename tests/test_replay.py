@@ -210,7 +210,9 @@ def test_unresolvable_assets_fall_back_to_libero_bddl_scene(demo_file, tmp_path)
     result = api.replay(tmp_path / "out", ReplayConfig(frame_stride=40, fidelity_frames=2), files=[bad])
     report = json.loads((tmp_path / "out" / layout.REPORT).read_text())
     assert result.problems == ()
-    assert all(d["scene"].startswith("built from LIBERO's BDDL (1 asset(s) not found locally") for d in report["per_demo"][:1])
+    assert all(d["scene_note"].startswith("built from LIBERO's BDDL (1 asset(s) not found locally")
+               for d in report["per_demo"][:1])
+    assert {d["scene"] for d in report["per_demo"]} == {"recorded-poses"} and report["warnings"] == []
     assert all(d["fidelity_ok"] for d in report["per_demo"])
 
 
@@ -220,3 +222,16 @@ def test_robosuite_15_mount_meshes_resolve_to_14s_folder():
     recorded = "/home/arena/envs/robosuite/models/assets/bases/meshes/rethink_mount/pedestal.stl"
     local = resolve_asset(recorded, asset_roots(()))
     assert local is not None and local.parts[-4:] == ("mounts", "meshes", "rethink_mount", "pedestal.stl")
+
+
+def test_a_demo_without_model_file_needs_a_named_scene_of_its_task(demo_file, tmp_path):
+    from tests.factories import to_noops_layout
+
+    noops = to_noops_layout(demo_file, tmp_path / "noops")
+    config = ReplayConfig(frame_stride=20, fidelity_frames=0)
+    unnamed = api.replay(tmp_path / "a", config, files=[noops])
+    assert unnamed.rows == 0 and all("name its scene with --scene-from" in str(p) for p in unnamed.problems)
+    other_task = api.replay(tmp_path / "b", ReplayConfig(frame_stride=20, fidelity_frames=0,
+                                                         scene_from=str(demo_file)), files=[noops])
+    assert other_task.rows == 0 and len(other_task.problems) == 2
+    assert f"is task {TASK}, not pick_the_apple_and_place_it_on_the_bowl_1" in str(other_task.problems[0])

@@ -101,3 +101,55 @@ def test_a_missing_asset_names_the_file_and_the_roots(tmp_path):
     assert "not found locally, first stable_scanned_objects/lemon/" in line and "searched " in line
     assert "--asset-root" in line and "\n" not in line
 
+
+
+def test_masks_match_robosuite_151s_own_rendering_and_segmentation(tmp_path):
+    """tests/data/vla_arena_reference_masks.json: robosuite 1.5.1's MjSim and offscreen renderer, with its
+    environments' camera settings, on the recorded model_file and states, targets by robosuite's naming rule
+    (scripts/reference/vla_arena_masks.py, run in its own environment). Measured: within 5e-5, both cameras."""
+    import json
+
+    import numpy as np
+
+    from premover_data import api
+    from premover_data.artifacts.frames import Frames
+    from premover_data.stages.replay import ReplayConfig
+
+    reference = json.loads((Path(__file__).parent / "data" / "vla_arena_reference_masks.json").read_text())
+    assert reference["robosuite"] == "1.5.1" and reference["size"] == 256
+    config = ReplayConfig(frame_stride=10, fidelity_frames=0, asset_roots=(str(SAMPLE / "assets"),))
+    api.replay(tmp_path, config, files=[SAMPLE / name for name in reference["files"]])
+    rows = Frames(tmp_path).table().to_pylist()
+    compared = 0
+    for entry in reference["files"].values():
+        for k, views in entry["coverage"].items():
+            row, = [r for r in rows if r["frame_index"] == int(k) and r["demo_index"] == 0
+                    and set(entry["targets"]) <= set(r["targets"])]
+            for view, targets in views.items():
+                for target, coverage in targets.items():
+                    ours = np.asarray(row[f"{view}_target_coverage"][row["targets"].index(target)], dtype=float)
+                    np.testing.assert_allclose(ours, coverage, atol=1e-3, err_msg=f"{k} {view} {target}")
+                    compared += int(np.asarray(coverage).sum() > 0)
+    assert compared == 2 * 4 * 2 * 2  # every target visible in every compared view: a real comparison
+
+
+def test_no_noops_file_replays_in_a_borrowed_scene_flagged(tmp_path):
+    """The no-noops lemon file in its group file's scene: every frame flagged `borrowed`, one warning per demo, and
+    fidelity with obs[i] at states[i] (as regenerate_dataset.py records): 2.3 measured, 3.7 at states[i+1]."""
+    import json
+
+    from premover_data import api, layout
+    from premover_data.artifacts.frames import Frames
+    from premover_data.stages.replay import ReplayConfig
+
+    config = ReplayConfig(frame_stride=5, fidelity_frames=4, asset_roots=(str(SAMPLE / "assets"),),
+                          scene_from=str(SAMPLE / LEMON))
+    result = api.replay(tmp_path, config, files=[SAMPLE / LEMON_NOOPS])
+    assert result.problems == () and result.rows == 9 and len(result.warnings) == 2
+    assert all("borrowed scene" in w and "not this demo's" in w for w in result.warnings)
+    assert set(Frames(tmp_path).table(columns=["scene"])["scene"].to_pylist()) == {"borrowed"}
+    report = json.loads((tmp_path / layout.REPORT).read_text())
+    assert report["frames_with_guessed_fixture_poses"] == 9
+    assert all(d["fidelity_mad"]["agentview"] < 3.0 for d in report["per_demo"])
+    info = json.loads((tmp_path / layout.INFO).read_text())
+    assert str(SAMPLE / LEMON) in info["inputs"]  # the borrowed scene's file is an input, with its checksum

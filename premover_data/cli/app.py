@@ -115,6 +115,9 @@ def replay(
     asset_root: Annotated[Optional[list[Path]], typer.Option(
         help="A folder of assets (the part of a recorded path after /assets/) searched before $PREMOVER_ASSET_ROOTS "
              "and the packaged roots, e.g. VLA-Arena's asset tree; repeatable.")] = None,
+    scene_from: Annotated[Optional[str], typer.Option(
+        help="For demos that store no model_file (VLA-Arena no-noops): a LIBERO-layout file of the same task whose "
+             "scene to borrow, or bddl (LIBERO's build from the BDDL); such frames are flagged.")] = None,
     workers: Workers = 1,
     executor: ExecutorOption = Executor.local,
 ) -> None:
@@ -128,7 +131,8 @@ def replay(
 
     config = ReplayConfig(render_size=render_size, image_size=image_size, frame_stride=frame_stride,
                           mask_threshold=mask_threshold, orientation=orientation, demos_per_shard=demos_per_shard,
-                          fidelity_frames=fidelity_frames, asset_roots=tuple(map(str, asset_root or ())))
+                          fidelity_frames=fidelity_frames, asset_roots=tuple(map(str, asset_root or ())),
+                          scene_from=scene_from)
     _print(api.replay(out, config, manifest=None if files else manifest, files=files or [], workers=workers,
                       executor=executor))
 

@@ -76,6 +76,12 @@ class Demo:
     def num_steps(self) -> int:
         return int(self.states.shape[0])
 
+    @property
+    def obs_offset(self) -> int:
+        """`images[camera][k]` shows `states[k + obs_offset]`: 1 where obs are recorded after the action (LIBERO's
+        layouts, VLA-Arena's group files), 0 in VLA-Arena's no-noops files."""
+        return 0 if self.layout is Layout.VLA_ARENA_NOOPS else 1
+
 
 def demo_index(key: str) -> int:
     try:

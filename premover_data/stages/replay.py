@@ -38,6 +38,7 @@ class ReplayConfig:
     fidelity_frames: int = 3  # re-rendered frames per demo compared with the stored images (0: off)
     fidelity_limit: float = 2.5  # agentview mean absolute difference (0-255) above which a demo is flagged
     asset_roots: tuple[str, ...] = ()  # searched before $PREMOVER_ASSET_ROOTS and the packaged roots
+    scene_from: str | None = None  # demos without a model_file: a LIBERO-layout file of the task, or "bddl"
 
     def __post_init__(self):
         check_choices(self)
@@ -52,6 +53,8 @@ class WorkerScene:
     scene: object = None
     renderer: object = None
     fidelity: dict = field(default_factory=dict)
+    borrowed: dict = field(default_factory=dict)  # (file, task) -> model_file of a --scene-from file
+    source: str = "recorded"  # how `scene` was built (see scene_for)
 
     def close(self) -> None:
         for r in [self.renderer, *self.fidelity.values()]:
@@ -87,40 +90,93 @@ def resize(rgb: np.ndarray, size: int) -> np.ndarray:
     return cv2.resize(rgb, (size, size), interpolation=cv2.INTER_LINEAR)
 
 
+GUESSED_POSES = ("borrowed", "bddl")  # scene sources whose fixture poses are not the demo's own
+
+
+def bddl_scene(demo) -> str:
+    """The task's scene as LIBERO builds it from the BDDL (fixture poses of a fresh reset)."""
+    import tempfile
+
+    from premover_data.sim.scene import scene_from_bddl
+
+    if demo.benchmark == "libero":
+        from premover_data.sources.libero import bddl_path
+
+        return scene_from_bddl(bddl_path(demo.suite, demo.task))
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / f"{demo.task}.bddl"
+        path.write_text(demo.bddl or "", encoding="utf-8")
+        try:
+            return scene_from_bddl(path)
+        except Exception as exc:  # LIBERO fails in many ways on objects it lacks: each is this one problem
+            raise SceneError(f"LIBERO cannot build this task from its BDDL ({exc.__class__.__name__}: "
+                             f"{str(exc).splitlines()[0] if str(exc) else ''}); name a LIBERO-layout file of the "
+                             f"task with --scene-from") from None
+
+
+def borrowed_scene(worker: WorkerScene, source: Path, demo) -> str:
+    """The model_file of the first good demo of `source`, a LIBERO-layout file of the same task."""
+    from premover_data.sources.demo import iter_demos
+
+    key = (str(source), demo.task)
+    if key not in worker.borrowed:
+        found = next((d for d in iter_demos(source, images=False) if not isinstance(d, DemoProblem)
+                      and d.model_xml is not None), None)
+        if found is None:
+            raise SceneError(f"--scene-from {source}: no demo with a model_file")
+        if found.task != demo.task:
+            raise SceneError(f"--scene-from {source} is task {found.task}, not {demo.task}")
+        worker.borrowed[key] = found.model_xml
+    return worker.borrowed[key]
+
+
+def scene_xml(worker: WorkerScene, demo, config: ReplayConfig) -> tuple[str, str]:
+    """(the XML to build the demo's scene from, where its fixture poses come from)."""
+    if demo.model_xml is not None:
+        return demo.model_xml, "recorded"
+    if config.scene_from is None:
+        raise SceneError("the demo stores no model_file (VLA-Arena no-noops): name its scene with --scene-from, a "
+                         "LIBERO-layout file of the same task (or bddl: LIBERO's build, guessed fixture poses)")
+    if config.scene_from == "bddl":
+        return bddl_scene(demo), "bddl"
+    return borrowed_scene(worker, Path(config.scene_from), demo), "borrowed"
+
+
 def scene_for(worker: WorkerScene, demo, config: ReplayConfig, report: dict):
     """The worker's scene re-posed for this demo, compiling a new one when the task changes; LIBERO's own BDDL
-    build when the XML cannot be resolved."""
+    build when the XML cannot be resolved. `report["scene"]` says where the fixture poses come from."""
     from premover_data.sim.render import CameraRenderer
-    from premover_data.sim.scene import Scene, apply_body_poses, asset_roots, scene_from_bddl, structure_key
+    from premover_data.sim.scene import Scene, apply_body_poses, asset_roots, structure_key
 
-    if demo.model_xml is None:
-        raise SceneError("the demo stores no model_file (VLA-Arena no-noops): replay a LIBERO-layout file of the "
-                         "same task instead")
-    key = structure_key(demo.model_xml)
+    xml, report["scene"] = scene_xml(worker, demo, config)
+    key = structure_key(xml)
     if worker.scene is not None and worker.scene.key == key and worker.renderer.shape[0] == config.render_size:
-        worker.scene.for_demo(demo.model_xml)
+        worker.scene.for_demo(xml)
+        if report["scene"] == "recorded":
+            report["scene"] = worker.source  # a LIBERO BDDL build with this demo's poses stays one
         return worker.scene
     worker.close()
     try:
-        scene = Scene.from_xml(demo.model_xml, asset_roots(config.asset_roots))
+        scene = Scene.from_xml(xml, asset_roots(config.asset_roots))
     except SceneError as exc:
-        if demo.benchmark != "libero":
+        if demo.benchmark != "libero" or report["scene"] != "recorded":
             raise
-        from premover_data.sources.libero import bddl_path
-
-        report["scene"] = f"built from LIBERO's BDDL ({exc})"
-        scene = Scene.from_xml(scene_from_bddl(bddl_path(demo.suite, demo.task)), asset_roots(config.asset_roots))
+        report["scene_note"] = f"built from LIBERO's BDDL ({exc})"
+        scene = Scene.from_xml(bddl_scene(demo), asset_roots(config.asset_roots))
         if scene.key == key:
-            apply_body_poses(scene.model, demo.model_xml)
+            apply_body_poses(scene.model, xml)
+            report["scene"] = "recorded-poses"
         else:
-            report["scene"] += "; fixture poses from a fresh LIBERO reset"
-    worker.scene = scene
+            report["scene"] = "bddl"
+            report["scene_note"] += "; fixture poses from a fresh LIBERO reset"
+    worker.scene, worker.source = scene, report["scene"]
     worker.renderer = CameraRenderer(scene.model, config.render_size)
     return scene
 
 
 def fidelity(worker: WorkerScene, demo, scene, config: ReplayConfig) -> dict[str, float]:
-    """Mean absolute difference (0-255) between stored observations and re-renders: `states[k+1]` renders `obs[k]`.
+    """Mean absolute difference (0-255) between stored observations and re-renders: `states[k + obs_offset]`
+    renders `obs[k]` (offset 1, or 0 in no-noops files).
 
     Measured on synthesized demos: agentview 0.4 to 0.9 for a correctly rebuilt scene, about 5 with one fixture
     moved by 5 cm, 17 with it moved by 30 cm. robosuite renders right after `mj_step`, whose body poses are a
@@ -128,10 +184,10 @@ def fidelity(worker: WorkerScene, demo, scene, config: ReplayConfig) -> dict[str
     with the arm (up to about 4 on a correct scene), so only the fixed agentview camera is judged."""
     from premover_data.sim.render import CAMERA_NAMES, CameraRenderer
 
-    if not demo.images or config.fidelity_frames <= 0 or demo.num_steps < 2:
+    last = demo.num_steps - 1 - demo.obs_offset  # the last obs whose state is stored
+    if not demo.images or config.fidelity_frames <= 0 or last < 0:
         return {}
-    ks = sorted(set(np.linspace(0, demo.num_steps - 2, num=min(config.fidelity_frames, demo.num_steps - 1))
-                    .round().astype(int).tolist()))
+    ks = sorted(set(np.linspace(0, last, num=min(config.fidelity_frames, last + 1)).round().astype(int).tolist()))
     out = {}
     for view, stored in demo.images.items():
         shape = stored.shape[1:3]
@@ -140,14 +196,15 @@ def fidelity(worker: WorkerScene, demo, scene, config: ReplayConfig) -> dict[str
             renderer = worker.fidelity[shape] = CameraRenderer(scene.model, *shape)
         diffs = []
         for k in ks:
-            scene.set_state(demo.states[k + 1])
+            scene.set_state(demo.states[k + demo.obs_offset])
             image = ORIENTATIONS[Orientation.robosuite](renderer.rgb(scene.data, CAMERA_NAMES[view]))
             diffs.append(np.abs(image.astype(np.int16) - stored[k]).mean())
         out[view] = round(float(np.mean(diffs)), 4)
     return out
 
 
-def replay_demo(worker: WorkerScene, demo, scene, config: ReplayConfig, split_rule) -> tuple[list[dict], dict]:
+def replay_demo(worker: WorkerScene, demo, scene, config: ReplayConfig, split_rule,
+                scene_source: str = "recorded") -> tuple[list[dict], dict]:
     """The frame rows of one demo, and its report entry."""
     from premover_data.sim.render import CAMERA_NAMES
     from premover_data.sim.robot import PolicyState
@@ -170,7 +227,8 @@ def replay_demo(worker: WorkerScene, demo, scene, config: ReplayConfig, split_ru
                "suite": demo.suite, "task": demo.task, "demo_index": demo.demo_index, "split": split,
                "frame_index": k, "num_steps": demo.num_steps, "instruction": demo.instruction,
                "bddl_language": demo.bddl_language, "stored_instruction": demo.stored_instruction,
-               "targets": targets, "manipulated": spec.manipulated, "state": state_of(scene.data).tolist()}
+               "targets": targets, "manipulated": spec.manipulated, "scene": scene_source,
+               "state": state_of(scene.data).tolist()}
         for view in VIEWS:
             rgb, seg = worker.renderer.rgb_and_segmentation(scene.data, CAMERA_NAMES[view])
             instances = orient(instance_map(seg, lookup))
@@ -217,6 +275,12 @@ class ReplayStage(Stage[ReplayConfig]):
 
         from premover_data.sources.demo import sorted_demo_keys
 
+        from premover_data.io import sha256_file
+
+        source = self.config.scene_from
+        if source not in (None, "bddl") and not Path(source).is_file():
+            raise ConfigError(f"--scene-from {source}: no such file (a LIBERO-layout demo file of the task, or bddl)")
+        scene_input = {source: sha256_file(source)} if source not in (None, "bddl") else {}
         jobs, problems = [], []
         for path, digest in self.inputs:
             try:
@@ -230,8 +294,8 @@ class ReplayStage(Stage[ReplayConfig]):
             for start in range(0, len(keys), step):
                 chunk = keys[start:start + step]
                 frames = sum(-(-lengths[k] // self.config.frame_stride) for k in chunk)
-                jobs.append(self.job(len(jobs), {str(path): digest}, {"keys": chunk, "split": self.split_rule},
-                                     size=frames))
+                jobs.append(self.job(len(jobs), {str(path): digest, **scene_input},
+                                     {"file": str(path), "keys": chunk, "split": self.split_rule}, size=frames))
         return Plan(jobs, tuple(problems))
 
     def worker(self) -> WorkerScene:
@@ -241,29 +305,35 @@ class ReplayStage(Stage[ReplayConfig]):
         """Replay one shard's demos; bad demos are reported and skipped."""
         from premover_data.sources.demo import iter_demos
 
-        (path, _), = job.inputs.items()
         rows, demos, problems = [], [], []
-        for item in iter_demos(path, images=self.config.fidelity_frames > 0, keys=job.work["keys"]):
+        for item in iter_demos(job.work["file"], images=self.config.fidelity_frames > 0, keys=job.work["keys"]):
             if isinstance(item, DemoProblem):
                 problems.append(item)
                 continue
             report: dict = {}
             try:
                 scene = scene_for(worker, item, self.config, report)
-                demo_rows, demo_report = replay_demo(worker, item, scene, self.config, job.work["split"])
+                demo_rows, demo_report = replay_demo(worker, item, scene, self.config, job.work["split"],
+                                                     report["scene"])
             except SceneError as exc:
                 problems.append(DemoProblem(item.path, item.demo_key, str(exc)))
                 continue
             rows += demo_rows
+            if report["scene"] in GUESSED_POSES:
+                report["warning"] = (f"{item.path}: {item.demo_key}: {len(demo_rows)} frames in a {report['scene']} "
+                                     f"scene ({self.config.scene_from}): its fixture poses are not this demo's "
+                                     f"(frames flagged in the `scene` column)")
             demos.append({**report, **demo_report})
         return self.result(job, len(rows), [self.write_rows(job, rows)], problems, demos=demos)
 
     def finish(self, results: list[ShardResult], run: Run) -> Report:
         demos = [d for r in results for d in r.stats["demos"]]
         rows, skipped = sum(r.rows for r in results), sum(r.skipped for r in results)
+        guessed = [d for d in demos if d["scene"] in GUESSED_POSES]
         return self.conclude(
             results, run, headline=f"{rows} frames from {len(demos)} demos in {len(results)} shards ({skipped} "
                                    f"already done), {run.rate:.2f} frames/s; report: {self.out / layout.REPORT}",
-            info={"split_rule": self.split_rule, "resize": RESIZE},
+            info={"split_rule": self.split_rule, "resize": RESIZE}, warnings=[d["warning"] for d in guessed],
             report={"demos": len(demos), "flagged_fidelity": [d["episode"] for d in demos
-                                                              if d.get("fidelity_ok") is False], "per_demo": demos})
+                                                              if d.get("fidelity_ok") is False],
+                    "frames_with_guessed_fixture_poses": sum(d["frames"] for d in guessed), "per_demo": demos})
