@@ -30,27 +30,32 @@ def verify(manifest_path: Path, pin: bool = True) -> list[FileCheck]:
 
 
 def inspect_demos(paths: list[Path]) -> Iterator[tuple[Path, list, list]]:
-    """Read demo files; yields (path, demos, problems) per file."""
+    """Read demo files with every check the stages make (images included); yields (path, demos, problems)."""
     from premover_data.sources.demo import read_demos
 
     for path in paths:
-        demos, problems = read_demos(path, images=False)
+        demos, problems = read_demos(path, images=True)
         yield path, demos, problems
 
 
-def replay_inputs(manifest: Path | None, files: list[Path]) -> tuple[list[tuple[Path, str]], dict | None]:
-    """(path, sha256) of each input, and the manifest's split rule (None: each benchmark's own). A manifest's
-    pinned checksum is taken as it is (`premover-data verify` checks files against it); others are computed."""
+def replay_inputs(manifest: Path | None, files: list[Path]) -> tuple[list[tuple[Path, str]], dict | None, list]:
+    """(path, sha256) of each input, the manifest's split rule (None: each benchmark's own), and the manifest's
+    files refused (missing, or changed since pinned: `manifest.checked_input`) as problems."""
+    from premover_data.errors import DemoProblem
     from premover_data.io import sha256_file
-    from premover_data.manifest import load_manifest
+    from premover_data.manifest import checked_input, load_manifest
 
-    def digest(path: Path, pinned: str | None = None) -> str:
-        return pinned or (sha256_file(path) if path.is_file() else "missing")
-
-    if manifest is not None:
-        m = load_manifest(manifest)
-        return [(p, digest(p, f.sha256)) for p, f in zip(m.file_paths(), m.files)], m.split
-    return [(Path(p), digest(Path(p))) for p in files], None
+    if manifest is None:
+        return [(Path(p), sha256_file(p) if Path(p).is_file() else "missing") for p in files], None, []
+    m = load_manifest(manifest)
+    inputs, refused = [], []
+    for path, entry in zip(m.file_paths(), m.files):
+        digest, problem = checked_input(entry, path)
+        if problem:
+            refused.append(DemoProblem(path, None, problem))
+        else:
+            inputs.append((path, digest))
+    return inputs, m.split, refused
 
 
 def replay(out: Path, config, manifest: Path | None = None, files: list[Path] = (), workers: int = 1,
@@ -62,8 +67,8 @@ def replay(out: Path, config, manifest: Path | None = None, files: list[Path] = 
     from premover_data.stages.replay import ReplayStage
 
     config = replace(config, asset_roots=user_asset_roots(config.asset_roots))
-    inputs, split_rule = replay_inputs(manifest, list(files))
-    return run_stage(ReplayStage(config, out, inputs, split_rule), executor=executor, workers=workers)
+    inputs, split_rule, refused = replay_inputs(manifest, list(files))
+    return run_stage(ReplayStage(config, out, inputs, split_rule, refused), executor=executor, workers=workers)
 
 
 def prefixes(frames_dir: Path, out: Path, config, workers: int = 1, executor: str = Executor.local) -> Report:
@@ -95,8 +100,8 @@ def train_heads(hidden_dir: Path, frames_dir: Path, out: Path, config):
 
     from premover_data.stages.heads import train
 
-    with tqdm(desc="train-heads", unit="sample") as bar:
-        return train(hidden_dir, frames_dir, out, config, progress=bar)
+    return train(hidden_dir, frames_dir, out, config,
+                 progress=lambda total: tqdm(total=total, desc="train-heads", unit="sample"))
 
 
 def evaluate(heads_file: Path, hidden_dir: Path, frames_dir: Path, prefixes_dir: Path, out: Path, config):

@@ -9,6 +9,12 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
+# Exit codes of every command.
+EXIT_OK = 0  # every input good
+EXIT_BUG = 1  # a traceback: a bug (or --debug)
+EXIT_USAGE = 2  # a usage, configuration or input-folder error: nothing was run (Typer's own usage errors too)
+EXIT_REJECTED = 3  # some inputs (files, demos) were rejected, the others processed: meta/report.json lists them
+
 
 class PremoverError(Exception):
     """An error whose message is meant for the user as it is, without a traceback."""

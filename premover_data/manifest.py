@@ -11,6 +11,7 @@
       - path: libero_spatial/pick_up_the_black_bowl_..._demo.hdf5
         bytes: 123456            # filled in by `premover-data verify` when absent
         sha256: 0123...
+        mtime_ns: 1700000000000000000   # when it was pinned: replay re-hashes a file whose size or mtime changed
 """
 
 from __future__ import annotations
@@ -29,6 +30,11 @@ VLA_ARENA_SPLIT = {"train": (0, 7), "calibration": (10, 14), "evaluation": (15, 
 UNASSIGNED = "unassigned"
 
 
+def benchmark_split(benchmark: str) -> dict[str, tuple[int, int]]:
+    """A benchmark's own split rule, for inputs that come without a manifest."""
+    return VLA_ARENA_SPLIT if benchmark == "vla_arena" else LIBERO_SPLIT
+
+
 def split_of(demo_index: int, rule: dict[str, tuple[int, int]]) -> str:
     """The split a demo index falls in under an inclusive-range rule; `unassigned` outside every range."""
     for name in SPLITS:
@@ -42,6 +48,7 @@ class ManifestFile:
     path: str
     bytes: int | None = None
     sha256: str | None = None
+    mtime_ns: int | None = None  # the file's mtime when pinned
 
 
 @dataclass(frozen=True)
@@ -77,10 +84,14 @@ class Manifest:
 
 def load_manifest(path: str | Path) -> Manifest:
     path = Path(path)
+    if path.is_dir():
+        raise ManifestError(f"{path}: a folder, not a manifest (a YAML file: see manifests/)")
     try:
         doc = yaml.safe_load(path.read_text(encoding="utf-8"))
     except FileNotFoundError:
         raise ManifestError(f"{path}: no such manifest") from None
+    except UnicodeDecodeError:
+        raise ManifestError(f"{path}: not a text file, so not a manifest (a YAML file: see manifests/)") from None
     except yaml.YAMLError as exc:
         raise ManifestError(f"{path}: not valid YAML ({str(exc).splitlines()[0]})") from None
     if not isinstance(doc, dict):
@@ -89,15 +100,22 @@ def load_manifest(path: str | Path) -> Manifest:
         if key not in doc:
             raise ManifestError(f"{path}: missing key {key!r}")
     split = {}
+    if not isinstance(doc["split"] or {}, dict) or not isinstance(doc["files"] or [], list):
+        raise ManifestError(f"{path}: 'split' must be a mapping and 'files' a list")
     for name, bounds in (doc["split"] or {}).items():
-        if name not in SPLITS or not (isinstance(bounds, list) and len(bounds) == 2):
-            raise ManifestError(f"{path}: split {name!r} must be one of {SPLITS} with [first, last] demo indices")
-        split[name] = (int(bounds[0]), int(bounds[1]))
+        if name not in SPLITS or not (isinstance(bounds, list) and len(bounds) == 2
+                                      and all(isinstance(b, int) and not isinstance(b, bool) for b in bounds)):
+            raise ManifestError(f"{path}: split {name!r} must be one of {SPLITS} with [first, last] demo indices "
+                                f"(integers), not {bounds!r}")
+        split[name] = (bounds[0], bounds[1])
     files = []
     for entry in doc["files"] or []:
         if not isinstance(entry, dict) or "path" not in entry:
             raise ManifestError(f"{path}: every file entry needs a 'path'")
-        files.append(ManifestFile(str(entry["path"]), entry.get("bytes"), entry.get("sha256")))
+        for key in ("bytes", "mtime_ns"):
+            if entry.get(key) is not None and not isinstance(entry[key], int):
+                raise ManifestError(f"{path}: {entry['path']}: {key} must be an integer, not {entry[key]!r}")
+        files.append(ManifestFile(str(entry["path"]), entry.get("bytes"), entry.get("sha256"), entry.get("mtime_ns")))
     return Manifest(name=str(doc["name"]), benchmark=str(doc["benchmark"]), root=str(doc.get("root", ".")),
                     split=split, files=tuple(files), source=path,
                     suite_names=str(doc["suite_names"]) if doc.get("suite_names") else None)
@@ -106,7 +124,7 @@ def load_manifest(path: str | Path) -> Manifest:
 @dataclass(frozen=True)
 class FileCheck:
     path: Path
-    status: str  # ok | pinned (size and checksum recorded now) | missing | size-mismatch | checksum-mismatch
+    status: str  # ok | pinned (recorded now) | missing | size-mismatch | checksum-mismatch | bad-file (not pinned)
     detail: str = ""
 
 
@@ -130,8 +148,41 @@ def verify_manifest(manifest: Manifest, pin: bool = True) -> tuple[Manifest, lis
             checks.append(FileCheck(path, "checksum-mismatch", f"sha256 {digest[:12]}..., manifest says "
                                                                f"{entry.sha256[:12]}..."))
         elif entry.sha256 is None or entry.bytes is None:
+            unreadable = first_pin_problem(path)
+            if unreadable:
+                checks.append(FileCheck(path, "bad-file", f"{unreadable}; not pinned"))
+                files.append(entry)
+                continue
             checks.append(FileCheck(path, "pinned", f"{size} bytes, sha256 {digest[:12]}..."))
         else:
             checks.append(FileCheck(path, "ok"))
-        files.append(replace(entry, bytes=size, sha256=digest) if pin and entry.sha256 is None else entry)
+        files.append(replace(entry, bytes=size, sha256=digest, mtime_ns=path.stat().st_mtime_ns)
+                     if pin and entry.sha256 is None else entry)
     return replace(manifest, files=tuple(files)), checks
+
+
+def first_pin_problem(path: Path) -> str | None:
+    """Why a file must not be pinned: it is no demo file the readers accept (no readable demo), else None."""
+    from premover_data.sources.demo import read_demos
+
+    demos, problems = read_demos(path, images=False)
+    if demos:
+        return None
+    return problems[0].problem if problems else "no demo in the file"
+
+
+def checked_input(entry: ManifestFile, path: Path) -> tuple[str | None, str | None]:
+    """(sha256, None) of a manifest's file as it is now, or (None, why it is refused): size every time, sha256
+    whenever the size or mtime differs from the pin (a replaced file keeps neither)."""
+    if not path.is_file():
+        return None, "no such file (listed in the manifest)"
+    stat = path.stat()
+    if entry.bytes is not None and stat.st_size != entry.bytes:
+        return None, f"{stat.st_size} bytes, the manifest pins {entry.bytes}: re-download it, or re-pin with verify"
+    if entry.sha256 is not None and entry.mtime_ns == stat.st_mtime_ns:
+        return entry.sha256, None
+    digest = sha256_file(path)
+    if entry.sha256 is not None and digest != entry.sha256:
+        return None, (f"sha256 {digest[:12]}..., the manifest pins {entry.sha256[:12]}...: the file changed since "
+                      f"it was pinned")
+    return digest, None

@@ -28,7 +28,7 @@ def test_inspect_reports_bad_demo_as_one_line(demo_file, tmp_path):
     with h5py.File(bad, "a") as f:
         del f["data/demo_0"].attrs["model_file"]
     result = runner.invoke(app, ["inspect", str(demo_file), str(bad)])
-    assert result.exit_code == 1
+    assert result.exit_code == 3
     lines = result.output.strip().splitlines()
     assert lines[0].startswith(f"{demo_file}: 2 demos, libero, libero/libero_spatial, 'pick up the black bowl")
     assert f"{bad}: demo_0: missing attribute 'model_file'" in lines

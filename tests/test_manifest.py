@@ -7,7 +7,9 @@ from premover_data.cli.app import app
 from premover_data.errors import ManifestError
 from premover_data.manifest import (LIBERO_SPLIT, VLA_ARENA_SPLIT, Manifest, ManifestFile, load_manifest,
                                     split_of, verify_manifest)
+from premover_data.io import sha256_file
 from premover_data.sources import libero as libero_source
+from tests.factories import copy_file
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -19,36 +21,39 @@ def test_split_rules():
                                                                      "calibration"]
 
 
-def write_manifest(tmp_path, files):
-    (tmp_path / "files").mkdir(exist_ok=True)
-    for name, content in files.items():
-        (tmp_path / "files" / name).write_bytes(content)
-    m = Manifest("t", "libero", "files", LIBERO_SPLIT, tuple(ManifestFile(n) for n in files),
-                 tmp_path / "m.yaml")
+def write_manifest(tmp_path, demo_file, names):
+    """A manifest over copies of the demo file (real HDF5: a first pin opens and checks each file)."""
+    for name in names:
+        copy_file(demo_file, tmp_path / "files" / name)
+    m = Manifest("t", "libero", "files", LIBERO_SPLIT, tuple(ManifestFile(n) for n in names), tmp_path / "m.yaml")
     m.save()
     return tmp_path / "m.yaml"
 
 
-def test_verify_pins_then_catches_truncation_and_corruption(tmp_path):
-    path = write_manifest(tmp_path, {"a_demo.hdf5": b"x" * 100, "b_demo.hdf5": b"y" * 50})
+def test_verify_pins_then_catches_truncation_and_corruption(demo_file, tmp_path):
+    path = write_manifest(tmp_path, demo_file, ["a_demo.hdf5", "b_demo.hdf5"])
+    size = demo_file.stat().st_size
     _, checks = verify_manifest(load_manifest(path))
     assert [c.status for c in checks] == ["pinned", "pinned"]
     runner = CliRunner()
     first = runner.invoke(app, ["verify", str(path)])
     assert first.exit_code == 0 and "2 of 2 files good" in first.output
     pinned = load_manifest(path)
-    assert [f.bytes for f in pinned.files] == [100, 50]
-    assert pinned.files[0].sha256 == "09ecb6ebc8bcefc733f6f2ec44f791abeed6a99edf0cc31519637898aebd52d8"
+    assert [f.bytes for f in pinned.files] == [size, size]
+    assert pinned.files[0].sha256 == sha256_file(demo_file)
     assert [c.status for c in verify_manifest(pinned)[1]] == ["ok", "ok"]
 
-    (tmp_path / "files" / "a_demo.hdf5").write_bytes(b"x" * 60)  # truncated
-    (tmp_path / "files" / "b_demo.hdf5").write_bytes(b"z" * 50)  # same size, other bytes
+    a, b = tmp_path / "files" / "a_demo.hdf5", tmp_path / "files" / "b_demo.hdf5"
+    a.write_bytes(a.read_bytes()[: size // 2])  # truncated
+    data = bytearray(b.read_bytes())
+    data[-1] ^= 0xFF  # same size, other bytes
+    b.write_bytes(bytes(data))
     checks = verify_manifest(load_manifest(path))[1]
     assert [c.status for c in checks] == ["size-mismatch", "checksum-mismatch"]
-    assert checks[0].detail == "60 bytes, manifest says 100 (truncated download?)"
+    assert checks[0].detail == f"{size // 2} bytes, manifest says {size} (truncated download?)"
     result = runner.invoke(app, ["verify", str(path)])
-    assert result.exit_code == 1 and "0 of 2 files good" in result.output
-    (tmp_path / "files" / "b_demo.hdf5").unlink()
+    assert result.exit_code == 3 and "0 of 2 files good" in result.output
+    b.unlink()
     assert verify_manifest(load_manifest(path))[1][1].status == "missing"
 
 

@@ -15,6 +15,10 @@ stages:
       --frame-stride ${replay.frame_stride} --workers ${replay.workers} --executor ${replay.executor}
     deps:
       - ../../manifests/libero.yaml
+      - ../../data/libero/libero_10
+      - ../../data/libero/libero_goal
+      - ../../data/libero/libero_object
+      - ../../data/libero/libero_spatial
       - ../../premover_data/stages/replay.py
       - ../../premover_data/sim
       - ../../premover_data/sources

@@ -16,6 +16,17 @@ stages:
       --workers ${replay.workers} --executor ${replay.executor}
     deps:
       - ../../manifests/vla_arena.yaml
+      - ../../data/vla_arena/distractor_dynamic_distractors
+      - ../../data/vla_arena/distractor_static_distractors
+      - ../../data/vla_arena/extrapolation_object_preposition_combinations
+      - ../../data/vla_arena/extrapolation_task_workflows
+      - ../../data/vla_arena/extrapolation_unseen_objects
+      - ../../data/vla_arena/long_horizon
+      - ../../data/vla_arena/safety_cautious_grasp
+      - ../../data/vla_arena/safety_dynamic_obstacles
+      - ../../data/vla_arena/safety_hazard_avoidance
+      - ../../data/vla_arena/safety_state_preservation
+      - ../../data/vla_arena/safety_static_obstacles
       - ../../premover_data/stages/replay.py
       - ../../premover_data/sim
       - ../../premover_data/sources

@@ -63,20 +63,24 @@ class StageInfo:
 def check_file(path: Path, fingerprint: str, schema=None) -> None:
     """An output file's own metadata carries `fingerprint` (Parquet schema metadata; safetensors header), and a
     Parquet file matches the stage's schema (every stage folder's Parquet files hold its rows or its index)."""
-    if path.suffix == ".parquet":
-        import pyarrow.parquet as pq
+    try:
+        if path.suffix == ".parquet":
+            import pyarrow.parquet as pq
 
-        arrow = pq.read_schema(path)
-        carried = (arrow.metadata or {}).get(b"premover.fingerprint", b"").decode()
-        if schema is not None:
-            schema.validate(arrow, where=path)
-    elif path.suffix == ".safetensors":
-        from safetensors import safe_open
+            arrow = pq.read_schema(path)
+            carried = (arrow.metadata or {}).get(b"premover.fingerprint", b"").decode()
+        elif path.suffix == ".safetensors":
+            from safetensors import safe_open
 
-        with safe_open(str(path), framework="np") as f:
-            carried = json.loads((f.metadata() or {}).get("premover", "{}")).get("fingerprint")
-    else:
-        return
+            with safe_open(str(path), framework="np") as f:
+                carried = json.loads((f.metadata() or {}).get("premover", "{}")).get("fingerprint")
+        else:
+            return
+    except Exception as exc:  # pyarrow and safetensors raise their own types for a damaged file
+        raise ArtifactError(f"{path}: cannot be read ({exc.__class__.__name__}: {str(exc).splitlines()[0]}): "
+                            f"truncated or damaged; re-run the stage") from None
+    if path.suffix == ".parquet" and schema is not None:
+        schema.validate(arrow, where=path)
     if carried != fingerprint:
         raise ArtifactError(f"{path}: written by another run than {layout.INFO} records (a re-run that did not "
                             f"finish?): re-run the stage")

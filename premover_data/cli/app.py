@@ -13,7 +13,7 @@ import typer
 from premover_data import __version__
 from premover_data.backbones.options import Attention, PromptFormat
 from premover_data.cli.options import ExecutorOption, Out, Seed, Workers, int_list, str_list
-from premover_data.errors import PremoverError
+from premover_data.errors import EXIT_REJECTED, EXIT_USAGE, PremoverError
 from premover_data.executors import Executor
 from premover_data.sim.orientation import Orientation
 from premover_data.stages.cache import CacheConfig
@@ -28,6 +28,9 @@ app = typer.Typer(
     help="Build Premover's training data (replayed frames with target masks, streaming prefixes, frozen pi0.5 "
          "hidden states) and train its heads. Every stage reads the previous stage's files and writes under --out; "
          "with no arguments a stage runs on the embedded default (synthesized demos in real LIBERO scenes).",
+    epilog=f"Exit codes: 0 every input good; {EXIT_REJECTED} some inputs (files, demos) rejected, the others "
+           f"processed (each one line on stderr, all in meta/report.json); {EXIT_USAGE} a usage, configuration or "
+           f"input-folder error, nothing run; 1 a bug (a traceback; --debug shows one for any error).",
     no_args_is_help=True,
     pretty_exceptions_enable=False,
     add_completion=False,
@@ -48,11 +51,14 @@ def _version(value: bool) -> None:
 
 
 def _print(report) -> None:
+    """The report's problems and warnings on stderr, its headline on stdout; exit 3 when inputs were rejected."""
     for problem in report.problems:
         typer.echo(str(problem), err=True)
     for note in report.warnings:
         typer.echo(f"warning: {note}", err=True)
     typer.echo(report.headline)
+    if report.problems:
+        raise typer.Exit(EXIT_REJECTED)
 
 
 @app.callback()
@@ -118,6 +124,9 @@ def replay(
     scene_from: Annotated[Optional[str], typer.Option(
         help="For demos that store no model_file (VLA-Arena no-noops): a LIBERO-layout file of the same task whose "
              "scene to borrow, or bddl (LIBERO's build from the BDDL); such frames are flagged.")] = None,
+    keep_guessed_poses: Annotated[bool, typer.Option(
+        help="Keep (flagged in the `scene` column) or drop the frames of scenes whose fixture poses are not the "
+             "demo's own (--scene-from, a fresh LIBERO reset).")] = ReplayConfig.keep_guessed_poses,
     workers: Workers = 1,
     executor: ExecutorOption = Executor.local,
 ) -> None:
@@ -132,7 +141,7 @@ def replay(
     config = ReplayConfig(render_size=render_size, image_size=image_size, frame_stride=frame_stride,
                           mask_threshold=mask_threshold, orientation=orientation, demos_per_shard=demos_per_shard,
                           fidelity_frames=fidelity_frames, asset_roots=tuple(map(str, asset_root or ())),
-                          scene_from=scene_from)
+                          scene_from=scene_from, keep_guessed_poses=keep_guessed_poses)
     _print(api.replay(out, config, manifest=None if files else manifest, files=files or [], workers=workers,
                       executor=executor))
 
@@ -263,7 +272,7 @@ def verify(
     bad = [c for c in checks if c.status not in ("ok", "pinned")]
     typer.echo(f"{len(checks) - len(bad)} of {len(checks)} files good")
     if bad:
-        raise typer.Exit(1)
+        raise typer.Exit(EXIT_REJECTED)
 
 
 @app.command()
@@ -283,7 +292,7 @@ def inspect(
             bad += 1
             typer.echo(str(problem), err=True)
     if bad:
-        raise typer.Exit(1)
+        raise typer.Exit(EXIT_REJECTED)
 
 
 @show_app.command("frames")
@@ -306,7 +315,7 @@ def main(argv: list[str] | None = None) -> None:
         if settings.debug:
             raise
         typer.echo(f"error: {exc}", err=True)
-        sys.exit(2)
+        sys.exit(EXIT_USAGE)
 
 
 if __name__ == "__main__":

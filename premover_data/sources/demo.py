@@ -105,8 +105,39 @@ def select_keys(path: Path, available: list[str], wanted: Iterable[str] | None) 
     return [k for k in available if k in wanted]
 
 
-def attr_text(value) -> str:
-    return value.decode("utf-8") if isinstance(value, bytes) else str(value)
+def attr_text(value, name: str = "attribute") -> str:
+    """An HDF5 attribute as text; ValueError naming it when its bytes are not UTF-8."""
+    if isinstance(value, np.ndarray) and value.size == 1:
+        value = value.reshape(-1)[0]
+    if isinstance(value, (bytes, np.bytes_)):
+        try:
+            return bytes(value).decode("utf-8")
+        except UnicodeDecodeError as exc:
+            raise ValueError(f"{name} is not UTF-8 text (byte {exc.start}: {bytes(value)[exc.start:exc.start + 1]!r})"
+                             ) from None
+    return str(value)
+
+
+def json_attr(attrs, name: str, where: str = "data.attrs") -> dict:
+    """A JSON-object attribute, decoded; ValueError naming it when it is not UTF-8, not JSON or not an object."""
+    import json
+
+    label = f"{where}[{name!r}]"
+    try:
+        doc = json.loads(attr_text(attrs[name], label))
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"{label} is not JSON ({exc})") from None
+    if not isinstance(doc, dict):
+        raise ValueError(f"{label} is JSON {type(doc).__name__}, expected an object")
+    return doc
+
+
+def check_task(spec, label: str) -> None:
+    """Resolve the names a task's goal and targets use; ValueError naming the first one that names nothing."""
+    try:
+        spec.targets, spec.manipulated  # noqa: B018  (both resolve names against the declarations)
+    except (KeyError, ValueError) as exc:
+        raise ValueError(f"{label}: {exc.args[0] if exc.args else exc}") from None
 
 
 def check_arrays(states: np.ndarray, actions: np.ndarray, model_xml: str | None,
@@ -116,6 +147,11 @@ def check_arrays(states: np.ndarray, actions: np.ndarray, model_xml: str | None,
         return f"empty demo: states has shape {states.shape}"
     if actions.ndim != 2 or actions.shape[0] != states.shape[0]:
         return f"actions has shape {actions.shape}, expected ({states.shape[0]}, action_dim)"
+    for name, array in (("states", states), ("actions", actions)):
+        bad = ~np.isfinite(array)
+        if bad.any():
+            step = int(np.argwhere(bad)[0][0])
+            return f"{name} has {int(bad.sum())} non-finite values (NaN or inf), the first at step {step}"
     if model_xml is not None:
         try:
             nq, nv = joint_dims(model_xml)

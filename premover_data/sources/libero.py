@@ -6,7 +6,6 @@ is told apart by the BDDL path or the CBDDL `(:cost ...)` section.
 
 from __future__ import annotations
 
-import json
 from pathlib import Path, PurePosixPath
 from typing import Iterator
 
@@ -15,8 +14,8 @@ import numpy as np
 
 from premover_data.errors import InputError
 from premover_data.sources.bddl import parse_bddl, policy_instruction
-from premover_data.sources.demo import (Demo, DemoProblem, Layout, attr_text, check_arrays, demo_index,
-                                        select_keys, sorted_demo_keys, stored_images)
+from premover_data.sources.demo import (Demo, DemoProblem, Layout, attr_text, check_arrays, check_task, demo_index,
+                                        json_attr, select_keys, sorted_demo_keys, stored_images)
 
 REQUIRED_ATTRS = {Layout.LIBERO: ("problem_info", "bddl_file_content", "env_args"),
                   Layout.LIBERO_RAW: ("problem_info", "bddl_file_content")}
@@ -46,22 +45,25 @@ def read_libero(path: Path, f: h5py.File, layout: Layout, *, images: bool = True
     if missing:
         raise InputError(path, f"missing attribute data.attrs[{missing[0]!r}]")
     try:
-        problem_info = json.loads(attr_text(data.attrs["problem_info"]))
-    except json.JSONDecodeError as exc:
-        raise InputError(path, f"data.attrs['problem_info'] is not JSON ({exc})") from None
-    bddl = attr_text(data.attrs["bddl_file_content"])
-    try:
-        spec = parse_bddl(bddl)
+        problem_info = json_attr(data.attrs, "problem_info")
+        env_args = json_attr(data.attrs, "env_args") if "env_args" in data.attrs else {}
+        bddl = attr_text(data.attrs["bddl_file_content"], "data.attrs['bddl_file_content']")
+        try:
+            spec = parse_bddl(bddl)
+        except ValueError as exc:
+            raise ValueError(f"data.attrs['bddl_file_content']: {exc}") from None
+        check_task(spec, "data.attrs['bddl_file_content']")
+        bddl_file_name = attr_text(data.attrs.get("bddl_file_name", ""), "data.attrs['bddl_file_name']")
+        bddl_file_name = bddl_file_name or str(env_args.get("bddl_file", ""))
+        convention = (attr_text(data.attrs["macros_image_convention"], "data.attrs['macros_image_convention']")
+                      if "macros_image_convention" in data.attrs else None)
     except ValueError as exc:
-        raise InputError(path, f"data.attrs['bddl_file_content']: {exc}") from None
-    bddl_file_name = attr_text(data.attrs.get("bddl_file_name", ""))
-    if not bddl_file_name and "env_args" in data.attrs:
-        bddl_file_name = json.loads(attr_text(data.attrs["env_args"])).get("bddl_file", "")
+        raise InputError(path, str(exc)) from None
+    language = problem_info.get("language_instruction", spec.language)
     benchmark, suite = suite_of_bddl_path(bddl_file_name) if bddl_file_name else ("libero", "unknown")
     if spec.has_cost:
         benchmark = "vla_arena"
     task = PurePosixPath(bddl_file_name).stem if bddl_file_name else path.name.removesuffix("_demo.hdf5")
-    convention = attr_text(data.attrs["macros_image_convention"]) if "macros_image_convention" in data.attrs else None
     all_keys = sorted_demo_keys(data)
     if not all_keys:
         raise InputError(path, "the file holds no demo_<n> groups")
@@ -76,7 +78,7 @@ def read_libero(path: Path, f: h5py.File, layout: Layout, *, images: bool = True
                 raise ValueError("missing attribute 'model_file'")
             states = np.asarray(group["states"][()], dtype=np.float64)
             actions = np.asarray(group["actions"][()], dtype=np.float64)
-            model_xml = attr_text(group.attrs["model_file"])
+            model_xml = attr_text(group.attrs["model_file"], "attribute 'model_file'")
             stored = stored_images(group) if images else {}
             problem = check_arrays(states, actions, model_xml, stored)
             if problem:
@@ -86,7 +88,7 @@ def read_libero(path: Path, f: h5py.File, layout: Layout, *, images: bool = True
             continue
         yield Demo(path=path, layout=layout, benchmark=benchmark, suite=suite, task=task, demo_key=key,
                    demo_index=index, instruction=policy_instruction(benchmark, task, spec.language),
-                   bddl_language=problem_info.get("language_instruction", spec.language), stored_instruction=None,
+                   bddl_language=str(language), stored_instruction=None,
                    bddl=bddl, states=states, actions=actions, model_xml=model_xml, images=stored,
                    image_convention=convention)
 

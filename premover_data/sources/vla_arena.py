@@ -16,7 +16,7 @@ import numpy as np
 
 from premover_data.errors import InputError
 from premover_data.sources.bddl import parse_bddl, policy_instruction
-from premover_data.sources.demo import (Demo, DemoProblem, Layout, attr_text, check_arrays, demo_index,
+from premover_data.sources.demo import (Demo, DemoProblem, Layout, attr_text, check_arrays, check_task, demo_index,
                                         select_keys, sorted_demo_keys, stored_images)
 
 TASKS_ENV = "PREMOVER_VLA_ARENA_TASKS"
@@ -70,14 +70,16 @@ def read_noops(path: Path, f: h5py.File, layout: Layout, *, images: bool = True,
     level = path.parent.name if path.parent.name.startswith("level_") else None
     suite_hint = path.parent.parent.name if level else None
     tasks_root = tasks_root or default_tasks_root()
-    if tasks_root is None:
-        raise InputError(path, f"VLA-Arena task folder not found: set ${TASKS_ENV}")
     bddl_file = find_task_bddl(tasks_root, task, level, suite_hint)
     if bddl_file is None:
         raise InputError(path, f"no unique VLA-Arena task {task!r}{' at ' + level if level else ''} "
                                f"under {tasks_root}/bddl_files (name the file <task>_demo.hdf5 in level_<n>/)")
     bddl = bddl_file.read_text(encoding="utf-8")
-    spec = parse_bddl(bddl)
+    try:
+        spec = parse_bddl(bddl)
+        check_task(spec, str(bddl_file))
+    except ValueError as exc:
+        raise InputError(path, str(exc)) from None
     suite = canonical_suite(f"{bddl_file.parent.parent.name}/{bddl_file.parent.name}")
     all_keys = sorted_demo_keys(f["data"])
     if not all_keys:
@@ -98,11 +100,13 @@ def read_noops(path: Path, f: h5py.File, layout: Layout, *, images: bool = True,
             language = group["language_instruction"][()] if "language_instruction" in group else None
             if isinstance(language, np.ndarray):
                 language = language.reshape(-1)[0] if language.size else None
-            stored_instruction = attr_text(language).strip() if language is not None else None
+            stored_instruction = (attr_text(language, "dataset 'language_instruction'").strip()
+                                  if language is not None else None)
         except (ValueError, OSError, KeyError) as exc:
             yield DemoProblem(path, key, str(exc).splitlines()[0])
             continue
         yield Demo(path=path, layout=layout, benchmark="vla_arena", suite=suite, task=task, demo_key=key,
-                   demo_index=index, instruction=policy_instruction("vla_arena", task, spec.language), bddl_language=spec.language,
+                   demo_index=index, instruction=policy_instruction("vla_arena", task, spec.language),
+                   bddl_language=spec.language,
                    stored_instruction=stored_instruction, bddl=bddl, states=states, actions=actions,
                    model_xml=None, images=stored, image_convention="opengl")

@@ -124,6 +124,10 @@ class Stage(ABC, Generic[C]):
     def worker(self) -> ContextManager[Any]:
         return contextlib.nullcontext()
 
+    def input_folders(self) -> list[Path]:
+        """The stage folders it reads (never to be its --out)."""
+        return []
+
     @abstractmethod
     def run_one(self, job: Job, state: Any) -> ShardResult: ...
 
@@ -163,7 +167,9 @@ class Stage(ABC, Generic[C]):
         stage's own `info` facts), and return the Report."""
         from premover_data.artifacts.base import StageInfo
 
-        problems = run.plan_problems + tuple(problems) + tuple(p for r in results for p in r.problems)
+        # a file-level problem comes back from every shard of its file: once is enough
+        every = run.plan_problems + tuple(problems) + tuple(p for r in results for p in r.problems)
+        problems = tuple(dict.fromkeys(every))
         rows, rate = sum(r.rows for r in results), run.rate
         details = report or {}
         write_json_atomic(self.out / layout.REPORT, {
@@ -252,12 +258,24 @@ def remove_stale_shards(out: Path, templates: list[str], planned: set[int]) -> N
                 path.unlink()
 
 
+def check_out(out: Path, inputs: list[Path]) -> None:
+    """--out must be a folder (or not yet exist) and neither be, hold, nor sit inside an input folder."""
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise ConfigError(f"--out {out} is a file, not a folder")
+    resolved = out.resolve()
+    for folder in map(lambda f: Path(f).resolve(), inputs):
+        if resolved == folder or folder in resolved.parents or resolved in folder.parents:
+            raise ConfigError(f"--out {out} would write into the input folder {folder}: choose another --out")
+
+
 def run_stage(stage: Stage, *, executor: str = "local", workers: int = 1) -> Report:
     """Plan, run every job through one executor with a progress bar (units/s), and finish."""
     from tqdm import tqdm
 
     from premover_data.executors import run
 
+    check_out(stage.out, stage.input_folders())
     plan = stage.plan()
     for note in plan.notes:
         print(f"{stage.name}: {note}", file=sys.stderr)

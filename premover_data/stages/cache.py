@@ -154,6 +154,9 @@ class CacheStage(Stage[CacheConfig]):
         self.frames_dir, self.prefixes_dir = Path(frames_dir), Path(prefixes_dir)
         self.num_gpus = 1.0 if resolve_device(config)[0].startswith("cuda") else 0.0
 
+    def input_folders(self) -> list[Path]:
+        return [self.frames_dir, self.prefixes_dir]
+
     def plan(self) -> Plan:
         """One job per (frames, prefixes) shard pair; refuses to start, with the numbers, when the projected
         size exceeds the free disk space."""

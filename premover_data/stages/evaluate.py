@@ -23,6 +23,7 @@ from premover_data.errors import ArtifactError
 from premover_data.heads.metrics import ReadinessCounts, auroc, iou, mean_or_none, precision_at_k, seconds_for
 from premover_data.io import write_json_atomic
 from premover_data.schema import FOCUS_THRESHOLD, TOP_K, VIEWS
+from premover_data.stages.base import check_out
 
 
 @dataclass(frozen=True)
@@ -72,6 +73,7 @@ def evaluate(heads_file: Path, hidden_dir: Path, frames_dir: Path, prefixes_dir:
 
 def _evaluate(heads_file: Path, hidden_dir: Path, frames_dir: Path, prefixes_dir: Path, out: Path,
               config: EvaluateConfig) -> EvalMetrics:
+    check_out(out, [hidden_dir, frames_dir, prefixes_dir])
     model = load_heads(heads_file)
     frames = Frames(frames_dir)
     samples = HiddenCache(hidden_dir).samples(config.split, frames)

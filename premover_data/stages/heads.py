@@ -21,6 +21,7 @@ from premover_data.errors import ArtifactError
 from premover_data.heads.metrics import ReadinessCounts, iou
 from premover_data.io import config_hash, write_json_atomic
 from premover_data.schema import FOCUS_THRESHOLD, VIEWS
+from premover_data.stages.base import check_out
 
 
 @dataclass(frozen=True)
@@ -82,11 +83,13 @@ def code_revision() -> str:
 
 def train(hidden_dir: Path, frames_dir: Path, out: Path, config: TrainConfig, progress=None) -> TrainResult:
     """Train the heads; write heads.safetensors, config.json, metrics.json and plots/curves.json under `out`.
-    `progress`: a tqdm bar (or anything with `reset(total)` and `update(n)`), counted in samples."""
+    `progress(total)` makes the progress bar (a tqdm, or anything with `update(n)` and `close()`), counted in
+    samples; it is called once the inputs are checked."""
     import torch
 
     from premover_data.heads.model import HeadsConfig, PremoverHeads, parameter_count
 
+    check_out(out, [hidden_dir, frames_dir])
     torch.manual_seed(config.seed)
     cache, frames = HiddenCache(hidden_dir), Frames(frames_dir)
     train_set, eval_set = cache.samples(config.train_split, frames), cache.samples(config.eval_split, frames)
@@ -96,8 +99,7 @@ def train(hidden_dir: Path, frames_dir: Path, out: Path, config: TrainConfig, pr
     model = PremoverHeads(heads_config)
     optimizer = torch.optim.AdamW(model.parameters(), lr=config.lr, weight_decay=config.weight_decay)
     rng = np.random.default_rng(config.seed)
-    if progress is not None:
-        progress.reset(total=len(train_set) * config.epochs)
+    bar = progress(len(train_set) * config.epochs) if progress is not None else None
     curves = [{"epoch": 0, "train_loss": None, **{f"eval_{k}": v for k, v in
                                                  evaluate_split(model, eval_set, config.batch_size).items()}}]
     for epoch in range(1, config.epochs + 1):
@@ -111,10 +113,12 @@ def train(hidden_dir: Path, frames_dir: Path, out: Path, config: TrainConfig, pr
             torch.nn.utils.clip_grad_norm_(model.parameters(), config.clip)
             optimizer.step()
             total, seen = total + loss.item() * len(r), seen + len(r)
-            if progress is not None:
-                progress.update(len(r))
+            if bar is not None:
+                bar.update(len(r))
         metrics = evaluate_split(model, eval_set, config.batch_size) if len(eval_set) else {}
         curves.append({"epoch": epoch, "train_loss": total / seen, **{f"eval_{k}": v for k, v in metrics.items()}})
+    if bar is not None:
+        bar.close()
     out = Path(out)
     save_heads(model, out / HEADS_FILE)
     identity = {"backbone": cache.info.details.get("backbone"), "layer": cache.info.config["layer"],

@@ -101,6 +101,9 @@ class PrefixesStage(Stage[PrefixesConfig]):
         super().__init__(config, out)
         self.frames_dir = Path(frames_dir)
 
+    def input_folders(self) -> list[Path]:
+        return [self.frames_dir]
+
     def plan(self) -> Plan:
         from premover_data.artifacts.frames import Frames
 

@@ -19,7 +19,8 @@ import numpy as np
 from premover_data import layout
 from premover_data.artifacts.frames import image_cell
 from premover_data.errors import ConfigError, DemoProblem, SceneError
-from premover_data.manifest import LIBERO_SPLIT, VLA_ARENA_SPLIT, split_of
+from premover_data.io import sha256_file
+from premover_data.manifest import benchmark_split, split_of
 from premover_data.schema import FRAMES, GRID, VIEWS
 from premover_data.sim.orientation import ORIENTATIONS, Orientation
 from premover_data.stages.base import Job, Plan, Report, Run, ShardResult, Stage, check_choices
@@ -39,6 +40,7 @@ class ReplayConfig:
     fidelity_limit: float = 2.5  # agentview mean absolute difference (0-255) above which a demo is flagged
     asset_roots: tuple[str, ...] = ()  # searched before $PREMOVER_ASSET_ROOTS and the packaged roots
     scene_from: str | None = None  # demos without a model_file: a LIBERO-layout file of the task, or "bddl"
+    keep_guessed_poses: bool = True  # keep (flagged) the frames of scenes whose fixture poses are not the demo's
 
     def __post_init__(self):
         check_choices(self)
@@ -69,10 +71,6 @@ class WorkerScene:
         self.close()  # GL contexts left to the interpreter's exit raise EGL errors there
 
 
-def default_split_rule(benchmark: str) -> dict[str, tuple[int, int]]:
-    return VLA_ARENA_SPLIT if benchmark == "vla_arena" else LIBERO_SPLIT
-
-
 def encode_png(rgb: np.ndarray) -> bytes:
     import cv2
 
@@ -99,16 +97,19 @@ def bddl_scene(demo) -> str:
 
     from premover_data.sim.scene import scene_from_bddl
 
-    if demo.benchmark == "libero":
-        from premover_data.sources.libero import bddl_path
-
-        return scene_from_bddl(bddl_path(demo.suite, demo.task))
     with tempfile.TemporaryDirectory() as tmp:
-        path = Path(tmp) / f"{demo.task}.bddl"
-        path.write_text(demo.bddl or "", encoding="utf-8")
+        if demo.benchmark == "libero":
+            from premover_data.sources.libero import bddl_path
+
+            path = bddl_path(demo.suite, demo.task)
+        else:
+            path = Path(tmp) / f"{demo.task}.bddl"
+            path.write_text(demo.bddl or "", encoding="utf-8")
+        if not path.is_file():
+            raise SceneError(f"LIBERO has no task {demo.suite}/{demo.task} to build the scene from")
         try:
             return scene_from_bddl(path)
-        except Exception as exc:  # LIBERO fails in many ways on objects it lacks: each is this one problem
+        except Exception as exc:  # LIBERO fails in many ways on tasks and objects it lacks: each is this problem
             raise SceneError(f"LIBERO cannot build this task from its BDDL ({exc.__class__.__name__}: "
                              f"{str(exc).splitlines()[0] if str(exc) else ''}); name a LIBERO-layout file of the "
                              f"task with --scene-from") from None
@@ -219,7 +220,7 @@ def replay_demo(worker: WorkerScene, demo, scene, config: ReplayConfig, split_ru
     missing = [t for i, t in enumerate(targets) if i not in found]
     state_of = PolicyState(scene.model)
     orient = ORIENTATIONS[config.orientation]
-    split = split_of(demo.demo_index, split_rule or default_split_rule(demo.benchmark))
+    split = split_of(demo.demo_index, split_rule or benchmark_split(demo.benchmark))
     rows, empty = [], {view: 0 for view in VIEWS}
     for k in range(0, demo.num_steps, config.frame_stride):
         scene.set_state(demo.states[k])
@@ -244,6 +245,11 @@ def replay_demo(worker: WorkerScene, demo, scene, config: ReplayConfig, split_ru
             empty[view] += int(not mask.any())
         rows.append(row)
     report = {"episode": demo.episode, "frames": len(rows), "empty_masks": empty, "split": split}
+    never = {view: [t for i, t in enumerate(targets) if not any(r[f"{view}_target_visible"][i] for r in rows)]
+             for view in VIEWS}
+    never = {view: names for view, names in never.items() if names}
+    if never:
+        report["targets_never_visible"] = never
     if missing:
         report["targets_not_in_scene"] = missing
     if spec.unresolved_targets:
@@ -264,38 +270,40 @@ class ReplayStage(Stage[ReplayConfig]):
     unit = "frame"
 
     def __init__(self, config: ReplayConfig, out: Path, inputs: list[tuple[Path, str]],
-                 split_rule: dict[str, tuple[int, int]] | None = None):
+                 split_rule: dict[str, tuple[int, int]] | None = None, refused: list[DemoProblem] = ()):
         super().__init__(config, out)
         self.inputs = [(Path(p), digest) for p, digest in inputs]
         self.split_rule = split_rule  # None: each benchmark's own
+        self.refused = tuple(refused)  # inputs refused before planning (a manifest's changed files)
 
     def plan(self) -> Plan:
-        """Shards over the inputs in order; files that cannot be opened become problems, not shards."""
-        import h5py
-
-        from premover_data.sources.demo import sorted_demo_keys
-
-        from premover_data.io import sha256_file
+        """Every input read and checked first (no images): file- and demo-level problems are reported here, once,
+        and only good demos are planned, in shards over the inputs in order. A file repeating another's episodes
+        (the same task twice) is refused."""
+        from premover_data.sources.demo import iter_demos
 
         source = self.config.scene_from
         if source not in (None, "bddl") and not Path(source).is_file():
             raise ConfigError(f"--scene-from {source}: no such file (a LIBERO-layout demo file of the task, or bddl)")
         scene_input = {source: sha256_file(source)} if source not in (None, "bddl") else {}
-        jobs, problems = [], []
+        jobs, problems, seen = [], list(self.refused), {}
         for path, digest in self.inputs:
-            try:
-                with h5py.File(path, "r") as f:
-                    keys = sorted_demo_keys(f["data"])
-                    lengths = {k: f["data"][k]["states"].shape[0] if "states" in f["data"][k] else 0 for k in keys}
-            except (OSError, KeyError, ValueError) as exc:
-                problems.append(DemoProblem(path, None, f"cannot plan: {str(exc).splitlines()[0]}"))
+            demos = []
+            for item in iter_demos(path, images=False):
+                (problems if isinstance(item, DemoProblem) else demos).append(item)
+            repeated = [d.episode for d in demos if d.episode in seen]
+            if repeated:
+                problems.append(DemoProblem(path, None, f"repeats {len(repeated)} episodes of {seen[repeated[0]]} "
+                                                        f"(e.g. {repeated[0]}): give each task's file once"))
                 continue
+            seen.update((d.episode, path) for d in demos)
             step = self.config.demos_per_shard
-            for start in range(0, len(keys), step):
-                chunk = keys[start:start + step]
-                frames = sum(-(-lengths[k] // self.config.frame_stride) for k in chunk)
+            for start in range(0, len(demos), step):
+                chunk = demos[start:start + step]
+                frames = sum(-(-d.num_steps // self.config.frame_stride) for d in chunk)
                 jobs.append(self.job(len(jobs), {str(path): digest, **scene_input},
-                                     {"file": str(path), "keys": chunk, "split": self.split_rule}, size=frames))
+                                     {"file": str(path), "keys": [d.demo_key for d in chunk], "split": self.split_rule},
+                                     size=frames))
         return Plan(jobs, tuple(problems))
 
     def worker(self) -> WorkerScene:
@@ -318,22 +326,31 @@ class ReplayStage(Stage[ReplayConfig]):
             except SceneError as exc:
                 problems.append(DemoProblem(item.path, item.demo_key, str(exc)))
                 continue
-            rows += demo_rows
+            notes = [f"{item.path}: {item.demo_key}: {', '.join(names)} never in the {view} view "
+                     f"({len(demo_rows)} frames): empty masks, flagged `{view}_empty`"
+                     for view, names in demo_report.get("targets_never_visible", {}).items()]
             if report["scene"] in GUESSED_POSES:
-                report["warning"] = (f"{item.path}: {item.demo_key}: {len(demo_rows)} frames in a {report['scene']} "
-                                     f"scene ({self.config.scene_from}): its fixture poses are not this demo's "
-                                     f"(frames flagged in the `scene` column)")
-            demos.append({**report, **demo_report})
+                kept = self.config.keep_guessed_poses
+                origin = self.config.scene_from or "a fresh LIBERO reset"
+                notes.append(f"{item.path}: {item.demo_key}: {len(demo_rows)} frames in a {report['scene']} scene "
+                             f"({origin}): its fixture poses are not this demo's; "
+                             + ("kept, flagged in the `scene` column" if kept else "dropped (--drop-guessed-poses)"))
+                if not kept:
+                    demo_report["frames"], demo_rows = 0, []
+            rows += demo_rows
+            demos.append({**report, **demo_report, "warnings": notes})
         return self.result(job, len(rows), [self.write_rows(job, rows)], problems, demos=demos)
 
     def finish(self, results: list[ShardResult], run: Run) -> Report:
         demos = [d for r in results for d in r.stats["demos"]]
         rows, skipped = sum(r.rows for r in results), sum(r.skipped for r in results)
         guessed = [d for d in demos if d["scene"] in GUESSED_POSES]
+        never = [d for d in demos if d.get("targets_never_visible")]
         return self.conclude(
             results, run, headline=f"{rows} frames from {len(demos)} demos in {len(results)} shards ({skipped} "
                                    f"already done), {run.rate:.2f} frames/s; report: {self.out / layout.REPORT}",
-            info={"split_rule": self.split_rule, "resize": RESIZE}, warnings=[d["warning"] for d in guessed],
+            info={"split_rule": self.split_rule, "resize": RESIZE}, warnings=[w for d in demos for w in d["warnings"]],
             report={"demos": len(demos), "flagged_fidelity": [d["episode"] for d in demos
                                                               if d.get("fidelity_ok") is False],
-                    "frames_with_guessed_fixture_poses": sum(d["frames"] for d in guessed), "per_demo": demos})
+                    "frames_with_guessed_fixture_poses": sum(d["frames"] for d in guessed),
+                    "demos_with_a_target_never_visible": len(never), "per_demo": demos})
