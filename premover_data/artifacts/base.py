@@ -60,6 +60,30 @@ class StageInfo:
                                 f"{str(exc).splitlines()[0] if str(exc) else ''}); re-run the stage") from None
 
 
+class RowShards:
+    """A stage folder of Parquet row shards (`data/shard-NNNNN.parquet`), opened and checked; subclasses name the
+    stage and the schema."""
+
+    stage: str
+    schema = None
+
+    def __init__(self, folder: Path):
+        self.folder = Path(folder)
+        self.info = open_folder(self.folder, self.stage, self.schema)
+        self.files = [layout.shard_path(self.folder, s.shard) for s in self.info.shards]
+
+    def table(self, columns: list[str] | None = None, filter=None):
+        import pyarrow.dataset as ds
+
+        return ds.dataset([str(f) for f in self.files], schema=self.schema.arrow(), format="parquet").to_table(
+            columns=columns, filter=filter)
+
+    def read_shard(self, index: int, columns: list[str] | None = None) -> list[dict]:
+        import pyarrow.parquet as pq
+
+        return pq.read_table(self.files[index], columns=columns).to_pylist()
+
+
 def check_file(path: Path, fingerprint: str, schema=None) -> None:
     """An output file's own metadata carries `fingerprint` (Parquet schema metadata; safetensors header), and a
     Parquet file matches the stage's schema (every stage folder's Parquet files hold its rows or its index)."""

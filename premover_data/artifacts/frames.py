@@ -3,12 +3,10 @@
 from __future__ import annotations
 
 import io
-from pathlib import Path
 
 import numpy as np
 
-from premover_data import layout
-from premover_data.artifacts.base import open_folder
+from premover_data.artifacts.base import RowShards
 from premover_data.schema import FRAMES, VIEWS
 
 STAGE = "replay"
@@ -25,24 +23,11 @@ def image_cell(png: bytes) -> dict:
     return {"bytes": png, "path": None}
 
 
-class Frames:
+class Frames(RowShards):
     """A replay output folder, opened and checked."""
 
-    def __init__(self, folder: Path):
-        self.folder = Path(folder)
-        self.info = open_folder(self.folder, STAGE, FRAMES)
-        self.files = [layout.shard_path(self.folder, s.shard) for s in self.info.shards]
-
-    def table(self, columns: list[str] | None = None, filter=None):
-        import pyarrow.dataset as ds
-
-        return ds.dataset([str(f) for f in self.files], schema=FRAMES.arrow(), format="parquet").to_table(
-            columns=columns, filter=filter)
-
-    def read_shard(self, index: int, columns: list[str] | None = None) -> list[dict]:
-        import pyarrow.parquet as pq
-
-        return pq.read_table(self.files[index], columns=columns).to_pylist()
+    stage = STAGE
+    schema = FRAMES
 
     def masks(self, keys: set[str] | None = None) -> dict[str, np.ndarray]:
         """Each frame's target patch mask, both views concatenated in VIEWS order (the cache's image tokens)."""

@@ -23,7 +23,7 @@ import json
 import sys
 import time
 from abc import ABC, abstractmethod
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any, ClassVar, ContextManager, Generic, TypeVar
 
@@ -50,6 +50,7 @@ class Plan:
     jobs: list[Job]
     problems: tuple[DemoProblem, ...] = ()  # inputs that could not be planned (reported, not run)
     notes: tuple[str, ...] = ()  # printed before the run
+    facts: dict[str, Any] = field(default_factory=dict)  # what planning learnt that `finish` records
 
 
 @dataclass(frozen=True)
@@ -80,7 +81,7 @@ class Run:
 
     seconds: float  # wall time of the run
     units_done: int  # progress units done this run (not skipped)
-    plan_problems: tuple[DemoProblem, ...] = ()  # inputs that could not be planned
+    plan: Plan  # what the run planned: its problems and facts
 
     @property
     def rate(self) -> float:
@@ -162,14 +163,13 @@ class Stage(ABC, Generic[C]):
         return target
 
     def conclude(self, results: list[ShardResult], run: Run, *, headline: str, info: dict | None = None,
-                 report: dict | None = None, problems=(), warnings=()) -> Report:
+                 report: dict | None = None, warnings=()) -> Report:
         """Write meta/report.json (common totals + `report`) and then meta/info.json (the `StageInfo`, with the
         stage's own `info` facts), and return the Report."""
         from premover_data.artifacts.base import StageInfo
 
         # a file-level problem comes back from every shard of its file: once is enough
-        every = run.plan_problems + tuple(problems) + tuple(p for r in results for p in r.problems)
-        problems = tuple(dict.fromkeys(every))
+        problems = tuple(dict.fromkeys((*run.plan.problems, *(p for r in results for p in r.problems))))
         rows, rate = sum(r.rows for r in results), run.rate
         details = report or {}
         write_json_atomic(self.out / layout.REPORT, {
@@ -202,10 +202,6 @@ def check_choices(config) -> None:
                                   f"not {value!r}") from None
 
 
-def marker_path(out: Path, shard: int) -> Path:
-    return layout.done_path(out, shard)
-
-
 def finished(marker: Path, fingerprint: str, root: Path) -> dict | None:
     """The marker's record if it matches `fingerprint` and every file it lists exists with its recorded size."""
     if not marker.is_file():
@@ -226,7 +222,7 @@ def finished(marker: Path, fingerprint: str, root: Path) -> dict | None:
 def execute(stage: Stage, state: Any, job: Job) -> ShardResult:
     """The one per-job core every executor runs: skip a job whose marker matches, else run it and write its marker
     last. The marker also records the job's inputs, so `finish` can list every input checksum."""
-    marker = marker_path(stage.out, job.shard)
+    marker = layout.done_path(stage.out, job.shard)
     done = finished(marker, job.fingerprint, stage.out)
     if done is not None:
         try:
@@ -234,8 +230,7 @@ def execute(stage: Stage, state: Any, job: Job) -> ShardResult:
         except (KeyError, TypeError):
             pass  # a marker of an older layout: redo the job
     result = stage.run_one(job, state)
-    result = ShardResult(result.shard, result.fingerprint, result.rows, result.files, result.problems,
-                         {**result.stats, "inputs": job.inputs})
+    result = replace(result, stats={**result.stats, "inputs": job.inputs})
     write_json_atomic(marker, result.to_json())
     return result
 
@@ -292,4 +287,4 @@ def run_stage(stage: Stage, *, executor: str = "local", workers: int = 1) -> Rep
             bar.update(size[result.shard])
             bar.set_postfix_str(f"{done / max(time.perf_counter() - started, 1e-9):.1f} {stage.unit}s/s")
     results.sort(key=lambda r: r.shard)
-    return stage.finish(results, Run(time.perf_counter() - started, done, tuple(plan.problems)))
+    return stage.finish(results, Run(time.perf_counter() - started, done, plan))

@@ -152,7 +152,8 @@ class CacheStage(Stage[CacheConfig]):
     def __init__(self, config: CacheConfig, out: Path, frames_dir: Path, prefixes_dir: Path):
         super().__init__(config, out)
         self.frames_dir, self.prefixes_dir = Path(frames_dir), Path(prefixes_dir)
-        self.num_gpus = 1.0 if resolve_device(config)[0].startswith("cuda") else 0.0
+        self.device, self.dtype = resolve_device(config)
+        self.num_gpus = 1.0 if self.device.startswith("cuda") else 0.0
 
     def input_folders(self) -> list[Path]:
         return [self.frames_dir, self.prefixes_dir]
@@ -176,7 +177,7 @@ class CacheStage(Stage[CacheConfig]):
         tokenizer = load_tokenizer(Path(self.config.checkpoint) if Path(self.config.checkpoint).is_dir() else None)
         texts = set(prefixes.table(columns=["prefix"])["prefix"].to_pylist())
         mean_tokens = sum(len(tokenizer.encode(t, add_bos=False).ids) for t in texts) / max(len(texts), 1)
-        itemsize = BYTES_PER_ELEMENT[str(resolve_device(self.config)[1]).removeprefix("torch.")]
+        itemsize = BYTES_PER_ELEMENT[str(self.dtype).removeprefix("torch.")]
         image_tokens = PATCHES * min(len(VIEWS), facts.image_views)
         pairs = sum(j.size for j in jobs)
         projected = int(pairs * (image_tokens + mean_tokens) * facts.width * itemsize)
@@ -186,11 +187,11 @@ class CacheStage(Stage[CacheConfig]):
             raise PremoverError(f"{self.out}: the cache needs {projected / 2**30:.2f} GiB but only "
                                 f"{free / 2**30:.2f} GiB is free; free space, or cache fewer frames "
                                 f"(replay --frame-stride)")
-        self.facts = {"backbone": backbone, "tokenizer": tokenizer.name, "width": facts.width,
-                      "image_tokens": image_tokens, "projected_bytes": projected}
         return Plan(jobs, notes=(f"{pairs} (frame, prefix) pairs x ({image_tokens} + ~{mean_tokens:.1f}) tokens x "
                                  f"{facts.width} x {itemsize} B = {projected / 2**30:.2f} GiB projected, "
-                                 f"{free / 2**30:.1f} GiB free",))
+                                 f"{free / 2**30:.1f} GiB free",),
+                    facts={"backbone": backbone, "tokenizer": tokenizer.name, "width": facts.width,
+                           "image_tokens": image_tokens, "projected_bytes": projected})
 
     def worker(self) -> Encoder:
         return Encoder(self.config)
@@ -239,6 +240,6 @@ class CacheStage(Stage[CacheConfig]):
             results, run,
             headline=f"{pairs} pairs in {len(results)} shards ({sum(r.skipped for r in results)} already done), "
                      f"{run.rate:.2f} samples/s; index: {self.out / 'index'}",
-            info={**self.facts, "dtype": dtypes[0] if len(dtypes) == 1 else dtypes},
+            info={**run.plan.facts, "dtype": dtypes[0] if len(dtypes) == 1 else dtypes},
             report={"pairs": pairs, "bytes": total, "bytes_per_sample": round(total / max(pairs, 1)),
-                    "projected_bytes": self.facts["projected_bytes"]})
+                    "projected_bytes": run.plan.facts["projected_bytes"]})
