@@ -26,7 +26,7 @@ stages:
     cmd: >-
       premover-data replay --manifest data/demos/manifest.yaml --out data/frames
       --frame-stride ${replay.frame_stride} --render-size ${replay.render_size} --image-size ${replay.image_size}
-      --mask-threshold ${replay.mask_threshold} --orientation ${replay.orientation}
+      --mask-threshold ${replay.mask_threshold} --orientation ${replay.orientation} --resize ${replay.resize}
       --demos-per-shard ${replay.demos_per_shard} --fidelity-frames ${replay.fidelity_frames}
       --workers ${replay.workers}
       && premover-data show frames data/frames --out data/frames/meta/frames.png

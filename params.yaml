@@ -12,6 +12,7 @@ replay:
   image_size: 224
   mask_threshold: 0.25
   orientation: policy
+  resize: openpi
   demos_per_shard: 5
   fidelity_frames: 3
   workers: 2
@@ -22,7 +23,7 @@ backbone:
   seed: 0
 cache:
   layer: 12
-  prompt_format: openpi
+  prompt_format: auto
   batch_size: 16
 heads:
   epochs: 5

@@ -72,7 +72,7 @@ def full_size(batch_size: int, steps: int, attention: str) -> None:
         policy = PI05Policy(config).eval()
     encoder = Pi05Prefix(policy, SplintrGemma(), layer=12, attention=attention)
     rng = np.random.default_rng(0)
-    views = [rng.integers(0, 256, (batch_size, 224, 224, 3), dtype=np.uint8) for _ in range(2)]
+    views = {v: rng.integers(0, 256, (batch_size, 224, 224, 3), dtype=np.uint8) for v in encoder.views}
     prompt = "put the white mug on the left plate and put the yellow and white mug on the right plate " * 3
     prefixes = [" ".join(prompt.split()[: 36 + i % 4]) for i in range(batch_size)]  # ~48 tokens
     tokens = encoder.tokenize(prefixes, [None] * batch_size)

@@ -1,4 +1,4 @@
-"""Atomic writes and checksums: no partial file is ever left under its final name."""
+"""Atomic writes and checksums (no partial file is ever left under its final name); reading ahead."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import hashlib
 import json
 import os
 from pathlib import Path
-from typing import Any, Iterator
+from typing import Any, Iterable, Iterator
 
 
 @contextlib.contextmanager
@@ -48,3 +48,53 @@ def sha256_file(path: str | Path, chunk: int = 1 << 20) -> str:
 def config_hash(config: Any) -> str:
     """A short, stable hash of a JSON-able configuration."""
     return hashlib.sha256(canonical_json(config).encode()).hexdigest()[:16]
+
+
+def read_ahead(items: Iterable, depth: int = 2) -> Iterator:
+    """`items` produced in a background thread, up to `depth` ahead of the consumer, in order (I/O and the
+    consumer's compute overlap; both release the GIL). An exception in the producer is raised in the consumer."""
+    import queue
+    import threading
+
+    if depth <= 0:
+        yield from items
+        return
+    ready: queue.Queue = queue.Queue(maxsize=depth)
+    done, stop = object(), threading.Event()
+
+    def produce():
+        try:
+            for item in items:
+                if stop.is_set():
+                    return
+                ready.put((item, None))
+        except BaseException as exc:  # noqa: BLE001 - handed to the consumer
+            ready.put((None, exc))
+        ready.put((done, None))
+
+    thread = threading.Thread(target=produce, daemon=True)
+    thread.start()
+    try:
+        while True:
+            item, exc = ready.get()
+            if exc is not None:
+                raise exc
+            if item is done:
+                return
+            yield item
+    finally:
+        stop.set()
+        while thread.is_alive():  # unblock a producer waiting on a full queue
+            try:
+                ready.get_nowait()
+            except queue.Empty:
+                thread.join(0.01)
+
+
+def pick_device(device: str) -> str:
+    """auto: cuda when torch sees a GPU, else cpu."""
+    if device != "auto":
+        return device
+    import torch
+
+    return "cuda" if torch.cuda.is_available() else "cpu"

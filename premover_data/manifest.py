@@ -43,6 +43,37 @@ def split_of(demo_index: int, rule: dict[str, tuple[int, int]]) -> str:
     return UNASSIGNED
 
 
+def parse_splits(entries) -> dict[str, int | None]:
+    """`("train", "calibration", "evaluation:3")` -> {"train": None, "calibration": None, "evaluation": 3}: the splits
+    to keep, each whole or its first N demos of each task (by demo index). Empty: every split, whole."""
+    from premover_data.errors import ConfigError
+
+    out: dict[str, int | None] = {}
+    for entry in entries:
+        name, _, count = str(entry).partition(":")
+        if name not in SPLITS or (count and not (count.isdigit() and int(count) > 0)):
+            raise ConfigError(f"--splits {entry!r}: expected one of {', '.join(SPLITS)}, optionally with :N (the "
+                              f"first N demos of each task), e.g. train,calibration,evaluation:3")
+        out[name] = int(count) if count else None
+    return out
+
+
+def select(items, splits: dict[str, int | None], key) -> list:
+    """The items (demos, episodes) whose split `splits` keeps, in their order; `key(item)` -> (task, split, demo
+    index). Of a split kept as :N, each task's first N by demo index."""
+    items = list(items)
+    if not splits:
+        return items
+    taken: dict[tuple[str, str], int] = {}
+    keep = set()
+    for item in sorted(items, key=lambda i: key(i)[2]):
+        task, split, _ = key(item)
+        if split in splits and (splits[split] is None or taken.get((task, split), 0) < splits[split]):
+            taken[(task, split)] = taken.get((task, split), 0) + 1
+            keep.add(id(item))
+    return [item for item in items if id(item) in keep]
+
+
 @dataclass(frozen=True)
 class ManifestFile:
     path: str

@@ -77,18 +77,18 @@ def frames_grid(frames_dir: Path, out_png: Path, count: int = 4) -> Path:
 
 
 def focus_grid(frames: Frames, maps: dict[str, np.ndarray], out_png: Path, count: int = 4,
-               threshold: float = FIGURE_THRESHOLD) -> Path:
+               threshold: float = FIGURE_THRESHOLD, views: tuple[str, ...] = VIEWS) -> Path:
     """As the paper's qualitative figure: per frame and view the RGB, the focus map, the patches with p >= threshold
-    over the RGB, and the target mask over the RGB. `maps` holds each frame's focus map (both views' patches)."""
+    over the RGB, and the target mask over the RGB. `maps` holds each frame's focus map (`views`' patches)."""
     keys = sorted(maps)[:: max(1, len(maps) // count)][:count]
     rows = []
     for row in frames.rows_by_key(keys):
-        p = np.asarray(maps[row["frame_key"]], dtype=np.float32).reshape(len(VIEWS), -1)
+        p = np.asarray(maps[row["frame_key"]], dtype=np.float32).reshape(len(views), -1)
         tiles = []
-        for v, view in enumerate(VIEWS):
+        for v, view in enumerate(views):
             rgb = _rgb(row, view)
             tiles += [rgb, _heat(p[v], rgb.shape[0]), _overlay(rgb, p[v] >= threshold),
                       _overlay(rgb, row[f"{view}_mask"])]
         rows.append((f"{row['frame_key']}  targets: {', '.join(row['targets'])}", tiles))
-    return _figure(rows, [f"{v}: {kind}" for v in VIEWS for kind in ("RGB", "focus map", f"p >= {threshold}",
+    return _figure(rows, [f"{v}: {kind}" for v in views for kind in ("RGB", "focus map", f"p >= {threshold}",
                                                                        "target mask")], out_png)

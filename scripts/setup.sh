@@ -35,4 +35,7 @@ fi
 [ -x .venv/bin/python ] || "$python" -m venv .venv
 .venv/bin/python -m pip install -q --upgrade pip
 .venv/bin/python -m pip install -q -e ".[dev,pipeline,ray,backbone]"
+# openpi's own image resize, the tests' reference (tests/test_resize.py); its numpy<2 pin is for its websocket
+# client, which the tests do not import
+.venv/bin/python -m pip install -q --no-deps "openpi-client==0.1.2"
 echo "setup: ready ($(.venv/bin/premover-data --version), $(.venv/bin/python --version))"

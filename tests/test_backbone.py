@@ -6,7 +6,7 @@ import torch
 
 pytest.importorskip("lerobot")
 
-from premover_data.backbones.pi05 import Pi05Prefix, load_policy, prompt_text  # noqa: E402
+from premover_data.backbones.pi05 import Pi05Prefix, load_policy  # noqa: E402
 from premover_data.backbones.tokenizer import SplintrGemma, load_tokenizer  # noqa: E402
 
 
@@ -18,7 +18,7 @@ def encoder(backbone_dir):
 @pytest.fixture(scope="module")
 def views():
     rng = np.random.default_rng(0)
-    return [rng.integers(0, 256, (2, 224, 224, 3), dtype=np.uint8) for _ in range(2)]
+    return {v: rng.integers(0, 256, (2, 224, 224, 3), dtype=np.uint8) for v in ("agentview", "eye_in_hand")}
 
 
 def test_captured_layer_equals_lerobots_own_forward(encoder, views):
@@ -27,7 +27,7 @@ def test_captured_layer_equals_lerobots_own_forward(encoder, views):
     embs, masks = encoder.embed_images(views)
     tokens = encoder.tokenize(["pick up the black bowl", "pick up"], [None, None])
     ours = encoder.hidden(embs, masks, tokens)
-    images = [encoder.preprocess(v) for v in views]
+    images = [encoder.preprocess(v) for v in views.values()]
     with torch.inference_mode():
         full, pad, att = encoder.model.embed_prefix(images, [torch.ones(2, dtype=torch.bool)] * 2, tokens.ids,
                                                    tokens.mask)
@@ -40,14 +40,14 @@ def test_captured_layer_equals_lerobots_own_forward(encoder, views):
 
 
 def test_image_hidden_states_depend_on_the_prefix_text(encoder, views):
-    embs, masks = encoder.embed_images([v[:1] for v in views])
+    embs, masks = encoder.embed_images({k: v[:1] for k, v in views.items()})
     a = encoder.hidden(embs, masks, encoder.tokenize(["pick up the black bowl"], [None]))
     b = encoder.hidden(embs, masks, encoder.tokenize(["pick up the plate"], [None]))
     assert (a[0, :512] - b[0, :512]).abs().max() > 1e-4
 
 
 def test_right_padding_does_not_change_real_tokens(encoder, views):
-    embs, masks = encoder.embed_images([v[:1] for v in views])
+    embs, masks = encoder.embed_images({k: v[:1] for k, v in views.items()})
     alone = encoder.hidden(embs, masks, encoder.tokenize(["pick"], [None]))
     both = encoder.tokenize(["pick", "pick up the black bowl between the plate and the ramekin"], [None, None])
     batched = encoder.hidden(embs.expand(2, -1, -1), masks.expand(2, -1), both)
@@ -57,20 +57,29 @@ def test_right_padding_does_not_change_real_tokens(encoder, views):
 
 def test_token_spans_map_back_to_the_prefix_words(encoder):
     tok = SplintrGemma()
-    for fmt, state in (("openpi", None), ("lerobot", np.linspace(-1, 1, 8))):
-        encoder.prompt_format = fmt
-        prefix = "put the yellow and white mug"
-        tokens = encoder.tokenize([prefix], [state])
-        a, e = tokens.spans[0]
-        ids = tokens.ids[0, a:e].tolist()
-        assert tok._tok.decode(ids).strip() == prefix
-        assert tokens.ids[0, 0].item() == tok.bos_id
-    encoder.prompt_format = "openpi"
-    text, start = prompt_text("pick up", np.array([-1.0, 0.0, 1.0]), "lerobot")
-    assert text == "Task: pick up, State: 0 128 255;\nAction: " and text[start:start + 7] == "pick up"
+    prefix = "put the yellow and white mug"
+    tokens = encoder.tokenize([prefix], [None])
+    a, e = tokens.spans[0]
+    assert tok._tok.decode(tokens.ids[0, a:e].tolist()).strip() == prefix
+    assert tokens.ids[0, 0].item() == tok.bos_id and a == 1
+    assert tokens.ids[0, -1].item() == tok.encode("\n", add_bos=False).ids[0]  # openpi's separate "\n"
 
 
 def test_splintr_gives_gemma_ids():
     enc = SplintrGemma().encode("pick up the black bowl")
     assert enc.ids == [2, 18075, 908, 573, 2656, 14581]
     assert enc.spans == [(0, 0), (0, 4), (4, 7), (7, 11), (11, 17), (17, 22)]
+
+
+def test_offline_vocabulary_gives_paligemmas_ids_for_real_instructions():
+    """Every LIBERO (4 suites) and packaged VLA-Arena instruction, and both prompt formats' pieces, against ids from a
+    published Gemma tokenizer this project does not use (tests/data/paligemma_token_ids.json says which; made by
+    scripts/reference/paligemma_token_ids.py)."""
+    import json
+    from pathlib import Path
+
+    pinned = json.loads((Path(__file__).parent / "data" / "paligemma_token_ids.json").read_text())["ids"]
+    assert len(pinned) >= 150 and sum(map(len, pinned.values())) > 2000
+    ours = load_tokenizer(None)
+    wrong = {t: ours.encode(t, add_bos=False).ids for t, ids in pinned.items() if ours.encode(t, add_bos=False).ids != ids}
+    assert not wrong

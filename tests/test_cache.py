@@ -42,10 +42,10 @@ def test_cache_round_trip_is_bit_exact(cached, replayed, prefixes_dir):
     _, out, config = cached
     frames = pq.read_table(layout.shard_path(replayed[1], 0)).to_pylist()
     pairs = pq.read_table(layout.shard_path(prefixes_dir, 0)).to_pylist()
-    encoder, normalize = Encoder(config).get()
+    encoder = Encoder(config).get()
     cache = HiddenCache(out)
     computed = {(p["frame_key"], p["prefix_id"]): (img, lang, span) for p, img, lang, span in
-                stage.encode_pairs(encoder, normalize, frames, pairs, config.batch_size)}
+                stage.encode_pairs(encoder, frames, pairs, config.batch_size)}
     index = pq.read_table(layout.index_path(out, 0)).to_pylist()
     assert len(index) == len(computed) == len(pairs)
     for row in index:
@@ -57,7 +57,7 @@ def test_cache_round_trip_is_bit_exact(cached, replayed, prefixes_dir):
     row = index[5]
     pair = next(p for p in pairs if (p["frame_key"], p["prefix_id"]) == (row["frame_key"], row["prefix_id"]))
     frame = next(f for f in frames if f["frame_key"] == row["frame_key"])
-    (_, alone_img, alone_lang, _), = stage.encode_pairs(encoder, normalize, [frame], [pair], batch_size=1)
+    (_, alone_img, alone_lang, _), = stage.encode_pairs(encoder, [frame], [pair], batch_size=1)
     image, lang = cache.pair(row)
     torch.testing.assert_close(image, alone_img.cpu(), rtol=1e-4, atol=1e-4)
     torch.testing.assert_close(lang, alone_lang.cpu(), rtol=1e-4, atol=1e-4)

@@ -143,5 +143,10 @@ def test_evaluate_trained_heads(split_cache, replayed, prefixes_dir, tmp_path):
     for key in ("focus_iou", "focus_auroc", "focus_precision_at_k", "ready_accuracy", "ready_f1"):
         assert 0.0 <= getattr(m, key) <= 1.0, key
     assert 0.0 <= m.never_committed_fraction <= 1.0 and m.seconds_saved_per_frame >= 0.0
+    from premover_data.artifacts.hidden import HiddenCache
+
+    episodes = {r["frame_key"].rsplit("/", 1)[0] for r in HiddenCache(split_cache).rows("calibration")}
+    assert m.episodes == len(episodes) > 0
+    assert 0.0 <= m.first_frame_never_committed_fraction <= 1.0 and m.first_frame_seconds_saved >= 0.0
     assert json.loads((tmp_path / "eval" / "metrics.json").read_text())["pairs"] == m.pairs
     assert (tmp_path / "eval" / "focus.png").stat().st_size > 10_000

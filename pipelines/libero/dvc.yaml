@@ -12,7 +12,7 @@ stages:
   replay:
     cmd: >-
       premover-data replay --manifest ../../manifests/libero.yaml --out ../../data/libero/frames
-      --frame-stride ${replay.frame_stride} --workers ${replay.workers} --executor ${replay.executor}
+      --frame-stride ${replay.frame_stride} --resize ${replay.resize} --splits ${replay.splits} --workers ${replay.workers} --executor ${replay.executor}
     deps:
       - ../../manifests/libero.yaml
       - ../../data/libero/libero_10

@@ -2,6 +2,8 @@
 # (manifests/libero.yaml says which; `premover-data verify manifests/libero.yaml` pins their sizes and sha256),
 # and a pi05 checkpoint directory (e.g. a local copy of a LIBERO-finetuned pi05) at `cache.checkpoint`.
 replay:
+  resize: openpi  # as the checkpoint's prompt format: lerobot for a LeRobot-trained pi05
+  splits: train,calibration,evaluation:3  # evaluation demos are rollout initial states; 3 per task for `evaluate`
   frame_stride: 4
   workers: 8
   executor: local  # or ray: set RAY_ADDRESS to the cluster's head
@@ -11,7 +13,7 @@ prefixes:
 cache:
   checkpoint: ../../data/checkpoints/pi05_libero
   layer: 12
-  prompt_format: openpi
+  prompt_format: auto
   batch_size: 64
   executor: local
 heads:  # the paper's recipe (Appendix A)

@@ -13,7 +13,7 @@ stages:
     cmd: >-
       premover-data replay --manifest ../../manifests/vla_arena.yaml --out ../../data/vla_arena/frames
       --frame-stride ${replay.frame_stride} --asset-root ${replay.asset_root}
-      --workers ${replay.workers} --executor ${replay.executor}
+      --resize ${replay.resize} --splits ${replay.splits} --workers ${replay.workers} --executor ${replay.executor}
     deps:
       - ../../manifests/vla_arena.yaml
       - ../../data/vla_arena/distractor_dynamic_distractors

@@ -4,6 +4,8 @@
 # folders carry vla-arena 1.0.0's names (distractor_*, extrapolation_*, safety_state_preservation,
 # safety_cautious_grasp); the outputs use the same names whichever generation recorded a file.
 replay:
+  resize: openpi  # as the checkpoint's prompt format: lerobot for a LeRobot-trained pi05
+  splits: train,calibration,evaluation:3  # evaluation demos are rollout initial states; 3 per task for `evaluate`
   frame_stride: 4
   asset_root: ../../data/vla_arena/assets  # VLA-Arena's asset tree (its ~69 objects beyond LIBERO's)
   workers: 8
@@ -14,7 +16,7 @@ prefixes:
 cache:
   checkpoint: ../../data/checkpoints/pi05_vla_arena
   layer: 12
-  prompt_format: openpi
+  prompt_format: auto
   batch_size: 64
   executor: local
 heads:  # the paper's recipe (Appendix A)

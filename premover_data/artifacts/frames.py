@@ -29,10 +29,10 @@ class Frames(RowShards):
     stage = STAGE
     schema = FRAMES
 
-    def masks(self, keys: set[str] | None = None) -> dict[str, np.ndarray]:
-        """Each frame's target patch mask, both views concatenated in VIEWS order (the cache's image tokens)."""
-        table = self.table(columns=["frame_key", *[f"{v}_mask" for v in VIEWS]])
-        return {row["frame_key"]: np.concatenate([row[f"{v}_mask"] for v in VIEWS]) for row in table.to_pylist()
+    def masks(self, keys: set[str] | None = None, views: tuple[str, ...] = VIEWS) -> dict[str, np.ndarray]:
+        """Each frame's target patch mask, `views` concatenated in VIEWS order (as the cache's image tokens)."""
+        table = self.table(columns=["frame_key", *[f"{v}_mask" for v in views]])
+        return {row["frame_key"]: np.concatenate([row[f"{v}_mask"] for v in views]) for row in table.to_pylist()
                 if keys is None or row["frame_key"] in keys}
 
     def rows_by_key(self, keys) -> list[dict]:

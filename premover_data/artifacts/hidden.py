@@ -10,7 +10,7 @@ import numpy as np
 
 from premover_data import layout
 from premover_data.artifacts.base import open_folder
-from premover_data.schema import HIDDEN_INDEX, TENSOR_IMAGE, TENSOR_LANG
+from premover_data.schema import HIDDEN_INDEX, TENSOR_IMAGE, TENSOR_LANG, VIEWS
 
 STAGE = "cache-hidden"
 
@@ -26,6 +26,8 @@ class HiddenCache:
         self.index = [row for s in self.info.shards
                       for row in pq.read_table(layout.index_path(self.folder, s.shard)).to_pylist()]
         self.width = int(self.info.details["width"])
+        # the views whose image tokens the cache holds, in VIEWS order (a one-camera checkpoint: one)
+        self.views = tuple(self.info.details.get("views", VIEWS))
         self._files: dict = {}
 
     def rows(self, split: str | None = None) -> list[dict]:
@@ -53,14 +55,14 @@ class HiddenCache:
         if split not in SPLITS:
             raise ArtifactError(f"split {split!r} is not one of {', '.join(SPLITS)}")
         rows = self.rows(split)
-        return Samples(self, rows, frames.masks({r["frame_key"] for r in rows}))
+        return Samples(self, rows, frames.masks({r["frame_key"] for r in rows}, self.views))
 
 
 class Samples:
     """The (frame, prefix) pairs of one split with their target masks, batched for the heads."""
 
     def __init__(self, cache: HiddenCache, rows: list[dict], masks: dict[str, np.ndarray]):
-        self.cache, self.rows, self.masks, self.width = cache, rows, masks, cache.width
+        self.cache, self.rows, self.masks, self.width, self.views = cache, rows, masks, cache.width, cache.views
 
     def __len__(self) -> int:
         return len(self.rows)
@@ -81,7 +83,19 @@ class Samples:
                 "masks": torch.as_tensor(np.stack([self.masks[r["frame_key"]] for r in rows])),
                 "labels": torch.tensor([r["label"] for r in rows])}
 
-    def batches(self, batch_size: int, order=None):
+    def batches(self, batch_size: int, order=None, device: str = "cpu", read_ahead: int = 2):
+        """Batches in `order` (default: index order), read from the memory maps `read_ahead` batches ahead in a
+        background thread so reads overlap the heads' compute, moved to `device` in the cache's dtype (the heads
+        compute in float32)."""
+        from premover_data.io import read_ahead as ahead
+
         order = np.arange(len(self)) if order is None else order
-        for start in range(0, len(order), batch_size):
-            yield self.batch(order[start:start + batch_size])
+        cuda = str(device).startswith("cuda")
+
+        def read(picks):
+            batch = self.batch(picks)
+            return {k: v.pin_memory() for k, v in batch.items()} if cuda else batch
+
+        picks = (order[start:start + batch_size] for start in range(0, len(order), batch_size))
+        for batch in ahead(map(read, picks), read_ahead):
+            yield {k: v.to(device, non_blocking=True) for k, v in batch.items()} if cuda else batch

@@ -8,6 +8,7 @@ DEFAULT_LAYER = 12
 
 
 class PromptFormat(StrEnum):
+    auto = "auto"  # the checkpoint's own (backbones/prompts.py says how it is read)
     openpi = "openpi"  # openpi's pi05_libero: BOS, the text, then a separately tokenized "\n"
     lerobot = "lerobot"  # LeRobot's pi05 processor: "Task: {text}, State: {256-bin state};\nAction: "
 

@@ -10,6 +10,7 @@ forward with `output_hidden_states`).
 from __future__ import annotations
 
 import contextlib
+import io
 import json
 from dataclasses import dataclass
 from pathlib import Path
@@ -17,26 +18,85 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from premover_data.backbones.options import DEFAULT_LAYER, PromptFormat
+from premover_data.backbones.cameras import camera_slots, views_of
+from premover_data.backbones.options import DEFAULT_LAYER
+from premover_data.backbones.prompts import OpenpiPrompts
 from premover_data.errors import ConfigError
+from premover_data.io import sha256_file
 
-STATE_BINS = 256
+WEIGHTS = "model.safetensors"
+PRECISIONS = ("bfloat16", "float32")  # LeRobot's pi05 `dtype`
 
 
-def load_policy(checkpoint: str | Path, device: str = "cpu", dtype: torch.dtype | None = None):
-    """A pi05 policy from a local checkpoint directory or a hub id (LeRobot's `from_pretrained`). A tiny checkpoint
-    (`premover_backbone.json`) is built with its own sizes."""
+def weights_file(checkpoint: str | Path) -> Path:
+    """The weight file LeRobot's `from_pretrained` loads: the local directory's, else the resolved hub snapshot's."""
+    local = Path(checkpoint)
+    if local.is_dir():
+        path = local / WEIGHTS
+    else:
+        from huggingface_hub import hf_hub_download
+
+        try:
+            path = Path(hf_hub_download(str(checkpoint), WEIGHTS))
+        except Exception as exc:  # noqa: BLE001 - any hub failure is the same refusal
+            raise ConfigError(f"{checkpoint}: not a local checkpoint directory, and its {WEIGHTS} could not be "
+                              f"resolved on the hub ({exc.__class__.__name__})") from None
+    if not path.is_file():
+        raise ConfigError(f"{checkpoint}: no {WEIGHTS} (LeRobot would return a random-init policy)")
+    return path
+
+
+def backbone_identity(checkpoint: str | Path) -> str:
+    """The sha256 of the weight file actually loaded, never just a name."""
+    return sha256_file(weights_file(checkpoint))
+
+
+def check_loaded(policy, weights: Path) -> None:
+    """Refuse a policy any of whose parameters did not come from `weights`: LeRobot's `from_pretrained` prints a
+    warning and returns a partly random-init policy on missing, unexpected or mis-shaped keys. The stored keys go
+    through LeRobot's own key fixes, on meta tensors (no weight is read)."""
+    from safetensors import safe_open
+
+    try:
+        with safe_open(str(weights), framework="pt") as f:
+            stored = {k: torch.empty(f.get_slice(k).get_shape(), device="meta") for k in f.keys()}
+    except Exception as exc:  # noqa: BLE001 - safetensors raises several kinds for a damaged file
+        raise ConfigError(f"{weights}: not a readable safetensors file ({exc.__class__.__name__}: {exc})") from None
+    fixed = policy._fix_pytorch_state_dict_keys(stored, policy.config)  # noqa: SLF001
+    expected = {(k if k.startswith("model.") else f"model.{k}"): tuple(v.shape) for k, v in fixed.items()}
+    actual = {k: tuple(v.shape) for k, v in policy.state_dict().items()}
+    problems = [(f"{len(keys)} parameters missing", keys) for keys in [sorted(actual.keys() - expected.keys())]
+                if keys]
+    problems += [(f"{len(keys)} unexpected tensors", keys) for keys in [sorted(expected.keys() - actual.keys())]
+                 if keys]
+    problems += [(f"{len(keys)} tensors of the wrong shape", keys)
+                 for keys in [sorted(k for k in actual.keys() & expected.keys() if actual[k] != expected[k])] if keys]
+    if problems:
+        said = "; ".join(f"{what} (first: {keys[0]})" for what, keys in problems)
+        raise ConfigError(f"{weights}: does not match LeRobot's pi05: {said}; refusing a partly random-init policy")
+
+
+def load_policy(checkpoint: str | Path, device: str = "cpu", precision: str = "float32"):
+    """A pi05 policy from a local checkpoint directory or a hub id, through LeRobot's `from_pretrained` with LeRobot's
+    own dtype policy (`bfloat16`: the vision tower, projector and norms stay float32), every parameter checked to
+    come from the checkpoint. A tiny checkpoint (`premover_backbone.json`) is built with its own sizes."""
+    from lerobot.configs.policies import PreTrainedConfig
     from lerobot.policies.pi05.modeling_pi05 import PI05Policy
 
     from premover_data.backbones.tiny import MARKER, TinySizes, shrunk
 
+    if precision not in PRECISIONS:
+        raise ConfigError(f"dtype must be one of {', '.join(PRECISIONS)} (LeRobot's pi05), not {precision!r}")
+    weights = weights_file(checkpoint)
+    config = PreTrainedConfig.from_pretrained(str(checkpoint))
+    config.device, config.dtype = device, precision
     marker = Path(checkpoint) / MARKER
     sizes = shrunk(TinySizes(**json.loads(marker.read_text())["sizes"])) if marker.is_file() else contextlib.nullcontext()
-    with sizes:
-        policy = PI05Policy.from_pretrained(str(checkpoint))
+    with sizes, contextlib.redirect_stdout(io.StringIO()):  # LeRobot prints its load log; check_loaded decides
+        policy = PI05Policy.from_pretrained(str(checkpoint), config=config)
+    check_loaded(policy, weights)
     policy.eval()
     policy.requires_grad_(False)
-    policy.to(device=device, dtype=dtype) if dtype is not None else policy.to(device)
     return policy
 
 
@@ -45,11 +105,19 @@ class CheckpointFacts:
     """What a checkpoint's config.json says, read without loading its weights."""
 
     width: int  # the language model's hidden width d
-    image_views: int  # the image features the policy takes
+    image_features: tuple[str, ...]  # the image slots, in the policy's order
+
+    @property
+    def slots(self) -> tuple[str | None, ...]:
+        return camera_slots(self.image_features)
+
+    @property
+    def views(self) -> tuple[str, ...]:
+        return views_of(self.slots)
 
 
 def checkpoint_facts(checkpoint: str | Path) -> CheckpointFacts:
-    """Width and camera count from config.json (a local directory, else the hub snapshot's); a tiny checkpoint's
+    """Width and image slots from config.json (a local directory, else the hub snapshot's); a tiny checkpoint's
     width from its premover_backbone.json."""
     from lerobot.policies.pi05.modeling_pi05 import get_gemma_config
 
@@ -64,27 +132,13 @@ def checkpoint_facts(checkpoint: str | Path) -> CheckpointFacts:
         config_file = Path(hf_hub_download(str(checkpoint), "config.json"))
     try:
         config = json.loads(config_file.read_text())
-        views = sum(f.get("type") == "VISUAL" for f in config["input_features"].values())
+        images = tuple(k for k, f in config["input_features"].items() if f.get("type") == "VISUAL")
         tiny = local / MARKER
         width = (json.loads(tiny.read_text())["sizes"]["width"] if tiny.is_file()
                  else get_gemma_config(config["paligemma_variant"]).width)
     except (OSError, json.JSONDecodeError, KeyError, AttributeError) as exc:
         raise ConfigError(f"{config_file}: not a pi05 checkpoint config ({exc.__class__.__name__}: {exc})") from None
-    return CheckpointFacts(int(width), int(views))
-
-
-def prompt_text(prefix: str, state: np.ndarray | None, prompt_format: str) -> tuple[str, int]:
-    """The prompt string and where the instruction prefix starts in it.
-
-    lerobot: LeRobot's pi05 processor, `Task: {text}, State: {256-bin state};\\nAction: ` (state in [-1, 1]).
-    openpi: openpi's pi05_libero, the text alone followed by a separately tokenized "\\n"."""
-    cleaned = prefix.strip().replace("_", " ").replace("\n", " ")
-    if prompt_format == "lerobot":
-        bins = np.digitize(state, bins=np.linspace(-1, 1, STATE_BINS + 1)[:-1]) - 1  # exactly as LeRobot
-        return f"Task: {cleaned}, State: {' '.join(map(str, bins))};\nAction: ", len("Task: ")
-    if prompt_format == "openpi":
-        return cleaned, 0
-    raise ConfigError(f"prompt format must be one of {', '.join(PromptFormat)}, not {prompt_format!r}")
+    return CheckpointFacts(int(width), images)
 
 
 @dataclass(frozen=True)
@@ -97,12 +151,11 @@ class Tokens:
 class Pi05Prefix:
     """LeRobot pi05's prefix embedding and language model, stopped after layer `layer`."""
 
-    def __init__(self, policy, tokenizer, layer: int = DEFAULT_LAYER, prompt_format: str = "openpi",
-                 attention: str = "eager"):
+    def __init__(self, policy, tokenizer, layer: int = DEFAULT_LAYER, prompts=None, attention: str = "eager"):
         self.model = policy.model
         self.config = policy.config
         self.tokenizer = tokenizer
-        self.prompt_format = prompt_format
+        self.prompts = prompts if prompts is not None else OpenpiPrompts()
         self.lm = self.model.paligemma_with_expert.paligemma.model.language_model
         if not 0 <= layer < len(self.lm.layers):
             raise ConfigError(f"--layer {layer} outside the backbone's 0..{len(self.lm.layers) - 1}")
@@ -110,7 +163,8 @@ class Pi05Prefix:
         # eager: what LeRobot's pi05 runs the prefix with at inference (`sample_actions`); sdpa is faster, and equal
         # to float tolerance
         self.attention = attention
-        self.image_keys = list(self.config.image_features)
+        self.slots = camera_slots(self.config.image_features)
+        self.views = views_of(self.slots)
         self.device = next(policy.parameters()).device
         self.dtype = self.lm.layers[0].self_attn.q_proj.weight.dtype
 
@@ -127,35 +181,45 @@ class Pi05Prefix:
             img = resize_with_pad_torch(img, *self.config.image_resolution)
         return (img * 2.0 - 1.0).permute(0, 3, 1, 2)
 
+    def embedding_order(self) -> list[str | None]:
+        """The views in the order their embeddings enter the prefix: LeRobot embeds the present slots first, in the
+        checkpoint's order, then one -1 image per missing slot."""
+        present = [v for v in self.slots if v is not None]
+        return present + [None] * (len(self.slots) - len(present))
+
     @torch.inference_mode()
-    def embed_images(self, views: list[np.ndarray]) -> tuple[torch.Tensor, torch.Tensor]:
-        """SigLIP embeddings of each frame's views, concatenated: (F, V*256, d), and their pad mask. Views the
-        checkpoint expects beyond those given are -1 images with a zero mask, as LeRobot pads missing cameras."""
+    def embed_images(self, views: dict[str, np.ndarray]) -> tuple[torch.Tensor, torch.Tensor]:
+        """SigLIP embeddings of each frame's views (`views`: view name -> (F, H, W, 3) uint8), concatenated in
+        `embedding_order()`: (F, slots*256, d), and their pad mask (zero for missing slots)."""
         embs, masks = [], []
-        for i, _ in enumerate(self.image_keys):
-            if i < len(views):
-                img = self.preprocess(views[i])
+        for view in self.embedding_order():
+            if view is not None:
+                img = self.preprocess(views[view])
                 valid = torch.ones(img.shape[0], dtype=torch.bool, device=self.device)
             else:
-                img = -torch.ones_like(img)
-                valid = torch.zeros_like(valid)
+                img, valid = -torch.ones_like(img), torch.zeros_like(valid)
             emb = self.model.paligemma_with_expert.embed_image(img)
             embs.append(emb)
             masks.append(valid[:, None].expand(emb.shape[0], emb.shape[1]))
         return torch.cat(embs, dim=1), torch.cat(masks, dim=1)
 
+    def view_tokens(self, tokens_per_slot: int) -> torch.Tensor:
+        """Positions, in the prefix, of the image tokens of `self.views` in VIEWS order (what the cache stores)."""
+        order = self.embedding_order()
+        return torch.cat([torch.arange(tokens_per_slot) + order.index(v) * tokens_per_slot
+                          for v in self.views]).to(self.device)
+
     def tokenize(self, prefixes: list[str], states: list[np.ndarray | None]) -> Tokens:
         """Token ids padded on the right to the batch's longest prompt (padding does not change the hidden states
         of real tokens), and each prompt's instruction-prefix token span, from the tokenizer's character offsets."""
         rows, spans = [], []
-        for prefix, state in zip(prefixes, states):
-            text, start = prompt_text(prefix, state, self.prompt_format)
+        newline = self.tokenizer.encode("\n", add_bos=False).ids if self.prompts.newline_suffix else []
+        for prefix, (text, start) in zip(prefixes, self.prompts(prefixes, states)):
             end = start + len(prefix.strip())
             enc = self.tokenizer.encode(text, add_bos=True)
-            ids = enc.ids + (self.tokenizer.encode("\n", add_bos=False).ids if self.prompt_format == "openpi" else [])
             inside = [i for i, (a, b) in enumerate(enc.spans) if b > start and a < end and b > a]
             spans.append((inside[0], inside[-1] + 1) if inside else (0, 0))
-            rows.append(ids)
+            rows.append(enc.ids + newline)
         longest = max(map(len, rows))
         ids = torch.zeros((len(rows), longest), dtype=torch.long)
         mask = torch.zeros((len(rows), longest), dtype=torch.bool)

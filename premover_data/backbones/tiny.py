@@ -61,33 +61,83 @@ def shrunk(sizes: TinySizes):
         m.PaliGemmaForConditionalGenerationWithPiGemma, m.get_gemma_config = original_vlm, original_gemma
 
 
-def image_features(views: int = 2) -> dict:
+LIBERO_CAMERAS = ("observation.images.image", "observation.images.wrist_image")  # LeRobot's LIBERO datasets
+STATE_DIM, ACTION_DIM = 8, 7
+
+
+def image_features(cameras: tuple[str, ...] = LIBERO_CAMERAS) -> dict:
     from lerobot.configs.types import FeatureType, PolicyFeature
 
-    names = ["observation.images.image", "observation.images.wrist_image"][:views]
-    features = {name: PolicyFeature(type=FeatureType.VISUAL, shape=(3, 224, 224)) for name in names}
-    features["observation.state"] = PolicyFeature(type=FeatureType.STATE, shape=(8,))
+    features = {name: PolicyFeature(type=FeatureType.VISUAL, shape=(3, 224, 224)) for name in cameras}
+    features["observation.state"] = PolicyFeature(type=FeatureType.STATE, shape=(STATE_DIM,))
     return features
 
 
-def make_tiny_checkpoint(out: Path, seed: int = 0, sizes: TinySizes = TinySizes()) -> Path:
-    """Write a seeded random-init tiny pi05 checkpoint to `out` (idempotent for a seed and sizes)."""
+def dataset_stats(seed: int = 0) -> dict:
+    """Every statistic LeRobot's datasets record, for state and action, seeded (a processor's normaliser reads the
+    ones its mapping names)."""
+    import numpy as np
+
+    rng = np.random.default_rng(seed)
+    stats = {}
+    for key, dim in (("observation.state", STATE_DIM), ("action", ACTION_DIM)):
+        mean, std = rng.normal(0, 0.3, dim), rng.uniform(0.05, 0.5, dim)
+        stats[key] = {"mean": mean, "std": std, "min": mean - 3 * std, "max": mean + 3 * std,
+                      "q01": mean - 2 * std, "q10": mean - std, "q50": mean, "q90": mean + std, "q99": mean + 2 * std}
+    return {k: {s: np.asarray(v, dtype=np.float32) for s, v in d.items()} for k, d in stats.items()}
+
+
+def save_lerobot_processor(config, out: Path, seed: int = 0) -> None:
+    """LeRobot's own pi05 pre/post-processors (`make_pi05_pre_post_processors`) saved beside the weights, as
+    lerobot-train saves them. PaliGemma's tokenizer is gated, so its loading is answered with ours; the saved config
+    names the real one, as a LeRobot checkpoint's does."""
+    from lerobot.policies.pi05.processor_pi05 import make_pi05_pre_post_processors
+    from lerobot.processor import tokenizer_processor
+
+    from premover_data.backbones.tokenizer import PipelineTokenizer, SplintrGemma
+
+    class Offline:
+        @staticmethod
+        def from_pretrained(_name, *args, **kwargs):
+            return PipelineTokenizer(SplintrGemma())
+
+    original, tokenizer_processor.AutoTokenizer = tokenizer_processor.AutoTokenizer, Offline
+    try:
+        pre, post = make_pi05_pre_post_processors(config, dataset_stats(seed))
+    finally:
+        tokenizer_processor.AutoTokenizer = original
+    pre.save_pretrained(out)
+    post.save_pretrained(out)
+
+
+def make_tiny_checkpoint(out: Path, seed: int = 0, sizes: TinySizes = TinySizes(),
+                         cameras: tuple[str, ...] = LIBERO_CAMERAS, state_normalization: str | None = None) -> Path:
+    """Write a seeded random-init tiny pi05 checkpoint to `out` (idempotent for its arguments). `cameras`: the image
+    slots' names, in order. `state_normalization` (MEAN_STD, QUANTILES, ...): also save LeRobot's preprocessor with
+    that state normalisation, as a LeRobot-trained checkpoint carries it; None: weights and config alone, as a
+    checkpoint converted from openpi."""
     import torch
-    from lerobot.configs.types import FeatureType, PolicyFeature
+    from lerobot.configs.types import FeatureType, NormalizationMode, PolicyFeature
     from lerobot.policies.pi05.configuration_pi05 import PI05Config
     from lerobot.policies.pi05.modeling_pi05 import PI05Policy
 
     out = Path(out)
     record = {"kind": "tiny-random-init", "seed": seed, "sizes": asdict(sizes)}
+    if tuple(cameras) != LIBERO_CAMERAS or state_normalization is not None:
+        record |= {"cameras": list(cameras), "state_normalization": state_normalization}
     marker = out / MARKER
     if marker.is_file() and json.loads(marker.read_text()) == record and (out / "model.safetensors").is_file():
         return out
     torch.manual_seed(seed)
-    config = PI05Config(device="cpu", dtype="float32", input_features=image_features(),
-                        output_features={"action": PolicyFeature(type=FeatureType.ACTION, shape=(7,))})
+    config = PI05Config(device="cpu", dtype="float32", input_features=image_features(tuple(cameras)),
+                        output_features={"action": PolicyFeature(type=FeatureType.ACTION, shape=(ACTION_DIM,))})
+    if state_normalization is not None:
+        config.normalization_mapping["STATE"] = NormalizationMode(state_normalization)
     with shrunk(sizes):
         policy = PI05Policy(config)
     out.mkdir(parents=True, exist_ok=True)
     policy.save_pretrained(out)
+    if state_normalization is not None:
+        save_lerobot_processor(config, out, seed)
     marker.write_text(json.dumps(record, indent=2) + "\n")
     return out

@@ -61,3 +61,26 @@ def load_tokenizer(checkpoint: Path | None):
     if checkpoint is not None and (Path(checkpoint) / "tokenizer.json").is_file():
         return HFTokenizer(Path(checkpoint) / "tokenizer.json")
     return SplintrGemma()
+
+
+class PipelineTokenizer:
+    """One of these tokenizers called as LeRobot's TokenizerProcessorStep calls a Hugging Face tokenizer: BOS, the
+    text, padded (or cut) to `max_length`."""
+
+    def __init__(self, tokenizer):
+        self.tokenizer = tokenizer
+
+    def __call__(self, text, max_length: int, truncation: bool = True, padding: str = "max_length",
+                 padding_side: str = "right", return_tensors: str = "pt"):
+        import torch
+
+        rows = [self.tokenizer.encode(t).ids for t in ([text] if isinstance(text, str) else text)]
+        if truncation:
+            rows = [r[:max_length] for r in rows]
+        length = max_length if padding == "max_length" else max(map(len, rows))
+        ids = torch.zeros((len(rows), length), dtype=torch.long)
+        mask = torch.zeros((len(rows), length), dtype=torch.long)
+        for i, row in enumerate(rows):
+            at = slice(0, len(row)) if padding_side == "right" else slice(length - len(row), length)
+            ids[i, at], mask[i, at] = torch.tensor(row), 1
+        return {"input_ids": ids, "attention_mask": mask}

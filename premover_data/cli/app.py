@@ -12,10 +12,11 @@ import typer
 
 from premover_data import __version__
 from premover_data.backbones.options import Attention, PromptFormat
-from premover_data.cli.options import ExecutorOption, Out, Seed, Workers, int_list, str_list
+from premover_data.cli.options import Device, ExecutorOption, Out, Seed, Splits, Workers, int_list, str_list
 from premover_data.errors import EXIT_REJECTED, EXIT_USAGE, PremoverError
 from premover_data.executors import Executor
 from premover_data.sim.orientation import Orientation
+from premover_data.sim.resize import Resize
 from premover_data.stages.cache import CacheConfig
 from premover_data.stages.demos import DemosConfig
 from premover_data.stages.evaluate import EvaluateConfig
@@ -114,6 +115,11 @@ def replay(
     orientation: Annotated[Orientation, typer.Option(help="policy (robosuite's obs rotated 180 degrees, as pi0.5's "
                                                           "LIBERO policies see it), upright or robosuite.")] = (
         ReplayConfig.orientation),
+    resize: Annotated[Resize, typer.Option(help="256 -> 224 as the checkpoint's prompt format was trained: openpi "
+                                                "(PIL bilinear, antialiased, as openpi's LIBERO client) or lerobot "
+                                                "(bilinear without antialiasing, as LeRobot's pi05). Recorded in "
+                                                "meta/info.json; cache-hidden warns on a mismatch.")] = (
+        ReplayConfig.resize),
     demos_per_shard: Annotated[int, typer.Option(min=1, help="Demos per Parquet shard.")] = (
         ReplayConfig.demos_per_shard),
     fidelity_frames: Annotated[int, typer.Option(min=0, help="Frames per demo re-rendered against the stored "
@@ -127,21 +133,23 @@ def replay(
     keep_guessed_poses: Annotated[bool, typer.Option(
         help="Keep (flagged in the `scene` column) or drop the frames of scenes whose fixture poses are not the "
              "demo's own (--scene-from, a fresh LIBERO reset).")] = ReplayConfig.keep_guessed_poses,
+    splits: Splits = ",".join(ReplayConfig.splits),
     workers: Workers = 1,
     executor: ExecutorOption = Executor.local,
 ) -> None:
     """Replay demo states in segmentation-enabled MuJoCo: both cameras as the policy sees them, target masks on
     the 16x16 patch grid, into OUT/data/shard-NNNNN.parquet, OUT/meta/info.json and OUT/meta/report.json.
 
-    Resumable: a re-run skips shards already written with the same inputs and parameters. A bad demo is reported
-    in one line and skipped; the others are replayed.
+    Prints the demos, frames and (frame, prefix) pairs it will make before starting. Resumable: a re-run skips
+    shards already written with the same inputs and parameters. A bad demo is reported in one line and skipped; the
+    others are replayed.
     """
     from premover_data import api
 
     config = ReplayConfig(render_size=render_size, image_size=image_size, frame_stride=frame_stride,
-                          mask_threshold=mask_threshold, orientation=orientation, demos_per_shard=demos_per_shard,
-                          fidelity_frames=fidelity_frames, asset_roots=tuple(map(str, asset_root or ())),
-                          scene_from=scene_from, keep_guessed_poses=keep_guessed_poses)
+                          mask_threshold=mask_threshold, orientation=orientation, resize=resize,
+                          demos_per_shard=demos_per_shard, fidelity_frames=fidelity_frames, asset_roots=tuple(map(str, asset_root or ())),
+                          scene_from=scene_from, keep_guessed_poses=keep_guessed_poses, splits=str_list(splits))
     _print(api.replay(out, config, manifest=None if files else manifest, files=files or [], workers=workers,
                       executor=executor))
 
@@ -176,28 +184,36 @@ def cache_hidden(
     out: Out = Path("data/hidden"),
     layer: Annotated[int, typer.Option(help="Language-model layer k: the output of language_model.layers[k].")] = (
         CacheConfig.layer),
-    prompt_format: Annotated[PromptFormat, typer.Option(help="openpi (text only, as openpi's pi05_libero) or lerobot "
-                                                             "(text and the 256-bin state, as LeRobot's pi05 "
-                                                             "processor).")] = CacheConfig.prompt_format,
+    prompt_format: Annotated[PromptFormat, typer.Option(help="auto (the checkpoint's own: lerobot when it carries "
+                                                             "LeRobot's saved pi05 preprocessor, else openpi), openpi "
+                                                             "(text only, as openpi's pi05_libero) or lerobot (text "
+                                                             "and the 256-bin state, built by the checkpoint's own "
+                                                             "LeRobot preprocessor). A forced format that disagrees "
+                                                             "with the checkpoint is warned about.")] = (
+        CacheConfig.prompt_format),
     batch_size: Annotated[int, typer.Option(min=1, help="(frame, prefix) pairs per forward.")] = CacheConfig.batch_size,
-    device: Annotated[str, typer.Option(help="auto (cuda when available), cpu, cuda, cuda:1, ...")] = (
+    device: Device = (
         CacheConfig.device),
-    dtype: Annotated[str, typer.Option(help="auto (bfloat16 on GPU, float32 on CPU), bfloat16, float32.")] = (
+    dtype: Annotated[str, typer.Option(help="auto (LeRobot's bfloat16 policy on GPU: vision tower, projector and "
+                                            "norms stay float32; float32 on CPU), bfloat16, float32.")] = (
         CacheConfig.dtype),
     attention: Annotated[Attention, typer.Option(help="eager (as LeRobot's pi05 runs the prefix at inference) or "
                                                       "sdpa (faster; equal to float tolerance).")] = (
         CacheConfig.attention),
+    splits: Splits = ",".join(CacheConfig.splits),
     executor: ExecutorOption = Executor.local,
 ) -> None:
     """Run the frozen pi0.5 backbone over every (frame, prefix) pair and cache layer-k hidden states: image patches
     and the prefix's own tokens, into OUT/data/shard-NNNNN.safetensors with OUT/index/shard-NNNNN.parquet.
 
-    Prints the projected size first and refuses to start when the disk cannot hold it. Resumable like replay.
+    Prints the projected size first and refuses to start when the disk cannot hold it. Refuses, in one line, a
+    checkpoint whose weights do not cover every parameter of LeRobot's pi05 (LeRobot itself would go on with random
+    weights). The backbone identity recorded is the sha256 of the weight file loaded. Resumable like replay.
     """
     from premover_data import api
 
     config = CacheConfig(checkpoint=checkpoint, layer=layer, prompt_format=prompt_format, batch_size=batch_size,
-                         device=device, dtype=dtype, attention=attention)
+                         device=device, dtype=dtype, attention=attention, splits=str_list(splits))
     _print(api.cache_hidden(frames, prefixes, out, config, executor=executor))
 
 
@@ -214,14 +230,17 @@ def train_heads(
     seed: Seed = TrainConfig.seed,
     train_split: Annotated[str, typer.Option()] = TrainConfig.train_split,
     eval_split: Annotated[str, typer.Option(help="Evaluated after every epoch.")] = TrainConfig.eval_split,
+    device: Device = (
+        TrainConfig.device),
 ) -> None:
-    """Train f_img, f_lang and tau on the cache (read through memory maps): OUT/heads.safetensors,
+    """Train f_img, f_lang and tau on the cache (read through memory maps, a batch ahead of the compute; a bfloat16
+    cache feeds float32 heads): OUT/heads.safetensors,
     OUT/config.json (every hyperparameter, the cache's identity, the code revision), OUT/metrics.json (dvc metrics)
     and OUT/plots/curves.json (dvc plots)."""
     from premover_data import api
 
     config = TrainConfig(epochs=epochs, batch_size=batch_size, lr=lr, weight_decay=weight_decay, seed=seed,
-                         train_split=train_split, eval_split=eval_split)
+                         train_split=train_split, eval_split=eval_split, device=device)
     typer.echo(api.train_heads(hidden, frames, out, config).headline)
 
 
@@ -236,13 +255,17 @@ def evaluate(
     out: Out = Path("data/eval"),
     split: Annotated[str, typer.Option(help="evaluation or calibration.")] = EvaluateConfig.split,
     top_k: Annotated[int, typer.Option(min=1, help="K of precision at K.")] = EvaluateConfig.top_k,
+    device: Device = (
+        EvaluateConfig.device),
 ) -> None:
     """Measure trained heads on held-out episodes: focus IoU, AUROC and precision at K against the target masks,
     readiness accuracy and F1, the commit point against the referent's emergence, and the seconds the gate saves
-    on the streaming timeline (one token every 12 simulator steps at ~13 Hz). OUT/metrics.json, OUT/focus.png."""
+    on the streaming timeline (one token every 12 simulator steps at ~13 Hz), over all frames and over each
+    episode's first frame (the idle initial scene the gate sees at deployment). OUT/metrics.json, OUT/focus.png."""
     from premover_data import api
 
-    metrics = api.evaluate(heads, hidden, frames, prefixes, out, EvaluateConfig(split=split, top_k=top_k))
+    metrics = api.evaluate(heads, hidden, frames, prefixes, out, EvaluateConfig(split=split, top_k=top_k,
+                                                                                    device=device))
     typer.echo(f"{metrics.headline}; {out / 'metrics.json'}")
 
 

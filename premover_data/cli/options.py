@@ -13,6 +13,11 @@ from premover_data.executors import Executor
 Out = Annotated[Path, typer.Option("--out", help="Folder the stage writes its outputs under.")]
 Workers = Annotated[int, typer.Option("--workers", min=1, help="Local worker processes (one GL context each).")]
 Seed = Annotated[int, typer.Option("--seed", help="Seed: same inputs, parameters and seed give the same bytes.")]
+Device = Annotated[str, typer.Option("--device", help="auto (cuda when available), cpu, cuda, cuda:1, ...")]
+Splits = Annotated[str, typer.Option("--splits", help="The splits to process, each whole or as NAME:N (the first N demos "
+                                                      "of each task), e.g. train,calibration,evaluation:3 (the real "
+                                                      "pipelines: evaluation episodes are rollout initial states, "
+                                                      "a few suffice offline). Empty: all.")]
 ExecutorOption = Annotated[Executor, typer.Option("--executor", help="local (processes) or ray ($RAY_ADDRESS, else "
                                                                      "a local Ray; one GPU per job on a cluster).")]
 

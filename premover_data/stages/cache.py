@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import shutil
 from collections import defaultdict
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -24,58 +24,38 @@ from premover_data import __version__, layout
 from premover_data.artifacts.frames import decode_image
 from premover_data.backbones.options import DEFAULT_LAYER, Attention, PromptFormat
 from premover_data.errors import ArtifactError, ConfigError, PremoverError
-from premover_data.io import atomic_path, canonical_json, sha256_file
+from premover_data.io import atomic_path, canonical_json, pick_device, sha256_file
+from premover_data.manifest import parse_splits, select
 from premover_data.schema import BYTES_PER_ELEMENT, HIDDEN_INDEX, PATCHES, TENSOR_IMAGE, TENSOR_LANG, VIEWS
 from premover_data.stages.base import Job, Plan, Report, Run, ShardResult, Stage, check_choices
 
-STATE_KEY = "observation.state"
+DTYPES = ("auto", "bfloat16", "float32")
 
 
 @dataclass(frozen=True)
 class CacheConfig:
     checkpoint: str = "data/backbone"  # local checkpoint directory or hub id
     layer: int = DEFAULT_LAYER  # the output of language_model.layers[layer]
-    prompt_format: PromptFormat = PromptFormat.openpi
+    prompt_format: PromptFormat = PromptFormat.auto  # auto: the checkpoint's own (backbones/prompts.py)
     batch_size: int = 16  # (frame, prefix) pairs per forward
     device: str = "auto"  # auto: cuda when available
-    dtype: str = "auto"  # auto: bfloat16 on GPU, float32 on CPU
+    dtype: str = "auto"  # auto: LeRobot's bfloat16 policy on GPU, float32 on CPU
     attention: Attention = Attention.eager
+    splits: tuple[str, ...] = ()  # the splits cached, e.g. ("train", "calibration", "evaluation:3"); (): all
 
     def __post_init__(self):
         check_choices(self)
+        parse_splits(self.splits)
+        if self.dtype not in DTYPES:
+            raise ConfigError(f"dtype must be one of {', '.join(DTYPES)}, not {self.dtype!r}")
 
 
-def backbone_checksum(checkpoint: str) -> str:
-    weights = Path(checkpoint) / "model.safetensors"
-    return sha256_file(weights) if weights.is_file() else f"hub:{checkpoint}"
-
-
-def resolve_device(config: CacheConfig):
-    import torch
-
-    device = config.device if config.device != "auto" else ("cuda" if torch.cuda.is_available() else "cpu")
+def resolve_device(config: CacheConfig) -> tuple[str, str]:
+    """(device, LeRobot precision)."""
+    device = pick_device(config.device)
     if config.dtype == "auto":
-        dtype = torch.bfloat16 if device.startswith("cuda") else torch.float32
-    else:
-        dtype = getattr(torch, config.dtype)
-    return device, dtype
-
-
-def state_normalizer(checkpoint: str):
-    """The checkpoint's own state normalization (LeRobot saves its normalizer's statistics beside the weights),
-    mapping a raw state into the [-1, 1] that LeRobot's pi05 prompt discretises."""
-    from safetensors.numpy import load_file
-
-    for path in sorted(Path(checkpoint).glob("policy_preprocessor*normalizer*.safetensors")):
-        stats = load_file(str(path))
-        if f"{STATE_KEY}.q01" in stats:
-            lo, hi = stats[f"{STATE_KEY}.q01"], stats[f"{STATE_KEY}.q99"]
-            return lambda s: 2.0 * (s - lo) / np.maximum(hi - lo, 1e-8) - 1.0
-        if f"{STATE_KEY}.mean" in stats:
-            mean, std = stats[f"{STATE_KEY}.mean"], stats[f"{STATE_KEY}.std"]
-            return lambda s: (s - mean) / np.maximum(std, 1e-8)
-    raise ConfigError(f"{checkpoint}: no state normalizer statistics (policy_preprocessor*normalizer*."
-                            f"safetensors) for the lerobot prompt format; use --prompt-format openpi")
+        return device, "bfloat16" if device.startswith("cuda") else "float32"
+    return device, config.dtype
 
 
 class Encoder:
@@ -86,19 +66,18 @@ class Encoder:
         self.loaded = None
 
     def get(self):
-        """(Pi05Prefix, state normalizer or None)."""
+        """The Pi05Prefix of the configured checkpoint, layer and (resolved) prompt format."""
         if self.loaded is None:
             from premover_data.backbones.pi05 import Pi05Prefix, load_policy
+            from premover_data.backbones.prompts import prompts_for
             from premover_data.backbones.tokenizer import load_tokenizer
 
             config = self.config
-            device, dtype = resolve_device(config)
-            policy = load_policy(config.checkpoint, device=device, dtype=dtype)
-            local = Path(config.checkpoint) if Path(config.checkpoint).is_dir() else None
-            lerobot = config.prompt_format == PromptFormat.lerobot
-            self.loaded = (Pi05Prefix(policy, load_tokenizer(local), config.layer, config.prompt_format,
-                                      config.attention),
-                           state_normalizer(config.checkpoint) if lerobot else None)
+            device, precision = resolve_device(config)
+            policy = load_policy(config.checkpoint, device=device, precision=precision)
+            tokenizer = load_tokenizer(Path(config.checkpoint) if Path(config.checkpoint).is_dir() else None)
+            self.loaded = Pi05Prefix(policy, tokenizer, config.layer,
+                                     prompts_for(config.prompt_format, config.checkpoint, tokenizer), config.attention)
         return self.loaded
 
     def __enter__(self) -> "Encoder":
@@ -112,33 +91,32 @@ class Encoder:
             torch.cuda.empty_cache()
 
 
-def encode_pairs(encoder, normalize, frames: list[dict], pairs: list[dict], batch_size: int):
-    """Yield (pair, image hidden (N_img, d), prefix-token hidden (L, d), token span) for every pair, frames in
-    groups whose pairs fill about one batch, SigLIP once per frame."""
+def encode_pairs(encoder, frames: list[dict], pairs: list[dict], batch_size: int):
+    """Yield (pair, image hidden (image tokens, d), prefix-token hidden (L, d), token span) for every pair, frames in
+    groups whose pairs fill about one batch, SigLIP once per frame. The image tokens are those of the views the
+    checkpoint takes, in VIEWS order."""
     import torch
 
     by_frame = defaultdict(list)
     for pair in pairs:
         by_frame[pair["frame_key"]].append(pair)
-    per_frame = max(1, batch_size // max(1, max(len(v) for v in by_frame.values())))
-    image_tokens = None
+    per_frame = max(1, batch_size // max(1, max(map(len, by_frame.values()), default=1)))
     for start in range(0, len(frames), per_frame):
         group = frames[start:start + per_frame]
-        views = [np.stack([decode_image(f[f"{view}_image"]) for f in group]) for view in VIEWS]
+        views = {view: np.stack([decode_image(f[f"{view}_image"]) for f in group]) for view in encoder.views}
         embs, masks = encoder.embed_images(views)
-        image_tokens = len(VIEWS) * (embs.shape[1] // len(encoder.image_keys))
+        stored = encoder.view_tokens(embs.shape[1] // len(encoder.slots))
         batch = [(i, p) for i, f in enumerate(group) for p in by_frame[f["frame_key"]]]
         for b in range(0, len(batch), batch_size):
             chunk = batch[b:b + batch_size]
             rows = torch.tensor([i for i, _ in chunk], device=embs.device)
-            states = [normalize(np.asarray(group[i]["state"], dtype=np.float64)) if normalize else None
-                      for i, _ in chunk]
+            states = [np.asarray(group[i]["state"], dtype=np.float32) for i, _ in chunk]
             tokens = encoder.tokenize([p["prefix"] for _, p in chunk], states)
             hidden = encoder.hidden(embs[rows], masks[rows], tokens)
             n_img = embs.shape[1]
             for j, (_, pair) in enumerate(chunk):
                 a, e = tokens.spans[j]
-                yield pair, hidden[j, :image_tokens], hidden[j, n_img + a:n_img + e], (a, e)
+                yield pair, hidden[j, stored], hidden[j, n_img + a:n_img + e], (a, e)
 
 
 class CacheStage(Stage[CacheConfig]):
@@ -150,9 +128,13 @@ class CacheStage(Stage[CacheConfig]):
     unit = "pair"
 
     def __init__(self, config: CacheConfig, out: Path, frames_dir: Path, prefixes_dir: Path):
-        super().__init__(config, out)
+        from premover_data.backbones.prompts import resolve_prompt_format
+
+        # the resolved format is what the config, the fingerprints and the index record
+        super().__init__(replace(config, prompt_format=resolve_prompt_format(config.prompt_format,
+                                                                              config.checkpoint)), out)
         self.frames_dir, self.prefixes_dir = Path(frames_dir), Path(prefixes_dir)
-        self.device, self.dtype = resolve_device(config)
+        self.device, self.precision = resolve_device(config)
         self.num_gpus = 1.0 if self.device.startswith("cuda") else 0.0
 
     def input_folders(self) -> list[Path]:
@@ -163,22 +145,23 @@ class CacheStage(Stage[CacheConfig]):
         size exceeds the free disk space."""
         from premover_data.artifacts.frames import Frames
         from premover_data.artifacts.prefixes import Prefixes
-        from premover_data.backbones.pi05 import checkpoint_facts
+        from premover_data.backbones.pi05 import backbone_identity, checkpoint_facts
         from premover_data.backbones.tokenizer import load_tokenizer
 
         frames, prefixes = Frames(self.frames_dir), Prefixes(self.prefixes_dir)
         if len(frames.files) != len(prefixes.files):
             raise ArtifactError(f"{self.prefixes_dir}: {len(prefixes.files)} prefixes shards for {len(frames.files)} "
                                 f"frames shards in {self.frames_dir}: re-run prefixes on these frames")
-        backbone = backbone_checksum(self.config.checkpoint)
-        jobs = [self.job(i, {str(f): sha256_file(f), str(p): sha256_file(p)}, {"backbone": backbone}, size=rows)
-                for i, (f, p, rows) in enumerate(zip(frames.files, prefixes.files, prefixes.rows_per_shard()))]
+        backbone = backbone_identity(self.config.checkpoint)
+        jobs = [self.job(i, {str(f): sha256_file(f), str(p): sha256_file(p)}, {"backbone": backbone, **work},
+                         size=rows) for i, (f, p, (rows, work)) in
+                enumerate(zip(frames.files, prefixes.files, self.selected(prefixes)))]
         facts = checkpoint_facts(self.config.checkpoint)
         tokenizer = load_tokenizer(Path(self.config.checkpoint) if Path(self.config.checkpoint).is_dir() else None)
         texts = set(prefixes.table(columns=["prefix"])["prefix"].to_pylist())
         mean_tokens = sum(len(tokenizer.encode(t, add_bos=False).ids) for t in texts) / max(len(texts), 1)
-        itemsize = BYTES_PER_ELEMENT[str(self.dtype).removeprefix("torch.")]
-        image_tokens = PATCHES * min(len(VIEWS), facts.image_views)
+        itemsize = BYTES_PER_ELEMENT[self.precision]
+        image_tokens = PATCHES * len(facts.views)
         pairs = sum(j.size for j in jobs)
         projected = int(pairs * (image_tokens + mean_tokens) * facts.width * itemsize)
         self.out.mkdir(parents=True, exist_ok=True)
@@ -187,11 +170,31 @@ class CacheStage(Stage[CacheConfig]):
             raise PremoverError(f"{self.out}: the cache needs {projected / 2**30:.2f} GiB but only "
                                 f"{free / 2**30:.2f} GiB is free; free space, or cache fewer frames "
                                 f"(replay --frame-stride)")
-        return Plan(jobs, notes=(f"{pairs} (frame, prefix) pairs x ({image_tokens} + ~{mean_tokens:.1f}) tokens x "
-                                 f"{facts.width} x {itemsize} B = {projected / 2**30:.2f} GiB projected, "
-                                 f"{free / 2**30:.1f} GiB free",),
-                    facts={"backbone": backbone, "tokenizer": tokenizer.name, "width": facts.width,
+        resized = frames.info.details.get("resize", {}).get("method")
+        mismatch = (f"warning: the frames were resized as {resized}, the checkpoint's prompt format is "
+                    f"{self.config.prompt_format}: replay with --resize {self.config.prompt_format}",
+                    ) if resized and resized != self.config.prompt_format else ()
+        size = (f"{pairs} (frame, prefix) pairs x ({image_tokens} + ~{mean_tokens:.1f}) tokens x {facts.width} x "
+                f"{itemsize} B = {projected / 2**30:.2f} GiB projected, {free / 2**30:.1f} GiB free")
+        return Plan(jobs, notes=(*mismatch, size),
+                    facts={"backbone": backbone, "prompt_format": str(self.config.prompt_format),
+                           "frames_resize": resized, "tokenizer": tokenizer.name, "width": facts.width,
+                           "views": list(facts.views), "image_features": list(facts.image_features),
                            "image_tokens": image_tokens, "projected_bytes": projected})
+
+    def selected(self, prefixes) -> list[tuple[int, dict]]:
+        """Per prefixes shard, (pairs cached, job work): with --splits, the episodes kept (`select`'s rule)."""
+        import pyarrow.parquet as pq
+
+        splits = parse_splits(self.config.splits)
+        if not splits:
+            return [(rows, {}) for rows in prefixes.rows_per_shard()]
+        shards = [pq.read_table(f, columns=["episode", "suite", "task", "split"]).to_pylist() for f in prefixes.files]
+        episodes = {(r["episode"], f"{r['suite']}/{r['task']}", r["split"]) for rows in shards for r in rows}
+        kept = {e for e, _, _ in select(sorted(episodes), splits,
+                                        lambda e: (e[1], e[2], int(e[0].rsplit("_", 1)[1])))}
+        return [(sum(r["episode"] in kept for r in rows), {"episodes": sorted({r["episode"] for r in rows} & kept)})
+                for rows in shards]
 
     def worker(self) -> Encoder:
         return Encoder(self.config)
@@ -201,15 +204,19 @@ class CacheStage(Stage[CacheConfig]):
         import torch
         from safetensors.torch import save_file
 
-        prefix, normalize = encoder.get()
+        prefix = encoder.get()
         (frames_file, _), (prefixes_file, _) = job.inputs.items()
         frames = pq.read_table(frames_file, columns=["frame_key", "split", "state",
                                                      *[f"{v}_image" for v in VIEWS]]).to_pylist()
         pairs = pq.read_table(prefixes_file, columns=["frame_key", "prefix_id", "prefix", "label"]).to_pylist()
+        if "episodes" in job.work:  # --splits
+            kept = set(job.work["episodes"])
+            frames = [f for f in frames if f["frame_key"].rsplit("/", 1)[0] in kept]
+            pairs = [p for p in pairs if p["frame_key"].rsplit("/", 1)[0] in kept]
         split_of = {f["frame_key"]: f["split"] for f in frames}
         backbone = job.work["backbone"]
         images, langs, index, offset = [], [], [], 0
-        for pair, h_img, h_lang, (a, e) in encode_pairs(prefix, normalize, frames, pairs, self.config.batch_size):
+        for pair, h_img, h_lang, (a, e) in encode_pairs(prefix, frames, pairs, self.config.batch_size):
             index.append({"frame_key": pair["frame_key"], "prefix_id": pair["prefix_id"],
                           "split": split_of[pair["frame_key"]], "label": pair["label"], "shard": job.shard,
                           "row": len(images), "lang_offset": offset, "lang_len": e - a, "token_start": a,

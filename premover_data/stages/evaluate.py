@@ -2,7 +2,8 @@
 
 Focus map (prefixes that name the target): patch IoU at p >= 0.5, AUROC and precision at K against the target
 mask. Readiness (all prefixes): accuracy and F1 of r >= tau. Commit point: per frame, the first of its prefixes
-(shortest first) whose r >= tau, against the referent's emergence point. Streaming timeline (paper Appendix D):
+(shortest first) whose r >= tau, against the referent's emergence point; over all frames, and over the first frame of
+each episode alone (the idle initial scene, what the gate sees at deployment). Streaming timeline (paper Appendix D):
 one token every 12 simulator steps at about 13 Hz, so a prefix of n tokens arrives n * 12 / 13 s after typing
 starts; the gate saves the time between its commit prefix and the full instruction.
 """
@@ -21,8 +22,8 @@ from premover_data.artifacts.hidden import HiddenCache
 from premover_data.artifacts.prefixes import Prefixes
 from premover_data.errors import ArtifactError
 from premover_data.heads.metrics import ReadinessCounts, auroc, iou, mean_or_none, precision_at_k, seconds_for
-from premover_data.io import write_json_atomic
-from premover_data.schema import FOCUS_THRESHOLD, TOP_K, VIEWS
+from premover_data.io import pick_device, write_json_atomic
+from premover_data.schema import FOCUS_THRESHOLD, TOP_K
 from premover_data.stages.base import check_out
 
 
@@ -32,6 +33,7 @@ class EvaluateConfig:
     batch_size: int = 32
     top_k: int = TOP_K  # precision at K
     figures: int = 4  # frames drawn in the qualitative figure
+    device: str = "auto"  # auto: cuda when available
 
 
 @dataclass(frozen=True)
@@ -50,6 +52,11 @@ class EvalMetrics:
     commit_before_referent_fraction: float | None
     never_committed_fraction: float
     seconds_saved_per_frame: float | None
+    # the first frame of each episode: the idle initial scene the gate sees at deployment
+    episodes: int
+    first_frame_commit_minus_emergence_words: float | None
+    first_frame_never_committed_fraction: float | None
+    first_frame_seconds_saved: float | None
     seconds_per_token: float
     config: dict
 
@@ -60,7 +67,8 @@ class EvalMetrics:
 
         return (f"{self.pairs} pairs ({self.split}): focus IoU {fmt(self.focus_iou)}, AUROC {fmt(self.focus_auroc)}, "
                 f"readiness accuracy {fmt(self.ready_accuracy)}, F1 {fmt(self.ready_f1)}, "
-                f"{fmt(self.seconds_saved_per_frame)} s saved per frame")
+                f"{fmt(self.seconds_saved_per_frame)} s saved per frame, {fmt(self.first_frame_seconds_saved)} s on "
+                f"episodes' first frames")
 
 
 def evaluate(heads_file: Path, hidden_dir: Path, frames_dir: Path, prefixes_dir: Path, out: Path,
@@ -74,24 +82,27 @@ def evaluate(heads_file: Path, hidden_dir: Path, frames_dir: Path, prefixes_dir:
 def _evaluate(heads_file: Path, hidden_dir: Path, frames_dir: Path, prefixes_dir: Path, out: Path,
               config: EvaluateConfig) -> EvalMetrics:
     check_out(out, [hidden_dir, frames_dir, prefixes_dir])
-    model = load_heads(heads_file)
+    device = pick_device(config.device)
+    model = load_heads(heads_file).to(device)
     frames = Frames(frames_dir)
     samples = HiddenCache(hidden_dir).samples(config.split, frames)
     if not len(samples):
         raise ArtifactError(f"{hidden_dir}: no cached pairs in split {config.split!r}")
     prefixes = Prefixes(prefixes_dir).table(
-        columns=["frame_key", "prefix_id", "prefix_words", "num_words", "emergence"]).to_pylist()
+        columns=["frame_key", "prefix_id", "prefix_words", "num_words", "emergence", "episode",
+                 "frame_index"]).to_pylist()
     words = {(p["frame_key"], p["prefix_id"]): p for p in prefixes}
     ious, aurocs, precisions, per_frame = [], [], [], defaultdict(list)
     counts, maps = ReadinessCounts(), {}
-    for start in range(0, len(samples), config.batch_size):
-        picks = list(range(start, min(start + config.batch_size, len(samples))))
-        batch = samples.batch(picks)
-        p, r = model(batch["h_img"], batch["h_lang"], batch["lang_mask"], views=len(VIEWS))
-        decision, y = model.ready(r).numpy(), batch["labels"].numpy()
+    start = 0
+    for batch in samples.batches(config.batch_size, device=device):
+        p, r = model(batch["h_img"], batch["h_lang"], batch["lang_mask"], views=len(samples.views))
+        p, decision, y = p.cpu().numpy(), model.ready(r).cpu().numpy(), batch["labels"].cpu().numpy()
+        masks = batch["masks"].cpu().numpy().astype(bool)
         counts.add(decision, y)
-        for i, row in enumerate(samples.rows[j] for j in picks):
-            pi, mi = p[i].numpy(), batch["masks"][i].numpy().astype(bool)
+        rows, start = samples.rows[start:start + len(y)], start + len(y)
+        for i, row in enumerate(rows):
+            pi, mi = p[i], masks[i]
             if y[i]:
                 ious.append(iou(pi >= FOCUS_THRESHOLD, mi))
                 precisions.append(precision_at_k(pi, mi, config.top_k))
@@ -101,27 +112,34 @@ def _evaluate(heads_file: Path, hidden_dir: Path, frames_dir: Path, prefixes_dir
             info = words[(row["frame_key"], row["prefix_id"])]
             per_frame[row["frame_key"]].append((info["prefix_words"], bool(decision[i]), row["token_end"] -
                                                 row["token_start"], info["num_words"], info["emergence"]))
-    commits, saved = [], []
-    for rows in per_frame.values():
+    commit, saved = {}, {}
+    for key, rows in per_frame.items():
         rows.sort()
         full_tokens = rows[-1][2]
         committed = next((r for r in rows if r[1]), None)
-        emergence = rows[0][4]
-        commits.append(None if committed is None else committed[0] - emergence)
-        saved.append(0.0 if committed is None else seconds_for(full_tokens - committed[2]))
-    early = [c for c in commits if c is not None]
+        commit[key] = None if committed is None else committed[0] - rows[0][4]
+        saved[key] = 0.0 if committed is None else seconds_for(full_tokens - committed[2])
+    first = {}
+    for p in prefixes:
+        if p["frame_key"] in per_frame and p["frame_index"] < first.get(p["episode"], (np.inf, None))[0]:
+            first[p["episode"]] = (p["frame_index"], p["frame_key"])
+    firsts = [key for _, key in first.values()]
+    early = [c for c in commit.values() if c is not None]
     n = len(samples)
     metrics = EvalMetrics(
         split=config.split, pairs=n, frames=len(per_frame), focus_iou=mean_or_none(ious),
         focus_auroc=mean_or_none(aurocs), focus_precision_at_k=mean_or_none(precisions),
         ready_accuracy=counts.accuracy, ready_f1=counts.f1, commit_minus_emergence_words=mean_or_none(early),
         commit_before_referent_fraction=float(np.mean([c < 0 for c in early])) if early else None,
-        never_committed_fraction=float(np.mean([c is None for c in commits])),
-        seconds_saved_per_frame=mean_or_none(saved), seconds_per_token=round(seconds_for(1), 4), config=asdict(config))
+        never_committed_fraction=float(np.mean([c is None for c in commit.values()])),
+        seconds_saved_per_frame=mean_or_none(list(saved.values())), episodes=len(firsts),
+        first_frame_commit_minus_emergence_words=mean_or_none([commit[k] for k in firsts if commit[k] is not None]),
+        first_frame_never_committed_fraction=float(np.mean([commit[k] is None for k in firsts])) if firsts else None,
+        first_frame_seconds_saved=mean_or_none([saved[k] for k in firsts]), seconds_per_token=round(seconds_for(1), 4), config=asdict(config))
     out = Path(out)
     write_json_atomic(out / "metrics.json", asdict(metrics))
     if maps:
         from premover_data.show import focus_grid
 
-        focus_grid(frames, maps, out / "focus.png", config.figures)
+        focus_grid(frames, maps, out / "focus.png", config.figures, views=samples.views)
     return metrics

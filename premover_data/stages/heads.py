@@ -1,8 +1,8 @@
 """`train-heads`: Premover's heads and readiness threshold trained on the hidden-state cache.
 
 Samples are (frame, prefix) pairs of the cache index, their tensors read through safetensors memory maps one batch
-at a time (never the whole cache in RAM), the target masks from the frames' `<view>_mask` columns (both views, in
-VIEWS order, as the cache's image tokens are). Trains on one split, evaluates on another after every epoch.
+at a time (never the whole cache in RAM), the target masks from the frames' `<view>_mask` columns (the cache's views,
+in VIEWS order, as its image tokens are). Trains on one split, evaluates on another after every epoch.
 """
 
 from __future__ import annotations
@@ -19,8 +19,8 @@ from premover_data.artifacts.heads import HEADS_FILE, save_heads
 from premover_data.artifacts.hidden import HiddenCache, Samples
 from premover_data.errors import ArtifactError
 from premover_data.heads.metrics import ReadinessCounts, iou
-from premover_data.io import config_hash, write_json_atomic
-from premover_data.schema import FOCUS_THRESHOLD, VIEWS
+from premover_data.io import config_hash, pick_device, write_json_atomic
+from premover_data.schema import FOCUS_THRESHOLD
 from premover_data.stages.base import check_out
 
 
@@ -36,6 +36,7 @@ class TrainConfig:
     eval_split: str = "calibration"  # evaluated after every epoch
     hidden: int = 512  # the heads' hidden width
     embedding: int = 256  # the shared image-language space
+    device: str = "auto"  # auto: cuda when available
 
 
 @dataclass(frozen=True)
@@ -53,7 +54,7 @@ class TrainResult:
                 f"{last.get('eval_ready_accuracy') or float('nan'):.3f}; heads: {self.out / HEADS_FILE}")
 
 
-def evaluate_split(model, samples: Samples, batch_size: int) -> dict:
+def evaluate_split(model, samples: Samples, batch_size: int, device: str = "cpu") -> dict:
     """Loss, focus IoU (p >= FOCUS_THRESHOLD against the mask, prefixes that name the target), readiness accuracy
     and F1."""
     import torch
@@ -61,12 +62,12 @@ def evaluate_split(model, samples: Samples, batch_size: int) -> dict:
     model.eval()
     losses, ious, counts = [], [], ReadinessCounts()
     with torch.no_grad():
-        for batch in samples.batches(batch_size):
-            p, r = model(batch["h_img"], batch["h_lang"], batch["lang_mask"], views=len(VIEWS))
+        for batch in samples.batches(batch_size, device=device):
+            p, r = model(batch["h_img"], batch["h_lang"], batch["lang_mask"], views=len(samples.views))
             losses.append(float(model.loss(p, r, batch["masks"], batch["labels"])["loss"]) * len(r))
-            y = batch["labels"].numpy()
-            counts.add(model.ready(r).numpy(), y)
-            for pi, mi, yi in zip(p.numpy(), batch["masks"].numpy(), y):
+            y = batch["labels"].cpu().numpy()
+            counts.add(model.ready(r).cpu().numpy(), y)
+            for pi, mi, yi in zip(p.cpu().numpy(), batch["masks"].cpu().numpy(), y):
                 if yi:
                     ious.append(iou(pi >= FOCUS_THRESHOLD, mi))
     return {"loss": sum(losses) / max(counts.n, 1), "focus_iou": float(np.mean(ious)) if ious else None,
@@ -96,17 +97,18 @@ def train(hidden_dir: Path, frames_dir: Path, out: Path, config: TrainConfig, pr
     if not len(train_set):
         raise ArtifactError(f"{hidden_dir}: no cached pairs in split {config.train_split!r}")
     heads_config = HeadsConfig(width=cache.width, hidden=config.hidden, embedding=config.embedding)
-    model = PremoverHeads(heads_config)
+    device = pick_device(config.device)
+    model = PremoverHeads(heads_config).to(device)
     optimizer = torch.optim.AdamW(model.parameters(), lr=config.lr, weight_decay=config.weight_decay)
     rng = np.random.default_rng(config.seed)
     bar = progress(len(train_set) * config.epochs) if progress is not None else None
     curves = [{"epoch": 0, "train_loss": None, **{f"eval_{k}": v for k, v in
-                                                 evaluate_split(model, eval_set, config.batch_size).items()}}]
+                                                 evaluate_split(model, eval_set, config.batch_size, device).items()}}]
     for epoch in range(1, config.epochs + 1):
         model.train()
         total, seen = 0.0, 0
-        for batch in train_set.batches(config.batch_size, rng.permutation(len(train_set))):
-            p, r = model(batch["h_img"], batch["h_lang"], batch["lang_mask"], views=len(VIEWS))
+        for batch in train_set.batches(config.batch_size, rng.permutation(len(train_set)), device=device):
+            p, r = model(batch["h_img"], batch["h_lang"], batch["lang_mask"], views=len(train_set.views))
             loss = model.loss(p, r, batch["masks"], batch["labels"])["loss"]
             optimizer.zero_grad()
             loss.backward()
@@ -115,12 +117,12 @@ def train(hidden_dir: Path, frames_dir: Path, out: Path, config: TrainConfig, pr
             total, seen = total + loss.item() * len(r), seen + len(r)
             if bar is not None:
                 bar.update(len(r))
-        metrics = evaluate_split(model, eval_set, config.batch_size) if len(eval_set) else {}
+        metrics = evaluate_split(model, eval_set, config.batch_size, device) if len(eval_set) else {}
         curves.append({"epoch": epoch, "train_loss": total / seen, **{f"eval_{k}": v for k, v in metrics.items()}})
     if bar is not None:
         bar.close()
     out = Path(out)
-    save_heads(model, out / HEADS_FILE)
+    save_heads(model.cpu(), out / HEADS_FILE)
     identity = {"backbone": cache.info.details.get("backbone"), "layer": cache.info.config["layer"],
                 "prompt_format": cache.info.config["prompt_format"], "cache_inputs": config_hash(cache.info.inputs)}
     write_json_atomic(out / "config.json", {"heads": asdict(heads_config), "train": asdict(config),

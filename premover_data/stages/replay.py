@@ -20,12 +20,13 @@ from premover_data import layout
 from premover_data.artifacts.frames import image_cell
 from premover_data.errors import ConfigError, DemoProblem, SceneError
 from premover_data.io import sha256_file
-from premover_data.manifest import benchmark_split, split_of
-from premover_data.schema import FRAMES, GRID, VIEWS
+from premover_data.language.prefixes import PREFIXES_PER_FRAME
+from premover_data.manifest import benchmark_split, parse_splits, select, split_of
+from premover_data.schema import BYTES_PER_ELEMENT, FRAMES, GRID, PATCHES, VIEWS
 from premover_data.sim.orientation import ORIENTATIONS, Orientation
+from premover_data.sim.resize import DESCRIPTIONS, Resize, resize
 from premover_data.stages.base import Job, Plan, Report, Run, ShardResult, Stage, check_choices
 
-RESIZE = "bilinear, half-pixel centres, no antialiasing (cv2.INTER_LINEAR, as torch's F.interpolate bilinear)"
 
 
 @dataclass(frozen=True)
@@ -35,15 +36,18 @@ class ReplayConfig:
     frame_stride: int = 4  # every 4th recorded step: 5 frames per second of a 20 Hz demo
     mask_threshold: float = 0.25  # a patch is a target patch when at least a quarter of it shows a target
     orientation: Orientation = Orientation.policy  # see sim.orientation
+    resize: Resize = Resize.openpi  # 256 -> 224 as the prompt format's training pipeline does (sim.resize)
     demos_per_shard: int = 5
     fidelity_frames: int = 3  # re-rendered frames per demo compared with the stored images (0: off)
     fidelity_limit: float = 2.5  # agentview mean absolute difference (0-255) above which a demo is flagged
     asset_roots: tuple[str, ...] = ()  # searched before $PREMOVER_ASSET_ROOTS and the packaged roots
     scene_from: str | None = None  # demos without a model_file: a LIBERO-layout file of the task, or "bddl"
     keep_guessed_poses: bool = True  # keep (flagged) the frames of scenes whose fixture poses are not the demo's
+    splits: tuple[str, ...] = ()  # the splits replayed, e.g. ("train", "calibration", "evaluation:3"); (): all
 
     def __post_init__(self):
         check_choices(self)
+        parse_splits(self.splits)
         if self.render_size % GRID:
             raise ConfigError(f"render-size {self.render_size} is not a multiple of {GRID}")
 
@@ -80,12 +84,13 @@ def encode_png(rgb: np.ndarray) -> bytes:
     return buf.tobytes()
 
 
-def resize(rgb: np.ndarray, size: int) -> np.ndarray:
-    import cv2
-
-    if rgb.shape[0] == size and rgb.shape[1] == size:
-        return rgb
-    return cv2.resize(rgb, (size, size), interpolation=cv2.INTER_LINEAR)
+def projection(demos: int, kept: str, frames: int) -> str:
+    """What the replay will make, and what the cache of it would take at pi05's full size (width 2048, bfloat16,
+    two views' 512 image tokens plus ~12 prefix tokens per pair)."""
+    pairs = frames * PREFIXES_PER_FRAME
+    full_size = pairs * (2 * PATCHES + 12) * 2048 * BYTES_PER_ELEMENT["bfloat16"]
+    return (f"{demos} demos{kept}: {frames} frames, {pairs} (frame, prefix) pairs; a full-size pi05 bf16 cache of "
+            f"them: {full_size / 2**30:.1f} GiB")
 
 
 GUESSED_POSES = ("borrowed", "bddl")  # scene sources whose fixture poses are not the demo's own
@@ -236,7 +241,8 @@ def replay_demo(worker: WorkerScene, demo, scene, config: ReplayConfig, split_ru
             per_target = [patch_coverage(instances == i, GRID) for i in range(len(targets))]
             union = patch_coverage(instances >= 0, GRID)
             mask = union >= config.mask_threshold
-            row[f"{view}_image"] = image_cell(encode_png(resize(np.ascontiguousarray(orient(rgb)), config.image_size)))
+            row[f"{view}_image"] = image_cell(encode_png(resize(np.ascontiguousarray(orient(rgb)), config.image_size,
+                                                                  config.resize)))
             row[f"{view}_coverage"] = union.astype(np.float16)
             row[f"{view}_mask"] = mask
             row[f"{view}_target_coverage"] = [c.astype(np.float16) for c in per_target]
@@ -286,7 +292,8 @@ class ReplayStage(Stage[ReplayConfig]):
         if source not in (None, "bddl") and not Path(source).is_file():
             raise ConfigError(f"--scene-from {source}: no such file (a LIBERO-layout demo file of the task, or bddl)")
         scene_input = {source: sha256_file(source)} if source not in (None, "bddl") else {}
-        jobs, problems, seen = [], list(self.refused), {}
+        jobs, problems, seen, found = [], list(self.refused), {}, 0
+        splits = parse_splits(self.config.splits)
         for path, digest in self.inputs:
             demos = []
             for item in iter_demos(path, images=False):
@@ -297,6 +304,8 @@ class ReplayStage(Stage[ReplayConfig]):
                                                         f"(e.g. {repeated[0]}): give each task's file once"))
                 continue
             seen.update((d.episode, path) for d in demos)
+            found += len(demos)
+            demos = select(demos, splits, lambda d: (d.episode.rsplit("/", 1)[0], self.split_of(d), d.demo_index))
             step = self.config.demos_per_shard
             for start in range(0, len(demos), step):
                 chunk = demos[start:start + step]
@@ -304,7 +313,12 @@ class ReplayStage(Stage[ReplayConfig]):
                 jobs.append(self.job(len(jobs), {str(path): digest, **scene_input},
                                      {"file": str(path), "keys": [d.demo_key for d in chunk], "split": self.split_rule},
                                      size=frames))
-        return Plan(jobs, tuple(problems))
+        demos, frames = sum(len(j.work["keys"]) for j in jobs), sum(j.size for j in jobs)
+        kept = f" of {found} (--splits {','.join(self.config.splits)})" if splits else ""
+        return Plan(jobs, tuple(problems), notes=(projection(demos, kept, frames),))
+
+    def split_of(self, demo) -> str:
+        return split_of(demo.demo_index, self.split_rule or benchmark_split(demo.benchmark))
 
     def worker(self) -> WorkerScene:
         return WorkerScene()
@@ -349,7 +363,9 @@ class ReplayStage(Stage[ReplayConfig]):
         return self.conclude(
             results, run, headline=f"{rows} frames from {len(demos)} demos in {len(results)} shards ({skipped} "
                                    f"already done), {run.rate:.2f} frames/s; report: {self.out / layout.REPORT}",
-            info={"split_rule": self.split_rule, "resize": RESIZE}, warnings=[w for d in demos for w in d["warnings"]],
+            info={"split_rule": self.split_rule,
+                  "resize": {"method": str(self.config.resize), "how": DESCRIPTIONS[self.config.resize]}},
+            warnings=[w for d in demos for w in d["warnings"]],
             report={"demos": len(demos), "flagged_fidelity": [d["episode"] for d in demos
                                                               if d.get("fidelity_ok") is False],
                     "frames_with_guessed_fixture_poses": sum(d["frames"] for d in guessed),
