@@ -160,3 +160,32 @@ stages:
           cache: false
     outs:
       - data/eval/focus.png
+  rollout:
+    cmd: >-
+      premover-data rollout data/heads/heads.safetensors --checkpoint data/backbone --out data/rollout
+      --suite ${rollout.suite} --tasks ${rollout.tasks} --episodes ${rollout.episodes}
+      --protocol ${rollout.protocol} --alpha ${rollout.alpha} --steps-per-token ${rollout.steps_per_token}
+      --max-steps ${rollout.max_steps} --seed ${rollout.seed} --workers ${rollout.workers}
+    deps:
+      - data/heads/heads.safetensors
+      - data/heads/config.json
+      - data/backbone
+      - premover_data/rollout
+      - premover_data/stages/rollout.py
+      - premover_data/backbones
+      - premover_data/heads
+      - premover_data/sim
+      - premover_data/sources
+      - premover_data/api.py
+      - premover_data/stages/base.py
+      - premover_data/schema.py
+      - premover_data/artifacts
+      - premover_data/io.py
+      - premover_data/layout.py
+      - premover_data/errors.py
+      - premover_data/executors
+    params:
+      - rollout
+    outs:
+      - data/rollout:
+          persist: true

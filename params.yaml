@@ -30,3 +30,13 @@ heads:
   batch_size: 32
   lr: 0.001
   seed: 0
+rollout:  # the closed loop on the tiny policy: one task, two episodes, three protocols, short step limits
+  suite: libero_spatial
+  tasks: "0"
+  episodes: "15,16"
+  protocol: full,naive,premover
+  alpha: 0.2
+  steps_per_token: 2
+  max_steps: 40
+  seed: 0
+  workers: 2

@@ -87,6 +87,13 @@ def cache_hidden(frames_dir: Path, prefixes_dir: Path, out: Path, config,
     return run_stage(CacheStage(config, out, frames_dir, prefixes_dir), executor=executor)
 
 
+def rollout(heads_file: Path, out: Path, config, workers: int = 1, executor: str = Executor.local) -> Report:
+    """Streaming rollouts in LIBERO under the configured protocols, one episode per job, resumable."""
+    from premover_data.stages.rollout import RolloutStage
+
+    return run_stage(RolloutStage(config, out, heads_file), executor=executor, workers=workers)
+
+
 def make_backbone(out: Path, seed: int = 0) -> Path:
     """The embedded default backbone: a seeded tiny random-init pi05 checkpoint directory."""
     from premover_data.backbones.tiny import make_tiny_checkpoint

@@ -174,3 +174,26 @@ HIDDEN_INDEX = TableSchema("hidden_index", 1, (
     Field("backbone", pa.string(), "sha256 of the checkpoint's weights"),
     Field("prompt_format", pa.string(), "openpi (text only) or lerobot (text and discretised state)"),
 ))
+
+
+ROLLOUT_EPISODES = TableSchema("rollout_episodes", 1, (
+    Field("suite", pa.string(), "LIBERO suite"),
+    Field("task_index", pa.int32(), "the task's index in the suite (LIBERO's order)"),
+    Field("task", pa.string(), "the task's name"),
+    Field("episode", pa.int32(), "index of the task's packaged initial state the episode starts from"),
+    Field("protocol", pa.string(), "full, naive or premover (rollout/clock.py)"),
+    Field("alpha", pa.float32(), "injection floor (1: no injection)"),
+    Field("top_k", pa.int32(), "K of the readiness score"),
+    Field("instruction", pa.string(), "the prompt revealed token by token"),
+    Field("prompt_tokens", pa.int32(), "its tokenizer tokens"),
+    Field("success", pa.bool_(), "the environment's success before the step limit"),
+    Field("steps", pa.int32(), "simulator steps from the start of typing to the terminal state (holds included)"),
+    Field("held_steps", pa.int32(), "steps the robot held (no policy action sent)"),
+    Field("commit_step", pa.int32(), "first step a policy action was sent (-1: never)"),
+    Field("commit_tokens", pa.int32(), "tokens visible at the commit step (-1: never)"),
+    Field("wall_clock_s", pa.float64(), "steps / POLICY_HZ: the paper's wall-clock time"),
+    Field("forwards", pa.int32(), "policy forwards run"),
+    Field("readiness", pa.list_(pa.float32()), "r_t of every forward, in order"),
+    Field("readiness_steps", pa.list_(pa.int32()), "the step of each r_t"),
+    Field("error", pa.string(), "why the episode failed inside the simulator or policy", nullable=True),
+))

@@ -26,7 +26,7 @@ class TinySizes:
     depth: int = 18  # as Gemma 2B, so the same layers exist
     expert_width: int = 32  # Gemma 300M: 1024
     expert_mlp_dim: int = 64
-    expert_head_dim: int = 16
+    expert_head_dim: int = 32  # = head_dim, as in pi05 (256 both): the expert attends to the prefix's cached keys
     vision_width: int = 32  # So400m: 1152
     vision_mlp_dim: int = 64
     vision_layers: int = 2

@@ -23,6 +23,7 @@ from premover_data.stages.evaluate import EvaluateConfig
 from premover_data.stages.heads import TrainConfig
 from premover_data.stages.prefixes import InstructionSource, PrefixesConfig
 from premover_data.stages.replay import ReplayConfig
+from premover_data.stages.rollout import RolloutConfig
 
 app = typer.Typer(
     name="premover-data",
@@ -267,6 +268,46 @@ def evaluate(
     metrics = api.evaluate(heads, hidden, frames, prefixes, out, EvaluateConfig(split=split, top_k=top_k,
                                                                                     device=device))
     typer.echo(f"{metrics.headline}; {out / 'metrics.json'}")
+
+
+@app.command()
+def rollout(
+    heads: Annotated[Path, typer.Argument(help="heads.safetensors from train-heads (its config.json beside it).")] = (
+        Path("data/heads/heads.safetensors")),
+    checkpoint: Annotated[str, typer.Option(help="The pi05 checkpoint the heads were trained on.")] = (
+        RolloutConfig.checkpoint),
+    out: Out = Path("data/rollout"),
+    suite: Annotated[str, typer.Option(help="LIBERO suite.")] = RolloutConfig.suite,
+    tasks: Annotated[str, typer.Option(help="Task indices in the suite, e.g. 0-9.")] = "0",
+    episodes: Annotated[str, typer.Option(help="Initial-state indices, e.g. 15-49 (the paper's evaluation).")] = (
+        "15-49"),
+    protocol: Annotated[str, typer.Option(help="full (idle until the whole prompt is visible), naive (act on "
+                                               "whatever has arrived) and/or premover (the readiness gate and the "
+                                               "focus-map injection).")] = ",".join(RolloutConfig.protocols),
+    alpha: Annotated[float, typer.Option(help="Injection floor: w = alpha + (1 - alpha) p; 1 turns it off.")] = (
+        RolloutConfig.alpha),
+    steps_per_token: Annotated[int, typer.Option(min=1, help="Simulator steps per revealed token (the paper: 12, "
+                                                            "52.24 WPM at ~13 Hz).")] = RolloutConfig.steps_per_token,
+    replan_steps: Annotated[int, typer.Option(min=1, help="Actions executed per chunk (openpi: 5).")] = (
+        RolloutConfig.replan_steps),
+    max_steps: Annotated[int, typer.Option(min=0, help="Step limit; 0: the suite's (openpi's: 220, 280, 300, "
+                                                      "520).")] = RolloutConfig.max_steps,
+    seed: Seed = RolloutConfig.seed,
+    device: Device = RolloutConfig.device,
+    workers: Workers = 1,
+    executor: ExecutorOption = Executor.local,
+) -> None:
+    """Streaming rollouts: pi05 acts in LIBERO while the instruction arrives one token every STEPS_PER_TOKEN
+    steps, under each protocol from the same initial states and noise. OUT/data/shard-NNNNN.parquet (one episode
+    each: success, steps, held steps, commit step and tokens, wall-clock, the r_t trace), OUT/metrics.json and
+    OUT/table.md (the paper's Table 1 layout). Resumable per episode; refuses heads trained on another backbone or
+    prompt format, an unknown suite or task, or an episode beyond the task's initial states, before any episode."""
+    from premover_data import api
+
+    config = RolloutConfig(checkpoint=checkpoint, suite=suite, tasks=int_list(tasks), episodes=int_list(episodes),
+                           protocols=str_list(protocol), alpha=alpha, steps_per_token=steps_per_token,
+                           replan_steps=replan_steps, max_steps=max_steps, seed=seed, device=device)
+    _print(api.rollout(heads, out, config, workers=workers, executor=executor))
 
 
 @app.command()

@@ -22,3 +22,8 @@ ORIENTATIONS = {
     Orientation.upright: lambda img: img,
     Orientation.robosuite: lambda img: img[::-1],
 }
+
+
+def policy_image_from_robosuite(obs_image):
+    """A robosuite observation image (bottom-up) as the policy sees it: `obs[::-1, ::-1]`, openpi's LIBERO client."""
+    return obs_image[::-1, ::-1]

@@ -1,0 +1,104 @@
+"""Premover's heads inside LeRobot pi05's own action forward (`PI05Policy.predict_action_chunk`), never a second
+backbone pass:
+
+- a forward hook on `language_model.layers[k]` keeps the layer-k hidden states of the prefix pass (the denoising
+  steps run the action expert on the cached keys and values, so the hook fires once per forward);
+- the heads turn them into the focus map p_t and readiness r_t, exactly as on the cache (image tokens of the
+  checkpoint's views in VIEWS order, the instruction prefix's own tokens);
+- the focus map of one forward reweights the image token embeddings of the next: `embed_prefix`'s output, per
+  patch and view, times w = alpha + (1 - alpha) p (Eq. 5-6); alpha = 1 leaves LeRobot's forward untouched. The
+  paper's readiness averages the two views' maps (App. B); the injection uses each view's own map.
+"""
+
+from __future__ import annotations
+
+import contextlib
+from dataclasses import dataclass
+
+import torch
+
+from premover_data.backbones.pi05 import Pi05Prefix, Tokens
+from premover_data.schema import PATCHES
+
+
+@dataclass(frozen=True)
+class Step:
+    actions: torch.Tensor  # (B, chunk, action dim), LeRobot's own (before its postprocessor)
+    focus: torch.Tensor  # p_t: (B, views * patches), VIEWS order
+    readiness: torch.Tensor  # r_t: (B,)
+    ready: torch.Tensor  # r_t >= tau: (B,) bool
+
+
+class PremoverPolicy:
+    """A pi05 policy with trained heads on layer `prefix.layer`. `alpha`: the injection floor (1: off)."""
+
+    def __init__(self, policy, heads, prefix: Pi05Prefix, alpha: float = 0.2):
+        self.policy, self.heads, self.prefix, self.alpha = policy, heads, prefix, float(alpha)
+        self.previous: torch.Tensor | None = None  # p of the last forward, reweighting the next
+
+    def reset(self) -> None:
+        self.previous = None
+
+    def weights(self) -> torch.Tensor | None:
+        """Per image token of the prefix, in its embedding order, the injection weight from the last focus map
+        (None: no injection this step). Missing camera slots keep weight 1."""
+        if self.previous is None or self.alpha >= 1.0:
+            return None
+        w_views = self.alpha + (1.0 - self.alpha) * self.previous  # (B, views * patches), VIEWS order
+        order = self.prefix.embedding_order()
+        w = torch.ones((w_views.shape[0], len(order) * PATCHES), device=w_views.device)
+        positions = self.prefix.view_tokens(PATCHES)
+        w[:, positions] = w_views
+        return w
+
+    @contextlib.contextmanager
+    def hooks(self, captured: dict):
+        model = self.policy.model
+        layer = self.prefix.lm.layers[self.prefix.layer]
+        w = self.weights()
+
+        def grab(_module, _inputs, output):
+            captured.setdefault("hidden", output[0] if isinstance(output, tuple) else output)
+
+        original = model.embed_prefix
+
+        def embed_prefix(images, img_masks, tokens, masks):
+            embs, pad, att = original(images, img_masks, tokens, masks)
+            captured["embeddings"] = embs
+            if w is not None:
+                n = w.shape[1]
+                embs = torch.cat([embs[:, :n] * w[..., None].to(embs.dtype), embs[:, n:]], dim=1)
+            return embs, pad, att
+
+        handle = layer.register_forward_hook(grab)
+        model.embed_prefix = embed_prefix
+        try:
+            yield
+        finally:
+            handle.remove()
+            del model.embed_prefix  # the class's method again
+
+    @torch.inference_mode()
+    def step(self, batch: dict, tokens: Tokens, noise: torch.Tensor | None = None) -> Step:
+        """One LeRobot action forward on `batch` (images and state as LeRobot's policy takes them, `tokens` the
+        prompt as `Pi05Prefix.tokenize` builds it), with the heads read off its prefix pass."""
+        batch = {**batch, "observation.language.tokens": tokens.ids,
+                 "observation.language.attention_mask": tokens.mask}
+        captured: dict = {}
+        with self.hooks(captured):
+            actions = self.policy.predict_action_chunk(batch, noise=noise)
+        hidden = captured["hidden"]
+        n_img = len(self.prefix.embedding_order()) * PATCHES
+        h_img = hidden[:, self.prefix.view_tokens(PATCHES)]
+        longest = max(1, max(e - a for a, e in tokens.spans))
+        h_lang = torch.zeros((hidden.shape[0], longest, hidden.shape[-1]), dtype=hidden.dtype, device=hidden.device)
+        lang_mask = torch.zeros((hidden.shape[0], longest), dtype=torch.bool, device=hidden.device)
+        for i, (a, e) in enumerate(tokens.spans):
+            h_lang[i, :e - a] = hidden[i, n_img + a:n_img + e]
+            lang_mask[i, :e - a] = True
+        p, r = self.heads(h_img, h_lang, lang_mask, views=len(self.prefix.views))
+        # a prefix with no instruction token yet names nothing: no focus, not ready
+        empty = ~lang_mask.any(dim=1)
+        p, r = p.masked_fill(empty[:, None], 0.0), r.masked_fill(empty, float("-inf"))
+        self.previous = p
+        return Step(actions, p, r, self.heads.ready(r))

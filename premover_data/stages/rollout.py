@@ -1,0 +1,261 @@
+"""`rollout`: pi05 acting in LIBERO while the instruction arrives token by token, under the paper's three
+protocols (Table 1), each episode one job (resumable per episode, through the executors).
+
+Episode i of a task starts from the task's i-th packaged initial state, the same state and the same seeded noise
+for every protocol, so the action-start rule is the only difference. `full` and `naive` run the plain policy
+(alpha = 1); `premover` gates on r_t >= tau and injects the previous forward's focus map (alpha). Outputs:
+`data/shard-NNNNN.parquet` (one episode each, `ROLLOUT_EPISODES`), `metrics.json` and `table.md` (Table 1's
+layout: success, wall-clock time over all and successful episodes, in seconds and as % of full).
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from premover_data import layout
+from premover_data.errors import ArtifactError, ConfigError
+from premover_data.io import config_hash, pick_device, sha256_file, write_json_atomic, write_text_atomic
+from premover_data.rollout.clock import Protocol, StreamingClock
+from premover_data.schema import ROLLOUT_EPISODES, STEPS_PER_TOKEN
+from premover_data.sim.resize import Resize
+from premover_data.stages.base import Job, Plan, Report, Run, ShardResult, Stage, check_choices
+
+PROTOCOLS = tuple(Protocol)
+
+
+@dataclass(frozen=True)
+class RolloutConfig:
+    checkpoint: str = "data/backbone"  # the pi05 the heads were trained on
+    suite: str = "libero_spatial"
+    tasks: tuple[int, ...] = (0,)  # indices in the suite (LIBERO's order)
+    episodes: tuple[int, ...] = tuple(range(15, 50))  # the paper's evaluation episodes
+    protocols: tuple[str, ...] = PROTOCOLS
+    alpha: float = 0.2  # the injection floor (paper: 0.2, calibrated on episodes 10-14)
+    steps_per_token: int = STEPS_PER_TOKEN
+    replan_steps: int = 5  # openpi's
+    max_steps: int = 0  # 0: the suite's limit (rollout/episode.py, from openpi)
+    seed: int = 0
+    device: str = "auto"
+
+    def __post_init__(self):
+        check_choices(self)
+        for p in self.protocols:
+            if p not in PROTOCOLS:
+                raise ConfigError(f"protocol {p!r} is not one of {', '.join(PROTOCOLS)}")
+        if not 0.0 <= self.alpha <= 1.0:
+            raise ConfigError(f"alpha {self.alpha} outside [0, 1]")
+
+
+@dataclass
+class RolloutWorker:
+    """A worker's policy with heads (loaded on its first episode) and its LIBERO environments, one per task."""
+
+    stage: "RolloutStage"
+    loaded: tuple | None = None
+    envs: dict = field(default_factory=dict)
+
+    def policy(self):
+        if self.loaded is None:
+            self.loaded = self.stage.load()
+        return self.loaded
+
+    def env(self, suite: str, task: str):
+        if task not in self.envs:
+            from premover_data.sim.libero_env import make_env
+            from premover_data.sources.libero import bddl_path
+
+            self.envs[task] = make_env(bddl_path(suite, task), camera_size=256)
+        return self.envs[task]
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        for env in self.envs.values():
+            env.close()
+        self.envs.clear()
+        self.loaded = None
+
+
+def heads_identity(heads_file: Path) -> dict:
+    """What train-heads recorded about the cache the heads learnt from (config.json beside heads.safetensors)."""
+    config = Path(heads_file).parent / "config.json"
+    try:
+        return json.loads(config.read_text())["cache"]
+    except (OSError, json.JSONDecodeError, KeyError) as exc:
+        raise ArtifactError(f"{config}: no train-heads config beside the heads ({exc.__class__.__name__}); the "
+                            f"heads' backbone, layer and prompt format cannot be checked") from None
+
+
+class RolloutStage(Stage[RolloutConfig]):
+    name = "rollout"
+    schema = ROLLOUT_EPISODES
+    templates = {"episodes": layout.SHARD}
+    unit = "episode"
+
+    def __init__(self, config: RolloutConfig, out: Path, heads_file: Path):
+        super().__init__(config, out)
+        self.heads_file = Path(heads_file)
+        self.device = pick_device(config.device)
+        self.num_gpus = 1.0 if self.device.startswith("cuda") else 0.0
+
+    def plan(self) -> Plan:
+        """One job per (task, episode, protocol); refuses, before any episode runs, heads trained on another
+        backbone, layer or prompt format than the checkpoint, an unknown suite or task, an episode beyond the
+        task's initial states."""
+        from premover_data.backbones.pi05 import backbone_identity
+        from premover_data.backbones.prompts import resolve_prompt_format
+        from premover_data.sources import libero
+
+        config = self.config
+        identity = heads_identity(self.heads_file)
+        backbone = backbone_identity(config.checkpoint)
+        prompt_format = resolve_prompt_format("auto", config.checkpoint)
+        if identity.get("backbone") != backbone:
+            raise ConfigError(f"{self.heads_file}: trained on backbone {str(identity.get('backbone'))[:12]}..., "
+                              f"but {config.checkpoint} is {backbone[:12]}...: train the heads on this checkpoint")
+        if identity.get("prompt_format") != prompt_format:
+            raise ConfigError(f"{self.heads_file}: trained with the {identity.get('prompt_format')} prompt, but "
+                              f"{config.checkpoint} is prompted with {prompt_format}")
+        try:
+            tasks = libero.suite_tasks(config.suite)
+        except KeyError as exc:
+            raise ConfigError(str(exc).strip("'\"")) from None
+        jobs = []
+        inputs = {str(self.heads_file): sha256_file(self.heads_file), f"{config.checkpoint}#weights": backbone}
+        for index in config.tasks:
+            if not 0 <= index < len(tasks):
+                raise ConfigError(f"--tasks {index}: {config.suite} has tasks 0-{len(tasks) - 1}")
+            states = len(libero.init_states(config.suite, tasks[index]))
+            for episode in config.episodes:
+                if not 0 <= episode < states:
+                    raise ConfigError(f"--episodes {episode}: task {index} of {config.suite} has initial states "
+                                      f"0-{states - 1}")
+                for protocol in config.protocols:
+                    jobs.append(self.job(len(jobs), inputs, {"task_index": index, "task": tasks[index],
+                                                             "episode": episode, "protocol": str(protocol),
+                                                             "layer": identity["layer"],
+                                                             "prompt_format": str(prompt_format)}))
+        return Plan(jobs, facts={"backbone": backbone, "layer": identity["layer"],
+                                 "prompt_format": str(prompt_format)})
+
+    def load(self):
+        from premover_data.artifacts.heads import load_heads
+        from premover_data.backbones.pi05 import Pi05Prefix, load_policy
+        from premover_data.backbones.prompts import prompts_for
+        from premover_data.backbones.tokenizer import load_tokenizer
+        from premover_data.rollout.policy import PremoverPolicy
+
+        config = self.config
+        identity = heads_identity(self.heads_file)
+        precision = "bfloat16" if self.device.startswith("cuda") else "float32"
+        policy = load_policy(config.checkpoint, device=self.device, precision=precision)
+        local = Path(config.checkpoint) if Path(config.checkpoint).is_dir() else None
+        tokenizer = load_tokenizer(local)
+        prefix = Pi05Prefix(policy, tokenizer, identity["layer"],
+                            prompts_for(identity["prompt_format"], config.checkpoint, tokenizer))
+        heads = load_heads(self.heads_file).to(self.device)
+        return PremoverPolicy(policy, heads, prefix, config.alpha), postprocessor(config.checkpoint)
+
+    def worker(self) -> RolloutWorker:
+        return RolloutWorker(self)
+
+    def run_one(self, job: Job, worker: RolloutWorker) -> ShardResult:
+        import torch
+
+        from premover_data.rollout.episode import LIBERO_MAX_STEPS, run_episode
+        from premover_data.sources import libero
+        from premover_data.sources.bddl import instruction_from_task_name
+
+        config, work = self.config, job.work
+        premover, postprocess = worker.policy()
+        protocol = Protocol(work["protocol"])
+        premover.alpha = config.alpha if protocol == Protocol.premover else 1.0
+        instruction = instruction_from_task_name(work["task"])
+        init = libero.init_states(config.suite, work["task"])[work["episode"]]
+        # the same noise for every protocol of an episode
+        generator = torch.Generator().manual_seed(int(config_hash([config.seed, work["task"],
+                                                                   work["episode"]])[:8], 16))
+        record = run_episode(worker.env(config.suite, work["task"]), init, instruction, premover, protocol,
+                             config.steps_per_token, config.max_steps or LIBERO_MAX_STEPS[config.suite],
+                             Resize(work["prompt_format"]), postprocess, generator, config.replan_steps)
+        row = {"suite": config.suite, "task_index": work["task_index"], "task": work["task"],
+               "episode": work["episode"], "protocol": str(protocol), "alpha": premover.alpha,
+               "top_k": premover.heads.config.top_k, "instruction": instruction,
+               "prompt_tokens": len(premover.prefix.tokenizer.encode(instruction, add_bos=False).ids), "success": record.success, "steps": record.steps, "held_steps": record.held_steps,
+               "commit_step": record.commit_step, "commit_tokens": record.commit_tokens,
+               "wall_clock_s": StreamingClock.seconds(record.steps), "forwards": record.forwards,
+               "readiness": record.readiness, "readiness_steps": record.readiness_steps, "error": record.error}
+        problems = ()
+        if record.error:
+            from premover_data.errors import DemoProblem
+
+            problems = (DemoProblem(Path(work["task"]), f"episode {work['episode']} ({protocol})", record.error),)
+        # a measured time is not a function of the inputs: it goes to the report, not into the episodes' bytes
+        return self.result(job, 1, [self.write_rows(job, [row])], problems,
+                           seconds_per_forward=record.forward_seconds / max(record.forwards, 1))
+
+    def finish(self, results: list[ShardResult], run: Run) -> Report:
+        import pyarrow.parquet as pq
+
+        rows = [r for res in results for r in pq.read_table(self.out / next(iter(res.files))).to_pylist()]
+        metrics = table1(rows)
+        write_json_atomic(self.out / "metrics.json", metrics)
+        write_text_atomic(self.out / "table.md", markdown(metrics))
+        measured = [r.stats["seconds_per_forward"] for r in results if "seconds_per_forward" in r.stats]
+        by = metrics["protocols"]
+        headline = ", ".join(f"{p}: {m['success']:.0%} success, {m['wall_clock_all_s']:.1f} s"
+                             for p, m in by.items())
+        return self.conclude(results, run, headline=f"{len(rows)} episodes; {headline}; {self.out / 'table.md'}",
+                             info=run.plan.facts,
+                             report={"seconds_per_forward_measured": (sum(measured) / len(measured)) if measured
+                                     else None})
+
+
+def postprocessor(checkpoint: str):
+    """The checkpoint's saved LeRobot postprocessor (unnormalises actions); identity when it has none (a tiny or
+    openpi-converted checkpoint without statistics)."""
+    local = Path(checkpoint)
+    if local.is_dir() and not (local / "policy_postprocessor.json").is_file():
+        return lambda actions: actions
+    from lerobot.processor import PolicyProcessorPipeline
+
+    pipeline = PolicyProcessorPipeline.from_pretrained(str(checkpoint), config_filename="policy_postprocessor.json")
+    return lambda actions: pipeline(actions.cpu())
+
+
+def table1(rows: list[dict]) -> dict:
+    """Per protocol: success rate, mean wall-clock time over all and over successful episodes, and each as a
+    percentage of the full-prompt protocol's (the paper's Table 1)."""
+    import numpy as np
+
+    out = {}
+    for protocol in [p for p in PROTOCOLS if any(r["protocol"] == p for r in rows)]:
+        mine = [r for r in rows if r["protocol"] == protocol]
+        succ = [r["wall_clock_s"] for r in mine if r["success"]]
+        out[protocol] = {"episodes": len(mine), "success": float(np.mean([r["success"] for r in mine])),
+                         "wall_clock_all_s": float(np.mean([r["wall_clock_s"] for r in mine])),
+                         "wall_clock_succ_s": float(np.mean(succ)) if succ else None,
+                         "errors": sum(r["error"] is not None for r in mine)}
+    full = out.get(Protocol.full)
+    for m in out.values():
+        m["wall_clock_all_pct_of_full"] = 100 * m["wall_clock_all_s"] / full["wall_clock_all_s"] if full else None
+        m["wall_clock_succ_pct_of_full"] = (100 * m["wall_clock_succ_s"] / full["wall_clock_succ_s"]
+                                            if full and full["wall_clock_succ_s"] and m["wall_clock_succ_s"]
+                                            else None)
+    return {"protocols": out, "suites": sorted({r["suite"] for r in rows})}
+
+
+def markdown(metrics: dict) -> str:
+    def fmt(value, unit=""):
+        return "n/a" if value is None else f"{value:.1f}{unit}"
+
+    lines = ["| Protocol | Episodes | Success | Wall-Clock (All) | % of full | Wall-Clock (Succ.) | % of full |",
+             "|---|---|---|---|---|---|---|"]
+    for p, m in metrics["protocols"].items():
+        lines.append(f"| {p} | {m['episodes']} | {100 * m['success']:.1f}% | {fmt(m['wall_clock_all_s'], ' s')} | "
+                     f"{fmt(m['wall_clock_all_pct_of_full'], '%')} | {fmt(m['wall_clock_succ_s'], ' s')} | "
+                     f"{fmt(m['wall_clock_succ_pct_of_full'], '%')} |")
+    return "\n".join(lines) + "\n"

@@ -1,0 +1,111 @@
+"""The streaming clock, the gate, and the heads inside LeRobot pi05's own action forward (tiny checkpoint)."""
+
+import numpy as np
+import pytest
+import torch
+
+from premover_data.rollout.clock import Gate, Protocol, StreamingClock
+
+
+def test_token_j_is_visible_from_step_12j_and_full_idles_12_steps_per_token():
+    clock = StreamingClock(tokens=7)
+    assert [clock.visible(12 * j) for j in range(9)] == [0, 1, 2, 3, 4, 5, 6, 7, 7]
+    assert [clock.visible(12 * j - 1) for j in range(1, 8)] == [0, 1, 2, 3, 4, 5, 6]
+    assert clock.complete_at == 84 and StreamingClock(3, steps_per_token=5).complete_at == 15
+    full = Gate(Protocol.full, clock)
+    assert [full.acts(t) for t in range(86)] == [False] * 84 + [True, True]
+    assert full.committed_at == 84
+    naive = Gate(Protocol.naive, clock)
+    assert naive.acts(0) and naive.committed_at == 0
+
+
+def test_premover_gate_holds_while_not_ready_and_commits_at_the_first_ready_step():
+    gate = Gate(Protocol.premover, StreamingClock(tokens=7))
+    readiness = [False, False, False, True, False, True]
+    assert [gate.acts(t, ready) for t, ready in enumerate(readiness)] == [False, False, False, True, True, True]
+    assert gate.committed_at == 3
+
+
+@pytest.fixture(scope="module")
+def premover(backbone_dir):
+    pytest.importorskip("lerobot")
+    from premover_data.backbones.pi05 import Pi05Prefix, load_policy
+    from premover_data.backbones.tokenizer import SplintrGemma
+    from premover_data.heads.model import HeadsConfig, PremoverHeads
+    from premover_data.rollout.policy import PremoverPolicy
+
+    policy = load_policy(backbone_dir)
+    torch.manual_seed(0)
+    heads = PremoverHeads(HeadsConfig(width=64, hidden=32, embedding=16)).eval()
+    prefix = Pi05Prefix(policy, SplintrGemma(), layer=12)
+    return PremoverPolicy(policy, heads, prefix, alpha=0.2)
+
+
+def observation(seed: int):
+    rng = np.random.default_rng(seed)
+    images = {v: rng.integers(0, 256, (1, 224, 224, 3), dtype=np.uint8) for v in ("agentview", "eye_in_hand")}
+    batch = {"observation.images.image": torch.as_tensor(images["agentview"]).permute(0, 3, 1, 2).float() / 255,
+             "observation.images.wrist_image": torch.as_tensor(images["eye_in_hand"]).permute(0, 3, 1, 2).float() /
+             255, "observation.state": torch.zeros((1, 8))}
+    return images, batch
+
+
+def noise_for(policy, seed: int):
+    g = torch.Generator().manual_seed(seed)
+    return torch.randn((1, policy.config.chunk_size, policy.config.max_action_dim), generator=g)
+
+
+def test_without_injection_the_actions_are_lerobots_own(premover):
+    premover.reset()
+    _, batch = observation(0)
+    tokens = premover.prefix.tokenize(["pick up the black bowl"], [None])
+    noise = noise_for(premover.policy, 0)
+    step = premover.step(batch, tokens, noise=noise.clone())
+    with torch.inference_mode():
+        reference = premover.policy.predict_action_chunk(
+            {**batch, "observation.language.tokens": tokens.ids,
+             "observation.language.attention_mask": tokens.mask}, noise=noise.clone())
+    assert torch.equal(step.actions, reference) and step.actions.shape == (1, premover.policy.config.chunk_size, 7)
+    assert step.focus.shape == (1, 512) and step.readiness.shape == (1,)
+
+
+def test_the_heads_see_the_caches_features(premover):
+    """The layer-k states captured inside the action forward are what cache-hidden stores for the same frame and
+    prefix, so the heads act on what they were trained on."""
+    premover.reset()
+    images, batch = observation(1)
+    tokens = premover.prefix.tokenize(["put the bowl"], [None])
+    step = premover.step(batch, tokens, noise=noise_for(premover.policy, 1))
+    embs, masks = premover.prefix.embed_images(images)
+    cached = premover.prefix.hidden(embs, masks, tokens)
+    a, e = tokens.spans[0]
+    h_img, h_lang = cached[:, premover.prefix.view_tokens(256)], cached[:, 512 + a:512 + e]
+    with torch.inference_mode():
+        p, r = premover.heads(h_img, h_lang, torch.ones((1, e - a), dtype=torch.bool))
+    torch.testing.assert_close(step.focus, p, rtol=1e-5, atol=1e-5)
+    torch.testing.assert_close(step.readiness, r, rtol=1e-5, atol=1e-5)
+
+
+def test_injection_changes_only_the_image_token_embeddings_by_exactly_w(premover, monkeypatch):
+    premover.reset()
+    _, batch = observation(2)
+    tokens = premover.prefix.tokenize(["pick up the black bowl"], [None])
+    first = premover.step(batch, tokens, noise=noise_for(premover.policy, 2))
+    seen = {}
+    backbone = premover.policy.model.paligemma_with_expert
+    original = backbone.forward
+
+    def record(*args, inputs_embeds=None, **kwargs):
+        if inputs_embeds[0] is not None:
+            seen["prefix"] = inputs_embeds[0].clone()
+        return original(*args, inputs_embeds=inputs_embeds, **kwargs)
+
+    monkeypatch.setattr(backbone, "forward", record)
+    second = premover.step(batch, tokens, noise=noise_for(premover.policy, 2))
+    with torch.inference_mode():
+        images, img_masks = premover.policy._preprocess_images(batch)
+        plain, _, _ = premover.policy.model.embed_prefix(images, img_masks, tokens.ids, tokens.mask)
+    w = 0.2 + 0.8 * first.focus  # VIEWS order = this checkpoint's slot order
+    assert torch.equal(seen["prefix"][:, :512], plain[:, :512] * w[..., None])
+    assert torch.equal(seen["prefix"][:, 512:], plain[:, 512:])
+    assert not torch.equal(second.actions, first.actions)

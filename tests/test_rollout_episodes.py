@@ -1,0 +1,87 @@
+"""The rollout stage on a real LIBERO task with the tiny pi05 and tiny trained heads: three protocols, the same
+initial state, the clock's idle window, resumable, deterministic bytes, one-line refusals."""
+
+import json
+
+import pyarrow.dataset as ds
+import pytest
+
+pytest.importorskip("lerobot")
+
+from premover_data import api  # noqa: E402
+from premover_data.errors import ConfigError  # noqa: E402
+from premover_data.stages.rollout import RolloutConfig  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def heads_file(cached, replayed, tmp_path_factory):
+    from premover_data.stages.heads import TrainConfig, train
+
+    out = tmp_path_factory.mktemp("rollout_heads")
+    train(cached[1], replayed[1], out, TrainConfig(epochs=1, lr=1e-3, batch_size=16, eval_split="train",
+                                                   device="cpu"))
+    return out / "heads.safetensors"
+
+
+def config(backbone_dir, **kw):
+    return RolloutConfig(**{"checkpoint": str(backbone_dir), "suite": "libero_spatial", "tasks": (0,),
+                            "episodes": (15,), "max_steps": 30, "steps_per_token": 1, "device": "cpu", **kw})
+
+
+@pytest.fixture(scope="module")
+def rolled(heads_file, backbone_dir, tmp_path_factory):
+    out = tmp_path_factory.mktemp("rollout")
+    report = api.rollout(heads_file, out, config(backbone_dir))
+    return report, out
+
+
+def test_three_protocols_from_the_same_state(rolled):
+    report, out = rolled
+    rows = ds.dataset(out / "data", format="parquet").to_table().to_pylist()
+    assert sorted(r["protocol"] for r in rows) == ["full", "naive", "premover"]
+    by = {r["protocol"]: r for r in rows}
+    n = by["full"]["prompt_tokens"]
+    assert n == 18  # "pick up the black bowl between the plate and the ramekin and place it on the plate"
+    assert all(r["error"] is None and r["steps"] == 30 for r in rows)  # the random policy never succeeds
+    # full idles one step per token here (steps_per_token=1), then acts on the whole prompt
+    assert by["full"]["held_steps"] == by["full"]["commit_step"] == n and by["full"]["commit_tokens"] == n
+    assert by["naive"]["commit_step"] == 0 and by["naive"]["held_steps"] == 0 and by["naive"]["commit_tokens"] == 0
+    assert by["full"]["alpha"] == by["naive"]["alpha"] == 1.0 and by["premover"]["alpha"] == pytest.approx(0.2)
+    # premover: a forward at every held step until it commits
+    premover = by["premover"]
+    held = premover["held_steps"]
+    assert premover["readiness_steps"][:held] == list(range(held))
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert set(metrics["protocols"]) == {"full", "naive", "premover"}
+    assert metrics["protocols"]["full"]["wall_clock_all_pct_of_full"] == 100.0
+    assert "| premover |" in (out / "table.md").read_text()
+
+
+def test_rerun_skips_and_bytes_repeat(rolled, heads_file, backbone_dir, tmp_path):
+    from premover_data.io import sha256_file
+
+    report, out = rolled
+    again = api.rollout(heads_file, out, config(backbone_dir))
+    assert again.skipped == 3
+    fresh = api.rollout(heads_file, tmp_path, config(backbone_dir, protocols=("naive",)))
+    naive_old = [p for p in (out / "data").glob("*.parquet")
+                 if ds.dataset(p).to_table(columns=["protocol"])["protocol"][0].as_py() == "naive"]
+    rows_new = ds.dataset(tmp_path / "data", format="parquet").to_table().to_pylist()
+    rows_old = ds.dataset(naive_old[0]).to_table().to_pylist()
+    assert fresh.rows == 1 and rows_new == rows_old
+
+
+def test_bad_requests_are_refused_before_any_episode(heads_file, backbone_dir, tmp_path):
+    with pytest.raises(ConfigError, match="task 0 of libero_spatial has initial states 0-49"):
+        api.rollout(heads_file, tmp_path, config(backbone_dir, episodes=(50,)))
+    with pytest.raises(ConfigError, match="libero_spatial has tasks 0-9"):
+        api.rollout(heads_file, tmp_path, config(backbone_dir, tasks=(10,)))
+    with pytest.raises(ConfigError, match="protocol 'fast' is not one of full, naive, premover"):
+        config(backbone_dir, protocols=("fast",))
+    other = tmp_path / "other"
+    from premover_data.backbones.tiny import make_tiny_checkpoint
+
+    make_tiny_checkpoint(other, seed=1)
+    with pytest.raises(ConfigError, match="trained on backbone .* train the heads on this checkpoint"):
+        api.rollout(heads_file, tmp_path / "out", config(other))
+    assert not list((tmp_path / "out").glob("data/*"))
