@@ -160,11 +160,11 @@ stages:
           cache: false
     outs:
       - data/eval/focus.png
-  rollout:
+  rollout:  # short: 2 steps per token, 40 steps, episodes 15-16 (the paper: 12, the suite's limit, 15-49)
     cmd: >-
       premover-data rollout data/heads/heads.safetensors --checkpoint data/backbone --out data/rollout
       --suite ${rollout.suite} --tasks ${rollout.tasks} --episodes ${rollout.episodes}
-      --protocol ${rollout.protocol} --alpha ${rollout.alpha} --steps-per-token ${rollout.steps_per_token}
+      --protocol ${rollout.protocols} --alpha ${rollout.alpha} --steps-per-token ${rollout.steps_per_token}
       --max-steps ${rollout.max_steps} --seed ${rollout.seed} --workers ${rollout.workers}
     deps:
       - data/heads/heads.safetensors

@@ -34,7 +34,7 @@ rollout:  # the closed loop on the tiny policy: one task, two episodes, three pr
   suite: libero_spatial
   tasks: "0"
   episodes: "15,16"
-  protocol: full,naive,premover
+  protocols: full,naive,premover
   alpha: 0.2
   steps_per_token: 2
   max_steps: 40

@@ -139,12 +139,15 @@ def test_params_yaml_documents_the_config_defaults():
     from premover_data.stages.heads import TrainConfig
     from premover_data.stages.prefixes import PrefixesConfig
     from premover_data.stages.replay import ReplayConfig
+    from premover_data.stages.rollout import RolloutConfig
 
     root = Path(__file__).parent.parent
     params = yaml.safe_load((root / "params.yaml").read_text())
     configs = {"demos": DemosConfig(), "replay": ReplayConfig(), "prefixes": PrefixesConfig(),
-               "cache": CacheConfig(), "heads": TrainConfig()}
-    overrides = {("heads", "lr"): 1e-3, ("demos", "workers"): 2, ("replay", "workers"): 2}
+               "cache": CacheConfig(), "heads": TrainConfig(), "rollout": RolloutConfig()}
+    overrides = {("heads", "lr"): 1e-3, ("demos", "workers"): 2, ("replay", "workers"): 2,
+                 ("rollout", "episodes"): "15,16", ("rollout", "steps_per_token"): 2, ("rollout", "max_steps"): 40,
+                 ("rollout", "workers"): 2}
     for section, values in params.items():
         if section == "backbone":
             assert values == {"seed": 0}

@@ -24,6 +24,10 @@ def test_premover_gate_holds_while_not_ready_and_commits_at_the_first_ready_step
     readiness = [False, False, False, True, False, True]
     assert [gate.acts(t, ready) for t, ready in enumerate(readiness)] == [False, False, False, True, True, True]
     assert gate.committed_at == 3
+    ablation = Gate(Protocol.gate, StreamingClock(tokens=7))
+    assert [ablation.acts(t, ready) for t, ready in enumerate(readiness)] == [False, False, False, True, True, True]
+    assert Gate(Protocol.inject, StreamingClock(tokens=7)).acts(0)
+    assert [p for p in Protocol if p.injects] == [Protocol.premover, Protocol.inject]
 
 
 @pytest.fixture(scope="module")

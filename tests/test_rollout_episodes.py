@@ -54,12 +54,10 @@ def test_three_protocols_from_the_same_state(rolled):
     metrics = json.loads((out / "metrics.json").read_text())
     assert set(metrics["protocols"]) == {"full", "naive", "premover"}
     assert metrics["protocols"]["full"]["wall_clock_all_pct_of_full"] == 100.0
-    assert "| premover |" in (out / "table.md").read_text()
+    assert "| premover |" in (out / "table.md").read_text() and (out / "table.png").stat().st_size > 5_000
 
 
 def test_rerun_skips_and_bytes_repeat(rolled, heads_file, backbone_dir, tmp_path):
-    from premover_data.io import sha256_file
-
     report, out = rolled
     again = api.rollout(heads_file, out, config(backbone_dir))
     assert again.skipped == 3

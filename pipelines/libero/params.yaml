@@ -21,3 +21,11 @@ heads:  # the paper's recipe (Appendix A)
   batch_size: 64
   lr: 0.0001
   seed: 0
+rollout:  # the paper's Table 1 (Section 4, Appendix A): tasks 0-9, evaluation episodes 15-49, alpha 0.2
+  suites: [libero_spatial, libero_object, libero_goal, libero_10]
+  tasks: 0-9
+  episodes: 15-49
+  protocols: full,naive,premover
+  alpha: 0.2
+  workers: 4  # each worker holds its own pi05 (about 7 GB in bf16); --executor ray: one GPU per episode
+  executor: local

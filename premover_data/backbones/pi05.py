@@ -12,6 +12,7 @@ from __future__ import annotations
 import contextlib
 import io
 import json
+import logging
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -62,7 +63,11 @@ def check_loaded(policy, weights: Path) -> None:
             stored = {k: torch.empty(f.get_slice(k).get_shape(), device="meta") for k in f.keys()}
     except Exception as exc:  # noqa: BLE001 - safetensors raises several kinds for a damaged file
         raise ConfigError(f"{weights}: not a readable safetensors file ({exc.__class__.__name__}: {exc})") from None
-    fixed = policy._fix_pytorch_state_dict_keys(stored, policy.config)  # noqa: SLF001
+    logging.disable(logging.WARNING)  # LeRobot's key fixes log each odd key; it logged them while loading
+    try:
+        fixed = policy._fix_pytorch_state_dict_keys(stored, policy.config)  # noqa: SLF001
+    finally:
+        logging.disable(logging.NOTSET)
     expected = {(k if k.startswith("model.") else f"model.{k}"): tuple(v.shape) for k, v in fixed.items()}
     actual = {k: tuple(v.shape) for k, v in policy.state_dict().items()}
     problems = [(f"{len(keys)} parameters missing", keys) for keys in [sorted(actual.keys() - expected.keys())]

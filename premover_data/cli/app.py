@@ -282,8 +282,9 @@ def rollout(
     episodes: Annotated[str, typer.Option(help="Initial-state indices, e.g. 15-49 (the paper's evaluation).")] = (
         "15-49"),
     protocol: Annotated[str, typer.Option(help="full (idle until the whole prompt is visible), naive (act on "
-                                               "whatever has arrived) and/or premover (the readiness gate and the "
-                                               "focus-map injection).")] = ",".join(RolloutConfig.protocols),
+                                               "whatever has arrived), premover (the readiness gate and the "
+                                               "focus-map injection), and the ablations gate (the gate alone) and "
+                                               "inject (the injection alone).")] = ",".join(RolloutConfig.protocols),
     alpha: Annotated[float, typer.Option(help="Injection floor: w = alpha + (1 - alpha) p; 1 turns it off.")] = (
         RolloutConfig.alpha),
     steps_per_token: Annotated[int, typer.Option(min=1, help="Simulator steps per revealed token (the paper: 12, "

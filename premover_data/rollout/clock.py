@@ -8,7 +8,9 @@ included.
 - `full`: idle (hold) until the whole prompt is visible, then act on it.
 - `naive`: act from step 0 on whatever prefix has arrived.
 - `premover`: hold while the readiness r_t < tau, commit at the first r_t >= tau, then act as `full` does (on the
-  visible prefix, which keeps growing).
+  visible prefix, which keeps growing), with the focus-map injection.
+- the paper's Table 3 ablations: `gate` (premover's gate, no injection) and `inject` (naive's timing, with the
+  injection).
 """
 
 from __future__ import annotations
@@ -23,6 +25,17 @@ class Protocol(StrEnum):
     full = "full"
     naive = "naive"
     premover = "premover"
+    gate = "gate"  # ablation: the readiness gate alone
+    inject = "inject"  # ablation: the injection alone
+
+    @property
+    def gated(self) -> bool:
+        """Holds until the readiness gate fires."""
+        return self in (Protocol.premover, Protocol.gate)
+
+    @property
+    def injects(self) -> bool:
+        return self in (Protocol.premover, Protocol.inject)
 
 
 @dataclass(frozen=True)
@@ -46,7 +59,7 @@ class StreamingClock:
 
 @dataclass
 class Gate:
-    """Whether a protocol acts at a step; `premover` commits once, at the first readiness >= tau, and stays
+    """Whether a protocol acts at a step; a gated one commits once, at the first readiness >= tau, and stays
     committed."""
 
     protocol: Protocol
@@ -55,10 +68,10 @@ class Gate:
 
     def acts(self, step: int, ready: bool | None = None) -> bool:
         if self.committed_at is None:
-            if self.protocol == Protocol.naive:
+            if self.protocol in (Protocol.naive, Protocol.inject):
                 self.committed_at = step
             elif self.protocol == Protocol.full and step >= self.clock.complete_at:
                 self.committed_at = step
-            elif self.protocol == Protocol.premover and ready:
+            elif self.protocol.gated and ready:
                 self.committed_at = step
         return self.committed_at is not None

@@ -87,7 +87,7 @@ def run_episode(env, init_state, instruction: str, premover, protocol: Protocol,
         for step in range(max_steps):
             visible = prefixes[clock.visible(step)]
             acting = gate.committed_at is not None
-            if (protocol == Protocol.premover and not acting) or (gate.acts(step) and not plan):
+            if (protocol.gated and not acting) or (gate.acts(step) and not plan):
                 batch, state = observation(obs, slots, prefix.views, method)
                 tokens = prefix.tokenize([visible], [state])
                 noise = torch.randn(shape, generator=generator).to(device)

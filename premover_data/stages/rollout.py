@@ -3,7 +3,8 @@ protocols (Table 1), each episode one job (resumable per episode, through the ex
 
 Episode i of a task starts from the task's i-th packaged initial state, the same state and the same seeded noise
 for every protocol, so the action-start rule is the only difference. `full` and `naive` run the plain policy
-(alpha = 1); `premover` gates on r_t >= tau and injects the previous forward's focus map (alpha). Outputs:
+(alpha = 1); `premover` gates on r_t >= tau and injects the previous forward's focus map (alpha); the ablations
+`gate` and `inject` do one each. Outputs:
 `data/shard-NNNNN.parquet` (one episode each, `ROLLOUT_EPISODES`), `metrics.json` and `table.md` (Table 1's
 layout: success, wall-clock time over all and successful episodes, in seconds and as % of full).
 """
@@ -23,6 +24,7 @@ from premover_data.sim.resize import Resize
 from premover_data.stages.base import Job, Plan, Report, Run, ShardResult, Stage, check_choices
 
 PROTOCOLS = tuple(Protocol)
+TABLE1 = (Protocol.full, Protocol.naive, Protocol.premover)
 
 
 @dataclass(frozen=True)
@@ -31,7 +33,7 @@ class RolloutConfig:
     suite: str = "libero_spatial"
     tasks: tuple[int, ...] = (0,)  # indices in the suite (LIBERO's order)
     episodes: tuple[int, ...] = tuple(range(15, 50))  # the paper's evaluation episodes
-    protocols: tuple[str, ...] = PROTOCOLS
+    protocols: tuple[str, ...] = TABLE1  # and the ablations gate, inject
     alpha: float = 0.2  # the injection floor (paper: 0.2, calibrated on episodes 10-14)
     steps_per_token: int = STEPS_PER_TOKEN
     replan_steps: int = 5  # openpi's
@@ -172,7 +174,7 @@ class RolloutStage(Stage[RolloutConfig]):
         config, work = self.config, job.work
         premover, postprocess = worker.policy()
         protocol = Protocol(work["protocol"])
-        premover.alpha = config.alpha if protocol == Protocol.premover else 1.0
+        premover.alpha = config.alpha if protocol.injects else 1.0
         instruction = instruction_from_task_name(work["task"])
         init = libero.init_states(config.suite, work["task"])[work["episode"]]
         # the same noise for every protocol of an episode
@@ -204,6 +206,7 @@ class RolloutStage(Stage[RolloutConfig]):
         metrics = table1(rows)
         write_json_atomic(self.out / "metrics.json", metrics)
         write_text_atomic(self.out / "table.md", markdown(metrics))
+        table_png(metrics, self.out / "table.png")
         measured = [r.stats["seconds_per_forward"] for r in results if "seconds_per_forward" in r.stats]
         by = metrics["protocols"]
         headline = ", ".join(f"{p}: {m['success']:.0%} success, {m['wall_clock_all_s']:.1f} s"
@@ -248,14 +251,37 @@ def table1(rows: list[dict]) -> dict:
     return {"protocols": out, "suites": sorted({r["suite"] for r in rows})}
 
 
-def markdown(metrics: dict) -> str:
+def table_rows(metrics: dict) -> list[list[str]]:
     def fmt(value, unit=""):
         return "n/a" if value is None else f"{value:.1f}{unit}"
 
-    lines = ["| Protocol | Episodes | Success | Wall-Clock (All) | % of full | Wall-Clock (Succ.) | % of full |",
-             "|---|---|---|---|---|---|---|"]
-    for p, m in metrics["protocols"].items():
-        lines.append(f"| {p} | {m['episodes']} | {100 * m['success']:.1f}% | {fmt(m['wall_clock_all_s'], ' s')} | "
-                     f"{fmt(m['wall_clock_all_pct_of_full'], '%')} | {fmt(m['wall_clock_succ_s'], ' s')} | "
-                     f"{fmt(m['wall_clock_succ_pct_of_full'], '%')} |")
+    return [[p, str(m["episodes"]), f"{100 * m['success']:.1f}%", fmt(m["wall_clock_all_s"], " s"),
+             fmt(m["wall_clock_all_pct_of_full"], "%"), fmt(m["wall_clock_succ_s"], " s"),
+             fmt(m["wall_clock_succ_pct_of_full"], "%")] for p, m in metrics["protocols"].items()]
+
+
+HEADER = ["Protocol", "Episodes", "Success", "Wall-Clock (All)", "% of full", "Wall-Clock (Succ.)", "% of full"]
+
+
+def markdown(metrics: dict) -> str:
+    lines = ["| " + " | ".join(HEADER) + " |", "|" + "---|" * len(HEADER)]
+    lines += ["| " + " | ".join(row) + " |" for row in table_rows(metrics)]
     return "\n".join(lines) + "\n"
+
+
+def table_png(metrics: dict, path: Path) -> None:
+    """The same table as a picture (deterministic bytes: no timestamp in the PNG)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from premover_data.io import atomic_path
+
+    rows = table_rows(metrics)
+    fig, ax = plt.subplots(figsize=(10, 0.5 + 0.35 * (len(rows) + 1)))
+    ax.axis("off")
+    ax.table(cellText=rows, colLabels=HEADER, loc="center", cellLoc="center")
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, format="png", dpi=120, bbox_inches="tight", metadata={"Software": None})
+    plt.close(fig)

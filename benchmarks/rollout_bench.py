@@ -1,0 +1,84 @@
+"""One premover policy step (LeRobot's pi05 action forward with the layer-k hook, the heads and the injection)
+against a plain pi05 step (LeRobot's `predict_action_chunk`), on the same checkpoint, observation and noise, in one
+run.
+
+    .venv/bin/python benchmarks/rollout_bench.py [--checkpoint data/backbone --heads data/heads/heads.safetensors]
+    .venv/bin/python benchmarks/rollout_bench.py --full-size   # a GPU: full-size random-init pi05, bf16
+
+Target: a premover step at most 1.10x a plain step (the hook and two small MLPs are all it adds).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+
+def timed(fn, repeats: int, sync) -> float:
+    fn()
+    sync()
+    start = time.perf_counter()
+    for _ in range(repeats):
+        fn()
+    sync()
+    return (time.perf_counter() - start) / repeats
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--checkpoint", default="data/backbone")
+    parser.add_argument("--heads", type=Path, default=Path("data/heads/heads.safetensors"))
+    parser.add_argument("--full-size", action="store_true", help="full-size random-init pi05 and heads (GPU)")
+    parser.add_argument("--repeats", type=int, default=10)
+    args = parser.parse_args()
+
+    import numpy as np
+    import torch
+
+    from premover_data.backbones.pi05 import Pi05Prefix, load_policy
+    from premover_data.backbones.tokenizer import SplintrGemma
+    from premover_data.heads.model import HeadsConfig, PremoverHeads
+    from premover_data.rollout.policy import PremoverPolicy
+
+    device = "cuda" if torch.cuda.is_available() else "cpu"
+    if args.full_size:
+        from lerobot.configs.types import FeatureType, PolicyFeature
+        from lerobot.policies.pi05.configuration_pi05 import PI05Config
+        from lerobot.policies.pi05.modeling_pi05 import PI05Policy
+
+        from premover_data.backbones.tiny import image_features
+
+        config = PI05Config(device=device, dtype="bfloat16", input_features=image_features(),
+                            output_features={"action": PolicyFeature(type=FeatureType.ACTION, shape=(7,))})
+        policy = PI05Policy(config).eval()
+        heads = PremoverHeads(HeadsConfig(width=2048)).to(device).eval()
+    else:
+        from premover_data.artifacts.heads import load_heads
+
+        policy = load_policy(args.checkpoint, device=device)
+        heads = load_heads(args.heads).to(device)
+    prefix = Pi05Prefix(policy, SplintrGemma(), layer=12)
+    premover = PremoverPolicy(policy, heads, prefix, alpha=0.2)
+    rng = np.random.default_rng(0)
+    batch = {name: torch.as_tensor(rng.random((1, 3, 224, 224), dtype=np.float32), device=device)
+             for name, view in zip(policy.config.image_features, prefix.slots) if view}
+    batch["observation.state"] = torch.zeros((1, 8), device=device)
+    tokens = prefix.tokenize(["pick up the black bowl between the plate and the ramekin"], [None])
+    noise = torch.randn((1, policy.config.chunk_size, policy.config.max_action_dim), device=device)
+    full = {**batch, "observation.language.tokens": tokens.ids, "observation.language.attention_mask": tokens.mask}
+    sync = torch.cuda.synchronize if device == "cuda" else (lambda: None)
+    with torch.inference_mode():
+        plain = timed(lambda: policy.predict_action_chunk(full, noise=noise), args.repeats, sync)
+    premover.step(batch, tokens, noise=noise)  # a focus map, so the injection runs in the timed steps
+    with_heads = timed(lambda: premover.step(batch, tokens, noise=noise), args.repeats, sync)
+    print(f"{'full-size' if args.full_size else args.checkpoint} pi05 on {device}, {args.repeats} steps each")
+    print(f"plain pi05 step      {plain * 1000:8.1f} ms")
+    print(f"premover step        {with_heads * 1000:8.1f} ms   {with_heads / plain:.3f}x plain (target <= 1.10x)")
+
+
+if __name__ == "__main__":
+    main()
