@@ -113,3 +113,22 @@ def test_injection_changes_only_the_image_token_embeddings_by_exactly_w(premover
     assert torch.equal(seen["prefix"][:, :512], plain[:, :512] * w[..., None])
     assert torch.equal(seen["prefix"][:, 512:], plain[:, 512:])
     assert not torch.equal(second.actions, first.actions)
+
+
+def test_actions_are_unnormalised_by_the_checkpoints_own_postprocessor(tmp_path):
+    """A LeRobot-trained checkpoint's saved postprocessor maps the policy's normalised actions back with its own
+    statistics (QUANTILES: q01 + (a + 1) / 2 * (q99 - q01)); a checkpoint without one is passed through."""
+    pytest.importorskip("lerobot")
+    from safetensors.numpy import load_file
+
+    from premover_data.backbones.tiny import make_tiny_checkpoint
+    from premover_data.stages.rollout import postprocessor
+
+    checkpoint = make_tiny_checkpoint(tmp_path / "q", state_normalization="QUANTILES")
+    actions = torch.linspace(-1, 1, 7).repeat(1, 3, 1)
+    out = postprocessor(str(checkpoint))(actions)
+    stats = load_file(str(next(checkpoint.glob("policy_postprocessor_step_*unnormalizer*.safetensors"))))
+    lo, hi = torch.as_tensor(stats["action.q01"]), torch.as_tensor(stats["action.q99"])
+    torch.testing.assert_close(out, lo + (actions + 1) / 2 * (hi - lo), rtol=1e-5, atol=1e-5)
+    plain = make_tiny_checkpoint(tmp_path / "plain")
+    assert postprocessor(str(plain))(actions) is actions

@@ -218,14 +218,17 @@ class RolloutStage(Stage[RolloutConfig]):
 
 
 def postprocessor(checkpoint: str):
-    """The checkpoint's saved LeRobot postprocessor (unnormalises actions); identity when it has none (a tiny or
-    openpi-converted checkpoint without statistics)."""
+    """The checkpoint's saved LeRobot postprocessor (unnormalises actions with its own statistics and mapping);
+    identity when it has none (a tiny or openpi-converted checkpoint without statistics)."""
     local = Path(checkpoint)
     if local.is_dir() and not (local / "policy_postprocessor.json").is_file():
         return lambda actions: actions
     from lerobot.processor import PolicyProcessorPipeline
+    from lerobot.processor.converters import policy_action_to_transition, transition_to_policy_action
 
-    pipeline = PolicyProcessorPipeline.from_pretrained(str(checkpoint), config_filename="policy_postprocessor.json")
+    pipeline = PolicyProcessorPipeline.from_pretrained(
+        str(checkpoint), config_filename="policy_postprocessor.json", to_transition=policy_action_to_transition,
+        to_output=transition_to_policy_action)
     return lambda actions: pipeline(actions.cpu())
 
 
