@@ -70,15 +70,18 @@ def check_loaded(policy, weights: Path) -> None:
         logging.disable(logging.NOTSET)
     expected = {(k if k.startswith("model.") else f"model.{k}"): tuple(v.shape) for k, v in fixed.items()}
     actual = {k: tuple(v.shape) for k, v in policy.state_dict().items()}
-    problems = [(f"{len(keys)} parameters missing", keys) for keys in [sorted(actual.keys() - expected.keys())]
-                if keys]
-    problems += [(f"{len(keys)} unexpected tensors", keys) for keys in [sorted(expected.keys() - actual.keys())]
-                 if keys]
-    problems += [(f"{len(keys)} tensors of the wrong shape", keys)
-                 for keys in [sorted(k for k in actual.keys() & expected.keys() if actual[k] != expected[k])] if keys]
-    if problems:
-        said = "; ".join(f"{what} (first: {keys[0]})" for what, keys in problems)
+    kinds = {"parameters missing": sorted(actual.keys() - expected.keys()),
+             "unexpected tensors": sorted(expected.keys() - actual.keys()),
+             "tensors of the wrong shape": sorted(k for k in actual.keys() & expected.keys()
+                                                  if actual[k] != expected[k])}
+    if any(kinds.values()):
+        said = "; ".join(f"{len(keys)} {what} (first: {keys[0]})" for what, keys in kinds.items() if keys)
         raise ConfigError(f"{weights}: does not match LeRobot's pi05: {said}; refusing a partly random-init policy")
+
+
+def default_precision(device: str) -> str:
+    """LeRobot's bfloat16 policy on a GPU, float32 on a CPU."""
+    return "bfloat16" if str(device).startswith("cuda") else "float32"
 
 
 def load_policy(checkpoint: str | Path, device: str = "cpu", precision: str = "float32"):
@@ -157,6 +160,7 @@ class Pi05Prefix:
     """LeRobot pi05's prefix embedding and language model, stopped after layer `layer`."""
 
     def __init__(self, policy, tokenizer, layer: int = DEFAULT_LAYER, prompts=None, attention: str = "eager"):
+        self.policy = policy
         self.model = policy.model
         self.config = policy.config
         self.tokenizer = tokenizer
@@ -261,3 +265,15 @@ class Pi05Prefix:
             self.lm.layers = layers
             handle.remove()
         return captured["h"]
+
+
+def open_prefix(checkpoint: str, layer: int, prompt_format: str, device: str, precision: str,
+                attention: str = "eager") -> Pi05Prefix:
+    """The checkpoint loaded and wrapped as a Pi05Prefix with its tokenizer and prompt format (cache-hidden's and
+    the rollout's one way in)."""
+    from premover_data.backbones.prompts import prompts_for
+    from premover_data.backbones.tokenizer import load_tokenizer
+
+    policy = load_policy(checkpoint, device=device, precision=precision)
+    tokenizer = load_tokenizer(checkpoint)
+    return Pi05Prefix(policy, tokenizer, layer, prompts_for(prompt_format, checkpoint, tokenizer), attention)

@@ -57,7 +57,8 @@ class HFTokenizer:
         return Encoding(ids, spans)
 
 
-def load_tokenizer(checkpoint: Path | None):
+def load_tokenizer(checkpoint: str | Path | None):
+    """A local checkpoint directory's own tokenizer.json, else the offline Gemma vocabulary (a hub id, None)."""
     if checkpoint is not None and (Path(checkpoint) / "tokenizer.json").is_file():
         return HFTokenizer(Path(checkpoint) / "tokenizer.json")
     return SplintrGemma()

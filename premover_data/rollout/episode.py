@@ -31,6 +31,7 @@ REPLAN_STEPS = 5  # openpi's replan_steps
 
 @dataclass
 class EpisodeRecord:
+    prompt_tokens: int = 0
     success: bool = False
     steps: int = 0
     held_steps: int = 0
@@ -50,7 +51,7 @@ def prompt_prefixes(instruction: str, tokenizer) -> list[str]:
     return ["", *(text[:end].strip() for _, end in spans)]
 
 
-def observation(obs: dict, slots, views, method: Resize, size: int = 224) -> tuple[dict, np.ndarray]:
+def observation(obs: dict, slots, method: Resize, size: int = 224) -> tuple[dict, np.ndarray]:
     """LeRobot's policy batch (images keyed by the checkpoint's camera names, float in [0, 1], channels first;
     `observation.state`) and the raw 8-d state."""
     raw = {"agentview": obs["agentview_image"], "eye_in_hand": obs["robot0_eye_in_hand_image"]}
@@ -72,7 +73,7 @@ def run_episode(env, init_state, instruction: str, premover, protocol: Protocol,
     prefixes = prompt_prefixes(instruction, prefix.tokenizer)
     clock = StreamingClock(len(prefixes) - 1, clock_steps)
     gate = Gate(protocol, clock)
-    record = EpisodeRecord()
+    record = EpisodeRecord(prompt_tokens=clock.tokens)
     slots = list(zip(prefix.config.image_features, prefix.slots))
     premover.reset()
     plan: list = []
@@ -88,7 +89,7 @@ def run_episode(env, init_state, instruction: str, premover, protocol: Protocol,
             visible = prefixes[clock.visible(step)]
             acting = gate.committed_at is not None
             if (protocol.gated and not acting) or (gate.acts(step) and not plan):
-                batch, state = observation(obs, slots, prefix.views, method)
+                batch, state = observation(obs, slots, method)
                 tokens = prefix.tokenize([visible], [state])
                 noise = torch.randn(shape, generator=generator).to(device)
                 start = time.perf_counter()

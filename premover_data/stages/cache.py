@@ -52,10 +52,10 @@ class CacheConfig:
 
 def resolve_device(config: CacheConfig) -> tuple[str, str]:
     """(device, LeRobot precision)."""
+    from premover_data.backbones.pi05 import default_precision
+
     device = pick_device(config.device)
-    if config.dtype == "auto":
-        return device, "bfloat16" if device.startswith("cuda") else "float32"
-    return device, config.dtype
+    return device, default_precision(device) if config.dtype == "auto" else config.dtype
 
 
 class Encoder:
@@ -68,16 +68,11 @@ class Encoder:
     def get(self):
         """The Pi05Prefix of the configured checkpoint, layer and (resolved) prompt format."""
         if self.loaded is None:
-            from premover_data.backbones.pi05 import Pi05Prefix, load_policy
-            from premover_data.backbones.prompts import prompts_for
-            from premover_data.backbones.tokenizer import load_tokenizer
+            from premover_data.backbones.pi05 import open_prefix
 
             config = self.config
-            device, precision = resolve_device(config)
-            policy = load_policy(config.checkpoint, device=device, precision=precision)
-            tokenizer = load_tokenizer(Path(config.checkpoint) if Path(config.checkpoint).is_dir() else None)
-            self.loaded = Pi05Prefix(policy, tokenizer, config.layer,
-                                     prompts_for(config.prompt_format, config.checkpoint, tokenizer), config.attention)
+            self.loaded = open_prefix(config.checkpoint, config.layer, config.prompt_format, *resolve_device(config),
+                                      attention=config.attention)
         return self.loaded
 
     def __enter__(self) -> "Encoder":
@@ -157,7 +152,7 @@ class CacheStage(Stage[CacheConfig]):
                          size=rows) for i, (f, p, (rows, work)) in
                 enumerate(zip(frames.files, prefixes.files, self.selected(prefixes)))]
         facts = checkpoint_facts(self.config.checkpoint)
-        tokenizer = load_tokenizer(Path(self.config.checkpoint) if Path(self.config.checkpoint).is_dir() else None)
+        tokenizer = load_tokenizer(self.config.checkpoint)
         texts = set(prefixes.table(columns=["prefix"])["prefix"].to_pylist())
         mean_tokens = sum(len(tokenizer.encode(t, add_bos=False).ids) for t in texts) / max(len(texts), 1)
         itemsize = BYTES_PER_ELEMENT[self.precision]

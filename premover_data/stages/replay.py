@@ -84,6 +84,11 @@ def encode_png(rgb: np.ndarray) -> bytes:
     return buf.tobytes()
 
 
+def demo_split(demo, split_rule) -> str:
+    """The demo's split under the manifest's rule, else its benchmark's own."""
+    return split_of(demo.demo_index, split_rule or benchmark_split(demo.benchmark))
+
+
 def projection(demos: int, kept: str, frames: int) -> str:
     """What the replay will make, and what the cache of it would take at pi05's full size (width 2048, bfloat16,
     two views' 512 image tokens plus ~12 prefix tokens per pair)."""
@@ -225,7 +230,7 @@ def replay_demo(worker: WorkerScene, demo, scene, config: ReplayConfig, split_ru
     missing = [t for i, t in enumerate(targets) if i not in found]
     state_of = PolicyState(scene.model)
     orient = ORIENTATIONS[config.orientation]
-    split = split_of(demo.demo_index, split_rule or benchmark_split(demo.benchmark))
+    split = demo_split(demo, split_rule)
     rows, empty = [], {view: 0 for view in VIEWS}
     for k in range(0, demo.num_steps, config.frame_stride):
         scene.set_state(demo.states[k])
@@ -305,7 +310,8 @@ class ReplayStage(Stage[ReplayConfig]):
                 continue
             seen.update((d.episode, path) for d in demos)
             found += len(demos)
-            demos = select(demos, splits, lambda d: (d.episode.rsplit("/", 1)[0], self.split_of(d), d.demo_index))
+            demos = select(demos, splits, lambda d: (d.episode.rsplit("/", 1)[0], demo_split(d, self.split_rule),
+                                                     d.demo_index))
             step = self.config.demos_per_shard
             for start in range(0, len(demos), step):
                 chunk = demos[start:start + step]
@@ -316,9 +322,6 @@ class ReplayStage(Stage[ReplayConfig]):
         demos, frames = sum(len(j.work["keys"]) for j in jobs), sum(j.size for j in jobs)
         kept = f" of {found} (--splits {','.join(self.config.splits)})" if splits else ""
         return Plan(jobs, tuple(problems), notes=(projection(demos, kept, frames),))
-
-    def split_of(self, demo) -> str:
-        return split_of(demo.demo_index, self.split_rule or benchmark_split(demo.benchmark))
 
     def worker(self) -> WorkerScene:
         return WorkerScene()

@@ -145,21 +145,15 @@ class RolloutStage(Stage[RolloutConfig]):
 
     def load(self):
         from premover_data.artifacts.heads import load_heads
-        from premover_data.backbones.pi05 import Pi05Prefix, load_policy
-        from premover_data.backbones.prompts import prompts_for
-        from premover_data.backbones.tokenizer import load_tokenizer
+        from premover_data.backbones.pi05 import default_precision, open_prefix
         from premover_data.rollout.policy import PremoverPolicy
 
         config = self.config
         identity = heads_identity(self.heads_file)
-        precision = "bfloat16" if self.device.startswith("cuda") else "float32"
-        policy = load_policy(config.checkpoint, device=self.device, precision=precision)
-        local = Path(config.checkpoint) if Path(config.checkpoint).is_dir() else None
-        tokenizer = load_tokenizer(local)
-        prefix = Pi05Prefix(policy, tokenizer, identity["layer"],
-                            prompts_for(identity["prompt_format"], config.checkpoint, tokenizer))
+        prefix = open_prefix(config.checkpoint, identity["layer"], identity["prompt_format"], self.device,
+                             default_precision(self.device))
         heads = load_heads(self.heads_file).to(self.device)
-        return PremoverPolicy(policy, heads, prefix, config.alpha), postprocessor(config.checkpoint)
+        return PremoverPolicy(prefix.policy, heads, prefix, config.alpha), postprocessor(config.checkpoint)
 
     def worker(self) -> RolloutWorker:
         return RolloutWorker(self)
@@ -186,7 +180,8 @@ class RolloutStage(Stage[RolloutConfig]):
         row = {"suite": config.suite, "task_index": work["task_index"], "task": work["task"],
                "episode": work["episode"], "protocol": str(protocol), "alpha": premover.alpha,
                "top_k": premover.heads.config.top_k, "instruction": instruction,
-               "prompt_tokens": len(premover.prefix.tokenizer.encode(instruction, add_bos=False).ids), "success": record.success, "steps": record.steps, "held_steps": record.held_steps,
+               "prompt_tokens": record.prompt_tokens, "success": record.success, "steps": record.steps,
+               "held_steps": record.held_steps,
                "commit_step": record.commit_step, "commit_tokens": record.commit_tokens,
                "wall_clock_s": StreamingClock.seconds(record.steps), "forwards": record.forwards,
                "readiness": record.readiness, "readiness_steps": record.readiness_steps, "error": record.error}
