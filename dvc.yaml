@@ -165,7 +165,7 @@ stages:
       premover-data rollout data/heads/heads.safetensors --checkpoint data/backbone --out data/rollout
       --suite ${rollout.suite} --tasks ${rollout.tasks} --episodes ${rollout.episodes}
       --protocol ${rollout.protocols} --alpha ${rollout.alpha} --steps-per-token ${rollout.steps_per_token}
-      --max-steps ${rollout.max_steps} --seed ${rollout.seed} --workers ${rollout.workers}
+      --max-steps ${rollout.max_steps} --seed ${rollout.seed} --videos ${rollout.videos} --workers ${rollout.workers}
     deps:
       - data/heads/heads.safetensors
       - data/heads/config.json

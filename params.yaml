@@ -39,4 +39,5 @@ rollout:  # the closed loop on the tiny policy: one task, two episodes, three pr
   steps_per_token: 2
   max_steps: 40
   seed: 0
+  videos: 1  # episode 15 filmed under each protocol
   workers: 2

@@ -132,3 +132,68 @@ def test_actions_are_unnormalised_by_the_checkpoints_own_postprocessor(tmp_path)
     torch.testing.assert_close(out, lo + (actions + 1) / 2 * (hi - lo), rtol=1e-5, atol=1e-5)
     plain = make_tiny_checkpoint(tmp_path / "plain")
     assert postprocessor(str(plain))(actions) is actions
+
+
+def test_settings_sweep_alpha_only_where_it_injects_and_k_only_where_it_gates():
+    pytest.importorskip("lerobot")
+    from premover_data.stages.rollout import RolloutConfig
+
+    config = RolloutConfig(alpha=(0.0, 0.5), top_k=(5, 10))
+    assert config.settings(Protocol.naive) == config.settings(Protocol.full) == [(1.0, None)]
+    assert config.settings(Protocol.inject) == [(0.0, None), (0.5, None)]
+    assert config.settings(Protocol.gate) == [(1.0, 5), (1.0, 10)]
+    assert config.settings(Protocol.premover) == [(0.0, 5), (0.0, 10), (0.5, 5), (0.5, 10)]
+
+
+def test_calibration_picks_the_highest_success_then_the_shorter_clock():
+    pytest.importorskip("lerobot")
+    from premover_data.stages.rollout import calibration, chosen_rows
+
+    def row(alpha, success, clock, protocol="premover"):
+        return {"protocol": protocol, "alpha": alpha, "top_k": 10, "success": success, "wall_clock_s": clock}
+
+    rows = [row(0.0, False, 10.0), row(0.0, True, 12.0),  # 50%
+            row(0.2, True, 11.0), row(0.2, True, 13.0),  # 100%, 12 s
+            row(0.4, True, 9.0), row(0.4, True, 10.0),  # 100%, 9.5 s: chosen
+            row(1.0, True, 8.0), row(1.0, False, 8.0), row(1.0, False, 20.0, "full")]
+    sweep = calibration(rows)
+    assert list(sweep) == ["premover"]  # full ran one setting: nothing to calibrate
+    assert sweep["premover"]["chosen"] == {"alpha": 0.4, "top_k": 10}
+    assert [(m["alpha"], m["success"], m["wall_clock_all_s"]) for m in sweep["premover"]["settings"]] == [
+        (0.0, 0.5, 11.0), (0.2, 1.0, 12.0), (0.4, 1.0, 9.5), (1.0, 0.5, 8.0)]
+    assert [(r["protocol"], r["alpha"]) for r in chosen_rows(rows, sweep)] == [
+        ("premover", 0.4), ("premover", 0.4), ("full", 1.0)]
+
+
+def test_video_overlay_tints_exactly_the_patches_at_or_above_08():
+    from premover_data.rollout.video import TINT, compose, overlay
+
+    image = np.full((224, 224, 3), 100, dtype=np.uint8)
+    focus = np.zeros(256)
+    focus[0], focus[17], focus[255] = 0.8, 0.95, 0.79  # patch (0, 0), (1, 1), (15, 15)
+    out = overlay(image, focus)
+    tinted = np.round(100 * 0.5 + TINT * 0.5).astype(np.uint8)
+    assert (out[:14, :14] == tinted).all() and (out[14:28, 14:28] == tinted).all()
+    assert (out[210:, 210:] == 100).all() and (out[14:28, :14] == 100).all()
+    assert ((out != 100).any(axis=-1)).sum() == 2 * 14 * 14
+    frame = compose([image, image], [focus, None], 'typed: "pick up"', "premover | holding")
+    assert frame.shape == (224 + 40, 448, 3)
+    assert (frame[:224, 224:] == 100).all()  # the second view has no map yet
+
+
+def test_a_calibration_file_sets_alpha_and_k_and_a_bad_one_is_one_line(tmp_path):
+    pytest.importorskip("lerobot")
+    import json
+
+    from premover_data.errors import ConfigError
+    from premover_data.stages.rollout import RolloutConfig
+
+    good = tmp_path / "calibration.json"
+    good.write_text(json.dumps({"premover": {"settings": [], "chosen": {"alpha": 0.3, "top_k": 5}}}))
+    config = RolloutConfig(alpha=(0.0, 1.0), calibration=str(good))
+    assert (config.alpha, config.top_k) == ((0.3,), (5,))
+    bad = tmp_path / "table.md"
+    bad.write_text("| Protocol |")
+    with pytest.raises(ConfigError, match=r"^--calibration .*table.md: not a rollout calibration.json with a "
+                                          r"chosen setting \(JSONDecodeError\)$"):
+        RolloutConfig(calibration=str(bad))

@@ -83,3 +83,26 @@ def test_bad_requests_are_refused_before_any_episode(heads_file, backbone_dir, t
     with pytest.raises(ConfigError, match="trained on backbone .* train the heads on this checkpoint"):
         api.rollout(heads_file, tmp_path / "out", config(other))
     assert not list((tmp_path / "out").glob("data/*"))
+
+
+def test_a_calibration_sweep_chooses_a_setting_and_films_the_episodes(heads_file, backbone_dir, tmp_path):
+    import av
+
+    report = api.rollout(heads_file, tmp_path, config(backbone_dir, protocols=("naive", "premover"),
+                                                      alpha=(0.2, 1.0), videos=1, max_steps=12))
+    rows = ds.dataset(tmp_path / "data", format="parquet").to_table().to_pylist()
+    assert sorted((r["protocol"], r["alpha"]) for r in rows) == [("naive", 1.0), ("premover", pytest.approx(0.2)),
+                                                                 ("premover", 1.0)]
+    sweep = json.loads((tmp_path / "calibration.json").read_text())
+    assert list(sweep) == ["premover"] and len(sweep["premover"]["settings"]) == 2
+    assert (tmp_path / "calibration.png").stat().st_size > 10_000
+    metrics = json.loads((tmp_path / "metrics.json").read_text())
+    chosen = sweep["premover"]["chosen"]
+    assert metrics["calibration"] == {"premover": chosen} and metrics["protocols"]["premover"]["episodes"] == 1
+    assert f"alpha {chosen['alpha']:g}" in report.headline
+    # one video per episode, one frame per step, views side by side over the caption strip
+    videos = sorted((tmp_path / "videos").glob("*.mp4"))
+    assert [v.name for v in videos] == ["shard-00000.mp4", "shard-00001.mp4", "shard-00002.mp4"]
+    with av.open(str(videos[0])) as container:
+        frames = [f.to_ndarray(format="rgb24") for f in container.decode(video=0)]
+    assert len(frames) == 12 and frames[0].shape == (264, 448, 3)

@@ -134,15 +134,45 @@ stages:
           cache: false
     outs:
       - ../../data/libero/eval/focus.png
-  rollout:  # the paper's Table 1: 35 evaluation episodes per task, the same initial states for each protocol
+  calibrate:  # App. A: alpha swept on the calibration episodes 10-14, the highest mean success chosen
+    foreach: ${rollout.suites}
+    do:
+      cmd: >-
+        premover-data rollout ../../data/libero/heads/heads.safetensors --checkpoint ${cache.checkpoint}
+        --out ../../data/libero/calibrate/${item} --suite ${item} --tasks ${rollout.tasks}
+        --episodes ${calibrate.episodes} --protocol premover --alpha ${calibrate.alpha}
+        --workers ${rollout.workers} --executor ${rollout.executor}
+      deps:
+        - ../../data/libero/heads/heads.safetensors
+        - ../../data/libero/heads/config.json
+        - ../../premover_data/rollout
+        - ../../premover_data/stages/rollout.py
+        - ../../premover_data/backbones
+        - ../../premover_data/heads
+        - ../../premover_data/sim
+        - ../../premover_data/sources
+        - ../../premover_data/api.py
+        - ../../premover_data/stages/base.py
+        - ../../premover_data/schema.py
+        - ../../premover_data/io.py
+        - ../../premover_data/executors
+      params:
+        - calibrate
+        - rollout
+      outs:
+        - ../../data/libero/calibrate/${item}:
+            persist: true
+  rollout:  # the paper's Table 1: 35 evaluation episodes per task, the same initial states for each protocol,
+    # premover at its suite's calibrated alpha; a few episodes filmed
     foreach: ${rollout.suites}
     do:
       cmd: >-
         premover-data rollout ../../data/libero/heads/heads.safetensors --checkpoint ${cache.checkpoint}
         --out ../../data/libero/rollout/${item} --suite ${item} --tasks ${rollout.tasks} --episodes ${rollout.episodes}
-        --protocol ${rollout.protocols} --alpha ${rollout.alpha} --workers ${rollout.workers}
-        --executor ${rollout.executor}
+        --protocol ${rollout.protocols} --calibration ../../data/libero/calibrate/${item}/calibration.json
+        --videos ${rollout.videos} --workers ${rollout.workers} --executor ${rollout.executor}
       deps:
+        - ../../data/libero/calibrate/${item}
         - ../../data/libero/heads/heads.safetensors
         - ../../data/libero/heads/config.json
         - ../../premover_data/rollout

@@ -21,11 +21,15 @@ heads:  # the paper's recipe (Appendix A)
   batch_size: 64
   lr: 0.0001
   seed: 0
-rollout:  # the paper's Table 1 (Section 4, Appendix A): tasks 0-9, evaluation episodes 15-49, alpha 0.2
+calibrate:  # Appendix A: alpha on the calibration episodes 10-14 of every task (the paper chose 0.2 over all of
+  # LIBERO; here each suite chooses its own, from calibrate/<suite>/calibration.json)
+  episodes: 10-14
+  alpha: 0,0.1,0.2,0.3,0.4,0.5,0.6,0.7,0.8,0.9,1
+rollout:  # the paper's Table 1 (Section 4, Appendix A): tasks 0-9, evaluation episodes 15-49
   suites: [libero_spatial, libero_object, libero_goal, libero_10]
   tasks: 0-9
   episodes: 15-49
   protocols: full,naive,premover
-  alpha: 0.2
+  videos: 2  # episodes 15 and 16 of each task filmed under every protocol
   workers: 4  # each worker holds its own pi05 (about 7 GB in bf16); --executor ray: one GPU per episode
   executor: local

@@ -12,7 +12,8 @@ import typer
 
 from premover_data import __version__
 from premover_data.backbones.options import Attention, PromptFormat
-from premover_data.cli.options import Device, ExecutorOption, Out, Seed, Splits, Workers, int_list, str_list
+from premover_data.cli.options import (Device, ExecutorOption, Out, Seed, Splits, Workers, float_list, int_list,
+                                      str_list)
 from premover_data.errors import EXIT_REJECTED, EXIT_USAGE, PremoverError
 from premover_data.executors import Executor
 from premover_data.sim.orientation import Orientation
@@ -285,8 +286,18 @@ def rollout(
                                                "whatever has arrived), premover (the readiness gate and the "
                                                "focus-map injection), and the ablations gate (the gate alone) and "
                                                "inject (the injection alone).")] = ",".join(RolloutConfig.protocols),
-    alpha: Annotated[float, typer.Option(help="Injection floor: w = alpha + (1 - alpha) p; 1 turns it off.")] = (
-        RolloutConfig.alpha),
+    alpha: Annotated[str, typer.Option(help="Injection floor: w = alpha + (1 - alpha) p; 1 turns it off. Several "
+                                            "(0,0.1,...,1) sweep it: OUT/calibration.json holds each value's "
+                                            "success and the chosen one (highest success), calibration.png the "
+                                            "curve, and Table 1 reports the chosen one.")] = "0.2",
+    top_k: Annotated[str, typer.Option(help="K of the readiness score (empty: the heads' trained K); several "
+                                            "sweep it with alpha.")] = "",
+    calibration: Annotated[str, typer.Option(help="A calibration sweep's OUT/calibration.json: its chosen alpha "
+                                                  "and K replace --alpha and --top-k.")] = "",
+    videos: Annotated[int, typer.Option(min=0, help="Film the first N episodes of each task under every protocol: "
+                                                    "OUT/videos/shard-NNNNN.mp4 (the same shard's Parquet row), "
+                                                    "the focus map p >= 0.8 tinted, the typed prefix as caption.")]
+    = 0,
     steps_per_token: Annotated[int, typer.Option(min=1, help="Simulator steps per revealed token (the paper: 12, "
                                                             "52.24 WPM at ~13 Hz).")] = RolloutConfig.steps_per_token,
     replan_steps: Annotated[int, typer.Option(min=1, help="Actions executed per chunk (openpi: 5).")] = (
@@ -300,13 +311,17 @@ def rollout(
 ) -> None:
     """Streaming rollouts: pi05 acts in LIBERO while the instruction arrives one token every STEPS_PER_TOKEN
     steps, under each protocol from the same initial states and noise. OUT/data/shard-NNNNN.parquet (one episode
-    each: success, steps, held steps, commit step and tokens, wall-clock, the r_t trace), OUT/metrics.json and
-    OUT/table.md (the paper's Table 1 layout). Resumable per episode; refuses heads trained on another backbone or
-    prompt format, an unknown suite or task, or an episode beyond the task's initial states, before any episode."""
+    each: success, steps, held steps, commit step and tokens, wall-clock, the r_t trace), OUT/metrics.json,
+    OUT/table.md and OUT/table.png (the paper's Table 1 layout), OUT/videos/ (--videos). Several --alpha or --top-k
+    values calibrate (the paper: --episodes 10-14 --alpha 0,0.1,...,1): OUT/calibration.json and .png; pass that
+    file to the evaluation run as --calibration. Resumable per episode; refuses heads trained on another backbone
+    or prompt format, an unknown suite or task, or an episode beyond the task's initial states, before any
+    episode."""
     from premover_data import api
 
     config = RolloutConfig(checkpoint=checkpoint, suite=suite, tasks=int_list(tasks), episodes=int_list(episodes),
-                           protocols=str_list(protocol), alpha=alpha, steps_per_token=steps_per_token,
+                           protocols=str_list(protocol), alpha=float_list(alpha), top_k=int_list(top_k),
+                           calibration=calibration, videos=videos, steps_per_token=steps_per_token,
                            replan_steps=replan_steps, max_steps=max_steps, seed=seed, device=device)
     _print(api.rollout(heads, out, config, workers=workers, executor=executor))
 

@@ -39,3 +39,11 @@ def int_list(text: str) -> tuple[int, ...]:
 
 def str_list(text: str) -> tuple[str, ...]:
     return tuple(filter(None, (p.strip() for p in text.split(","))))
+
+
+def float_list(text: str) -> tuple[float, ...]:
+    """'0,0.1,0.2' -> (0.0, 0.1, 0.2)."""
+    try:
+        return tuple(float(p) for p in str_list(text))
+    except ValueError:
+        raise ConfigError(f"{text!r} is not a list of numbers such as 0,0.1,0.2") from None

@@ -58,13 +58,14 @@ class PremoverHeads(nn.Module):
         sim = sim.masked_fill(~lang_mask[:, None, :], float("-inf"))
         return torch.sigmoid(self.config.scale * sim.max(dim=-1).values)
 
-    def readiness(self, p: torch.Tensor, views: int = 2) -> torch.Tensor:
-        """r: (B,) from p (B, views * patches): the views' maps averaged, top-K mean minus global mean."""
-        return readiness_score(p.reshape(p.shape[0], views, -1).mean(dim=1), self.config.top_k)
+    def readiness(self, p: torch.Tensor, views: int = 2, top_k: int | None = None) -> torch.Tensor:
+        """r: (B,) from p (B, views * patches): the views' maps averaged, top-K mean minus global mean (K: the
+        trained one unless given, as a calibration sweep does)."""
+        return readiness_score(p.reshape(p.shape[0], views, -1).mean(dim=1), top_k or self.config.top_k)
 
-    def forward(self, h_img, h_lang, lang_mask, views: int = 2):
+    def forward(self, h_img, h_lang, lang_mask, views: int = 2, top_k: int | None = None):
         p = self.focus(h_img, h_lang, lang_mask)
-        return p, self.readiness(p, views)
+        return p, self.readiness(p, views, top_k)
 
     def loss(self, p: torch.Tensor, r: torch.Tensor, masks: torch.Tensor, labels: torch.Tensor) -> dict:
         """The objective: lambda_focus * L_focus (prefixes that name the target only) + lambda_ready * L_ready."""

@@ -51,24 +51,42 @@ def prompt_prefixes(instruction: str, tokenizer) -> list[str]:
     return ["", *(text[:end].strip() for _, end in spans)]
 
 
+def policy_image(obs: dict, view: str, method: Resize, size: int = 224) -> np.ndarray:
+    """A view's picture as the policy sees it: upright as openpi turns it, resized as the prompt format's training
+    pipeline resized its frames (uint8, H x W x 3)."""
+    raw = obs["agentview_image"] if view == "agentview" else obs["robot0_eye_in_hand_image"]
+    return np.asarray(resize(np.ascontiguousarray(policy_image_from_robosuite(raw)), size, method))
+
+
 def observation(obs: dict, slots, method: Resize, size: int = 224) -> tuple[dict, np.ndarray]:
     """LeRobot's policy batch (images keyed by the checkpoint's camera names, float in [0, 1], channels first;
     `observation.state`) and the raw 8-d state."""
-    raw = {"agentview": obs["agentview_image"], "eye_in_hand": obs["robot0_eye_in_hand_image"]}
     state = np.concatenate([obs["robot0_eef_pos"], quat2axisangle(np.asarray(obs["robot0_eef_quat"])),
                             obs["robot0_gripper_qpos"]]).astype(np.float32)
     batch = {"observation.state": torch.as_tensor(state)[None]}
     for name, view in slots:
         if view is not None:
-            img = resize(np.ascontiguousarray(policy_image_from_robosuite(raw[view])), size, method)
-            batch[name] = torch.from_numpy(np.array(img)).permute(2, 0, 1)[None].float() / 255.0
+            img = policy_image(obs, view, method, size)
+            batch[name] = torch.from_numpy(img.copy()).permute(2, 0, 1)[None].float() / 255.0
     return batch, state
+
+
+def film_frame(obs: dict, premover, method: Resize, visible: str, status: str) -> np.ndarray:
+    """The video frame of a step: the checkpoint's views with the last forward's focus map, and the caption."""
+    from premover_data.rollout.video import compose
+    from premover_data.schema import PATCHES
+
+    views = premover.prefix.views
+    focus = (premover.previous[0].float().cpu().numpy().reshape(len(views), PATCHES)
+             if premover.previous is not None else [None] * len(views))
+    return compose([policy_image(obs, v, method) for v in views], list(focus), f'typed: "{visible}"', status)
 
 
 def run_episode(env, init_state, instruction: str, premover, protocol: Protocol, clock_steps: int, max_steps: int,
                 method: Resize, postprocess, generator: torch.Generator, replan_steps: int = REPLAN_STEPS,
-                settle_steps: int = SETTLE_STEPS) -> EpisodeRecord:
-    """Run one episode; an exception inside the simulator or the policy ends it as a failure with its error."""
+                settle_steps: int = SETTLE_STEPS, film: list | None = None) -> EpisodeRecord:
+    """Run one episode; an exception inside the simulator or the policy ends it as a failure with its error.
+    `film`: a list to append each step's video frame to (rollout/video.py)."""
     prefix = premover.prefix
     prefixes = prompt_prefixes(instruction, prefix.tokenizer)
     clock = StreamingClock(len(prefixes) - 1, clock_steps)
@@ -87,8 +105,7 @@ def run_episode(env, init_state, instruction: str, premover, protocol: Protocol,
             obs, _, _, _ = env.step(HOLD_ACTION)
         for step in range(max_steps):
             visible = prefixes[clock.visible(step)]
-            acting = gate.committed_at is not None
-            if (protocol.gated and not acting) or (gate.acts(step) and not plan):
+            if (protocol.gated and gate.committed_at is None) or (gate.acts(step) and not plan):
                 batch, state = observation(obs, slots, method)
                 tokens = prefix.tokenize([visible], [state])
                 noise = torch.randn(shape, generator=generator).to(device)
@@ -101,9 +118,13 @@ def run_episode(env, init_state, instruction: str, premover, protocol: Protocol,
                 if gate.acts(step, bool(out.ready[0])) and not plan:
                     actions = postprocess(out.actions)[0, :replan_steps].cpu().numpy()
                     plan = list(actions)
-            if gate.committed_at is not None and plan:
-                if record.commit_step < 0:
-                    record.commit_step, record.commit_tokens = step, clock.visible(step)
+            acting = gate.committed_at is not None and bool(plan)
+            if acting and record.commit_step < 0:
+                record.commit_step, record.commit_tokens = step, clock.visible(step)
+            if film is not None:
+                film.append(film_frame(obs, premover, method, visible,
+                                       status(protocol, step, record, premover, acting)))
+            if acting:
                 obs, _, done, _ = env.step(plan.pop(0).tolist())
             else:
                 record.held_steps += 1
@@ -115,3 +136,13 @@ def run_episode(env, init_state, instruction: str, premover, protocol: Protocol,
     except Exception as exc:  # noqa: BLE001 - recorded; the other episodes go on
         record.error = f"{exc.__class__.__name__}: {str(exc).splitlines()[0] if str(exc) else ''}"
     return record
+
+
+def status(protocol: Protocol, step: int, record: EpisodeRecord, premover, acting: bool) -> str:
+    """The caption's second line: what the robot does at this step and why."""
+    head = f"{protocol} | step {step}"
+    if acting:
+        return f"{head} | acting (since step {record.commit_step}, {record.commit_tokens} tokens typed)"
+    if protocol.gated and record.readiness:
+        return f"{head} | holding: r = {record.readiness[-1]:.3f} < tau = {float(premover.heads.tau.detach()):.3f}"
+    return f"{head} | holding: the prompt is not complete"

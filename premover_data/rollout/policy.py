@@ -30,10 +30,12 @@ class Step:
 
 
 class PremoverPolicy:
-    """A pi05 policy with trained heads on layer `prefix.layer`. `alpha`: the injection floor (1: off)."""
+    """A pi05 policy with trained heads on layer `prefix.layer`. `alpha`: the injection floor (1: off); `top_k`:
+    the readiness score's K (None: the heads' trained one)."""
 
-    def __init__(self, policy, heads, prefix: Pi05Prefix, alpha: float = 0.2):
+    def __init__(self, policy, heads, prefix: Pi05Prefix, alpha: float = 0.2, top_k: int | None = None):
         self.policy, self.heads, self.prefix, self.alpha = policy, heads, prefix, float(alpha)
+        self.top_k = top_k or heads.config.top_k
         self.previous: torch.Tensor | None = None  # p of the last forward, reweighting the next
 
     def reset(self) -> None:
@@ -96,7 +98,7 @@ class PremoverPolicy:
         for i, (a, e) in enumerate(tokens.spans):
             h_lang[i, :e - a] = hidden[i, n_img + a:n_img + e]
             lang_mask[i, :e - a] = True
-        p, r = self.heads(h_img, h_lang, lang_mask, views=len(self.prefix.views))
+        p, r = self.heads(h_img, h_lang, lang_mask, views=len(self.prefix.views), top_k=self.top_k)
         # a prefix with no instruction token yet names nothing: no focus, not ready
         empty = ~lang_mask.any(dim=1)
         p, r = p.masked_fill(empty[:, None], 0.0), r.masked_fill(empty, float("-inf"))

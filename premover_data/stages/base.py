@@ -125,6 +125,10 @@ class Stage(ABC, Generic[C]):
     def worker(self) -> ContextManager[Any]:
         return contextlib.nullcontext()
 
+    def progress(self, results: list[ShardResult]) -> str:
+        """What the progress bar shows beside the rate, from the results so far (a running success rate)."""
+        return ""
+
     def input_folders(self) -> list[Path]:
         """The stage folders it reads (never to be its --out)."""
         return []
@@ -285,6 +289,8 @@ def run_stage(stage: Stage, *, executor: str = "local", workers: int = 1) -> Rep
             results.append(result)
             done += 0 if result.skipped else size[result.shard]
             bar.update(size[result.shard])
-            bar.set_postfix_str(f"{done / max(time.perf_counter() - started, 1e-9):.1f} {stage.unit}s/s")
+            extra = stage.progress(results)
+            bar.set_postfix_str(f"{done / max(time.perf_counter() - started, 1e-9):.1f} {stage.unit}s/s"
+                                + (f", {extra}" if extra else ""))
     results.sort(key=lambda r: r.shard)
     return stage.finish(results, Run(time.perf_counter() - started, done, plan))

@@ -5,8 +5,11 @@ Episode i of a task starts from the task's i-th packaged initial state, the same
 for every protocol, so the action-start rule is the only difference. `full` and `naive` run the plain policy
 (alpha = 1); `premover` gates on r_t >= tau and injects the previous forward's focus map (alpha); the ablations
 `gate` and `inject` do one each. Outputs:
-`data/shard-NNNNN.parquet` (one episode each, `ROLLOUT_EPISODES`), `metrics.json` and `table.md` (Table 1's
-layout: success, wall-clock time over all and successful episodes, in seconds and as % of full).
+`data/shard-NNNNN.parquet` (one episode each, `ROLLOUT_EPISODES`), `metrics.json`, `table.md` and `table.png`
+(Table 1's layout: success, wall-clock time over all and successful episodes, in seconds and as % of full);
+`videos/shard-NNNNN.mp4` for the filmed episodes. Several alphas or Ks make a calibration sweep (App. A):
+`calibration.json` (each setting's success and wall-clock, the chosen one) and `calibration.png`, and Table 1
+reports the chosen setting.
 """
 
 from __future__ import annotations
@@ -25,6 +28,7 @@ from premover_data.stages.base import Job, Plan, Report, Run, ShardResult, Stage
 
 PROTOCOLS = tuple(Protocol)
 TABLE1 = (Protocol.full, Protocol.naive, Protocol.premover)
+VIDEO = "videos/shard-{shard:05d}.mp4"  # the episode of the same shard's Parquet
 
 
 @dataclass(frozen=True)
@@ -34,7 +38,10 @@ class RolloutConfig:
     tasks: tuple[int, ...] = (0,)  # indices in the suite (LIBERO's order)
     episodes: tuple[int, ...] = tuple(range(15, 50))  # the paper's evaluation episodes
     protocols: tuple[str, ...] = TABLE1  # and the ablations gate, inject
-    alpha: float = 0.2  # the injection floor (paper: 0.2, calibrated on episodes 10-14)
+    alpha: tuple[float, ...] = (0.2,)  # the injection floor (paper: 0.2, calibrated on episodes 10-14); several:
+    top_k: tuple[int, ...] = ()  # the readiness score's K (empty: the heads' trained K); several: a sweep
+    calibration: str = ""  # a sweep's calibration.json: its chosen alpha and K replace alpha and top_k
+    videos: int = 0  # the first N episodes of each task are filmed under every protocol (MP4)
     steps_per_token: int = STEPS_PER_TOKEN
     replan_steps: int = 5  # openpi's
     max_steps: int = 0  # 0: the suite's limit (rollout/episode.py, from openpi)
@@ -43,11 +50,28 @@ class RolloutConfig:
 
     def __post_init__(self):
         check_choices(self)
+        if self.calibration:
+            chosen = calibrated(Path(self.calibration))
+            object.__setattr__(self, "alpha", (chosen["alpha"],))
+            object.__setattr__(self, "top_k", (chosen["top_k"],))
         for p in self.protocols:
             if p not in PROTOCOLS:
                 raise ConfigError(f"protocol {p!r} is not one of {', '.join(PROTOCOLS)}")
-        if not 0.0 <= self.alpha <= 1.0:
-            raise ConfigError(f"alpha {self.alpha} outside [0, 1]")
+        object.__setattr__(self, "alpha", tuple(float(a) for a in self.alpha))
+        for a in self.alpha:
+            if not 0.0 <= a <= 1.0:
+                raise ConfigError(f"alpha {a} outside [0, 1]")
+        if not self.alpha:
+            raise ConfigError("--alpha needs at least one value")
+        if any(k < 1 for k in self.top_k):
+            raise ConfigError(f"--top-k {','.join(map(str, self.top_k))}: K must be at least 1")
+
+    def settings(self, protocol: Protocol) -> list[tuple[float, int | None]]:
+        """The (alpha, K) pairs a protocol runs: alpha matters only where it injects, K only where it gates
+        (None: the heads' trained K)."""
+        alphas = self.alpha if protocol.injects else (1.0,)
+        ks = (self.top_k or (None,)) if protocol.gated else (None,)
+        return [(a, k) for a in alphas for k in ks]
 
 
 @dataclass
@@ -94,7 +118,7 @@ def heads_identity(heads_file: Path) -> dict:
 class RolloutStage(Stage[RolloutConfig]):
     name = "rollout"
     schema = ROLLOUT_EPISODES
-    templates = {"episodes": layout.SHARD}
+    templates = {"episodes": layout.SHARD, "videos": VIDEO}
     unit = "episode"
 
     def __init__(self, config: RolloutConfig, out: Path, heads_file: Path):
@@ -127,19 +151,22 @@ class RolloutStage(Stage[RolloutConfig]):
             raise ConfigError(str(exc).strip("'\"")) from None
         jobs = []
         inputs = {str(self.heads_file): sha256_file(self.heads_file), f"{config.checkpoint}#weights": backbone}
+        if config.calibration:
+            inputs[config.calibration] = sha256_file(Path(config.calibration))
         for index in config.tasks:
             if not 0 <= index < len(tasks):
                 raise ConfigError(f"--tasks {index}: {config.suite} has tasks 0-{len(tasks) - 1}")
             states = len(libero.init_states(config.suite, tasks[index]))
-            for episode in config.episodes:
+            for number, episode in enumerate(config.episodes):
                 if not 0 <= episode < states:
                     raise ConfigError(f"--episodes {episode}: task {index} of {config.suite} has initial states "
                                       f"0-{states - 1}")
-                for protocol in config.protocols:
-                    jobs.append(self.job(len(jobs), inputs, {"task_index": index, "task": tasks[index],
-                                                             "episode": episode, "protocol": str(protocol),
-                                                             "layer": identity["layer"],
-                                                             "prompt_format": str(prompt_format)}))
+                for protocol in map(Protocol, config.protocols):
+                    for alpha, top_k in config.settings(protocol):
+                        jobs.append(self.job(len(jobs), inputs, {
+                            "task_index": index, "task": tasks[index], "episode": episode, "protocol": str(protocol),
+                            "alpha": alpha, "top_k": top_k, "film": number < config.videos,
+                            "layer": identity["layer"], "prompt_format": str(prompt_format)}))
         return Plan(jobs, facts={"backbone": backbone, "layer": identity["layer"],
                                  "prompt_format": str(prompt_format)})
 
@@ -153,7 +180,7 @@ class RolloutStage(Stage[RolloutConfig]):
         prefix = open_prefix(config.checkpoint, identity["layer"], identity["prompt_format"], self.device,
                              default_precision(self.device))
         heads = load_heads(self.heads_file).to(self.device)
-        return PremoverPolicy(prefix.policy, heads, prefix, config.alpha), postprocessor(config.checkpoint)
+        return PremoverPolicy(prefix.policy, heads, prefix), postprocessor(config.checkpoint)
 
     def worker(self) -> RolloutWorker:
         return RolloutWorker(self)
@@ -168,18 +195,19 @@ class RolloutStage(Stage[RolloutConfig]):
         config, work = self.config, job.work
         premover, postprocess = worker.policy()
         protocol = Protocol(work["protocol"])
-        premover.alpha = config.alpha if protocol.injects else 1.0
+        premover.alpha, premover.top_k = work["alpha"], work["top_k"] or premover.heads.config.top_k
         instruction = instruction_from_task_name(work["task"])
         init = libero.init_states(config.suite, work["task"])[work["episode"]]
         # the same noise for every protocol of an episode
         generator = torch.Generator().manual_seed(int(config_hash([config.seed, work["task"],
                                                                    work["episode"]])[:8], 16))
+        film = [] if work["film"] else None
         record = run_episode(worker.env(config.suite, work["task"]), init, instruction, premover, protocol,
                              config.steps_per_token, config.max_steps or LIBERO_MAX_STEPS[config.suite],
-                             Resize(work["prompt_format"]), postprocess, generator, config.replan_steps)
+                             Resize(work["prompt_format"]), postprocess, generator, config.replan_steps, film=film)
         row = {"suite": config.suite, "task_index": work["task_index"], "task": work["task"],
                "episode": work["episode"], "protocol": str(protocol), "alpha": premover.alpha,
-               "top_k": premover.heads.config.top_k, "instruction": instruction,
+               "top_k": premover.top_k, "instruction": instruction,
                "prompt_tokens": record.prompt_tokens, "success": record.success, "steps": record.steps,
                "held_steps": record.held_steps,
                "commit_step": record.commit_step, "commit_tokens": record.commit_tokens,
@@ -191,14 +219,29 @@ class RolloutStage(Stage[RolloutConfig]):
 
             problems = (DemoProblem(Path(work["task"]), f"episode {work['episode']} ({protocol})", record.error),)
         # a measured time is not a function of the inputs: it goes to the report, not into the episodes' bytes
-        return self.result(job, 1, [self.write_rows(job, [row])], problems,
+        files = [self.write_rows(job, [row])]
+        if film:
+            from premover_data.rollout.video import write_mp4
+
+            files.append(self.out / VIDEO.format(shard=job.shard))
+            write_mp4(film, files[-1])
+        return self.result(job, 1, files, problems, success=record.success,
                            seconds_per_forward=record.forward_seconds / max(record.forwards, 1))
+
+    def progress(self, results: list[ShardResult]) -> str:
+        done = [r.stats["success"] for r in results if "success" in r.stats]
+        return f"{sum(done) / len(done):.0%} success" if done else ""
 
     def finish(self, results: list[ShardResult], run: Run) -> Report:
         import pyarrow.parquet as pq
 
         rows = [r for res in results for r in pq.read_table(self.out / next(iter(res.files))).to_pylist()]
-        metrics = table1(rows)
+        sweep = calibration(rows)
+        if sweep:
+            write_json_atomic(self.out / "calibration.json", sweep)
+            calibration_png(sweep, self.out / "calibration.png")
+        metrics = table1(chosen_rows(rows, sweep))
+        metrics["calibration"] = {p: c["chosen"] for p, c in sweep.items()}
         write_json_atomic(self.out / "metrics.json", metrics)
         write_text_atomic(self.out / "table.md", markdown(metrics))
         table_png(metrics, self.out / "table.png")
@@ -206,6 +249,8 @@ class RolloutStage(Stage[RolloutConfig]):
         by = metrics["protocols"]
         headline = ", ".join(f"{p}: {m['success']:.0%} success, {m['wall_clock_all_s']:.1f} s"
                              for p, m in by.items())
+        headline += "".join(f"; {p} calibrated: alpha {c['alpha']:g}, K {c['top_k']}" for p, c in
+                            metrics["calibration"].items())
         return self.conclude(results, run, headline=f"{len(rows)} episodes; {headline}; {self.out / 'table.md'}",
                              info=run.plan.facts,
                              report={"seconds_per_forward_measured": (sum(measured) / len(measured)) if measured
@@ -247,6 +292,85 @@ def table1(rows: list[dict]) -> dict:
                                             if full and full["wall_clock_succ_s"] and m["wall_clock_succ_s"]
                                             else None)
     return {"protocols": out, "suites": sorted({r["suite"] for r in rows})}
+
+
+def calibration(rows: list[dict]) -> dict:
+    """Per protocol run at more than one (alpha, K): each setting's success and wall-clock over its episodes, and
+    the chosen one, the paper's rule (App. A): the highest mean success; ties go to the shorter mean wall-clock,
+    then to the lower alpha and K."""
+    import numpy as np
+
+    out = {}
+    for protocol in PROTOCOLS:
+        mine = [r for r in rows if r["protocol"] == protocol]
+        keys = sorted({(round(r["alpha"], 6), r["top_k"]) for r in mine})
+        if len(keys) < 2:
+            continue
+        settings = []
+        for alpha, top_k in keys:
+            group = [r for r in mine if (round(r["alpha"], 6), r["top_k"]) == (alpha, top_k)]
+            settings.append({"alpha": alpha, "top_k": top_k, "episodes": len(group),
+                             "success": float(np.mean([r["success"] for r in group])),
+                             "wall_clock_all_s": float(np.mean([r["wall_clock_s"] for r in group]))})
+        best = max(settings, key=lambda m: (m["success"], -m["wall_clock_all_s"], -m["alpha"], -m["top_k"]))
+        out[protocol] = {"settings": settings, "chosen": {"alpha": best["alpha"], "top_k": best["top_k"]}}
+    return out
+
+
+def calibrated(path: Path) -> dict:
+    """The chosen alpha and K of a calibration sweep (its premover protocol's, else its only protocol's)."""
+    try:
+        sweep = json.loads(path.read_text())
+        protocol = "premover" if "premover" in sweep else next(iter(sweep))
+        chosen = sweep[protocol]["chosen"]
+        return {"alpha": float(chosen["alpha"]), "top_k": int(chosen["top_k"])}
+    except (OSError, json.JSONDecodeError, StopIteration, KeyError, TypeError, ValueError) as exc:
+        raise ConfigError(f"--calibration {path}: not a rollout calibration.json with a chosen setting "
+                          f"({exc.__class__.__name__})") from None
+
+
+def chosen_rows(rows: list[dict], sweep: dict) -> list[dict]:
+    """The rows Table 1 reports: a swept protocol's at its chosen setting only."""
+    def keep(r):
+        chosen = sweep.get(r["protocol"], {}).get("chosen")
+        return chosen is None or (round(r["alpha"], 6), r["top_k"]) == (chosen["alpha"], chosen["top_k"])
+
+    return [r for r in rows if keep(r)]
+
+
+def calibration_png(sweep: dict, path: Path) -> None:
+    """Success (solid) and wall-clock time (dashed, right axis) against alpha (against K when only K was swept),
+    one line per protocol and other setting, the chosen setting circled: the paper's floor-scale figure."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from premover_data.io import atomic_path
+
+    fig, ax = plt.subplots(figsize=(6.4, 4))
+    clock = ax.twinx()
+    for protocol, c in sweep.items():
+        x_key, line_key = (("alpha", "top_k") if len({m["alpha"] for m in c["settings"]}) > 1
+                           else ("top_k", "alpha"))
+        for value in sorted({m[line_key] for m in c["settings"]}):
+            line = sorted((m for m in c["settings"] if m[line_key] == value), key=lambda m: m[x_key])
+            x = [m[x_key] for m in line]
+            label = f"{protocol}, {'K' if line_key == 'top_k' else 'alpha'}={value:g}"
+            drawn = ax.plot(x, [100 * m["success"] for m in line], "o-", label=label)
+            clock.plot(x, [m["wall_clock_all_s"] for m in line], "--", color=drawn[0].get_color(), alpha=0.6)
+        chosen = c["chosen"]
+        best = next(m for m in c["settings"] if (m["alpha"], m["top_k"]) == (chosen["alpha"], chosen["top_k"]))
+        ax.plot([best[x_key]], [100 * best["success"]], "o", markersize=14, fillstyle="none", color="black")
+        ax.set_xlabel("floor scale alpha (1: no injection)" if x_key == "alpha" else "K of the readiness score")
+    ax.set_ylabel("success (%), solid")
+    clock.set_ylabel("wall-clock (s), dashed")
+    ax.set_ylim(-2, 102)
+    ax.legend(loc="upper right", fontsize=8)
+    ax.set_title("calibration: the chosen setting circled")
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, format="png", dpi=120, bbox_inches="tight", metadata={"Software": None})
+    plt.close(fig)
 
 
 def table_rows(metrics: dict) -> list[list[str]]:

@@ -1,0 +1,67 @@
+"""An episode's MP4, as the paper's rollout timeline figure shows one: the views as the policy sees them, the patches
+where the last forward's focus map p >= 0.8 tinted, and under them the prefix revealed so far and what the robot is
+doing (holding, with r_t against tau, or acting). One video frame per simulator step, at POLICY_HZ, so the video's
+time is the paper's wall-clock time. Encoded with libx264 on one thread: the same frames give the same bytes."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from premover_data.schema import GRID, POLICY_HZ
+
+FOCUS_SHOWN = 0.8  # the paper's overlay threshold
+TINT = np.array([255, 64, 32], dtype=np.float32)
+CAPTION_HEIGHT = 40
+
+
+def overlay(image: np.ndarray, focus: np.ndarray | None, threshold: float = FOCUS_SHOWN) -> np.ndarray:
+    """`image` (H, W, 3) uint8 with the patches of `focus` (GRID * GRID, row-major as the backbone's patches) that
+    reach `threshold` blended half-way towards red."""
+    if focus is None:
+        return image
+    cell = image.shape[0] // GRID
+    shown = np.kron((focus.reshape(GRID, GRID) >= threshold).astype(np.float32), np.ones((cell, cell)))[..., None]
+    out = image.astype(np.float32) * (1 - 0.5 * shown) + TINT * 0.5 * shown
+    return out.round().astype(np.uint8)
+
+
+def compose(views: list[np.ndarray], focus: list[np.ndarray | None], caption: str, status: str) -> np.ndarray:
+    """One video frame: the views side by side, each with its focus overlay, and a two-line caption strip."""
+    from PIL import Image, ImageDraw
+
+    top = np.concatenate([overlay(v, f) for v, f in zip(views, focus)], axis=1)
+    frame = Image.new("RGB", (top.shape[1], top.shape[0] + CAPTION_HEIGHT), (0, 0, 0))
+    frame.paste(Image.fromarray(top), (0, 0))
+    draw = ImageDraw.Draw(frame)
+    chars = top.shape[1] // 6  # PIL's default bitmap font is 6 px wide
+    text = caption if len(caption) <= chars else "..." + caption[-(chars - 3):]
+    draw.text((4, top.shape[0] + 4), text, fill=(255, 255, 255))
+    draw.text((4, top.shape[0] + 22), status[:chars], fill=(255, 220, 0))
+    return np.asarray(frame)
+
+
+def write_mp4(frames: list[np.ndarray], path: Path, fps: float = POLICY_HZ) -> None:
+    """H.264 in MP4 (yuv420p, so every player shows it), atomically."""
+    from fractions import Fraction
+
+    import av
+
+    from premover_data.io import atomic_path
+
+    height, width = frames[0].shape[:2]
+    with atomic_path(path) as tmp:
+        with av.open(str(tmp), mode="w", format="mp4") as container:
+            stream = container.add_stream("libx264", rate=Fraction(fps).limit_denominator(1000))
+            stream.width, stream.height = width - width % 2, height - height % 2
+            stream.pix_fmt = "yuv420p"
+            stream.thread_count = 1
+            stream.options = {"crf": "23", "preset": "medium"}
+            for image in frames:
+                frame = av.VideoFrame.from_ndarray(np.ascontiguousarray(image[:stream.height, :stream.width]),
+                                                   format="rgb24")
+                for packet in stream.encode(frame):
+                    container.mux(packet)
+            for packet in stream.encode():
+                container.mux(packet)
