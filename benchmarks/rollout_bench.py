@@ -4,8 +4,12 @@ run.
 
     .venv/bin/python benchmarks/rollout_bench.py [--checkpoint data/backbone --heads data/heads/heads.safetensors]
     .venv/bin/python benchmarks/rollout_bench.py --full-size   # a GPU: full-size random-init pi05, bf16
+    .venv/bin/python benchmarks/rollout_bench.py --episodes 4  # the rollout stage: --workers 2 against 1
 
-Target: a premover step at most 1.10x a plain step (the hook and two small MLPs are all it adds).
+Target: a premover step at most 1.10x a plain step (the hook and two small MLPs are all it adds). With
+--episodes, the same episodes (LIBERO libero_spatial task 0, premover, 24 steps) run through the stage with one
+worker and with two, and the episodes/s of each are printed with their ratio (bound: the cores, and one
+worker's own threads).
 """
 
 from __future__ import annotations
@@ -34,7 +38,11 @@ def main() -> None:
     parser.add_argument("--heads", type=Path, default=Path("data/heads/heads.safetensors"))
     parser.add_argument("--full-size", action="store_true", help="full-size random-init pi05 and heads (GPU)")
     parser.add_argument("--repeats", type=int, default=10)
+    parser.add_argument("--episodes", type=int, default=0, help="also time the stage: N episodes, 1 vs 2 workers")
     args = parser.parse_args()
+    if args.episodes:
+        episodes_per_second(args)
+        return
 
     import numpy as np
     import torch
@@ -78,6 +86,26 @@ def main() -> None:
     print(f"{'full-size' if args.full_size else args.checkpoint} pi05 on {device}, {args.repeats} steps each")
     print(f"plain pi05 step      {plain * 1000:8.1f} ms")
     print(f"premover step        {with_heads * 1000:8.1f} ms   {with_heads / plain:.3f}x plain (target <= 1.10x)")
+
+
+def episodes_per_second(args) -> None:
+    import os
+    import tempfile
+
+    from premover_data import api
+    from premover_data.stages.rollout import RolloutConfig
+
+    config = RolloutConfig(checkpoint=args.checkpoint, tasks=(0,), episodes=tuple(range(15, 15 + args.episodes)),
+                           protocols=("premover",), steps_per_token=1, max_steps=24, device="cpu")
+    rates = {}
+    for workers in (1, 2):
+        with tempfile.TemporaryDirectory() as out:
+            start = time.perf_counter()
+            api.rollout(args.heads, Path(out), config, workers=workers)
+            rates[workers] = args.episodes / (time.perf_counter() - start)
+    print(f"rollout stage, {args.episodes} premover episodes of 24 steps, {os.cpu_count()} cores")
+    for workers, rate in rates.items():
+        print(f"--workers {workers}   {rate:6.3f} episodes/s   {rate / rates[1]:.2f}x one worker")
 
 
 if __name__ == "__main__":

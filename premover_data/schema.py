@@ -177,7 +177,7 @@ HIDDEN_INDEX = TableSchema("hidden_index", 1, (
 
 
 ROLLOUT_EPISODES = TableSchema("rollout_episodes", 1, (
-    Field("suite", pa.string(), "LIBERO suite"),
+    Field("suite", pa.string(), "the suite: LIBERO's, or VLA-Arena's as <suite>/level_<n> (its 1.0.0 name)"),
     Field("task_index", pa.int32(), "the task's index in the suite (LIBERO's order)"),
     Field("task", pa.string(), "the task's name"),
     Field("episode", pa.int32(), "index of the task's packaged initial state the episode starts from"),

@@ -1,8 +1,8 @@
 #!/usr/bin/env bash
 # Set up premover-data on a fresh Debian/Ubuntu machine with Python 3.12: the Debian packages for offscreen GL
 # (EGL and OSMesa, software rendering on a CPU), a virtual environment in .venv, the package with its test,
-# pipeline, Ray and backbone extras (the backbone extra brings torch: several GB). Idempotent: a second run
-# installs nothing new.
+# pipeline, Ray and backbone extras (the backbone extra brings torch: several GB), and VLA-Arena's simulator in
+# .venv-arena (scripts/setup-vla-arena.sh). Idempotent: a second run installs nothing new.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -38,4 +38,6 @@ fi
 # openpi's own image resize, the tests' reference (tests/test_resize.py); its numpy<2 pin is for its websocket
 # client, which the tests do not import
 .venv/bin/python -m pip install -q --no-deps "openpi-client==0.1.2"
+# VLA-Arena's simulator in its own venv (.venv-arena: robosuite 1.5.1), for rollouts on VLA-Arena's suites
+bash scripts/setup-vla-arena.sh
 echo "setup: ready ($(.venv/bin/premover-data --version), $(.venv/bin/python --version))"

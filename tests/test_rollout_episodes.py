@@ -106,3 +106,32 @@ def test_a_calibration_sweep_chooses_a_setting_and_films_the_episodes(heads_file
     with av.open(str(videos[0])) as container:
         frames = [f.to_ndarray(format="rgb24") for f in container.decode(video=0)]
     assert len(frames) == 12 and frames[0].shape == (264, 448, 3)
+
+
+def test_a_rollout_in_vla_arenas_simulator_and_a_scene_it_cannot_build(heads_file, backbone_dir, tmp_path):
+    """The same loop through VLA-Arena's own environment in its process; a VLA-Arena task whose objects are not
+    installed fails its episodes with the simulator's one line, and the other episodes go on."""
+    from premover_data.sim.remote import arena_python
+
+    try:
+        arena_python()
+    except ConfigError:
+        pytest.skip("no .venv-arena: run scripts/setup-vla-arena.sh")
+
+    report = api.rollout(heads_file, tmp_path / "libero", config(backbone_dir, protocols=("naive",),
+                                                                 max_steps=6, simulator="vla_arena"))
+    (row,) = ds.dataset(tmp_path / "libero" / "data", format="parquet").to_table().to_pylist()
+    assert row["error"] is None and row["steps"] == 6 and row["suite"] == "libero_spatial" and report.rows == 1
+    lemon = (arena_python().parents[1] / "lib").glob("python*/site-packages/vla_arena/vla_arena/assets/"
+                                                     "stable_scanned_objects/lemon/lemon.xml")
+    if any(lemon):
+        pytest.skip("VLA-Arena's full asset tree is installed: the lemon task builds")
+    report = api.rollout(heads_file, tmp_path / "arena", config(backbone_dir, suite="safety_hazard_avoidance",
+                                                                tasks=(1,), episodes=(15, 16), protocols=("naive",),
+                                                                max_steps=6))
+    rows = ds.dataset(tmp_path / "arena" / "data", format="parquet").to_table().to_pylist()
+    assert [r["episode"] for r in rows] == [15, 16] and not any(r["success"] for r in rows)
+    assert all(r["error"].startswith("SimulatorError: FileNotFoundError: ") and "lemon/lemon.xml" in r["error"]
+               for r in rows)
+    assert rows[0]["suite"] == "safety_hazard_avoidance/level_1"
+    assert len(report.problems) == 2

@@ -18,7 +18,7 @@ stages:
       - ../../manifests/vla_arena.yaml
       - ../../data/vla_arena/distractor_dynamic_distractors
       - ../../data/vla_arena/distractor_static_distractors
-      - ../../data/vla_arena/extrapolation_object_preposition_combinations
+      - ../../data/vla_arena/extrapolation_preposition_combinations
       - ../../data/vla_arena/extrapolation_task_workflows
       - ../../data/vla_arena/extrapolation_unseen_objects
       - ../../data/vla_arena/long_horizon
@@ -142,3 +142,32 @@ stages:
           cache: false
     outs:
       - ../../data/vla_arena/eval/focus.png
+  rollout:  # the paper's VLA-Arena table: level 1, 5 tasks per suite, evaluation episodes 15-49, three protocols,
+    # in VLA-Arena's own simulator (.venv-arena: link the asset tree into it with
+    # VLA_ARENA_ASSETS=data/vla_arena/assets bash scripts/setup-vla-arena.sh)
+    foreach: ${rollout.suites}
+    do:
+      cmd: >-
+        premover-data rollout ../../data/vla_arena/heads/heads.safetensors --checkpoint ${cache.checkpoint}
+        --out ../../data/vla_arena/rollout/${item} --suite ${item}/level_1 --tasks ${rollout.tasks}
+        --episodes ${rollout.episodes} --protocol ${rollout.protocols} --alpha ${rollout.alpha}
+        --videos ${rollout.videos} --workers ${rollout.workers} --executor ${rollout.executor}
+      deps:
+        - ../../data/vla_arena/heads/heads.safetensors
+        - ../../data/vla_arena/heads/config.json
+        - ../../premover_data/rollout
+        - ../../premover_data/stages/rollout.py
+        - ../../premover_data/backbones
+        - ../../premover_data/heads
+        - ../../premover_data/sim
+        - ../../premover_data/sources
+        - ../../premover_data/api.py
+        - ../../premover_data/stages/base.py
+        - ../../premover_data/schema.py
+        - ../../premover_data/io.py
+        - ../../premover_data/executors
+      params:
+        - rollout
+      outs:
+        - ../../data/vla_arena/rollout/${item}:
+            persist: true

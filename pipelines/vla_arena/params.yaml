@@ -24,3 +24,15 @@ heads:  # the paper's recipe (Appendix A)
   batch_size: 64
   lr: 0.0001
   seed: 0
+rollout:  # the paper's VLA-Arena table (Section 4): the 11 level-1 suites, 5 tasks each, episodes 15-49
+  suites: [safety_static_obstacles, safety_cautious_grasp, safety_hazard_avoidance, safety_state_preservation,
+           safety_dynamic_obstacles, distractor_static_distractors, distractor_dynamic_distractors,
+           extrapolation_preposition_combinations, extrapolation_task_workflows, extrapolation_unseen_objects,
+           long_horizon]
+  tasks: 0-4
+  episodes: 15-49
+  protocols: full,naive,premover
+  alpha: 0.2  # the paper reuses LIBERO's calibrated alpha on VLA-Arena (App. A): put LIBERO's choice here
+  videos: 2
+  workers: 4
+  executor: local

@@ -16,6 +16,7 @@ from premover_data.cli.options import (Device, ExecutorOption, Out, Seed, Splits
                                       str_list)
 from premover_data.errors import EXIT_REJECTED, EXIT_USAGE, PremoverError
 from premover_data.executors import Executor
+from premover_data.rollout.tasks import Simulator
 from premover_data.sim.orientation import Orientation
 from premover_data.sim.resize import Resize
 from premover_data.stages.cache import CacheConfig
@@ -278,7 +279,12 @@ def rollout(
     checkpoint: Annotated[str, typer.Option(help="The pi05 checkpoint the heads were trained on.")] = (
         RolloutConfig.checkpoint),
     out: Out = Path("data/rollout"),
-    suite: Annotated[str, typer.Option(help="LIBERO suite.")] = RolloutConfig.suite,
+    suite: Annotated[str, typer.Option(help="A LIBERO suite, or a VLA-Arena suite as <suite>/level_<n> (level 1 "
+                                            "when not named; either generation's suite name).")] = (
+        RolloutConfig.suite),
+    simulator: Annotated[Simulator, typer.Option(help="auto: the benchmark's own (VLA-Arena's in its own process "
+                                                      "and venv, scripts/setup-vla-arena.sh); vla_arena also runs "
+                                                      "LIBERO's tasks.")] = Simulator.auto,
     tasks: Annotated[str, typer.Option(help="Task indices in the suite, e.g. 0-9.")] = "0",
     episodes: Annotated[str, typer.Option(help="Initial-state indices, e.g. 15-49 (the paper's evaluation).")] = (
         "15-49"),
@@ -302,8 +308,9 @@ def rollout(
                                                             "52.24 WPM at ~13 Hz).")] = RolloutConfig.steps_per_token,
     replan_steps: Annotated[int, typer.Option(min=1, help="Actions executed per chunk (openpi: 5).")] = (
         RolloutConfig.replan_steps),
-    max_steps: Annotated[int, typer.Option(min=0, help="Step limit; 0: the suite's (openpi's: 220, 280, 300, "
-                                                      "520).")] = RolloutConfig.max_steps,
+    max_steps: Annotated[int, typer.Option(min=0, help="Step limit; 0: the suite's (LIBERO: openpi's 220, 280, "
+                                                      "300, 520, 400; VLA-Arena: its evaluator's 300, 600 for "
+                                                      "long_horizon above level 0).")] = RolloutConfig.max_steps,
     seed: Seed = RolloutConfig.seed,
     device: Device = RolloutConfig.device,
     workers: Workers = 1,
@@ -322,7 +329,8 @@ def rollout(
     config = RolloutConfig(checkpoint=checkpoint, suite=suite, tasks=int_list(tasks), episodes=int_list(episodes),
                            protocols=str_list(protocol), alpha=float_list(alpha), top_k=int_list(top_k),
                            calibration=calibration, videos=videos, steps_per_token=steps_per_token,
-                           replan_steps=replan_steps, max_steps=max_steps, seed=seed, device=device)
+                           replan_steps=replan_steps, max_steps=max_steps, seed=seed, device=device,
+                           simulator=simulator)
     _print(api.rollout(heads, out, config, workers=workers, executor=executor))
 
 

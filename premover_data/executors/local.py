@@ -11,15 +11,17 @@ import queue
 import traceback
 from typing import Any, Callable, Iterator
 
-# Mesa's software rasterizer (llvmpipe) runs as many threads as there are cores in every process; with several
-# workers that oversubscribes the cores, so each worker gets its share unless the user chose a number.
-SOFTWARE_GL_THREADS = "LP_NUM_THREADS"
+# Mesa's software rasterizer (llvmpipe) and torch's CPU kernels (OpenMP) each run as many threads as there are
+# cores in every process; with several workers that oversubscribes the cores, so each worker gets its share of
+# both unless the user chose a number.
+THREAD_VARIABLES = ("LP_NUM_THREADS", "OMP_NUM_THREADS")
 
 
 def worker_env(workers: int) -> dict[str, str]:
-    if workers <= 1 or SOFTWARE_GL_THREADS in os.environ:
+    if workers <= 1:
         return {}
-    return {SOFTWARE_GL_THREADS: str(max(1, (os.cpu_count() or 1) // workers))}
+    share = str(max(1, (os.cpu_count() or 1) // workers))
+    return {name: share for name in THREAD_VARIABLES if name not in os.environ}
 
 
 def _portable(exc: BaseException) -> BaseException:

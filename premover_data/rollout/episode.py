@@ -1,5 +1,6 @@
-"""One streaming episode in LIBERO's own environment, as openpi's LIBERO client runs pi0.5 (examples/libero/main.py):
-OffScreenRenderEnv at 256 px, seeded 7, the task's packaged initial state, 10 settle steps of LIBERO's dummy action,
+"""One streaming episode, as openpi's LIBERO client runs pi0.5 (examples/libero/main.py) and VLA-Arena's openpi
+evaluator repeats it (models/openpi/evaluator.py): the benchmark's OffScreenRenderEnv at 256 px, seeded
+(rollout/tasks.py), the task's packaged initial state, 10 settle steps of LIBERO's dummy action,
 the policy images `obs[::-1, ::-1]` resized to 224 as the prompt format's training pipeline resizes, the 8-d state
 (eef position, eef axis-angle, gripper qpos), action chunks replanned every 5 steps, success from the environment.
 What streaming adds: the prompt visible at a step is its first `clock.visible(step)` tokens, and the protocol's gate
@@ -16,16 +17,13 @@ import torch
 
 from premover_data.backbones.prompts import clean
 from premover_data.rollout.clock import Gate, Protocol, StreamingClock
+from premover_data.rollout.tasks import ENV_SEED
 from premover_data.sim.orientation import policy_image_from_robosuite
 from premover_data.sim.resize import Resize, resize
 from premover_data.sim.robot import quat2axisangle
 
-# openpi examples/libero/main.py: each suite's longest training demo plus a margin
-LIBERO_MAX_STEPS = {"libero_spatial": 220, "libero_object": 280, "libero_goal": 300, "libero_10": 520,
-                    "libero_90": 400}
-SETTLE_STEPS = 10  # openpi's num_steps_wait: the simulator drops the objects in the first steps
-HOLD_ACTION = [0.0] * 6 + [-1.0]  # LIBERO's dummy action
-ENV_SEED = 7  # openpi seeds the env: it moves objects even from a fixed initial state
+SETTLE_STEPS = 10  # openpi's and VLA-Arena's num_steps_wait: the simulator drops the objects in the first steps
+HOLD_ACTION = [0.0] * 6 + [-1.0]  # LIBERO's (and VLA-Arena's) dummy action
 REPLAN_STEPS = 5  # openpi's replan_steps
 
 
@@ -84,7 +82,8 @@ def film_frame(obs: dict, premover, method: Resize, visible: str, status: str) -
 
 def run_episode(env, init_state, instruction: str, premover, protocol: Protocol, clock_steps: int, max_steps: int,
                 method: Resize, postprocess, generator: torch.Generator, replan_steps: int = REPLAN_STEPS,
-                settle_steps: int = SETTLE_STEPS, film: list | None = None) -> EpisodeRecord:
+                settle_steps: int = SETTLE_STEPS, film: list | None = None, env_seed: int = ENV_SEED
+                ) -> EpisodeRecord:
     """Run one episode; an exception inside the simulator or the policy ends it as a failure with its error.
     `film`: a list to append each step's video frame to (rollout/video.py)."""
     prefix = premover.prefix
@@ -98,7 +97,7 @@ def run_episode(env, init_state, instruction: str, premover, protocol: Protocol,
     device = prefix.device
     shape = (1, premover.policy.config.chunk_size, premover.policy.config.max_action_dim)
     try:
-        env.seed(ENV_SEED)  # LIBERO's seed is numpy's global one: per episode, so no episode depends on the last
+        env.seed(env_seed)  # numpy's global seed, in the simulator's process: per episode, so none depends on the last
         env.reset()
         obs = env.set_init_state(init_state)
         for _ in range(settle_steps):

@@ -31,7 +31,7 @@ SUITE_RENAMES = {
     "safety_risk_aware_grasping": "safety_cautious_grasp",
     "robustness_dynamic_distractors": "distractor_dynamic_distractors",
     "robustness_static_distractors": "distractor_static_distractors",
-    "generalization_object_preposition_combinations": "extrapolation_object_preposition_combinations",
+    "generalization_object_preposition_combinations": "extrapolation_preposition_combinations",
     "generalization_task_workflows": "extrapolation_task_workflows",
     "generalization_unseen_objects": "extrapolation_unseen_objects",
 }
@@ -110,3 +110,32 @@ def read_noops(path: Path, f: h5py.File, layout: Layout, *, images: bool = True,
                    bddl_language=spec.language,
                    stored_instruction=stored_instruction, bddl=bddl, states=states, actions=actions,
                    model_xml=None, images=stored, image_convention="opengl")
+
+
+def suite_bddl_files(suite: str, tasks_root: Path | None = None) -> list[Path]:
+    """The BDDL files of a VLA-Arena suite level (`<suite>/level_<n>`, level 1 when not named; either
+    generation's suite name), in VLA-Arena's task order (its task map lists each level's tasks by name)."""
+    head, _, level = canonical_suite(suite).partition("/")
+    root = (tasks_root or default_tasks_root()) / "bddl_files"
+    folders = sorted(p for p in root.iterdir() if p.is_dir()) if root.is_dir() else []
+    match = [p for p in folders if canonical_suite(p.name) == head]
+    if not match:
+        known = ", ".join(sorted(canonical_suite(p.name) for p in folders))
+        raise KeyError(f"unknown suite {suite!r}; LIBERO's are libero_spatial, libero_object, libero_goal, "
+                       f"libero_10, libero_90, VLA-Arena's (as <suite>/level_<n>): {known}")
+    files = sorted((match[0] / (level or "level_1")).glob("*.bddl"))
+    if not files:
+        raise KeyError(f"VLA-Arena suite {head} has no {level} (levels: "
+                       f"{', '.join(sorted(p.name for p in match[0].glob('level_*')))})")
+    return files
+
+
+def init_states(bddl_file: Path) -> list:
+    """The task's packaged initial states (`init_files/<suite>/level_<n>/<task>.pruned_init`, a torch pickle of
+    flattened MuJoCo states: VLA-Arena ships one per task)."""
+    import torch
+
+    parts = bddl_file.parts
+    at = parts.index("bddl_files")
+    path = Path(*parts[:at], "init_files", *parts[at + 1:]).with_suffix(".pruned_init")
+    return list(torch.load(path, weights_only=False))

@@ -1,4 +1,4 @@
-"""`rollout`: pi05 acting in LIBERO while the instruction arrives token by token, under the paper's three
+"""`rollout`: pi05 acting in LIBERO or VLA-Arena while the instruction arrives token by token, under the paper's
 protocols (Table 1), each episode one job (resumable per episode, through the executors).
 
 Episode i of a task starts from the task's i-th packaged initial state, the same state and the same seeded noise
@@ -22,6 +22,7 @@ from premover_data import layout
 from premover_data.errors import ArtifactError, ConfigError
 from premover_data.io import config_hash, pick_device, sha256_file, write_json_atomic, write_text_atomic
 from premover_data.rollout.clock import Protocol, StreamingClock
+from premover_data.rollout.tasks import Simulator, suite_tasks
 from premover_data.schema import ROLLOUT_EPISODES, STEPS_PER_TOKEN
 from premover_data.sim.resize import Resize
 from premover_data.stages.base import Job, Plan, Report, Run, ShardResult, Stage, check_choices
@@ -34,8 +35,8 @@ VIDEO = "videos/shard-{shard:05d}.mp4"  # the episode of the same shard's Parque
 @dataclass(frozen=True)
 class RolloutConfig:
     checkpoint: str = "data/backbone"  # the pi05 the heads were trained on
-    suite: str = "libero_spatial"
-    tasks: tuple[int, ...] = (0,)  # indices in the suite (LIBERO's order)
+    suite: str = "libero_spatial"  # a LIBERO suite, or a VLA-Arena <suite>/level_<n>
+    tasks: tuple[int, ...] = (0,)  # indices in the suite (the benchmark's order)
     episodes: tuple[int, ...] = tuple(range(15, 50))  # the paper's evaluation episodes
     protocols: tuple[str, ...] = TABLE1  # and the ablations gate, inject
     alpha: tuple[float, ...] = (0.2,)  # the injection floor (paper: 0.2, calibrated on episodes 10-14); several:
@@ -47,6 +48,7 @@ class RolloutConfig:
     max_steps: int = 0  # 0: the suite's limit (rollout/episode.py, from openpi)
     seed: int = 0
     device: str = "auto"
+    simulator: Simulator = Simulator.auto  # the benchmark's own; vla_arena also runs LIBERO's tasks
 
     def __post_init__(self):
         check_choices(self)
@@ -76,24 +78,35 @@ class RolloutConfig:
 
 @dataclass
 class RolloutWorker:
-    """A worker's policy with heads (loaded on its first episode) and its LIBERO environments, one per task."""
+    """A worker's policy with heads (loaded on its first episode) and its environments, one per task (VLA-Arena's
+    each in its own simulator process)."""
 
     stage: "RolloutStage"
     loaded: tuple | None = None
     envs: dict = field(default_factory=dict)
+    tasks: dict = field(default_factory=dict)
+
+    def task(self, suite: str, index: int):
+        if suite not in self.tasks:
+            self.tasks[suite] = suite_tasks(suite)
+        return self.tasks[suite][index]
 
     def policy(self):
         if self.loaded is None:
             self.loaded = self.stage.load()
         return self.loaded
 
-    def env(self, suite: str, task: str):
-        if task not in self.envs:
-            from premover_data.sim.libero_env import make_env
-            from premover_data.sources.libero import bddl_path
+    def env(self, bddl: str, simulator: str):
+        if bddl not in self.envs:
+            if simulator == Simulator.vla_arena:
+                from premover_data.sim.remote import RemoteEnv
 
-            self.envs[task] = make_env(bddl_path(suite, task), camera_size=256)
-        return self.envs[task]
+                self.envs[bddl] = RemoteEnv(bddl, camera_size=256)
+            else:
+                from premover_data.sim.libero_env import make_env
+
+                self.envs[bddl] = make_env(bddl, camera_size=256)
+        return self.envs[bddl]
 
     def __enter__(self):
         return self
@@ -133,7 +146,6 @@ class RolloutStage(Stage[RolloutConfig]):
         task's initial states."""
         from premover_data.backbones.pi05 import backbone_identity
         from premover_data.backbones.prompts import resolve_prompt_format
-        from premover_data.sources import libero
 
         config = self.config
         identity = heads_identity(self.heads_file)
@@ -145,10 +157,7 @@ class RolloutStage(Stage[RolloutConfig]):
         if identity.get("prompt_format") != prompt_format:
             raise ConfigError(f"{self.heads_file}: trained with the {identity.get('prompt_format')} prompt, but "
                               f"{config.checkpoint} is prompted with {prompt_format}")
-        try:
-            tasks = libero.suite_tasks(config.suite)
-        except KeyError as exc:
-            raise ConfigError(str(exc).strip("'\"")) from None
+        tasks = suite_tasks(config.suite)
         jobs = []
         inputs = {str(self.heads_file): sha256_file(self.heads_file), f"{config.checkpoint}#weights": backbone}
         if config.calibration:
@@ -156,19 +165,22 @@ class RolloutStage(Stage[RolloutConfig]):
         for index in config.tasks:
             if not 0 <= index < len(tasks):
                 raise ConfigError(f"--tasks {index}: {config.suite} has tasks 0-{len(tasks) - 1}")
-            states = len(libero.init_states(config.suite, tasks[index]))
+            task = tasks[index]
+            simulator = task.simulator(config.simulator)
+            if simulator == Simulator.vla_arena:
+                from premover_data.sim.remote import arena_python
+
+                arena_python()  # set up, or one line now rather than a failure per episode
             for number, episode in enumerate(config.episodes):
-                if not 0 <= episode < states:
-                    raise ConfigError(f"--episodes {episode}: task {index} of {config.suite} has initial states "
-                                      f"0-{states - 1}")
+                task.start(episode)  # refuses an episode beyond the task's initial states
                 for protocol in map(Protocol, config.protocols):
                     for alpha, top_k in config.settings(protocol):
                         jobs.append(self.job(len(jobs), inputs, {
-                            "task_index": index, "task": tasks[index], "episode": episode, "protocol": str(protocol),
+                            "task_index": index, "task": task.name, "simulator": str(simulator), "episode": episode, "protocol": str(protocol),
                             "alpha": alpha, "top_k": top_k, "film": number < config.videos,
                             "layer": identity["layer"], "prompt_format": str(prompt_format)}))
         return Plan(jobs, facts={"backbone": backbone, "layer": identity["layer"],
-                                 "prompt_format": str(prompt_format)})
+                                 "prompt_format": str(prompt_format), "benchmark": tasks[0].benchmark})
 
     def load(self):
         from premover_data.artifacts.heads import load_heads
@@ -188,24 +200,28 @@ class RolloutStage(Stage[RolloutConfig]):
     def run_one(self, job: Job, worker: RolloutWorker) -> ShardResult:
         import torch
 
-        from premover_data.rollout.episode import LIBERO_MAX_STEPS, run_episode
-        from premover_data.sources import libero
-        from premover_data.sources.bddl import instruction_from_task_name
+        from premover_data.rollout.episode import EpisodeRecord, run_episode
 
         config, work = self.config, job.work
         premover, postprocess = worker.policy()
         protocol = Protocol(work["protocol"])
         premover.alpha, premover.top_k = work["alpha"], work["top_k"] or premover.heads.config.top_k
-        instruction = instruction_from_task_name(work["task"])
-        init = libero.init_states(config.suite, work["task"])[work["episode"]]
+        task = worker.task(config.suite, work["task_index"])
+        instruction = task.instruction
+        init, env_seed = task.start(work["episode"])
         # the same noise for every protocol of an episode
         generator = torch.Generator().manual_seed(int(config_hash([config.seed, work["task"],
                                                                    work["episode"]])[:8], 16))
         film = [] if work["film"] else None
-        record = run_episode(worker.env(config.suite, work["task"]), init, instruction, premover, protocol,
-                             config.steps_per_token, config.max_steps or LIBERO_MAX_STEPS[config.suite],
-                             Resize(work["prompt_format"]), postprocess, generator, config.replan_steps, film=film)
-        row = {"suite": config.suite, "task_index": work["task_index"], "task": work["task"],
+        try:
+            env = worker.env(str(task.bddl), work["simulator"])
+        except Exception as exc:  # noqa: BLE001 - a scene that cannot be built fails its episodes, one line each
+            env, record = None, EpisodeRecord(error=f"{exc.__class__.__name__}: {str(exc).splitlines()[0]}")
+        if env is not None:
+            record = run_episode(env, init, instruction, premover, protocol, config.steps_per_token,
+                                 config.max_steps or task.max_steps, Resize(work["prompt_format"]), postprocess,
+                                 generator, config.replan_steps, film=film, env_seed=env_seed)
+        row = {"suite": task.suite, "task_index": work["task_index"], "task": work["task"],
                "episode": work["episode"], "protocol": str(protocol), "alpha": premover.alpha,
                "top_k": premover.top_k, "instruction": instruction,
                "prompt_tokens": record.prompt_tokens, "success": record.success, "steps": record.steps,

@@ -1,0 +1,147 @@
+"""VLA-Arena's simulator in its own process and virtual environment: its code needs robosuite 1.5.1, which cannot
+share one with LIBERO's robosuite 1.4.0, so the rollout runs it as openpi runs its LIBERO client beside the policy
+server. `sim/remote.py` starts this file with the VLA-Arena environment's Python (scripts/setup-vla-arena.sh); it
+imports nothing of premover_data, only the standard library, numpy and vla_arena.
+
+Protocol, on stdin and stdout: each message is a 4-byte big-endian length and a pickle of builtins only (arrays
+travel as (dtype, shape, bytes)), so the two sides' numpy versions need not agree.
+Requests: {"op": "make", "bddl": path, "camera_size": n}, {"op": "seed", "seed": n}, {"op": "reset"},
+{"op": "set_init_state", "state": array}, {"op": "step", "action": [7 floats]}, {"op": "close"}.
+Replies: {"obs": {key: array}, "reward": float, "done": bool} or {"error": "Type: message"}.
+
+`python arena_server.py link-assets ROOT [ROOT ...]` fills VLA-Arena's asset folder (inside its installed package:
+its object classes find their XML only there) with links into the given asset trees, the first tree that has an
+entry winning, and links LIBERO's `scenes/libero_<name>.xml` under VLA-Arena's name `scenes/<name>.xml` where no
+tree has that file (the same scene templates: a `table` body with the same geoms, sized by the arena).
+"""
+
+from __future__ import annotations
+
+import os
+import pickle
+import struct
+import sys
+
+OBS_KEYS = ("agentview_image", "robot0_eye_in_hand_image", "robot0_eef_pos", "robot0_eef_quat",
+            "robot0_gripper_qpos")
+
+
+def pack(value):
+    import numpy as np
+
+    if isinstance(value, np.ndarray):
+        return {"__array__": (value.dtype.str, value.shape, value.tobytes())}
+    if isinstance(value, dict):
+        return {k: pack(v) for k, v in value.items()}
+    if isinstance(value, np.generic):
+        return value.item()
+    return value
+
+
+def unpack(value):
+    import numpy as np
+
+    if isinstance(value, dict):
+        if "__array__" in value:
+            dtype, shape, data = value["__array__"]
+            return np.frombuffer(data, dtype=dtype).reshape(shape).copy()
+        return {k: unpack(v) for k, v in value.items()}
+    return value
+
+
+def send(stream, message: dict) -> None:
+    data = pickle.dumps(pack(message), protocol=4)
+    stream.write(struct.pack(">I", len(data)) + data)
+    stream.flush()
+
+
+def receive(stream) -> dict | None:
+    head = stream.read(4)
+    if len(head) < 4:
+        return None
+    (size,) = struct.unpack(">I", head)
+    return unpack(pickle.loads(stream.read(size)))
+
+
+def serve(requests, replies) -> None:
+    import numpy as np
+
+    env = None
+    while (request := receive(requests)) is not None:
+        op = request["op"]
+        try:
+            if op == "make":
+                from vla_arena.vla_arena.envs.env_wrapper import OffScreenRenderEnv
+
+                env = OffScreenRenderEnv(bddl_file_name=request["bddl"], camera_heights=request["camera_size"],
+                                         camera_widths=request["camera_size"])
+                send(replies, {})
+            elif op == "seed":
+                np.random.seed(request["seed"])  # what LIBERO's env.seed does; VLA-Arena's seed() calls a None
+                send(replies, {})
+            elif op == "close":
+                if env is not None:
+                    env.close()
+                send(replies, {})
+                return
+            else:
+                if op == "reset":
+                    obs, reward, done = env.reset(), 0.0, False
+                elif op == "set_init_state":
+                    obs, reward, done = env.set_init_state(request["state"]), 0.0, False
+                elif op == "step":
+                    obs, reward, done, _ = env.step(request["action"])
+                else:
+                    raise ValueError(f"unknown request {op!r}")
+                send(replies, {"obs": {k: np.asarray(obs[k]) for k in OBS_KEYS}, "reward": float(reward),
+                               "done": bool(done)})
+        except Exception as exc:  # noqa: BLE001 - the client records it as the episode's error
+            text = str(exc).splitlines()[0] if str(exc) else ""
+            send(replies, {"error": f"{exc.__class__.__name__}: {text}"})
+
+
+def link_assets(roots: list[str]) -> str:
+    import vla_arena
+
+    target = os.path.join(os.path.dirname(os.path.abspath(vla_arena.__file__)), "vla_arena", "assets")
+    os.makedirs(target, exist_ok=True)
+    for folder, _, files in os.walk(target):  # an earlier call's links
+        for name in files + [d for d in os.listdir(folder) if os.path.islink(os.path.join(folder, d))]:
+            if os.path.islink(os.path.join(folder, name)):
+                os.unlink(os.path.join(folder, name))
+
+    def link(source: str, dest: str) -> None:
+        if os.path.islink(dest) or not os.path.exists(dest):
+            if os.path.islink(dest):
+                os.unlink(dest)
+            os.symlink(source, dest)
+
+    for root in reversed(roots):  # later roots first, so the first one's links replace theirs
+        for entry in sorted(os.listdir(root)):
+            source = os.path.join(root, entry)
+            if os.path.isdir(source):
+                os.makedirs(os.path.join(target, entry), exist_ok=True)
+                for item in sorted(os.listdir(source)):
+                    link(os.path.join(source, item), os.path.join(target, entry, item))
+            else:
+                link(source, os.path.join(target, entry))
+    scenes = os.path.join(target, "scenes")
+    for name in sorted(os.listdir(scenes)) if os.path.isdir(scenes) else []:
+        renamed = os.path.join(scenes, name[len("libero_"):])
+        if name.startswith("libero_") and name.endswith(".xml") and not os.path.exists(renamed):
+            os.symlink(os.path.realpath(os.path.join(scenes, name)), renamed)
+    return target
+
+
+def main(argv: list[str]) -> None:
+    if argv[:1] == ["link-assets"]:
+        print(link_assets(argv[1:]))
+        return
+    # the protocol owns the real stdout; anything the simulator prints goes to stderr
+    replies = os.fdopen(os.dup(sys.stdout.fileno()), "wb")
+    os.dup2(sys.stderr.fileno(), sys.stdout.fileno())
+    serve(sys.stdin.buffer, replies)
+
+
+if __name__ == "__main__":
+    main(sys.argv[1:])
