@@ -3,7 +3,7 @@ against a plain pi05 step (LeRobot's `predict_action_chunk`), on the same checkp
 run.
 
     .venv/bin/python benchmarks/rollout_bench.py [--checkpoint data/backbone --heads data/heads/heads.safetensors]
-    .venv/bin/python benchmarks/rollout_bench.py --full-size   # a GPU: full-size random-init pi05, bf16
+    .venv/bin/python benchmarks/rollout_bench.py --full-size   # full-size random-init pi05 (bf16 on a GPU)
     .venv/bin/python benchmarks/rollout_bench.py --episodes 4  # the rollout stage: --workers 2 against 1
 
 Target: a premover step at most 1.10x a plain step (the hook and two small MLPs are all it adds). With
@@ -36,7 +36,8 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--checkpoint", default="data/backbone")
     parser.add_argument("--heads", type=Path, default=Path("data/heads/heads.safetensors"))
-    parser.add_argument("--full-size", action="store_true", help="full-size random-init pi05 and heads (GPU)")
+    parser.add_argument("--full-size", action="store_true", help="full-size random-init pi05 and heads (bf16 on a "
+                                                                 "GPU, fp32 on a CPU: about 15 GB)")
     parser.add_argument("--repeats", type=int, default=10)
     parser.add_argument("--episodes", type=int, default=0, help="also time the stage: N episodes, 1 vs 2 workers")
     args = parser.parse_args()
@@ -60,7 +61,8 @@ def main() -> None:
 
         from premover_data.backbones.tiny import image_features
 
-        config = PI05Config(device=device, dtype="bfloat16", input_features=image_features(),
+        config = PI05Config(device=device, dtype="bfloat16" if device == "cuda" else "float32",
+                            input_features=image_features(),
                             output_features={"action": PolicyFeature(type=FeatureType.ACTION, shape=(7,))})
         policy = PI05Policy(config).eval()
         heads = PremoverHeads(HeadsConfig(width=2048)).to(device).eval()

@@ -286,7 +286,9 @@ def rollout(
                                                       "and venv, scripts/setup-vla-arena.sh); vla_arena also runs "
                                                       "LIBERO's tasks.")] = Simulator.auto,
     tasks: Annotated[str, typer.Option(help="Task indices in the suite, e.g. 0-9.")] = "0",
-    episodes: Annotated[str, typer.Option(help="Initial-state indices, e.g. 15-49 (the paper's evaluation).")] = (
+    episodes: Annotated[str, typer.Option(help="Episode indices, e.g. 15-49 (the paper's evaluation; 10-14 its "
+                                               "calibration): LIBERO's i-th initial state, VLA-Arena's one state "
+                                               "seeded 7 + i.")] = (
         "15-49"),
     protocol: Annotated[str, typer.Option(help="full (idle until the whole prompt is visible), naive (act on "
                                                "whatever has arrived), premover (the readiness gate and the "
@@ -316,8 +318,9 @@ def rollout(
     workers: Workers = 1,
     executor: ExecutorOption = Executor.local,
 ) -> None:
-    """Streaming rollouts: pi05 acts in LIBERO while the instruction arrives one token every STEPS_PER_TOKEN
-    steps, under each protocol from the same initial states and noise. OUT/data/shard-NNNNN.parquet (one episode
+    """Streaming rollouts: pi05 acts in LIBERO or VLA-Arena (VLA-Arena's simulator in its own venv and process)
+    while the instruction arrives one token every STEPS_PER_TOKEN steps, under each protocol from the same initial
+    states and noise. OUT/data/shard-NNNNN.parquet (one episode
     each: success, steps, held steps, commit step and tokens, wall-clock, the r_t trace), OUT/metrics.json,
     OUT/table.md and OUT/table.png (the paper's Table 1 layout), OUT/videos/ (--videos). Several --alpha or --top-k
     values calibrate (the paper: --episodes 10-14 --alpha 0,0.1,...,1): OUT/calibration.json and .png; pass that
