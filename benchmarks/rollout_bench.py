@@ -22,14 +22,19 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 
-def timed(fn, repeats: int, sync) -> float:
-    fn()
+def interleaved(first, second, repeats: int, sync) -> tuple[float, float]:
+    """Mean seconds of each, run alternately after one warm-up each, so drift in the machine (memory pressure,
+    clocks, other load) falls on both alike."""
+    first(), second()
     sync()
-    start = time.perf_counter()
+    totals = [0.0, 0.0]
     for _ in range(repeats):
-        fn()
-    sync()
-    return (time.perf_counter() - start) / repeats
+        for i, fn in enumerate((first, second)):
+            start = time.perf_counter()
+            fn()
+            sync()
+            totals[i] += time.perf_counter() - start
+    return totals[0] / repeats, totals[1] / repeats
 
 
 def main() -> None:
@@ -81,10 +86,14 @@ def main() -> None:
     noise = torch.randn((1, policy.config.chunk_size, policy.config.max_action_dim), device=device)
     full = {**batch, "observation.language.tokens": tokens.ids, "observation.language.attention_mask": tokens.mask}
     sync = torch.cuda.synchronize if device == "cuda" else (lambda: None)
-    with torch.inference_mode():
-        plain = timed(lambda: policy.predict_action_chunk(full, noise=noise), args.repeats, sync)
     premover.step(batch, tokens, noise=noise)  # a focus map, so the injection runs in the timed steps
-    with_heads = timed(lambda: premover.step(batch, tokens, noise=noise), args.repeats, sync)
+
+    def plain_step():
+        with torch.inference_mode():
+            policy.predict_action_chunk(full, noise=noise)
+
+    plain, with_heads = interleaved(plain_step, lambda: premover.step(batch, tokens, noise=noise), args.repeats,
+                                    sync)
     print(f"{'full-size' if args.full_size else args.checkpoint} pi05 on {device}, {args.repeats} steps each")
     print(f"plain pi05 step      {plain * 1000:8.1f} ms")
     print(f"premover step        {with_heads * 1000:8.1f} ms   {with_heads / plain:.3f}x plain (target <= 1.10x)")

@@ -11,6 +11,7 @@ REPORT = "meta/report.json"
 DONE = "meta/done/shard-{shard:05d}.json"
 TENSORS = "data/shard-{shard:05d}.safetensors"  # cache-hidden: the hidden states
 INDEX = "index/shard-{shard:05d}.parquet"  # cache-hidden: one row per (frame, prefix) pointing into TENSORS
+VIDEO = "videos/shard-{shard:05d}.mp4"  # rollout: the filmed episode of the same shard's Parquet row
 
 
 def shard_path(out: Path, shard: int) -> Path:

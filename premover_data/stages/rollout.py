@@ -1,8 +1,9 @@
 """`rollout`: pi05 acting in LIBERO or VLA-Arena while the instruction arrives token by token, under the paper's
 protocols (Table 1), each episode one job (resumable per episode, through the executors).
 
-Episode i of a task starts from the task's i-th packaged initial state, the same state and the same seeded noise
-for every protocol, so the action-start rule is the only difference. `full` and `naive` run the plain policy
+Each episode starts from the same initial state, environment seed and policy noise under every protocol
+(rollout/tasks.py: LIBERO's i-th packaged state; VLA-Arena's one state, seeded 7 + i), so the action-start rule is
+the only difference. `full` and `naive` run the plain policy
 (alpha = 1); `premover` gates on r_t >= tau and injects the previous forward's focus map (alpha); the ablations
 `gate` and `inject` do one each. Outputs:
 `data/shard-NNNNN.parquet` (one episode each, `ROLLOUT_EPISODES`), `metrics.json`, `table.md` and `table.png`
@@ -29,7 +30,6 @@ from premover_data.stages.base import Job, Plan, Report, Run, ShardResult, Stage
 
 PROTOCOLS = tuple(Protocol)
 TABLE1 = (Protocol.full, Protocol.naive, Protocol.premover)
-VIDEO = "videos/shard-{shard:05d}.mp4"  # the episode of the same shard's Parquet
 
 
 @dataclass(frozen=True)
@@ -39,13 +39,14 @@ class RolloutConfig:
     tasks: tuple[int, ...] = (0,)  # indices in the suite (the benchmark's order)
     episodes: tuple[int, ...] = tuple(range(15, 50))  # the paper's evaluation episodes
     protocols: tuple[str, ...] = TABLE1  # and the ablations gate, inject
-    alpha: tuple[float, ...] = (0.2,)  # the injection floor (paper: 0.2, calibrated on episodes 10-14); several:
+    alpha: tuple[float, ...] = (0.2,)  # the injection floor (paper: 0.2, calibrated on episodes 10-14); several
+    # values: a calibration sweep
     top_k: tuple[int, ...] = ()  # the readiness score's K (empty: the heads' trained K); several: a sweep
     calibration: str = ""  # a sweep's calibration.json: its chosen alpha and K replace alpha and top_k
     videos: int = 0  # the first N episodes of each task are filmed under every protocol (MP4)
     steps_per_token: int = STEPS_PER_TOKEN
     replan_steps: int = 5  # openpi's
-    max_steps: int = 0  # 0: the suite's limit (rollout/episode.py, from openpi)
+    max_steps: int = 0  # 0: the suite's limit (rollout/tasks.py)
     seed: int = 0
     device: str = "auto"
     simulator: Simulator = Simulator.auto  # the benchmark's own; vla_arena also runs LIBERO's tasks
@@ -131,7 +132,7 @@ def heads_identity(heads_file: Path) -> dict:
 class RolloutStage(Stage[RolloutConfig]):
     name = "rollout"
     schema = ROLLOUT_EPISODES
-    templates = {"episodes": layout.SHARD, "videos": VIDEO}
+    templates = {"episodes": layout.SHARD, "videos": layout.VIDEO}
     unit = "episode"
 
     def __init__(self, config: RolloutConfig, out: Path, heads_file: Path):
@@ -239,7 +240,7 @@ class RolloutStage(Stage[RolloutConfig]):
         if film:
             from premover_data.rollout.video import write_mp4
 
-            files.append(self.out / VIDEO.format(shard=job.shard))
+            files.append(self.out / layout.VIDEO.format(shard=job.shard))
             write_mp4(film, files[-1])
         return self.result(job, 1, files, problems, success=record.success,
                            seconds_per_forward=record.forward_seconds / max(record.forwards, 1))
