@@ -16,5 +16,6 @@ Embedded default done:
   hidden     data/hidden/data/*.safetensors + data/hidden/index/*.parquet   layer-12 hidden states per (frame, prefix)
   heads      data/heads/heads.safetensors, config.json, metrics.json (dvc metrics show), plots/curves.json (dvc plots show)
   evaluate   data/eval/metrics.json (focus IoU, AUROC, readiness, seconds saved), data/eval/focus.png
-  rollout    data/rollout/data/*.parquet (one episode each), metrics.json and table.md (the paper's Table 1 layout)
+  rollout    data/rollout/data/*.parquet (one episode each), metrics.json and table.md (the paper's Table 1 layout),
+             data/rollout/videos/*.mp4 (episode 15 under each protocol: focus map and typed prefix)
 TXT
