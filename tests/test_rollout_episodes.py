@@ -83,6 +83,14 @@ def test_bad_requests_are_refused_before_any_episode(heads_file, backbone_dir, t
     with pytest.raises(ConfigError, match="trained on backbone .* train the heads on this checkpoint"):
         api.rollout(heads_file, tmp_path / "out", config(other))
     assert not list((tmp_path / "out").glob("data/*"))
+    # a backbone-only export of the same policy: no action expert, nothing to act with
+    from safetensors.torch import load_file, save_file
+
+    tensors = load_file(other / "model.safetensors")
+    save_file({k: v for k, v in tensors.items() if "gemma_expert" not in k}, other / "model.safetensors")
+    with pytest.raises(ConfigError, match=r"other: has no action expert \(no gemma_expert\. tensors in "
+                                          r"model.safetensors\): a rollout needs pi05's full policy"):
+        api.rollout(heads_file, tmp_path / "out", config(other))
 
 
 def test_a_calibration_sweep_chooses_a_setting_and_films_the_episodes(heads_file, backbone_dir, tmp_path):

@@ -52,6 +52,24 @@ def backbone_identity(checkpoint: str | Path) -> str:
     return sha256_file(weights_file(checkpoint))
 
 
+ACTION_EXPERT = ("gemma_expert.", "action_out_proj.")  # pi05's action expert and its action head
+
+
+def check_action_expert(checkpoint: str | Path) -> None:
+    """Refuse, from the weight file's header alone, a checkpoint that cannot act: one without pi05's action expert
+    (a PaliGemma backbone, a prefix-only export). Caching hidden states needs only the prefix; a rollout needs
+    both."""
+    from safetensors import safe_open
+
+    weights = weights_file(checkpoint)
+    with safe_open(str(weights), framework="pt") as f:
+        keys = list(f.keys())
+    missing = [part for part in ACTION_EXPERT if not any(part in k for k in keys)]
+    if missing:
+        raise ConfigError(f"{checkpoint}: has no action expert (no {' and no '.join(missing)} tensors in {weights.name}"
+                          f"): a rollout needs pi05's full policy, not only its backbone")
+
+
 def check_loaded(policy, weights: Path) -> None:
     """Refuse a policy any of whose parameters did not come from `weights`: LeRobot's `from_pretrained` prints a
     warning and returns a partly random-init policy on missing, unexpected or mis-shaped keys. The stored keys go

@@ -142,13 +142,14 @@ class RolloutStage(Stage[RolloutConfig]):
         self.num_gpus = 1.0 if self.device.startswith("cuda") else 0.0
 
     def plan(self) -> Plan:
-        """One job per (task, episode, protocol); refuses, before any episode runs, heads trained on another
-        backbone, layer or prompt format than the checkpoint, an unknown suite or task, an episode beyond the
-        task's initial states."""
-        from premover_data.backbones.pi05 import backbone_identity
+        """One job per (task, episode, protocol, setting); refuses, before any episode runs, a checkpoint without
+        the action expert, heads trained on another backbone, layer or prompt format than the checkpoint, an
+        unknown suite or task, an episode beyond the task's initial states, VLA-Arena without its venv."""
+        from premover_data.backbones.pi05 import backbone_identity, check_action_expert
         from premover_data.backbones.prompts import resolve_prompt_format
 
         config = self.config
+        check_action_expert(config.checkpoint)
         identity = heads_identity(self.heads_file)
         backbone = backbone_identity(config.checkpoint)
         prompt_format = resolve_prompt_format("auto", config.checkpoint)
