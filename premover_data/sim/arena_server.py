@@ -105,8 +105,8 @@ def link_assets(roots: list[str]) -> str:
 
     target = os.path.join(os.path.dirname(os.path.abspath(vla_arena.__file__)), "vla_arena", "assets")
     os.makedirs(target, exist_ok=True)
-    for folder, _, files in os.walk(target):  # an earlier call's links
-        for name in files + [d for d in os.listdir(folder) if os.path.islink(os.path.join(folder, d))]:
+    for folder, _, _ in os.walk(target):  # an earlier call's links (os.walk does not follow them)
+        for name in os.listdir(folder):
             if os.path.islink(os.path.join(folder, name)):
                 os.unlink(os.path.join(folder, name))
 
