@@ -133,8 +133,14 @@ def run_episode(env, init_state, instruction: str, premover, protocol: Protocol,
                 record.success = True
                 break
     except Exception as exc:  # noqa: BLE001 - recorded; the other episodes go on
-        record.error = f"{exc.__class__.__name__}: {str(exc).splitlines()[0] if str(exc) else ''}"
+        record.error = one_line(exc)
     return record
+
+
+def one_line(exc: BaseException) -> str:
+    """An exception as an episode's recorded error: its type and the first line of its message."""
+    text = str(exc)
+    return f"{exc.__class__.__name__}: {text.splitlines()[0] if text else ''}"
 
 
 def status(protocol: Protocol, step: int, record: EpisodeRecord, premover, acting: bool) -> str:

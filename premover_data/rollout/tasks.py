@@ -15,6 +15,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from enum import StrEnum
+from functools import cached_property
 from pathlib import Path
 
 from premover_data.errors import ConfigError
@@ -43,22 +44,26 @@ class RolloutTask:
     instruction: str
     max_steps: int
 
+    @cached_property
+    def states(self) -> list:
+        """The task's packaged initial states, read once."""
+        from premover_data.sources import libero, vla_arena
+
+        if self.benchmark == "libero":
+            return list(libero.init_states(self.suite, self.name))
+        return vla_arena.init_states(self.bddl)
+
     def start(self, episode: int):
         """(initial state, environment seed) of an episode; an index beyond the task's states is one line."""
         if self.benchmark == "libero":
-            from premover_data.sources import libero
-
-            states = libero.init_states(self.suite, self.name)
-            if not 0 <= episode < len(states):
+            if not 0 <= episode < len(self.states):
                 raise ConfigError(f"--episodes {episode}: task {self.index} of {self.suite} has initial states "
-                                  f"0-{len(states) - 1}")
-            return states[episode], ENV_SEED
-        from premover_data.sources import vla_arena
-
+                                  f"0-{len(self.states) - 1}")
+            return self.states[episode], ENV_SEED
         if not 0 <= episode < VLA_ARENA_EPISODES:
             raise ConfigError(f"--episodes {episode}: VLA-Arena episodes are 0-{VLA_ARENA_EPISODES - 1} (one "
                               f"initial state per task, the seed 7 + episode)")
-        return vla_arena.init_states(self.bddl)[0], ENV_SEED + episode
+        return self.states[0], ENV_SEED + episode
 
     def simulator(self, asked: Simulator) -> Simulator:
         if asked == Simulator.auto:

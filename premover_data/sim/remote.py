@@ -36,10 +36,10 @@ def arena_python() -> Path:
 class RemoteEnv:
     """VLA-Arena's OffScreenRenderEnv for a BDDL file, both cameras at `camera_size` px, in its own process."""
 
-    def __init__(self, bddl_file: str | Path, camera_size: int = 256, python: Path | None = None):
+    def __init__(self, bddl_file: str | Path, camera_size: int = 256):
         configure_offscreen_gl()
         self.log = tempfile.TemporaryFile()  # robosuite's chatter; its last line explains a crash
-        self.process = subprocess.Popen([str(python or arena_python()), arena_server.__file__],
+        self.process = subprocess.Popen([str(arena_python()), arena_server.__file__],
                                         stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=self.log)
         self.call("make", bddl=str(bddl_file), camera_size=camera_size)
 

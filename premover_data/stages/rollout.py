@@ -178,8 +178,8 @@ class RolloutStage(Stage[RolloutConfig]):
                 for protocol in map(Protocol, config.protocols):
                     for alpha, top_k in config.settings(protocol):
                         jobs.append(self.job(len(jobs), inputs, {
-                            "task_index": index, "task": task.name, "simulator": str(simulator), "episode": episode, "protocol": str(protocol),
-                            "alpha": alpha, "top_k": top_k, "film": number < config.videos,
+                            "task_index": index, "task": task.name, "simulator": str(simulator), "episode": episode,
+                            "protocol": str(protocol), "alpha": alpha, "top_k": top_k, "film": number < config.videos,
                             "layer": identity["layer"], "prompt_format": str(prompt_format)}))
         return Plan(jobs, facts={"backbone": backbone, "layer": identity["layer"],
                                  "prompt_format": str(prompt_format), "benchmark": tasks[0].benchmark})
@@ -202,7 +202,7 @@ class RolloutStage(Stage[RolloutConfig]):
     def run_one(self, job: Job, worker: RolloutWorker) -> ShardResult:
         import torch
 
-        from premover_data.rollout.episode import EpisodeRecord, run_episode
+        from premover_data.rollout.episode import EpisodeRecord, one_line, run_episode
 
         config, work = self.config, job.work
         premover, postprocess = worker.policy()
@@ -218,7 +218,7 @@ class RolloutStage(Stage[RolloutConfig]):
         try:
             env = worker.env(str(task.bddl), work["simulator"])
         except Exception as exc:  # noqa: BLE001 - a scene that cannot be built fails its episodes, one line each
-            env, record = None, EpisodeRecord(error=f"{exc.__class__.__name__}: {str(exc).splitlines()[0]}")
+            env, record = None, EpisodeRecord(error=one_line(exc))
         if env is not None:
             record = run_episode(env, init, instruction, premover, protocol, config.steps_per_token,
                                  config.max_steps or task.max_steps, Resize(work["prompt_format"]), postprocess,
