@@ -111,12 +111,10 @@ def link_assets(roots: list[str]) -> str:
                 os.unlink(os.path.join(folder, name))
 
     def link(source: str, dest: str) -> None:
-        if os.path.islink(dest) or not os.path.exists(dest):
-            if os.path.islink(dest):
-                os.unlink(dest)
+        if not os.path.lexists(dest):  # an earlier root has it
             os.symlink(source, dest)
 
-    for root in reversed(roots):  # later roots first, so the first one's links replace theirs
+    for root in map(os.path.abspath, roots):  # a relative root would make links relative to the target
         for entry in sorted(os.listdir(root)):
             source = os.path.join(root, entry)
             if os.path.isdir(source):
