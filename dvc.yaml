@@ -70,9 +70,12 @@ stages:
       - data/prefixes:
           persist: true
   backbone:
-    cmd: premover-data backbone --out data/backbone --seed ${backbone.seed}
+    cmd: premover-data backbone --out data/backbone --seed ${backbone.seed} --demos data/demos
     deps:
+      - data/demos
       - premover_data/backbones/tiny.py
+      - premover_data/backbones/actions.py
+      - premover_data/sources/libero.py
       - premover_data/api.py
       - premover_data/stages/base.py
       - premover_data/schema.py

@@ -94,11 +94,26 @@ def rollout(heads_file: Path, out: Path, config, workers: int = 1, executor: str
     return run_stage(RolloutStage(config, out, heads_file), executor=executor, workers=workers)
 
 
-def make_backbone(out: Path, seed: int = 0) -> Path:
-    """The embedded default backbone: a seeded tiny random-init pi05 checkpoint directory."""
+def make_backbone(out: Path, seed: int = 0, demos: Path | None = None) -> Path:
+    """The embedded default backbone: a seeded tiny random-init pi05 checkpoint directory; with `demos` (a folder
+    of LIBERO-layout demo files), openpi's action and state statistics computed from them beside it, as a
+    checkpoint converted from openpi carries its training data's."""
+    from premover_data.backbones.actions import norm_stats_from
     from premover_data.backbones.tiny import make_tiny_checkpoint
+    from premover_data.sources.libero import proprio_and_actions
 
-    return make_tiny_checkpoint(Path(out), seed=seed)
+    import numpy as np
+
+    from premover_data.errors import ConfigError
+
+    stats = None
+    if demos is not None:
+        files = sorted(Path(demos).rglob("*.hdf5"))
+        if not files:
+            raise ConfigError(f"--demos {demos}: no .hdf5 demo files to compute the action statistics from")
+        pairs = [proprio_and_actions(f) for f in files]
+        stats = norm_stats_from(np.concatenate([s for s, _ in pairs]), np.concatenate([a for _, a in pairs]))
+    return make_tiny_checkpoint(Path(out), seed=seed, norm_stats=stats)
 
 
 def train_heads(hidden_dir: Path, frames_dir: Path, out: Path, config):

@@ -172,11 +172,12 @@ HIDDEN_INDEX = TableSchema("hidden_index", 1, (
     Field("token_end", pa.int32(), "one past the last prefix token in the prompt"),
     Field("layer", pa.int32(), "language-model layer: the output of language_model.layers[layer]"),
     Field("backbone", pa.string(), "sha256 of the checkpoint's weights"),
-    Field("prompt_format", pa.string(), "openpi (text only) or lerobot (text and discretised state)"),
+    Field("prompt_format", pa.string(), "openpi (text only), openpi_state or lerobot (text and discretised "
+                                        "state)"),
 ))
 
 
-ROLLOUT_EPISODES = TableSchema("rollout_episodes", 1, (
+ROLLOUT_EPISODES = TableSchema("rollout_episodes", 2, (
     Field("suite", pa.string(), "the suite: LIBERO's, or VLA-Arena's as <suite>/level_<n> (its 1.0.0 name)"),
     Field("task_index", pa.int32(), "the task's index in the suite (LIBERO's order)"),
     Field("task", pa.string(), "the task's name"),
@@ -187,8 +188,12 @@ ROLLOUT_EPISODES = TableSchema("rollout_episodes", 1, (
     Field("instruction", pa.string(), "the prompt revealed token by token"),
     Field("prompt_tokens", pa.int32(), "its tokenizer tokens"),
     Field("success", pa.bool_(), "the environment's success before the step limit"),
-    Field("steps", pa.int32(), "simulator steps from the start of typing to the terminal state (holds included)"),
+    Field("steps", pa.int32(), "simulator steps from the first revealed token to the terminal state (holds "
+                               "included)"),
+    Field("horizon", pa.int32(), "the step limit: the typing window plus the suite's acting budget"),
     Field("held_steps", pa.int32(), "steps the robot held (no policy action sent)"),
+    Field("acting_steps", pa.int32(), "steps that sent a policy action: steps - held_steps"),
+    Field("replan_steps", pa.int32(), "actions executed from each predicted chunk before the next forward"),
     Field("commit_step", pa.int32(), "first step a policy action was sent (-1: never)"),
     Field("commit_tokens", pa.int32(), "tokens visible at the commit step (-1: never)"),
     Field("wall_clock_s", pa.float64(), "steps / POLICY_HZ: the paper's wall-clock time"),

@@ -12,7 +12,8 @@ Embedded default done:
              data/frames/meta/report.json (fidelity, empty masks, problems), data/frames/meta/frames.png
   prefixes   data/prefixes/data/*.parquet four prefixes per frame with readiness labels
              data/prefixes/meta/report.json (label balance, referents), data/prefixes/meta/emergence.png
-  backbone   data/backbone/              tiny random-init pi05 checkpoint (LeRobot's architecture, small widths)
+  backbone   data/backbone/              tiny random-init pi05 checkpoint (LeRobot's architecture, small widths),
+             assets/premover/tiny/norm_stats.json (openpi's statistics of the demos' states and actions)
   hidden     data/hidden/data/*.safetensors + data/hidden/index/*.parquet   layer-12 hidden states per (frame, prefix)
   heads      data/heads/heads.safetensors, config.json, metrics.json (dvc metrics show), plots/curves.json (dvc plots show)
   evaluate   data/eval/metrics.json (focus IoU, AUROC, readiness, seconds saved), data/eval/focus.png

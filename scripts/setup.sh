@@ -35,8 +35,9 @@ fi
 [ -x .venv/bin/python ] || "$python" -m venv .venv
 .venv/bin/python -m pip install -q --upgrade pip
 .venv/bin/python -m pip install -q -e ".[dev,pipeline,ray,backbone]"
-# openpi's own image resize, the tests' reference (tests/test_resize.py); its numpy<2 pin is for its websocket
-# client, which the tests do not import
+# openpi's own image resize, the tests' reference (tests/test_resize.py), and its msgpack_numpy, which the rollout's
+# policy server for openpi's clients packs with; its numpy<2 pin is for its websocket client, which runs in
+# .venv-arena (VLA-Arena's openpi evaluator), not here
 .venv/bin/python -m pip install -q --no-deps "openpi-client==0.1.2"
 # VLA-Arena's simulator in its own venv (.venv-arena: robosuite 1.5.1), for rollouts on VLA-Arena's suites
 bash scripts/setup-vla-arena.sh

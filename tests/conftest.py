@@ -23,12 +23,13 @@ def replayed(demo_file, tmp_path_factory):
 
 
 @pytest.fixture(scope="session")
-def backbone_dir(tmp_path_factory):
-    """The tiny random-init pi05 checkpoint (seed 0)."""
+def backbone_dir(demo_file, tmp_path_factory):
+    """The tiny random-init pi05 checkpoint (seed 0), with openpi's action statistics of the test demos, as the
+    embedded default's backbone carries its demos'."""
     pytest.importorskip("lerobot")
-    from premover_data.backbones.tiny import make_tiny_checkpoint
+    from premover_data import api
 
-    return make_tiny_checkpoint(tmp_path_factory.mktemp("backbone"))
+    return api.make_backbone(tmp_path_factory.mktemp("backbone"), demos=demo_file.parent)
 
 
 @pytest.fixture(scope="session")
@@ -50,3 +51,14 @@ def cached(replayed, prefixes_dir, backbone_dir, tmp_path_factory):
     out = tmp_path_factory.mktemp("hidden")
     config = CacheConfig(checkpoint=str(backbone_dir), batch_size=8)
     return api.cache_hidden(replayed[1], prefixes_dir, out, config), out, config
+
+
+@pytest.fixture(scope="session")
+def heads_file(cached, replayed, tmp_path_factory):
+    """Heads trained one epoch on the test cache (the rollout tests' heads). Read-only."""
+    from premover_data.stages.heads import TrainConfig, train
+
+    out = tmp_path_factory.mktemp("rollout_heads")
+    train(cached[1], replayed[1], out, TrainConfig(epochs=1, lr=1e-3, batch_size=16, eval_split="train",
+                                                   device="cpu"))
+    return out / "heads.safetensors"

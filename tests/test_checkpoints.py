@@ -19,7 +19,6 @@ from premover_data.backbones.prompts import LeRobotPrompts, detect_prompt_format
 from premover_data.backbones.tiny import make_tiny_checkpoint, shrunk, TinySizes  # noqa: E402
 from premover_data.backbones.tokenizer import PipelineTokenizer, SplintrGemma  # noqa: E402
 from premover_data.errors import ConfigError  # noqa: E402
-from premover_data.io import sha256_file  # noqa: E402
 
 OPENPI_CAMERAS = ("observation.images.base_0_rgb", "observation.images.left_wrist_0_rgb",
                   "observation.images.right_wrist_0_rgb")
@@ -67,7 +66,41 @@ def test_loaded_weights_equal_the_file_and_identity_is_their_sha256(backbone_dir
     state = policy.state_dict()
     assert stored.keys() == state.keys()
     assert all(torch.equal(stored[k], state[k]) for k in stored)
-    assert backbone_identity(backbone_dir) == sha256_file(backbone_dir / "model.safetensors")
+
+
+def test_the_identity_covers_weights_config_statistics_and_precision(backbone_dir, tmp_path):
+    """Whatever changes the hidden states, the prompt or the actions changes the identity; a README does not."""
+    from premover_data.backbones.pi05 import identity_files
+
+    assert list(identity_files(backbone_dir)) == ["assets/premover/tiny/norm_stats.json", "config.json",
+                                                 "model.safetensors"]
+    base = backbone_identity(backbone_dir, "float32")
+    assert backbone_identity(backbone_dir, "bfloat16") != base
+    copy = tmp_path / "copy"
+    shutil.copytree(backbone_dir, copy)
+    assert backbone_identity(copy, "float32") == base  # the same files anywhere
+    (copy / "README.md").write_text("notes")
+    assert backbone_identity(copy, "float32") == base
+    for name in ("config.json", "assets/premover/tiny/norm_stats.json"):
+        edited = tmp_path / name.replace("/", "_")
+        shutil.copytree(backbone_dir, edited)
+        (edited / name).write_text((edited / name).read_text().replace("0", "1", 1))
+        assert backbone_identity(edited, "float32") != base, name
+
+
+def test_a_weight_file_lerobot_fails_to_read_is_refused_not_loaded_random(backbone_dir, monkeypatch):
+    """LeRobot's from_pretrained prints 'Could not load state dict' and returns its random-init model when its own
+    read of model.safetensors fails; the values check refuses it and quotes LeRobot."""
+    import safetensors.torch
+
+    def unreadable(*_args, **_kwargs):
+        raise OSError("simulated read failure")
+
+    monkeypatch.setattr(safetensors.torch, "load_file", unreadable)
+    with pytest.raises(ConfigError, match=r"tensors whose values differ from the file .* LeRobot said: Returning "
+                                          r"model without loading pretrained weights; refusing") as caught:
+        load_policy(backbone_dir)
+    assert "\n" not in str(caught.value)
 
 
 def test_bfloat16_follows_lerobots_own_loader(backbone_dir):
@@ -191,3 +224,72 @@ def test_lerobot_prompt_tokens_equal_lerobots_own_preprocessor(lerobot_checkpoin
         expected = 2 * (states[0] - lo) / (hi - lo + 1e-8) - 1
     bins = np.digitize(expected, bins=np.linspace(-1, 1, 257)[:-1]) - 1
     assert f"State: {' '.join(map(str, bins))};" in tokenizer._tok.decode(tokens.ids[0].tolist())
+
+
+def test_auto_refuses_to_guess_for_a_lerobot_checkpoint_without_its_preprocessor(lerobot_checkpoint, tmp_path):
+    copied = tmp_path / "copied"
+    shutil.copytree(lerobot_checkpoint, copied)
+    (copied / "policy_preprocessor.json").unlink()
+    with pytest.raises(ConfigError, match=r"copied: has LeRobot's policy_postprocessor.json but no "
+                                          r"policy_preprocessor.json, which its prompt is built with"):
+        detect_prompt_format(copied)
+    renamed = tmp_path / "renamed"
+    shutil.copytree(lerobot_checkpoint, renamed)
+    saved = json.loads((renamed / "policy_preprocessor.json").read_text())
+    for step in saved["steps"]:
+        if step.get("registry_name") == "pi05_prepare_state_tokenizer_processor_step":
+            step["registry_name"] = "my_pi05_prompt_step"
+    (renamed / "policy_preprocessor.json").write_text(json.dumps(saved))
+    with pytest.raises(ConfigError, match=r"a LeRobot preprocessor without pi05's state-prompt step .* steps: .*"
+                                          r"my_pi05_prompt_step.*force --prompt-format"):
+        detect_prompt_format(renamed)
+
+
+def test_openpi_state_prompt_is_openpis_discrete_state_prompt(backbone_dir, tmp_path):
+    """openpi's pi05 default (discrete_state_input=True), chosen where the conversion's config says so: the state
+    quantile-normalised with the checkpoint's norm_stats.json (openpi's Normalize: (x - q01) / (q99 - q01 + 1e-6)
+    * 2 - 1), then the text of openpi's PaligemmaTokenizer.tokenize(prompt, state), as LeRobot's port of it
+    (Pi05PrepareStateTokenizerProcessorStep) writes it; the instruction's tokens found at their place."""
+    from lerobot.lerobot_types import TransitionKey
+    from lerobot.policies.pi05.processor_pi05 import Pi05PrepareStateTokenizerProcessorStep
+
+    from premover_data.backbones.actions import find_norm_stats, read_norm_stats
+    from premover_data.backbones.prompts import OpenpiStatePrompts
+
+    checkpoint = tmp_path / "openpi_state"
+    shutil.copytree(backbone_dir, checkpoint)
+    (checkpoint / "openpi_config.json").write_text(json.dumps({"action_horizon": 10, "discrete_state_input": True}))
+    assert detect_prompt_format(checkpoint) == PromptFormat.openpi_state
+    stats = read_norm_stats(find_norm_stats(checkpoint))["state"]
+    rng = np.random.default_rng(3)
+    states = [stats["mean"] + rng.normal(0, 1, 8).astype(np.float32) * stats["std"] for _ in range(3)]
+    prefixes = ["a", "pick up the black bowl", "open_the top\ndrawer"]
+    ours = OpenpiStatePrompts(checkpoint)(prefixes, states)
+    normalised = np.stack([(s - stats["q01"]) / (stats["q99"] - stats["q01"] + 1e-6) * 2.0 - 1.0 for s in states])
+    transition = {TransitionKey.OBSERVATION: {"observation.state": torch.as_tensor(normalised)},
+                  TransitionKey.COMPLEMENTARY_DATA: {"task": prefixes}}
+    theirs = Pi05PrepareStateTokenizerProcessorStep()(transition)[TransitionKey.COMPLEMENTARY_DATA]["task"]
+    assert [text for text, _ in ours] == theirs and {start for _, start in ours} == {len("Task: ")}
+    tokenizer = SplintrGemma()
+    encoder = Pi05Prefix(load_policy(checkpoint), tokenizer, layer=12, prompts=OpenpiStatePrompts(checkpoint))
+    tokens = encoder.tokenize(prefixes, states)
+    for i, prefix in enumerate(prefixes):
+        a, e = tokens.spans[i]
+        assert tokenizer._tok.decode(tokens.ids[i, a:e].tolist()).strip() == prefix.replace("_", " ").replace("\n", " ")
+    assert tokens.spans[0][1] - tokens.spans[0][0] == 1  # "a": its own token, not the "a" inside "Task: "
+    (checkpoint / "openpi_config.json").write_text(json.dumps({"discrete_state_input": False}))
+    assert detect_prompt_format(checkpoint) == PromptFormat.openpi
+
+
+def test_the_replan_interval_is_the_checkpoints_own(lerobot_checkpoint, backbone_dir, tmp_path):
+    from premover_data.backbones.actions import replan_interval
+
+    assert replan_interval(backbone_dir, "openpi") == (5, [])
+    config = json.loads((lerobot_checkpoint / "config.json").read_text())
+    assert replan_interval(lerobot_checkpoint, "lerobot") == (config["n_action_steps"], [])
+    converted = tmp_path / "converted"
+    shutil.copytree(backbone_dir, converted)
+    (converted / "openpi_config.json").write_text(json.dumps({"action_horizon": 10}))
+    steps, warned = replan_interval(converted, "openpi")
+    assert steps == 5 and len(warned) == 1
+    assert warned[0].startswith("warning: ") and "chunk_size 50 disagrees with the action_horizon 10" in warned[0]

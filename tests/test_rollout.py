@@ -4,17 +4,20 @@ import numpy as np
 import pytest
 import torch
 
+from premover_data.errors import ConfigError
 from premover_data.rollout.clock import Gate, Protocol, StreamingClock
 
 
-def test_token_j_is_visible_from_step_12j_and_full_idles_12_steps_per_token():
+def test_the_first_token_is_visible_at_step_0_and_full_acts_the_whole_budget_after_the_typing_window():
+    """Appendix D: from the first revealed token; token j from step 12 (j - 1), the whole prompt from 12 (n - 1)."""
     clock = StreamingClock(tokens=7)
-    assert [clock.visible(12 * j) for j in range(9)] == [0, 1, 2, 3, 4, 5, 6, 7, 7]
-    assert [clock.visible(12 * j - 1) for j in range(1, 8)] == [0, 1, 2, 3, 4, 5, 6]
-    assert clock.complete_at == 84 and StreamingClock(3, steps_per_token=5).complete_at == 15
+    assert [clock.visible(12 * j) for j in range(9)] == [1, 2, 3, 4, 5, 6, 7, 7, 7]
+    assert [clock.visible(12 * j - 1) for j in range(1, 8)] == [1, 2, 3, 4, 5, 6, 7]  # token j + 1 at 12 j
+    assert clock.complete_at == 72 and StreamingClock(3, steps_per_token=5).complete_at == 10
+    assert clock.horizon(220) == 292
     full = Gate(Protocol.full, clock)
-    assert [full.acts(t) for t in range(86)] == [False] * 84 + [True, True]
-    assert full.committed_at == 84
+    acted = [full.acts(t) for t in range(clock.horizon(220))]
+    assert acted == [False] * 72 + [True] * 220 and full.committed_at == 72
     naive = Gate(Protocol.naive, clock)
     assert naive.acts(0) and naive.committed_at == 0
 
@@ -26,6 +29,11 @@ def test_premover_gate_holds_while_not_ready_and_commits_at_the_first_ready_step
     assert gate.committed_at == 3
     ablation = Gate(Protocol.gate, StreamingClock(tokens=7))
     assert [ablation.acts(t, ready) for t, ready in enumerate(readiness)] == [False, False, False, True, True, True]
+    # the whole prompt visible (step 12 (7 - 1) = 72) and still not ready: the paper's gate keeps waiting
+    waits = Gate(Protocol.premover, StreamingClock(tokens=7))
+    assert not any(waits.acts(t, False) for t in range(300)) and waits.committed_at is None
+    falls_back = Gate(Protocol.premover, StreamingClock(tokens=7), commit_on_full_prompt=True)
+    assert [falls_back.acts(t, False) for t in range(71, 74)] == [False, True, True] and falls_back.committed_at == 72
     assert Gate(Protocol.inject, StreamingClock(tokens=7)).acts(0)
     assert [p for p in Protocol if p.injects] == [Protocol.premover, Protocol.inject]
 
@@ -117,21 +125,69 @@ def test_injection_changes_only_the_image_token_embeddings_by_exactly_w(premover
 
 def test_actions_are_unnormalised_by_the_checkpoints_own_postprocessor(tmp_path):
     """A LeRobot-trained checkpoint's saved postprocessor maps the policy's normalised actions back with its own
-    statistics (QUANTILES: q01 + (a + 1) / 2 * (q99 - q01)); a checkpoint without one is passed through."""
+    statistics (QUANTILES: q01 + (a + 1) / 2 * (q99 - q01)), run by LeRobot's own pipeline; then LIBERO's 7 dims."""
     pytest.importorskip("lerobot")
     from safetensors.numpy import load_file
 
+    from premover_data.backbones.actions import action_postprocessor
     from premover_data.backbones.tiny import make_tiny_checkpoint
-    from premover_data.stages.rollout import postprocessor
 
     checkpoint = make_tiny_checkpoint(tmp_path / "q", state_normalization="QUANTILES")
     actions = torch.linspace(-1, 1, 7).repeat(1, 3, 1)
-    out = postprocessor(str(checkpoint))(actions)
+    out = action_postprocessor(str(checkpoint))(actions)
     stats = load_file(str(next(checkpoint.glob("policy_postprocessor_step_*unnormalizer*.safetensors"))))
-    lo, hi = torch.as_tensor(stats["action.q01"]), torch.as_tensor(stats["action.q99"])
-    torch.testing.assert_close(out, lo + (actions + 1) / 2 * (hi - lo), rtol=1e-5, atol=1e-5)
+    lo, hi = stats["action.q01"], stats["action.q99"]
+    np.testing.assert_allclose(out, lo + (actions.numpy() + 1) / 2 * (hi - lo), rtol=1e-5, atol=1e-5)
+    assert out.shape == (1, 3, 7)
+
+
+def test_openpi_checkpoints_are_unnormalised_with_their_norm_stats_and_keep_seven_dims(tmp_path):
+    """openpi's Unnormalize(use_quantiles=True) on 32-d padded actions with 7-d statistics: the 7 dims mapped,
+    the rest passed through, then LiberoOutputs keeps 7. Checked against the formula in openpi's transforms.py."""
+    pytest.importorskip("lerobot")
+    from premover_data.backbones.actions import action_postprocessor, norm_stats_from, write_norm_stats
+    from premover_data.backbones.tiny import make_tiny_checkpoint
+
+    rng = np.random.default_rng(0)
+    stats = norm_stats_from(rng.normal(size=(500, 8)), rng.normal(size=(500, 7)) * [1, 1, 1, 0.1, 0.1, 0.1, 1])
+    checkpoint = make_tiny_checkpoint(tmp_path / "openpi", norm_stats=stats)
+    assert (checkpoint / "assets/premover/tiny/norm_stats.json").is_file()
+    x = torch.as_tensor(rng.uniform(-1, 1, (2, 10, 32)), dtype=torch.float32)
+    out = action_postprocessor(str(checkpoint))(x)
+    q01, q99 = stats["actions"]["q01"].astype(np.float32), stats["actions"]["q99"].astype(np.float32)
+    np.testing.assert_allclose(out, (x.numpy()[..., :7] + 1.0) / 2.0 * (q99 - q01 + 1e-6) + q01, rtol=1e-6)
+    assert out.shape == (2, 10, 7)
+    # --norm-stats names the file for a checkpoint that lacks it; a malformed one is one line
     plain = make_tiny_checkpoint(tmp_path / "plain")
-    assert postprocessor(str(plain))(actions) is actions
+    other = tmp_path / "stats.json"
+    write_norm_stats({"actions": {"q01": -np.ones(7), "q99": np.ones(7)}}, other)
+    np.testing.assert_allclose(action_postprocessor(str(plain), other)(x), x.numpy()[..., :7] * (1 + 5e-7),
+                               rtol=1e-6, atol=1e-6)
+    other.write_text('{"norm_stats": {"state": {}}}')
+    with pytest.raises(ConfigError, match=r"stats.json: not openpi's norm_stats.json with action quantiles"):
+        action_postprocessor(str(plain), other)
+
+
+def test_a_checkpoint_with_nothing_to_unnormalise_its_actions_is_refused(tmp_path):
+    pytest.importorskip("lerobot")
+    import json
+
+    from premover_data.backbones.actions import action_postprocessor
+    from premover_data.backbones.tiny import make_tiny_checkpoint
+
+    plain = make_tiny_checkpoint(tmp_path / "plain")
+    with pytest.raises(ConfigError, match=r"plain: no policy_postprocessor.json \(LeRobot\) and no norm_stats.json"):
+        action_postprocessor(str(plain))
+    # LeRobot's pi05_base layout: a postprocessor whose unnormaliser has no features
+    base = make_tiny_checkpoint(tmp_path / "base", state_normalization="QUANTILES")
+    saved = json.loads((base / "policy_postprocessor.json").read_text())
+    for step in saved["steps"]:
+        if "features" in step.get("config", {}):
+            step["config"]["features"] = {}
+    (base / "policy_postprocessor.json").write_text(json.dumps(saved))
+    with pytest.raises(ConfigError, match=r"policy_postprocessor.json: holds no action statistics \(its unnormaliser "
+                                          r"has no action feature\)"):
+        action_postprocessor(str(base))
 
 
 def test_settings_sweep_alpha_only_where_it_injects_and_k_only_where_it_gates():
@@ -147,10 +203,11 @@ def test_settings_sweep_alpha_only_where_it_injects_and_k_only_where_it_gates():
 
 def test_calibration_picks_the_highest_success_then_the_shorter_clock():
     pytest.importorskip("lerobot")
-    from premover_data.stages.rollout import calibration, chosen_rows
+    from premover_data.rollout.report import calibration, chosen_rows
 
     def row(alpha, success, clock, protocol="premover"):
-        return {"protocol": protocol, "alpha": alpha, "top_k": 10, "success": success, "wall_clock_s": clock}
+        return {"protocol": protocol, "alpha": alpha, "top_k": 10, "success": success, "wall_clock_s": clock,
+                "error": None}
 
     rows = [row(0.0, False, 10.0), row(0.0, True, 12.0),  # 50%
             row(0.2, True, 11.0), row(0.2, True, 13.0),  # 100%, 12 s
@@ -163,6 +220,28 @@ def test_calibration_picks_the_highest_success_then_the_shorter_clock():
         (0.0, 0.5, 11.0), (0.2, 1.0, 12.0), (0.4, 1.0, 9.5), (1.0, 0.5, 8.0)]
     assert [(r["protocol"], r["alpha"]) for r in chosen_rows(rows, sweep)] == [
         ("premover", 0.4), ("premover", 0.4), ("full", 1.0)]
+
+
+def test_table1_counts_errored_episodes_apart_and_never_committed_ones_in_their_own_column():
+    from premover_data.rollout.report import markdown, table1
+
+    def row(protocol, success, steps, commit=0, error=None):
+        return {"protocol": protocol, "suite": "libero_spatial", "success": success, "wall_clock_s": steps / 13.0,
+                "commit_step": commit, "acting_steps": steps - max(commit, 0), "error": error}
+
+    rows = [row("full", True, 260, 72), row("full", False, 292, 72),
+            row("premover", True, 130, 20), row("premover", False, 292, -1),
+            row("premover", False, 3, 0, error="SimulatorError: the VLA-Arena simulator process exited")]
+    metrics = table1(rows)["protocols"]
+    full, premover = metrics["full"], metrics["premover"]
+    assert (premover["episodes"], premover["errors"], premover["never_committed"]) == (2, 1, 1)
+    assert premover["success"] == 0.5 and premover["wall_clock_all_s"] == pytest.approx((130 + 292) / 2 / 13)
+    assert premover["wall_clock_all_pct_of_full"] == pytest.approx(100 * (130 + 292) / (260 + 292))
+    assert premover["wall_clock_succ_pct_of_full"] == pytest.approx(100 * 130 / 260)
+    assert (full["errors"], full["never_committed"], full["acting_steps_mean"]) == (0, 0, (188 + 220) / 2)
+    assert markdown(table1(rows)).splitlines()[3].endswith("| 1 | 1 |")
+    only_errors = table1([row("naive", False, 0, error="X: y")])["protocols"]["naive"]
+    assert only_errors["success"] is None and only_errors["errors"] == 1
 
 
 def test_video_overlay_tints_exactly_the_patches_at_or_above_08():
@@ -197,3 +276,154 @@ def test_a_calibration_file_sets_alpha_and_k_and_a_bad_one_is_one_line(tmp_path)
     with pytest.raises(ConfigError, match=r"^--calibration .*table.md: not a rollout calibration.json with a "
                                           r"chosen setting \(JSONDecodeError\)$"):
         RolloutConfig(calibration=str(bad))
+
+
+class ScriptedEnv:
+    """A simulator stand-in: a fixed observation, every action written down, never done."""
+
+    def __init__(self):
+        rng = np.random.default_rng(0)
+        self.obs = {"agentview_image": rng.integers(0, 256, (256, 256, 3), dtype=np.uint8),
+                    "robot0_eye_in_hand_image": rng.integers(0, 256, (256, 256, 3), dtype=np.uint8),
+                    "robot0_eef_pos": np.array([0.1, 0.2, 0.9]), "robot0_eef_quat": np.array([1.0, 0.0, 0.0, 0.0]),
+                    "robot0_gripper_qpos": np.array([0.04, -0.04])}
+        self.actions = []
+
+    def seed(self, seed):
+        pass
+
+    def reset(self):
+        return self.obs
+
+    def set_init_state(self, state):
+        return self.obs
+
+    def step(self, action):
+        self.actions.append(list(action))
+        return self.obs, 0.0, False, {}
+
+
+def scripted(premover, monkeypatch, ready_at: int):
+    """Forward i returns readiness ready_at <= i and a chunk whose action j is [i, j, 0, ..., 0]: which forward's
+    which action reached the simulator can be read off it."""
+    from premover_data.rollout.policy import Step
+
+    forwards = []
+
+    def step(batch, tokens, noise=None):
+        i = len(forwards)
+        forwards.append(tokens.ids.shape[1])
+        chunk = torch.zeros((1, premover.policy.config.chunk_size, 32))
+        chunk[0, :, 0], chunk[0, :, 1] = float(i), torch.arange(chunk.shape[1], dtype=torch.float32)
+        r = torch.tensor([1.0 if i >= ready_at else -1.0])
+        return Step(chunk, torch.zeros((1, 512)), r, r > 0)
+
+    monkeypatch.setattr(premover, "step", step)
+    return forwards
+
+
+def test_premover_holds_then_acts_its_commit_forwards_chunk_and_replans_every_five(premover, monkeypatch):
+    from premover_data.rollout.episode import HOLD_ACTION, Schedule, run_episode
+    from premover_data.sim.resize import Resize
+
+    forwards = scripted(premover, monkeypatch, ready_at=7)
+    env = ScriptedEnv()
+    schedule = Schedule(steps_per_token=2, acting_budget=12, replan_steps=5)
+    record = run_episode(env, None, "pick up the black bowl", premover, Protocol.premover, schedule, Resize.openpi,
+                         lambda a: a.numpy()[..., :7], torch.Generator().manual_seed(0))
+    policy = env.actions[10:]  # after the settle steps
+    assert env.actions[:10] == [HOLD_ACTION] * 10
+    # 5 tokens -> horizon 2 * (5 - 1) + 12 = 20; a forward at each of steps 0-7 while holding, the gate fires at 7
+    assert record.horizon == len(policy) == 20 and record.commit_step == 7 and record.held_steps == 7
+    assert policy[:7] == [HOLD_ACTION] * 7
+    # from the commit step: forward 7's chunk, actions 0-4; then forward 8 (step 12), forward 9 (step 17)
+    sent = [(a[0], a[1]) for a in policy[7:]]
+    assert sent == [(7.0, j) for j in range(5)] + [(8.0, j) for j in range(5)] + [(9.0, j) for j in range(3)]
+    assert record.forwards == len(forwards) == 10 and record.readiness_steps == [0, 1, 2, 3, 4, 5, 6, 7, 12, 17]
+    assert record.commit_tokens == 4  # step 7: tokens 1 (step 0), 2 (2), 3 (4), 4 (6)
+
+
+def test_full_and_naive_on_the_scripted_clock(premover, monkeypatch):
+    from premover_data.rollout.episode import HOLD_ACTION, Schedule, run_episode
+    from premover_data.sim.resize import Resize
+
+    schedule = Schedule(steps_per_token=2, acting_budget=12, replan_steps=5)
+    runs = {}
+    for protocol in (Protocol.full, Protocol.naive):
+        scripted(premover, monkeypatch, ready_at=10**6)  # never ready: only the gated protocols read it
+        env = ScriptedEnv()
+        record = run_episode(env, None, "pick up the black bowl", premover, protocol, schedule, Resize.openpi,
+                             lambda a: a.numpy()[..., :7], torch.Generator().manual_seed(0))
+        runs[protocol] = (record, env.actions[10:])
+    full, full_sent = runs[Protocol.full]
+    assert full.commit_step == full.held_steps == 8 and full_sent[:8] == [HOLD_ACTION] * 8
+    assert [(a[0], a[1]) for a in full_sent[8:]] == [(0.0, j) for j in range(5)] + [(1.0, j) for j in range(5)] + [
+        (2.0, j) for j in range(2)]
+    naive, naive_sent = runs[Protocol.naive]
+    assert naive.commit_step == 0 and naive.held_steps == 0 and naive.commit_tokens == 1 and len(naive_sent) == 20
+    assert [a[0] for a in naive_sent] == [0.0] * 5 + [1.0] * 5 + [2.0] * 5 + [3.0] * 5
+
+
+def test_a_gated_protocol_that_never_gets_ready_holds_to_the_horizon(premover, monkeypatch):
+    from premover_data.rollout.episode import HOLD_ACTION, Schedule, run_episode
+    from premover_data.sim.resize import Resize
+
+    for fallback, expected_commit in ((False, -1), (True, 8)):
+        scripted(premover, monkeypatch, ready_at=10**6)
+        env = ScriptedEnv()
+        schedule = Schedule(steps_per_token=2, acting_budget=12, replan_steps=5, commit_on_full_prompt=fallback)
+        record = run_episode(env, None, "pick up the black bowl", premover, Protocol.premover, schedule,
+                             Resize.openpi, lambda a: a.numpy()[..., :7], torch.Generator().manual_seed(0))
+        assert record.commit_step == expected_commit and record.steps == 20
+        if not fallback:
+            assert env.actions[10:] == [HOLD_ACTION] * 20 and record.held_steps == 20 and record.forwards == 20
+
+
+def test_an_empty_prefix_has_no_focus_map_so_the_next_forward_is_not_reweighted(premover):
+    premover.reset()
+    _, batch = observation(3)
+    empty = premover.prefix.tokenize([""], [None])
+    assert empty.spans == [(0, 0)]
+    step = premover.step(batch, empty, noise=noise_for(premover.policy, 3))
+    assert float(step.readiness[0]) == float("-inf") and not bool(step.ready[0])
+    assert premover.weights() is None  # w = 1 everywhere: the next forward is LeRobot's own
+    named = premover.prefix.tokenize(["pick up the black bowl"], [None])
+    premover.step(batch, named, noise=noise_for(premover.policy, 3))
+    assert premover.weights() is not None
+
+
+def test_observation_is_what_openpis_libero_client_sends():
+    """openpi's client (examples/libero/main.py, VLA-Arena's evaluator): images obs[::-1, ::-1], resized by
+    openpi_client.image_tools.resize_with_pad; state: eef position, robosuite's quat2axisangle, gripper qpos."""
+    image_tools = pytest.importorskip("openpi_client.image_tools", reason="openpi-client: scripts/setup.sh installs "
+                                                                          "it")
+    from robosuite.utils.transform_utils import quat2axisangle
+
+    from premover_data.rollout.episode import observation as our_observation
+    from premover_data.sim.resize import Resize
+
+    obs = ScriptedEnv().obs
+    obs["robot0_eef_quat"] = np.array([0.1, 0.7, 0.1, 0.7]) / np.linalg.norm([0.1, 0.7, 0.1, 0.7])
+    slots = [("observation.images.image", "agentview"), ("observation.images.wrist_image", "eye_in_hand")]
+    batch, state = our_observation(obs, slots, Resize.openpi)
+    for name, key in (("observation.images.image", "agentview_image"),
+                      ("observation.images.wrist_image", "robot0_eye_in_hand_image")):
+        theirs = image_tools.convert_to_uint8(image_tools.resize_with_pad(
+            np.ascontiguousarray(obs[key][::-1, ::-1]), 224, 224))
+        assert torch.equal(batch[name][0], torch.from_numpy(theirs).permute(2, 0, 1).float() / 255)
+    theirs = np.concatenate([obs["robot0_eef_pos"], quat2axisangle(obs["robot0_eef_quat"].copy()),
+                             obs["robot0_gripper_qpos"]])
+    np.testing.assert_allclose(state, theirs.astype(np.float32), rtol=0, atol=0)
+
+
+def test_prompt_prefixes_end_at_token_boundaries_of_openpis_cleaned_prompt(premover):
+    from premover_data.rollout.episode import prompt_prefixes
+
+    instruction = "pick_up the black bowl\nbetween the plate "
+    openpi_cleaned = instruction.strip().replace("_", " ").replace("\n", " ")  # PaligemmaTokenizer.tokenize
+    prefixes = prompt_prefixes(instruction, premover.prefix.tokenizer)
+    assert prefixes[0] == "" and prefixes[-1] == openpi_cleaned
+    ids = premover.prefix.tokenizer.encode(openpi_cleaned, add_bos=False).ids
+    assert len(prefixes) == len(ids) + 1
+    for n, prefix in enumerate(prefixes[1:], start=1):
+        assert premover.prefix.tokenizer.encode(prefix, add_bos=False).ids == ids[:n]

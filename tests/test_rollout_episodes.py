@@ -13,16 +13,6 @@ from premover_data.errors import ConfigError  # noqa: E402
 from premover_data.stages.rollout import RolloutConfig  # noqa: E402
 
 
-@pytest.fixture(scope="module")
-def heads_file(cached, replayed, tmp_path_factory):
-    from premover_data.stages.heads import TrainConfig, train
-
-    out = tmp_path_factory.mktemp("rollout_heads")
-    train(cached[1], replayed[1], out, TrainConfig(epochs=1, lr=1e-3, batch_size=16, eval_split="train",
-                                                   device="cpu"))
-    return out / "heads.safetensors"
-
-
 def config(backbone_dir, **kw):
     return RolloutConfig(**{"checkpoint": str(backbone_dir), "suite": "libero_spatial", "tasks": (0,),
                             "episodes": (15,), "max_steps": 30, "steps_per_token": 1, "device": "cpu", **kw})
@@ -42,10 +32,14 @@ def test_three_protocols_from_the_same_state(rolled):
     by = {r["protocol"]: r for r in rows}
     n = by["full"]["prompt_tokens"]
     assert n == 18  # "pick up the black bowl between the plate and the ramekin and place it on the plate"
-    assert all(r["error"] is None and r["steps"] == 30 for r in rows)  # the random policy never succeeds
-    # full idles one step per token here (steps_per_token=1), then acts on the whole prompt
-    assert by["full"]["held_steps"] == by["full"]["commit_step"] == n and by["full"]["commit_tokens"] == n
-    assert by["naive"]["commit_step"] == 0 and by["naive"]["held_steps"] == 0 and by["naive"]["commit_tokens"] == 0
+    # one horizon for every protocol: the typing window (token 1 at step 0, token 18 at step 17 here, one step per
+    # token) plus the acting budget; the random policy never succeeds, so every episode runs to it
+    assert all(r["error"] is None and r["steps"] == r["horizon"] == n - 1 + 30 for r in rows)
+    # full idles through the typing window, then acts the whole budget on the whole prompt
+    assert by["full"]["held_steps"] == by["full"]["commit_step"] == n - 1 and by["full"]["commit_tokens"] == n
+    assert by["full"]["acting_steps"] == 30 and by["full"]["replan_steps"] == 5  # openpi's, for this checkpoint
+    assert by["naive"]["commit_step"] == 0 and by["naive"]["held_steps"] == 0 and by["naive"]["commit_tokens"] == 1
+    assert by["naive"]["acting_steps"] == n - 1 + 30
     assert by["full"]["alpha"] == by["naive"]["alpha"] == 1.0 and by["premover"]["alpha"] == pytest.approx(0.2)
     # premover: a forward at every held step until it commits
     premover = by["premover"]
@@ -113,7 +107,7 @@ def test_a_calibration_sweep_chooses_a_setting_and_films_the_episodes(heads_file
     assert [v.name for v in videos] == ["shard-00000.mp4", "shard-00001.mp4", "shard-00002.mp4"]
     with av.open(str(videos[0])) as container:
         frames = [f.to_ndarray(format="rgb24") for f in container.decode(video=0)]
-    assert len(frames) == 12 and frames[0].shape == (264, 448, 3)
+    assert len(frames) == rows[0]["horizon"] == 17 + 12 and frames[0].shape == (264, 448, 3)
 
 
 def test_a_rollout_in_vla_arenas_simulator_and_a_scene_it_cannot_build(heads_file, backbone_dir, tmp_path):
@@ -129,7 +123,8 @@ def test_a_rollout_in_vla_arenas_simulator_and_a_scene_it_cannot_build(heads_fil
     report = api.rollout(heads_file, tmp_path / "libero", config(backbone_dir, protocols=("naive",),
                                                                  max_steps=6, simulator="vla_arena"))
     (row,) = ds.dataset(tmp_path / "libero" / "data", format="parquet").to_table().to_pylist()
-    assert row["error"] is None and row["steps"] == 6 and row["suite"] == "libero_spatial" and report.rows == 1
+    assert row["error"] is None and row["steps"] == row["horizon"] == 17 + 6 and report.rows == 1
+    assert row["suite"] == "libero_spatial"
     lemon = (arena_python().parents[1] / "lib").glob("python*/site-packages/vla_arena/vla_arena/assets/"
                                                      "stable_scanned_objects/lemon/lemon.xml")
     if any(lemon):
@@ -143,3 +138,82 @@ def test_a_rollout_in_vla_arenas_simulator_and_a_scene_it_cannot_build(heads_fil
                for r in rows)
     assert rows[0]["suite"] == "safety_hazard_avoidance/level_1"
     assert len(report.problems) == 2
+
+
+@pytest.mark.slow
+def test_at_the_papers_clock_full_still_acts_the_suites_whole_budget(heads_file, backbone_dir, tmp_path):
+    """Real parameters: 12 steps per token, openpi's libero_spatial limit. Task 4's prompt has 19 tokens, so its
+    typing window (216 steps) is longer than the old 220-step cap left room for (228 > 220: full acted 0 steps);
+    now every protocol's horizon is the window plus the budget, and full acts all 220."""
+    api.rollout(heads_file, tmp_path, RolloutConfig(checkpoint=str(backbone_dir), suite="libero_spatial", tasks=(4,),
+                                                    episodes=(15,), protocols=("full",), device="cpu"))
+    (row,) = ds.dataset(tmp_path / "data", format="parquet").to_table().to_pylist()
+    assert row["prompt_tokens"] == 19 and row["error"] is None
+    assert row["horizon"] == row["steps"] == 18 * 12 + 220
+    assert row["held_steps"] == row["commit_step"] == 216 and row["acting_steps"] == 220
+    assert row["commit_tokens"] == 19 and row["forwards"] == 220 // 5
+    assert row["wall_clock_s"] == pytest.approx(436 / 13.0)
+
+
+def test_every_protocol_starts_from_the_same_observation(heads_file, backbone_dir):
+    """The episode's initial state, seed and settle steps give every protocol the same first observation, bit for
+    bit: the action-start rule is the only difference."""
+    import numpy as np
+
+    from premover_data.rollout.clock import Protocol
+    from premover_data.rollout.episode import Schedule, episode_noise, run_episode
+    from premover_data.rollout.policy import load_premover
+    from premover_data.rollout.tasks import suite_tasks
+    from premover_data.sim.libero_env import make_env
+    from premover_data.sim.resize import Resize
+
+    class Observed:
+        def __init__(self, env):
+            self.env, self.seen = env, []
+
+        def step(self, action):
+            out = self.env.step(action)
+            self.seen.append(out[0])
+            return out
+
+        def __getattr__(self, name):
+            return getattr(self.env, name)
+
+    task = suite_tasks("libero_spatial")[0]
+    init, seed = task.start(15)
+    premover, postprocess = load_premover(heads_file, str(backbone_dir), "cpu")
+    schedule = Schedule(steps_per_token=1, acting_budget=2)
+    env = make_env(task.bddl, camera_size=256, horizon=schedule.simulator_steps(18))
+    first = {}
+    try:
+        for protocol in (Protocol.full, Protocol.naive, Protocol.premover):
+            observed = Observed(env)
+            run_episode(observed, init, task.instruction, premover, protocol, schedule, Resize.openpi, postprocess,
+                        episode_noise(0, task.name, 15), env_seed=seed)
+            first[protocol] = observed.seen[schedule.settle_steps - 1]  # after the settle steps: what step 0 sees
+    finally:
+        env.close()
+    for protocol in (Protocol.naive, Protocol.premover):
+        for key in ("agentview_image", "robot0_eye_in_hand_image", "robot0_eef_pos", "robot0_gripper_qpos"):
+            assert np.array_equal(first[protocol][key], first[Protocol.full][key]), (protocol, key)
+
+
+def test_heads_from_a_cache_of_another_precision_are_refused(heads_file, backbone_dir, tmp_path):
+    import shutil
+
+    heads = tmp_path / "heads"
+    shutil.copytree(heads_file.parent, heads)
+    recorded = json.loads((heads / "config.json").read_text())
+    assert recorded["cache"]["precision"] == "float32"
+    recorded["cache"]["precision"] = "bfloat16"
+    (heads / "config.json").write_text(json.dumps(recorded))
+    with pytest.raises(ConfigError, match=r"trained on a cache made in bfloat16, but the rollout runs .* in float32 "
+                                          r"on cpu"):
+        api.rollout(heads / "heads.safetensors", tmp_path / "out", config(backbone_dir))
+    plain = tmp_path / "plain"
+    from premover_data.backbones.tiny import make_tiny_checkpoint
+
+    make_tiny_checkpoint(plain)  # the same weights without norm_stats.json: another identity, and nothing to
+    # un-normalise its actions with
+    with pytest.raises(ConfigError, match=r"trained on backbone .* \(its weights, config or statistics differ\)"):
+        api.rollout(heads_file, tmp_path / "out", config(plain))

@@ -9,8 +9,15 @@ DEFAULT_LAYER = 12
 
 class PromptFormat(StrEnum):
     auto = "auto"  # the checkpoint's own (backbones/prompts.py says how it is read)
-    openpi = "openpi"  # openpi's pi05_libero: BOS, the text, then a separately tokenized "\n"
+    openpi = "openpi"  # openpi's pi05_libero (discrete_state_input=False): BOS, the text, then a tokenized "\n"
+    openpi_state = "openpi_state"  # openpi's pi05 default (discrete_state_input=True): "Task: {text}, State:
+    # {256-bin quantile-normalised state};\nAction: ", the state normalised with the checkpoint's norm_stats.json
     lerobot = "lerobot"  # LeRobot's pi05 processor: "Task: {text}, State: {256-bin state};\nAction: "
+
+    @property
+    def trained_by(self) -> str:
+        """Whose training pipeline the format is: openpi's or LeRobot's (its image resize, sim/resize.py)."""
+        return "lerobot" if self == PromptFormat.lerobot else "openpi"
 
 
 class Attention(StrEnum):

@@ -47,9 +47,38 @@ def weights_file(checkpoint: str | Path) -> Path:
     return path
 
 
-def backbone_identity(checkpoint: str | Path) -> str:
-    """The sha256 of the weight file actually loaded, never just a name."""
-    return sha256_file(weights_file(checkpoint))
+# Beside the weights, what changes the hidden states, the prompt or the actions: the policy's config (sizes, image
+# resolution, chunk), LeRobot's processors and their statistics (the prompt's state bins, the un-normalisation),
+# openpi's norm_stats.json. The tokenizer is PaliGemma's whatever the checkpoint (backbones/tokenizer.py).
+IDENTITY_PATTERNS = ("config.json", "policy_*processor*.json", "policy_*processor_step_*.safetensors",
+                     "norm_stats.json", "assets/**/norm_stats.json")
+
+
+def identity_files(checkpoint: str | Path) -> dict[str, Path]:
+    """The files a backbone identity covers, by their path in the checkpoint: the weight file actually loaded and,
+    for a local directory, every file matching IDENTITY_PATTERNS (a hub id: its config.json)."""
+    files = {WEIGHTS: weights_file(checkpoint)}
+    local = Path(checkpoint)
+    if local.is_dir():
+        for pattern in IDENTITY_PATTERNS:
+            files |= {p.relative_to(local).as_posix(): p for p in local.glob(pattern) if p.is_file()}
+    else:
+        from huggingface_hub import hf_hub_download
+
+        files["config.json"] = Path(hf_hub_download(str(checkpoint), "config.json"))
+    return dict(sorted(files.items()))
+
+
+def backbone_identity(checkpoint: str | Path, precision: str) -> str:
+    """What the backbone is, never just a name: the sha256 of every file that changes its hidden states, its prompt
+    or its actions (identity_files), and the precision it runs in."""
+    import hashlib
+
+    from premover_data.io import canonical_json
+
+    record = {"files": {name: sha256_file(path) for name, path in identity_files(checkpoint).items()},
+              "precision": precision}
+    return hashlib.sha256(canonical_json(record).encode()).hexdigest()
 
 
 ACTION_EXPERT = ("gemma_expert.", "action_out_proj.")  # pi05's action expert and its action head
@@ -70,31 +99,62 @@ def check_action_expert(checkpoint: str | Path) -> None:
                           f"): a rollout needs pi05's full policy, not only its backbone")
 
 
-def check_loaded(policy, weights: Path) -> None:
+def policy_keys(policy, stored: list[str]) -> dict[str, str]:
+    """policy parameter name -> the stored tensor LeRobot's `from_pretrained` loads into it, through LeRobot's own
+    key fixes (renames, the tied lm_head). Each stored tensor is stood in for by its index."""
+    with quiet_logging():  # LeRobot's key fixes log each odd key; they are checked here instead
+        fixed = policy._fix_pytorch_state_dict_keys({k: torch.tensor(i) for i, k in enumerate(stored)},  # noqa: SLF001
+                                                    policy.config)
+    return {(k if k.startswith("model.") else f"model.{k}"): stored[int(v)] for k, v in fixed.items()}
+
+
+def check_loaded(policy, weights: Path, said: str = "") -> None:
     """Refuse a policy any of whose parameters did not come from `weights`: LeRobot's `from_pretrained` prints a
-    warning and returns a partly random-init policy on missing, unexpected or mis-shaped keys. The stored keys go
-    through LeRobot's own key fixes, on meta tensors (no weight is read)."""
+    message and returns a partly or wholly random-init policy on missing, unexpected or mis-shaped keys, and when it
+    cannot read the file at all. Keys and shapes are compared for every tensor, and values for a seeded row of
+    each (the stored row cast to the loaded dtype, as loading casts it). `said`: LeRobot's last printed line."""
     from safetensors import safe_open
 
+    state = policy.state_dict()
     try:
         with safe_open(str(weights), framework="pt") as f:
-            stored = {k: torch.empty(f.get_slice(k).get_shape(), device="meta") for k in f.keys()}
+            stored = list(f.keys())
+            shapes = {k: tuple(f.get_slice(k).get_shape()) for k in stored}
+            expected = policy_keys(policy, stored)
+            kinds = {"parameters missing": sorted(state.keys() - expected.keys()),
+                     "unexpected tensors": sorted(expected.keys() - state.keys()),
+                     "tensors of the wrong shape": sorted(k for k in state.keys() & expected.keys()
+                                                          if tuple(state[k].shape) != shapes[expected[k]])}
+            rng = np.random.default_rng(0)
+            differ = []
+            for key in sorted(state.keys() & expected.keys()):
+                loaded = state[key]
+                if key in kinds["tensors of the wrong shape"]:
+                    continue
+                if loaded.ndim == 0:
+                    row, part = f.get_tensor(expected[key]), loaded
+                else:
+                    i = int(rng.integers(loaded.shape[0]))
+                    row, part = f.get_slice(expected[key])[i:i + 1], loaded[i:i + 1]
+                if not torch.equal(row.to(device=part.device, dtype=part.dtype), part):
+                    differ.append(key)
+            kinds["tensors whose values differ from the file"] = differ
     except Exception as exc:  # noqa: BLE001 - safetensors raises several kinds for a damaged file
         raise ConfigError(f"{weights}: not a readable safetensors file ({exc.__class__.__name__}: {exc})") from None
-    logging.disable(logging.WARNING)  # LeRobot's key fixes log each odd key; it logged them while loading
+    if any(kinds.values()):
+        found = "; ".join(f"{len(keys)} {what} (first: {keys[0]})" for what, keys in kinds.items() if keys)
+        lerobot = f"; LeRobot said: {said}" if said else ""
+        raise ConfigError(f"{weights}: LeRobot's pi05 did not load it: {found}{lerobot}; refusing a partly "
+                          f"random-init policy")
+
+
+@contextlib.contextmanager
+def quiet_logging():
+    logging.disable(logging.WARNING)
     try:
-        fixed = policy._fix_pytorch_state_dict_keys(stored, policy.config)  # noqa: SLF001
+        yield
     finally:
         logging.disable(logging.NOTSET)
-    expected = {(k if k.startswith("model.") else f"model.{k}"): tuple(v.shape) for k, v in fixed.items()}
-    actual = {k: tuple(v.shape) for k, v in policy.state_dict().items()}
-    kinds = {"parameters missing": sorted(actual.keys() - expected.keys()),
-             "unexpected tensors": sorted(expected.keys() - actual.keys()),
-             "tensors of the wrong shape": sorted(k for k in actual.keys() & expected.keys()
-                                                  if actual[k] != expected[k])}
-    if any(kinds.values()):
-        said = "; ".join(f"{len(keys)} {what} (first: {keys[0]})" for what, keys in kinds.items() if keys)
-        raise ConfigError(f"{weights}: does not match LeRobot's pi05: {said}; refusing a partly random-init policy")
 
 
 def default_precision(device: str) -> str:
@@ -118,9 +178,12 @@ def load_policy(checkpoint: str | Path, device: str = "cpu", precision: str = "f
     config.device, config.dtype = device, precision
     marker = Path(checkpoint) / MARKER
     sizes = shrunk(TinySizes(**json.loads(marker.read_text())["sizes"])) if marker.is_file() else contextlib.nullcontext()
-    with sizes, contextlib.redirect_stdout(io.StringIO()):  # LeRobot prints its load log; check_loaded decides
+    printed = io.StringIO()
+    # LeRobot prints its load log and logs each odd key: check_loaded decides, and quotes it when it refuses
+    with sizes, contextlib.redirect_stdout(printed), quiet_logging():
         policy = PI05Policy.from_pretrained(str(checkpoint), config=config)
-    check_loaded(policy, weights)
+    said = [line.strip() for line in printed.getvalue().splitlines() if line.strip()]
+    check_loaded(policy, weights, said[-1] if said else "")
     policy.eval()
     policy.requires_grad_(False)
     return policy
@@ -132,6 +195,8 @@ class CheckpointFacts:
 
     width: int  # the language model's hidden width d
     image_features: tuple[str, ...]  # the image slots, in the policy's order
+    chunk_size: int = 50  # actions predicted per forward
+    n_action_steps: int = 50  # of them, executed per chunk by LeRobot's own evaluation
 
     @property
     def slots(self) -> tuple[str | None, ...]:
@@ -164,7 +229,8 @@ def checkpoint_facts(checkpoint: str | Path) -> CheckpointFacts:
                  else get_gemma_config(config["paligemma_variant"]).width)
     except (OSError, json.JSONDecodeError, KeyError, AttributeError) as exc:
         raise ConfigError(f"{config_file}: not a pi05 checkpoint config ({exc.__class__.__name__}: {exc})") from None
-    return CheckpointFacts(int(width), images)
+    return CheckpointFacts(int(width), images, int(config.get("chunk_size", 50)),
+                           int(config.get("n_action_steps", 50)))
 
 
 @dataclass(frozen=True)
@@ -236,9 +302,10 @@ class Pi05Prefix:
         return torch.cat([torch.arange(tokens_per_slot) + order.index(v) * tokens_per_slot
                           for v in self.views]).to(self.device)
 
-    def tokenize(self, prefixes: list[str], states: list[np.ndarray | None]) -> Tokens:
-        """Token ids padded on the right to the batch's longest prompt (padding does not change the hidden states
-        of real tokens), and each prompt's instruction-prefix token span, from the tokenizer's character offsets."""
+    def tokenize(self, prefixes: list[str], states: list[np.ndarray | None], pad_to: int = 0) -> Tokens:
+        """Token ids padded on the right to the batch's longest prompt, or to `pad_to` when longer (padding does
+        not change the hidden states of real tokens), and each prompt's instruction-prefix token span, from the
+        tokenizer's character offsets."""
         rows, spans = [], []
         newline = self.tokenizer.encode("\n", add_bos=False).ids if self.prompts.newline_suffix else []
         for prefix, (text, start) in zip(prefixes, self.prompts(prefixes, states)):
@@ -247,7 +314,7 @@ class Pi05Prefix:
             inside = [i for i, (a, b) in enumerate(enc.spans) if b > start and a < end and b > a]
             spans.append((inside[0], inside[-1] + 1) if inside else (0, 0))
             rows.append(enc.ids + newline)
-        longest = max(map(len, rows))
+        longest = max(*map(len, rows), pad_to)
         ids = torch.zeros((len(rows), longest), dtype=torch.long)
         mask = torch.zeros((len(rows), longest), dtype=torch.bool)
         for i, row in enumerate(rows):
@@ -286,7 +353,7 @@ class Pi05Prefix:
 
 
 def open_prefix(checkpoint: str, layer: int, prompt_format: str, device: str, precision: str,
-                attention: str = "eager") -> Pi05Prefix:
+                attention: str = "eager", norm_stats: str | None = None) -> Pi05Prefix:
     """The checkpoint loaded and wrapped as a Pi05Prefix with its tokenizer and prompt format (cache-hidden's and
     the rollout's one way in)."""
     from premover_data.backbones.prompts import prompts_for
@@ -294,4 +361,5 @@ def open_prefix(checkpoint: str, layer: int, prompt_format: str, device: str, pr
 
     policy = load_policy(checkpoint, device=device, precision=precision)
     tokenizer = load_tokenizer(checkpoint)
-    return Pi05Prefix(policy, tokenizer, layer, prompts_for(prompt_format, checkpoint, tokenizer), attention)
+    return Pi05Prefix(policy, tokenizer, layer, prompts_for(prompt_format, checkpoint, tokenizer, norm_stats),
+                      attention)

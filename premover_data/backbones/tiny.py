@@ -110,12 +110,17 @@ def save_lerobot_processor(config, out: Path, seed: int = 0) -> None:
     post.save_pretrained(out)
 
 
+NORM_STATS_FILE = "assets/premover/tiny/norm_stats.json"  # where openpi's conversion puts assets/<asset_id>/
+
+
 def make_tiny_checkpoint(out: Path, seed: int = 0, sizes: TinySizes = TinySizes(),
-                         cameras: tuple[str, ...] = LIBERO_CAMERAS, state_normalization: str | None = None) -> Path:
+                         cameras: tuple[str, ...] = LIBERO_CAMERAS, state_normalization: str | None = None,
+                         norm_stats: dict | None = None) -> Path:
     """Write a seeded random-init tiny pi05 checkpoint to `out` (idempotent for its arguments). `cameras`: the image
     slots' names, in order. `state_normalization` (MEAN_STD, QUANTILES, ...): also save LeRobot's preprocessor with
     that state normalisation, as a LeRobot-trained checkpoint carries it; None: weights and config alone, as a
-    checkpoint converted from openpi."""
+    checkpoint converted from openpi. `norm_stats` (backbones/actions.py: `norm_stats_from`): openpi's statistics,
+    written where openpi's conversion writes them, so its actions are un-normalised as an openpi checkpoint's."""
     import torch
     from lerobot.configs.types import FeatureType, NormalizationMode, PolicyFeature
     from lerobot.policies.pi05.configuration_pi05 import PI05Config
@@ -125,6 +130,11 @@ def make_tiny_checkpoint(out: Path, seed: int = 0, sizes: TinySizes = TinySizes(
     record = {"kind": "tiny-random-init", "seed": seed, "sizes": asdict(sizes)}
     if tuple(cameras) != LIBERO_CAMERAS or state_normalization is not None:
         record |= {"cameras": list(cameras), "state_normalization": state_normalization}
+    if norm_stats is not None:
+        from premover_data.io import config_hash
+
+        record["norm_stats"] = config_hash({k: {s: [float(x) for x in v] for s, v in d.items()}
+                                            for k, d in norm_stats.items()})
     marker = out / MARKER
     if marker.is_file() and json.loads(marker.read_text()) == record and (out / "model.safetensors").is_file():
         return out
@@ -139,5 +149,9 @@ def make_tiny_checkpoint(out: Path, seed: int = 0, sizes: TinySizes = TinySizes(
     policy.save_pretrained(out)
     if state_normalization is not None:
         save_lerobot_processor(config, out, seed)
+    if norm_stats is not None:
+        from premover_data.backbones.actions import write_norm_stats
+
+        write_norm_stats(norm_stats, out / NORM_STATS_FILE)
     marker.write_text(json.dumps(record, indent=2) + "\n")
     return out

@@ -188,11 +188,16 @@ def cache_hidden(
     layer: Annotated[int, typer.Option(help="Language-model layer k: the output of language_model.layers[k].")] = (
         CacheConfig.layer),
     prompt_format: Annotated[PromptFormat, typer.Option(help="auto (the checkpoint's own: lerobot when it carries "
-                                                             "LeRobot's saved pi05 preprocessor, else openpi), openpi "
-                                                             "(text only, as openpi's pi05_libero) or lerobot (text "
-                                                             "and the 256-bin state, built by the checkpoint's own "
-                                                             "LeRobot preprocessor). A forced format that disagrees "
-                                                             "with the checkpoint is warned about.")] = (
+                                                             "LeRobot's saved pi05 preprocessor; refused when it "
+                                                             "looks LeRobot-trained without it; else openpi, or "
+                                                             "openpi_state where its openpi_config.json says "
+                                                             "discrete_state_input), openpi (text only, as openpi's "
+                                                             "pi05_libero), openpi_state (openpi's pi05 default: "
+                                                             "text and the 256-bin state normalised with its "
+                                                             "norm_stats.json) or lerobot (text and the 256-bin "
+                                                             "state, built by the checkpoint's own LeRobot "
+                                                             "preprocessor). A forced format that disagrees with "
+                                                             "the checkpoint is warned about.")] = (
         CacheConfig.prompt_format),
     batch_size: Annotated[int, typer.Option(min=1, help="(frame, prefix) pairs per forward.")] = CacheConfig.batch_size,
     device: Device = (
@@ -306,13 +311,29 @@ def rollout(
                                                     "OUT/videos/shard-NNNNN.mp4 (the same shard's Parquet row), "
                                                     "the focus map p >= 0.8 tinted, the typed prefix as caption.")]
     = 0,
-    steps_per_token: Annotated[int, typer.Option(min=1, help="Simulator steps per revealed token (the paper: 12, "
-                                                            "52.24 WPM at ~13 Hz).")] = RolloutConfig.steps_per_token,
-    replan_steps: Annotated[int, typer.Option(min=1, help="Actions executed per chunk (openpi: 5).")] = (
+    steps_per_token: Annotated[int, typer.Option(min=0, help="Simulator steps per revealed token (the paper: 12, "
+                                                            "52.24 WPM at ~13 Hz); the first token is revealed at "
+                                                            "step 0; 0: the whole prompt from step 0, as the "
+                                                            "benchmarks' own evaluations give it.")] = (
+        RolloutConfig.steps_per_token),
+    replan_steps: Annotated[int, typer.Option(min=0, help="Actions executed per predicted chunk; 0: the "
+                                                          "checkpoint's own evaluation's (openpi's client: 5; "
+                                                          "LeRobot: the config's n_action_steps).")] = (
         RolloutConfig.replan_steps),
-    max_steps: Annotated[int, typer.Option(min=0, help="Step limit; 0: the suite's (LIBERO: openpi's 220, 280, "
-                                                      "300, 520, 400; VLA-Arena: its evaluator's 300, 600 for "
-                                                      "long_horizon above level 0).")] = RolloutConfig.max_steps,
+    max_steps: Annotated[int, typer.Option(min=0, help="The acting budget: every protocol's horizon is the "
+                                                      "prompt's typing window plus this; 0: the suite's (LIBERO: "
+                                                      "openpi's 220, 280, 300, 520, 400; VLA-Arena: its "
+                                                      "evaluator's 300, 600 for long_horizon above level 0).")] = (
+        RolloutConfig.max_steps),
+    norm_stats: Annotated[str, typer.Option(help="openpi's norm_stats.json, to un-normalise an openpi-converted "
+                                                 "checkpoint's actions (default: the checkpoint's own: LeRobot's "
+                                                 "saved postprocessor, or norm_stats.json / "
+                                                 "assets/<asset_id>/norm_stats.json beside the weights).")] = "",
+    commit_on_full_prompt: Annotated[bool, typer.Option(help="A gated protocol (premover, gate) whose readiness "
+                                                             "is still below tau when the whole prompt is visible "
+                                                             "commits there, as full does. Default: it keeps "
+                                                             "waiting, the paper's rule; its never-committed "
+                                                             "episodes are counted in Table 1.")] = False,
     seed: Seed = RolloutConfig.seed,
     device: Device = RolloutConfig.device,
     workers: Workers = 1,
@@ -324,15 +345,16 @@ def rollout(
     each: success, steps, held steps, commit step and tokens, wall-clock, the r_t trace), OUT/metrics.json,
     OUT/table.md and OUT/table.png (the paper's Table 1 layout), OUT/videos/ (--videos). Several --alpha or --top-k
     values calibrate (the paper: --episodes 10-14 --alpha 0,0.1,...,1): OUT/calibration.json and .png; pass that
-    file to the evaluation run as --calibration. Resumable per episode; refuses heads trained on another backbone
-    or prompt format, an unknown suite or task, or an episode beyond the task's initial states, before any
-    episode."""
+    file to the evaluation run as --calibration. Resumable per episode; refuses, before any episode, heads trained
+    on another backbone, precision or prompt format, a checkpoint without what un-normalises its actions, an unknown
+    suite or task, or an episode beyond the task's initial states."""
     from premover_data import api
 
     config = RolloutConfig(checkpoint=checkpoint, suite=suite, tasks=int_list(tasks), episodes=int_list(episodes),
                            protocols=str_list(protocol), alpha=float_list(alpha), top_k=int_list(top_k),
                            calibration=calibration, videos=videos, steps_per_token=steps_per_token,
-                           replan_steps=replan_steps, max_steps=max_steps, seed=seed, device=device,
+                           replan_steps=replan_steps, max_steps=max_steps, norm_stats=norm_stats,
+                           commit_on_full_prompt=commit_on_full_prompt, seed=seed, device=device,
                            simulator=simulator)
     _print(api.rollout(heads, out, config, workers=workers, executor=executor))
 
@@ -341,12 +363,16 @@ def rollout(
 def backbone(
     out: Out = Path("data/backbone"),
     seed: Seed = 0,
+    demos: Annotated[Optional[Path], typer.Option(
+        help="A folder of LIBERO-layout demo files: openpi's action and state statistics (norm_stats.json) are "
+             "computed from them and written beside the weights, so the rollout un-normalises the tiny policy's "
+             "actions as an openpi checkpoint's.")] = None,
 ) -> None:
     """Write the embedded default backbone: a tiny random-init pi05 of LeRobot's exact architecture (small widths,
     the same 18 layers), as a checkpoint directory that loads like a real one."""
     from premover_data import api
 
-    typer.echo(str(api.make_backbone(out, seed=seed)))
+    typer.echo(str(api.make_backbone(out, seed=seed, demos=demos)))
 
 
 @app.command()

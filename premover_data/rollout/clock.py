@@ -1,14 +1,22 @@
 """The streaming clock of the paper's Appendix D and the three action-start rules of its Table 1.
 
-Typing starts at simulator step 0 (after the settle steps) and takes `steps_per_token` steps per tokenizer token
-(12: 52.24 WPM at ~4 characters per token and ~13 Hz), so token j (1-based) of an n-token prompt is visible from
-step j * 12 on and the whole prompt from step 12 n. Wall-clock time runs from step 0 to the terminal state, holds
-included.
+Appendix D: the first token is revealed at simulator step 0 (after the settle steps) and each next one
+`steps_per_token` steps later (12: 52.24 WPM at ~4 characters per token and ~13 Hz; 0: the whole prompt from step 0,
+as the benchmarks' own evaluations give it), so token j (1-based) of an
+n-token prompt is visible from step 12 (j - 1) on and the whole prompt from step 12 (n - 1): the typing window.
+Wall-clock time runs from step 0, the first revealed token, to the terminal state, holds included.
+
+One horizon for every protocol: the typing window plus the suite's acting budget (openpi's per-suite step limits,
+rollout/tasks.py), so `full`, which idles through the typing window, still acts the whole budget, as openpi's client
+acts all of its `max_steps`; a gated or naive protocol that commits earlier simply has more of the same horizon.
 
 - `full`: idle (hold) until the whole prompt is visible, then act on it.
 - `naive`: act from step 0 on whatever prefix has arrived.
 - `premover`: hold while the readiness r_t < tau, commit at the first r_t >= tau, then act as `full` does (on the
   visible prefix, which keeps growing), with the focus-map injection.
+- a gated protocol whose readiness stays below tau after the whole prompt has arrived keeps holding, as the paper's
+  rule says ("the policy waits if r_t < tau"), until the horizon ends the episode: a never-committed episode,
+  counted apart in Table 1. `commit_on_full_prompt` instead commits there, as `full` would.
 - the paper's Table 3 ablations: `gate` (premover's gate, no injection) and `inject` (naive's timing, with the
   injection).
 """
@@ -44,13 +52,19 @@ class StreamingClock:
     steps_per_token: int = STEPS_PER_TOKEN
 
     def visible(self, step: int) -> int:
-        """Tokens visible at `step`."""
-        return min(self.tokens, max(step, 0) // self.steps_per_token)
+        """Tokens visible at `step`: the first at step 0 (all of them with steps_per_token 0: no streaming)."""
+        if self.steps_per_token == 0:
+            return self.tokens
+        return min(self.tokens, max(step, 0) // self.steps_per_token + 1)
 
     @property
     def complete_at(self) -> int:
-        """The first step at which the whole prompt is visible: the full protocol's idle window."""
-        return self.tokens * self.steps_per_token
+        """The first step at which the whole prompt is visible: the typing window, the full protocol's idle one."""
+        return max(self.tokens - 1, 0) * self.steps_per_token
+
+    def horizon(self, acting_budget: int) -> int:
+        """The episode's step limit under every protocol: the typing window plus the suite's acting budget."""
+        return self.complete_at + acting_budget
 
     @staticmethod
     def seconds(steps: int) -> float:
@@ -64,6 +78,7 @@ class Gate:
 
     protocol: Protocol
     clock: StreamingClock
+    commit_on_full_prompt: bool = False
     committed_at: int | None = None
 
     def acts(self, step: int, ready: bool | None = None) -> bool:
@@ -72,6 +87,6 @@ class Gate:
                 self.committed_at = step
             elif self.protocol == Protocol.full and step >= self.clock.complete_at:
                 self.committed_at = step
-            elif self.protocol.gated and ready:
+            elif self.protocol.gated and (ready or (self.commit_on_full_prompt and step >= self.clock.complete_at)):
                 self.committed_at = step
         return self.committed_at is not None

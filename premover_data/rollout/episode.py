@@ -4,7 +4,9 @@ evaluator repeats it (models/openpi/evaluator.py): the benchmark's OffScreenRend
 the policy images `obs[::-1, ::-1]` resized to 224 as the prompt format's training pipeline resizes, the 8-d state
 (eef position, eef axis-angle, gripper qpos), action chunks replanned every 5 steps, success from the environment.
 What streaming adds: the prompt visible at a step is its first `clock.visible(step)` tokens, and the protocol's gate
-decides whether the step sends a policy action or holds (LIBERO's dummy action: no motion, gripper open).
+decides whether the step sends a policy action or holds (LIBERO's dummy action: no motion, gripper open). Every
+protocol runs the same horizon, the typing window plus the suite's acting budget (rollout/clock.py), and robosuite's
+own horizon is set past it so that it never ends an episode first.
 """
 
 from __future__ import annotations
@@ -16,6 +18,7 @@ import numpy as np
 import torch
 
 from premover_data.backbones.prompts import clean
+from premover_data.io import config_hash
 from premover_data.rollout.clock import Gate, Protocol, StreamingClock
 from premover_data.rollout.tasks import ENV_SEED
 from premover_data.sim.orientation import policy_image_from_robosuite
@@ -27,12 +30,32 @@ HOLD_ACTION = [0.0] * 6 + [-1.0]  # LIBERO's (and VLA-Arena's) dummy action
 REPLAN_STEPS = 5  # openpi's replan_steps
 
 
+@dataclass(frozen=True)
+class Schedule:
+    """The episode's timing: the clock's rate, the suite's acting budget, the replan interval (actions executed per
+    chunk), what a gated protocol does once the whole prompt is visible (rollout/clock.py), the settle steps."""
+
+    steps_per_token: int
+    acting_budget: int
+    replan_steps: int = REPLAN_STEPS
+    commit_on_full_prompt: bool = False
+    settle_steps: int = SETTLE_STEPS
+
+    def clock(self, tokens: int) -> StreamingClock:
+        return StreamingClock(tokens, self.steps_per_token)
+
+    def simulator_steps(self, tokens: int) -> int:
+        """Every env.step an episode of an n-token prompt can take: robosuite's horizon must exceed it."""
+        return self.settle_steps + self.clock(tokens).horizon(self.acting_budget)
+
+
 @dataclass
 class EpisodeRecord:
     prompt_tokens: int = 0
     success: bool = False
     steps: int = 0
     held_steps: int = 0
+    horizon: int = 0
     commit_step: int = -1
     commit_tokens: int = -1
     forwards: int = 0
@@ -56,17 +79,43 @@ def policy_image(obs: dict, view: str, method: Resize, size: int = 224) -> np.nd
     return np.asarray(resize(np.ascontiguousarray(policy_image_from_robosuite(raw)), size, method))
 
 
-def observation(obs: dict, slots, method: Resize, size: int = 224) -> tuple[dict, np.ndarray]:
-    """LeRobot's policy batch (images keyed by the checkpoint's camera names, float in [0, 1], channels first;
-    `observation.state`) and the raw 8-d state."""
-    state = np.concatenate([obs["robot0_eef_pos"], quat2axisangle(np.asarray(obs["robot0_eef_quat"])),
-                            obs["robot0_gripper_qpos"]]).astype(np.float32)
-    batch = {"observation.state": torch.as_tensor(state)[None]}
+def policy_batch(images: dict[str, np.ndarray], state: np.ndarray, slots) -> dict:
+    """LeRobot's policy batch from the views as the policy sees them (uint8 H x W x 3 by view name) and the 8-d
+    state: images keyed by the checkpoint's camera names, float in [0, 1], channels first; `observation.state`."""
+    batch = {"observation.state": torch.as_tensor(np.asarray(state, dtype=np.float32))[None]}
     for name, view in slots:
         if view is not None:
-            img = policy_image(obs, view, method, size)
-            batch[name] = torch.from_numpy(img.copy()).permute(2, 0, 1)[None].float() / 255.0
-    return batch, state
+            batch[name] = torch.from_numpy(np.array(images[view])).permute(2, 0, 1)[None].float() / 255.0
+    return batch
+
+
+def observation(obs: dict, slots, method: Resize, size: int = 224) -> tuple[dict, np.ndarray]:
+    """LeRobot's policy batch of a simulator observation and the raw 8-d state (eef position, eef axis-angle,
+    gripper qpos)."""
+    state = np.concatenate([obs["robot0_eef_pos"], quat2axisangle(np.asarray(obs["robot0_eef_quat"])),
+                            obs["robot0_gripper_qpos"]]).astype(np.float32)
+    images = {view: policy_image(obs, view, method, size) for _, view in slots if view is not None}
+    return policy_batch(images, state, slots), state
+
+
+def episode_noise(seed: int, task: str, episode: int) -> torch.Generator:
+    """The generator of an episode's policy noise: the same for every protocol of the episode, and for a server
+    that serves it (rollout/openpi_server.py)."""
+    return torch.Generator().manual_seed(int(config_hash([seed, task, episode])[:8], 16))
+
+
+def policy_forward(premover, batch: dict, visible: str, state: np.ndarray, generator: torch.Generator):
+    """One action forward of `premover` on the visible prompt, its noise drawn from `generator`; (Step, seconds).
+    The prompt is padded to the checkpoint's `tokenizer_max_length` (pi05: 200), as LeRobot's tokenizer step and
+    openpi's tokenizer pad it: the padding is masked, but it changes the float rounding of the action expert's
+    attention (7e-7 on one chunk of the tiny pi05), so the actions equal the benchmarks' own loops' only with it."""
+    prefix = premover.prefix
+    config = premover.policy.config
+    tokens = prefix.tokenize([visible], [state], pad_to=config.tokenizer_max_length)
+    noise = torch.randn((1, config.chunk_size, config.max_action_dim), generator=generator).to(prefix.device)
+    start = time.perf_counter()
+    out = premover.step({k: v.to(prefix.device) for k, v in batch.items()}, tokens, noise=noise)
+    return out, time.perf_counter() - start
 
 
 def film_frame(obs: dict, premover, method: Resize, visible: str, status: str) -> np.ndarray:
@@ -80,43 +129,37 @@ def film_frame(obs: dict, premover, method: Resize, visible: str, status: str) -
     return compose([policy_image(obs, v, method) for v in views], list(focus), f'typed: "{visible}"', status)
 
 
-def run_episode(env, init_state, instruction: str, premover, protocol: Protocol, clock_steps: int, max_steps: int,
-                method: Resize, postprocess, generator: torch.Generator, replan_steps: int = REPLAN_STEPS,
-                settle_steps: int = SETTLE_STEPS, film: list | None = None, env_seed: int = ENV_SEED
-                ) -> EpisodeRecord:
+def run_episode(env, init_state, instruction: str, premover, protocol: Protocol, schedule: Schedule,
+                method: Resize, postprocess, generator: torch.Generator, film: list | None = None,
+                env_seed: int = ENV_SEED) -> EpisodeRecord:
     """Run one episode; an exception inside the simulator or the policy ends it as a failure with its error.
-    `film`: a list to append each step's video frame to (rollout/video.py)."""
+    `postprocess`: the policy's action chunk to the robot's commands (backbones/actions.py). `film`: a list to
+    append each step's video frame to (rollout/video.py)."""
     prefix = premover.prefix
     prefixes = prompt_prefixes(instruction, prefix.tokenizer)
-    clock = StreamingClock(len(prefixes) - 1, clock_steps)
-    gate = Gate(protocol, clock)
-    record = EpisodeRecord(prompt_tokens=clock.tokens)
+    clock = schedule.clock(len(prefixes) - 1)
+    gate = Gate(protocol, clock, schedule.commit_on_full_prompt)
+    record = EpisodeRecord(prompt_tokens=clock.tokens, horizon=clock.horizon(schedule.acting_budget))
     slots = list(zip(prefix.config.image_features, prefix.slots))
     premover.reset()
     plan: list = []
-    device = prefix.device
-    shape = (1, premover.policy.config.chunk_size, premover.policy.config.max_action_dim)
     try:
         env.seed(env_seed)  # numpy's global seed, in the simulator's process: per episode, so none depends on the last
         env.reset()
         obs = env.set_init_state(init_state)
-        for _ in range(settle_steps):
+        for _ in range(schedule.settle_steps):
             obs, _, _, _ = env.step(HOLD_ACTION)
-        for step in range(max_steps):
+        for step in range(record.horizon):
             visible = prefixes[clock.visible(step)]
             if (protocol.gated and gate.committed_at is None) or (gate.acts(step) and not plan):
                 batch, state = observation(obs, slots, method)
-                tokens = prefix.tokenize([visible], [state])
-                noise = torch.randn(shape, generator=generator).to(device)
-                start = time.perf_counter()
-                out = premover.step({k: v.to(device) for k, v in batch.items()}, tokens, noise=noise)
-                record.forward_seconds += time.perf_counter() - start
+                out, seconds = policy_forward(premover, batch, visible, state, generator)
+                record.forward_seconds += seconds
                 record.forwards += 1
                 record.readiness.append(float(out.readiness[0]))
                 record.readiness_steps.append(step)
                 if gate.acts(step, bool(out.ready[0])) and not plan:
-                    actions = postprocess(out.actions)[0, :replan_steps].cpu().numpy()
-                    plan = list(actions)
+                    plan = list(postprocess(out.actions)[0, :schedule.replan_steps])
             acting = gate.committed_at is not None and bool(plan)
             if acting and record.commit_step < 0:
                 record.commit_step, record.commit_tokens = step, clock.visible(step)

@@ -13,11 +13,14 @@ backbone pass:
 from __future__ import annotations
 
 import contextlib
+import json
 from dataclasses import dataclass
+from pathlib import Path
 
 import torch
 
 from premover_data.backbones.pi05 import Pi05Prefix, Tokens
+from premover_data.errors import ArtifactError
 from premover_data.schema import PATCHES
 
 
@@ -37,16 +40,19 @@ class PremoverPolicy:
         self.policy, self.heads, self.prefix, self.alpha = policy, heads, prefix, float(alpha)
         self.top_k = top_k or heads.config.top_k
         self.previous: torch.Tensor | None = None  # p of the last forward, reweighting the next
+        self.named: torch.Tensor | None = None  # (B,) whether that forward's prefix had any instruction token
 
     def reset(self) -> None:
-        self.previous = None
+        self.previous = self.named = None
 
     def weights(self) -> torch.Tensor | None:
         """Per image token of the prefix, in its embedding order, the injection weight from the last focus map
-        (None: no injection this step). Missing camera slots keep weight 1."""
-        if self.previous is None or self.alpha >= 1.0:
+        (None: no injection this step). Missing camera slots keep weight 1, and so does every image token after a
+        forward whose prefix was empty: it names nothing, so it has no focus map."""
+        if self.previous is None or self.alpha >= 1.0 or not bool(self.named.any()):
             return None
         w_views = self.alpha + (1.0 - self.alpha) * self.previous  # (B, views * patches), VIEWS order
+        w_views = torch.where(self.named[:, None], w_views, torch.ones_like(w_views))
         order = self.prefix.embedding_order()
         w = torch.ones((w_views.shape[0], len(order) * PATCHES), device=w_views.device)
         positions = self.prefix.view_tokens(PATCHES)
@@ -102,5 +108,29 @@ class PremoverPolicy:
         # a prefix with no instruction token yet names nothing: no focus, not ready
         empty = ~lang_mask.any(dim=1)
         p, r = p.masked_fill(empty[:, None], 0.0), r.masked_fill(empty, float("-inf"))
-        self.previous = p
+        self.previous, self.named = p, ~empty
         return Step(actions, p, r, self.heads.ready(r))
+
+
+def heads_identity(heads_file: Path) -> dict:
+    """What train-heads recorded about the cache the heads learnt from (config.json beside heads.safetensors)."""
+    config = Path(heads_file).parent / "config.json"
+    try:
+        return json.loads(config.read_text())["cache"]
+    except (OSError, json.JSONDecodeError, KeyError) as exc:
+        raise ArtifactError(f"{config}: no train-heads config beside the heads ({exc.__class__.__name__}); the "
+                            f"heads' backbone, layer and prompt format cannot be checked") from None
+
+
+def load_premover(heads_file: Path, checkpoint: str, device: str, norm_stats: str | None = None):
+    """(PremoverPolicy, action postprocessor): the checkpoint at the heads' layer and prompt format, in LeRobot's
+    precision for the device, with the heads."""
+    from premover_data.artifacts.heads import load_heads
+    from premover_data.backbones.actions import action_postprocessor
+    from premover_data.backbones.pi05 import default_precision, open_prefix
+
+    identity = heads_identity(heads_file)
+    prefix = open_prefix(checkpoint, identity["layer"], identity["prompt_format"], device, default_precision(device),
+                         norm_stats=norm_stats)
+    heads = load_heads(heads_file).to(device)
+    return PremoverPolicy(prefix.policy, heads, prefix), action_postprocessor(checkpoint, norm_stats)

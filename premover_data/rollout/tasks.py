@@ -2,13 +2,15 @@
 limit, and the simulator each runs in.
 
 - LIBERO (robosuite 1.4.0, in this process): episode i starts from the task's i-th packaged initial state (50 per
-  task), with the environment seeded 7 as openpi's client does; the step limits are openpi's
+  task), with the environment seeded 7, as openpi's client seeds it, right before the episode's reset: each reset
+  samples the fixtures' poses, which no initial state holds, so seeding per episode keeps every episode the one
+  openpi's client runs first after seeding, whichever others run. The acting budgets are openpi's
   (examples/libero/main.py: each suite's longest training demo plus a margin).
 - VLA-Arena (robosuite 1.5.1, in its own process and venv: `sim/remote.py`): its tasks ship one initial state
   each and its own evaluation (models/openpi/evaluator.py) runs every trial from it, the trials differing by the
   random draws of the environment's reset (fixture poses, moving distractors). Episode i therefore starts from
-  that state with the environment seeded 7 + i, so each episode is the same whichever others run. Step limits are
-  that evaluator's: 300, and 600 for long_horizon above level 0.
+  that state with the environment seeded 7 + i, so each episode is the same whichever others run. Acting budgets
+  are that evaluator's: 300, and 600 for long_horizon above level 0.
 """
 
 from __future__ import annotations
@@ -42,7 +44,7 @@ class RolloutTask:
     name: str
     bddl: Path
     instruction: str
-    max_steps: int
+    max_steps: int  # the acting budget after the typing window (openpi's max_steps)
 
     @cached_property
     def states(self) -> list:

@@ -5,7 +5,7 @@ imports nothing of premover_data, only the standard library, numpy and vla_arena
 
 Protocol, on stdin and stdout: each message is a 4-byte big-endian length and a pickle of builtins only (arrays
 travel as (dtype, shape, bytes)), so the two sides' numpy versions need not agree.
-Requests: {"op": "make", "bddl": path, "camera_size": n}, {"op": "seed", "seed": n}, {"op": "reset"},
+Requests: {"op": "make", "bddl": path, "camera_size": n, "env_kwargs": {...}}, {"op": "seed", "seed": n}, {"op": "reset"},
 {"op": "set_init_state", "state": array}, {"op": "step", "action": [7 floats]}, {"op": "close"}.
 Replies: {"obs": {key: array}, "reward": float, "done": bool} or {"error": "Type: message"}.
 
@@ -74,7 +74,7 @@ def serve(requests, replies) -> None:
                 from vla_arena.vla_arena.envs.env_wrapper import OffScreenRenderEnv
 
                 env = OffScreenRenderEnv(bddl_file_name=request["bddl"], camera_heights=request["camera_size"],
-                                         camera_widths=request["camera_size"])
+                                         camera_widths=request["camera_size"], **request.get("env_kwargs", {}))
                 send(replies, {})
             elif op == "seed":
                 np.random.seed(request["seed"])  # what LIBERO's env.seed does; VLA-Arena's seed() calls a None

@@ -21,11 +21,12 @@ def quiet_robosuite() -> None:
 quiet_robosuite()
 
 
-def make_env(bddl_file: str | Path, camera_size: int = 128, segmentation: str | None = None):
-    """LIBERO's OffScreenRenderEnv for a BDDL file, with both cameras at `camera_size` px."""
+def make_env(bddl_file: str | Path, camera_size: int = 128, segmentation: str | None = None, **env_kwargs):
+    """LIBERO's OffScreenRenderEnv for a BDDL file, with both cameras at `camera_size` px; `env_kwargs` go to its
+    constructor (robosuite's `horizon`, say)."""
     with contextlib.redirect_stdout(io.StringIO()):
         from libero.libero.envs import OffScreenRenderEnv
 
         env = OffScreenRenderEnv(bddl_file_name=str(bddl_file), camera_heights=camera_size,
-                                 camera_widths=camera_size, camera_segmentations=segmentation)
+                                 camera_widths=camera_size, camera_segmentations=segmentation, **env_kwargs)
     return env

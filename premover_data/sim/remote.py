@@ -34,14 +34,15 @@ def arena_python() -> Path:
 
 
 class RemoteEnv:
-    """VLA-Arena's OffScreenRenderEnv for a BDDL file, both cameras at `camera_size` px, in its own process."""
+    """VLA-Arena's OffScreenRenderEnv for a BDDL file, both cameras at `camera_size` px, in its own process;
+    `env_kwargs` go to its constructor (robosuite's `horizon`, say)."""
 
-    def __init__(self, bddl_file: str | Path, camera_size: int = 256):
+    def __init__(self, bddl_file: str | Path, camera_size: int = 256, **env_kwargs):
         configure_offscreen_gl()
         self.log = tempfile.TemporaryFile()  # robosuite's chatter; its last line explains a crash
         self.process = subprocess.Popen([str(arena_python()), arena_server.__file__],
                                         stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=self.log)
-        self.call("make", bddl=str(bddl_file), camera_size=camera_size)
+        self.call("make", bddl=str(bddl_file), camera_size=camera_size, env_kwargs=env_kwargs)
 
     def call(self, op: str, **fields):
         try:

@@ -147,7 +147,7 @@ class CacheStage(Stage[CacheConfig]):
         if len(frames.files) != len(prefixes.files):
             raise ArtifactError(f"{self.prefixes_dir}: {len(prefixes.files)} prefixes shards for {len(frames.files)} "
                                 f"frames shards in {self.frames_dir}: re-run prefixes on these frames")
-        backbone = backbone_identity(self.config.checkpoint)
+        backbone = backbone_identity(self.config.checkpoint, self.precision)
         jobs = [self.job(i, {str(f): sha256_file(f), str(p): sha256_file(p)}, {"backbone": backbone, **work},
                          size=rows) for i, (f, p, (rows, work)) in
                 enumerate(zip(frames.files, prefixes.files, self.selected(prefixes)))]
@@ -167,12 +167,13 @@ class CacheStage(Stage[CacheConfig]):
                                 f"(replay --frame-stride)")
         resized = frames.info.details.get("resize", {}).get("method")
         mismatch = (f"warning: the frames were resized as {resized}, the checkpoint's prompt format is "
-                    f"{self.config.prompt_format}: replay with --resize {self.config.prompt_format}",
-                    ) if resized and resized != self.config.prompt_format else ()
+                    f"{self.config.prompt_format}: replay with --resize {self.config.prompt_format.trained_by}",
+                    ) if resized and resized != self.config.prompt_format.trained_by else ()
         size = (f"{pairs} (frame, prefix) pairs x ({image_tokens} + ~{mean_tokens:.1f}) tokens x {facts.width} x "
                 f"{itemsize} B = {projected / 2**30:.2f} GiB projected, {free / 2**30:.1f} GiB free")
         return Plan(jobs, notes=(*mismatch, size),
-                    facts={"backbone": backbone, "prompt_format": str(self.config.prompt_format),
+                    facts={"backbone": backbone, "precision": self.precision,
+                           "prompt_format": str(self.config.prompt_format),
                            "frames_resize": resized, "tokenizer": tokenizer.name, "width": facts.width,
                            "views": list(facts.views), "image_features": list(facts.image_features),
                            "image_tokens": image_tokens, "projected_bytes": projected})

@@ -123,7 +123,8 @@ def train(hidden_dir: Path, frames_dir: Path, out: Path, config: TrainConfig, pr
         bar.close()
     out = Path(out)
     save_heads(model.cpu(), out / HEADS_FILE)
-    identity = {"backbone": cache.info.details.get("backbone"), "layer": cache.info.config["layer"],
+    identity = {"backbone": cache.info.details.get("backbone"), "precision": cache.info.details.get("precision"),
+                "layer": cache.info.config["layer"],
                 "prompt_format": cache.info.config["prompt_format"], "cache_inputs": config_hash(cache.info.inputs)}
     write_json_atomic(out / "config.json", {"heads": asdict(heads_config), "train": asdict(config),
                                             "cache": identity, "code_revision": code_revision(),

@@ -1,0 +1,176 @@
+"""Actions as the checkpoint's own training pipeline turns the policy's output into the robot's commands.
+
+pi05 predicts normalised actions, padded to its `max_action_dim` (32). What undoes the normalisation depends on who
+trained the checkpoint:
+
+- LeRobot (`lerobot-train`, and LeRobot's hub conversions): its saved postprocessor (`policy_postprocessor.json`
+  with the unnormaliser's statistics beside it), run as LeRobot's own evaluation runs it.
+- openpi (weights converted with openpi's `examples/convert_jax_model_to_pytorch.py`, which copies the training
+  run's `assets/<asset_id>/norm_stats.json` beside them): openpi's `Unnormalize` with quantiles, pi05's default,
+  `(x + 1) / 2 * (q99 - q01 + 1e-6) + q01` on the statistics' dimensions, the rest passed through.
+
+Then LIBERO's (and VLA-Arena's) 7 action dims are kept, as openpi's `LiberoOutputs` and LeRobot's LIBERO
+environment keep them. A checkpoint with neither, or whose postprocessor holds no action statistics (LeRobot's
+pi05_base layout: `features: {}`), is refused: its actions would reach the simulator still normalised.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from premover_data.errors import ConfigError
+
+POSTPROCESSOR = "policy_postprocessor.json"
+NORM_STATS = "norm_stats.json"
+ROBOT_ACTION_DIMS = 7  # LIBERO's and VLA-Arena's Panda: 6 OSC_POSE deltas and the gripper
+QUANTILE_EPS = 1e-6  # openpi's
+
+
+def find_norm_stats(checkpoint: str | Path) -> Path | None:
+    """openpi's statistics beside a local checkpoint: `norm_stats.json`, or the one `assets/<asset_id>/norm_stats.json`
+    openpi's conversion copies (asset ids have a slash: `physical-intelligence/libero`)."""
+    local = Path(checkpoint)
+    if not local.is_dir():
+        return None
+    if (local / NORM_STATS).is_file():
+        return local / NORM_STATS
+    found = sorted(local.glob(f"assets/**/{NORM_STATS}"))
+    if len(found) > 1:
+        raise ConfigError(f"{checkpoint}: several {NORM_STATS} ({', '.join(str(p.relative_to(local)) for p in found)})"
+                          f": name the training run's with --norm-stats")
+    return found[0] if found else None
+
+
+def read_norm_stats(path: str | Path) -> dict[str, dict[str, np.ndarray]]:
+    """openpi's `norm_stats.json` (`{"norm_stats": {"actions": {"mean", "std", "q01", "q99"}, "state": ...}}`) as
+    arrays; anything else is one line."""
+    path = Path(path)
+    try:
+        stats = json.loads(path.read_text())["norm_stats"]
+        out = {key: {name: np.asarray(values, dtype=np.float32) for name, values in entry.items()
+                     if values is not None} for key, entry in stats.items()}
+        q01, q99 = out["actions"]["q01"], out["actions"]["q99"]
+    except (OSError, json.JSONDecodeError, KeyError, TypeError, ValueError, AttributeError) as exc:
+        raise ConfigError(f"{path}: not openpi's norm_stats.json with action quantiles ({exc.__class__.__name__}: "
+                          f"{exc})") from None
+    if q01.ndim != 1 or q01.shape != q99.shape or not np.all(np.isfinite(q01)) or not np.all(np.isfinite(q99)):
+        raise ConfigError(f"{path}: actions q01 and q99 must be finite vectors of one length")
+    return out
+
+
+def write_norm_stats(stats: dict[str, dict[str, np.ndarray]], path: Path) -> None:
+    """In openpi's layout (`openpi.shared.normalize.save`)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    body = {key: {name: np.asarray(v, dtype=np.float64).tolist() for name, v in entry.items()}
+            for key, entry in stats.items()}
+    path.write_text(json.dumps({"norm_stats": body}, indent=2) + "\n")
+
+
+def norm_stats_from(states: np.ndarray, actions: np.ndarray) -> dict[str, dict[str, np.ndarray]]:
+    """The statistics openpi's `compute_norm_stats.py` records, over every step of a dataset's (8-d) states and
+    (7-d) actions."""
+    def summary(x: np.ndarray) -> dict[str, np.ndarray]:
+        x = np.asarray(x, dtype=np.float64)
+        return {"mean": x.mean(0), "std": x.std(0), "q01": np.quantile(x, 0.01, axis=0),
+                "q99": np.quantile(x, 0.99, axis=0)}
+
+    return {"state": summary(states), "actions": summary(actions)}
+
+
+@dataclass(frozen=True)
+class OpenpiUnnormalize:
+    """openpi's quantile `Unnormalize` on the statistics' dimensions, then the robot's 7."""
+
+    q01: np.ndarray
+    q99: np.ndarray
+    source: str
+
+    def __call__(self, actions) -> np.ndarray:
+        x = np.asarray(actions.float().cpu().numpy() if hasattr(actions, "cpu") else actions, dtype=np.float32)
+        dim = self.q01.shape[-1]
+        head = (x[..., :dim] + 1.0) / 2.0 * (self.q99 - self.q01 + QUANTILE_EPS) + self.q01
+        return np.concatenate([head, x[..., dim:]], axis=-1)[..., :ROBOT_ACTION_DIMS]
+
+
+@dataclass(frozen=True)
+class LeRobotPostprocess:
+    """The checkpoint's saved LeRobot postprocessor, then the robot's 7 dims."""
+
+    pipeline: object
+    source: str
+
+    def __call__(self, actions) -> np.ndarray:
+        out = self.pipeline(actions.cpu())
+        return np.asarray(out.float().numpy(), dtype=np.float32)[..., :ROBOT_ACTION_DIMS]
+
+
+def lerobot_postprocessor(checkpoint: str | Path) -> LeRobotPostprocess:
+    """The saved postprocessor, refused when its unnormaliser holds no action statistics."""
+    from lerobot.configs.types import NormalizationMode
+    from lerobot.processor import PolicyProcessorPipeline, UnnormalizerProcessorStep
+    from lerobot.processor.converters import policy_action_to_transition, transition_to_policy_action
+
+    pipeline = PolicyProcessorPipeline.from_pretrained(
+        str(checkpoint), config_filename=POSTPROCESSOR, to_transition=policy_action_to_transition,
+        to_output=transition_to_policy_action)
+    steps = [s for s in pipeline.steps if isinstance(s, UnnormalizerProcessorStep)]
+    mode = None
+    for step in steps:
+        feature = step.features.get("action")
+        if feature is not None:
+            mode = step.norm_map.get(feature.type, NormalizationMode.IDENTITY)
+            if mode == NormalizationMode.IDENTITY or step.stats.get("action"):
+                return LeRobotPostprocess(pipeline, f"{checkpoint}/{POSTPROCESSOR}")
+    raise ConfigError(f"{checkpoint}/{POSTPROCESSOR}: holds no action statistics (its unnormaliser "
+                      f"{'has no action feature' if mode is None else f'has no {mode.value} statistics'}): the "
+                      f"policy's actions would reach the simulator normalised; give openpi's statistics with "
+                      f"--norm-stats")
+
+
+def action_postprocessor(checkpoint: str | Path, norm_stats: str | Path | None = None):
+    """The function from the policy's (B, chunk, max_action_dim) output to the robot's (B, chunk, 7) commands:
+    `norm_stats` (openpi's file) when given, else the checkpoint's LeRobot postprocessor, else openpi's statistics
+    beside it; neither is one line."""
+    if norm_stats:
+        stats = read_norm_stats(norm_stats)["actions"]
+        return OpenpiUnnormalize(stats["q01"], stats["q99"], str(norm_stats))
+    local = Path(checkpoint)
+    if not local.is_dir() or (local / POSTPROCESSOR).is_file():
+        return lerobot_postprocessor(checkpoint)
+    found = find_norm_stats(local)
+    if found is not None:
+        stats = read_norm_stats(found)["actions"]
+        return OpenpiUnnormalize(stats["q01"], stats["q99"], str(found))
+    raise ConfigError(f"{checkpoint}: no {POSTPROCESSOR} (LeRobot) and no {NORM_STATS} (openpi, in assets/<asset_id>/"
+                      f"): nothing says how to un-normalise its actions; give openpi's file with --norm-stats")
+
+
+OPENPI_REPLAN_STEPS = 5  # openpi's LIBERO client (examples/libero/main.py) and VLA-Arena's openpi evaluator
+
+
+def replan_interval(checkpoint: str | Path, trained_by: str) -> tuple[int, list[str]]:
+    """How many actions of each predicted chunk the checkpoint's own evaluation executes before the next forward:
+    LeRobot's `n_action_steps` (config.json) for a LeRobot-trained checkpoint, openpi's client's 5 for one converted
+    from openpi; and a warning where the config's chunk disagrees with the horizon openpi trained it with
+    (`action_horizon` in openpi's conversion config, kept as openpi_config.json)."""
+    from premover_data.backbones.pi05 import checkpoint_facts
+    from premover_data.backbones.prompts import OPENPI_CONFIG
+
+    facts = checkpoint_facts(checkpoint)
+    warnings = []
+    openpi_config = Path(checkpoint) / OPENPI_CONFIG
+    if trained_by == "openpi" and openpi_config.is_file():
+        try:
+            horizon = json.loads(openpi_config.read_text()).get("action_horizon")
+        except (OSError, json.JSONDecodeError, AttributeError):
+            horizon = None
+        if horizon is not None and int(horizon) != facts.chunk_size:
+            warnings.append(f"warning: {checkpoint}: config.json's chunk_size {facts.chunk_size} disagrees with the "
+                            f"action_horizon {horizon} openpi trained it with ({OPENPI_CONFIG}): set chunk_size to "
+                            f"{horizon}")
+    steps = facts.n_action_steps if trained_by == "lerobot" else OPENPI_REPLAN_STEPS
+    return min(steps, facts.chunk_size), warnings

@@ -1,0 +1,164 @@
+"""The rollout's report: Table 1 (the paper's layout: success, wall-clock time over all and over successful
+episodes, in seconds and as % of full), the calibration sweep (App. A) and their pictures, from the episodes' rows
+(schema.ROLLOUT_EPISODES).
+
+Errored episodes (the simulator or the policy raised) are counted apart: they say nothing about a protocol, so they
+enter neither the success rate nor a wall-clock mean. A gated protocol's never-committed episodes (readiness below
+tau to the end of the horizon, rollout/clock.py) are counted in their own column; they stay in the means, as the
+paper's timeouts do.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from premover_data.errors import ConfigError
+from premover_data.rollout.clock import Protocol
+
+PROTOCOLS = tuple(Protocol)
+
+
+def table1(rows: list[dict]) -> dict:
+    """Per protocol: success rate, mean wall-clock time over all and over successful episodes, and each as a
+    percentage of the full-prompt protocol's (the paper's Table 1), over the episodes that ran; errored and
+    never-committed episodes counted."""
+    import numpy as np
+
+    out = {}
+    for protocol in [p for p in PROTOCOLS if any(r["protocol"] == p for r in rows)]:
+        mine = [r for r in rows if r["protocol"] == protocol]
+        ran = [r for r in mine if r["error"] is None]
+        succ = [r["wall_clock_s"] for r in ran if r["success"]]
+        out[protocol] = {"episodes": len(ran), "errors": len(mine) - len(ran),
+                         "never_committed": sum(r["commit_step"] < 0 for r in ran),
+                         "success": float(np.mean([r["success"] for r in ran])) if ran else None,
+                         "wall_clock_all_s": float(np.mean([r["wall_clock_s"] for r in ran])) if ran else None,
+                         "wall_clock_succ_s": float(np.mean(succ)) if succ else None,
+                         "acting_steps_mean": float(np.mean([r["acting_steps"] for r in ran])) if ran else None}
+    full = out.get(Protocol.full, {})
+
+    def pct(m, key):
+        return 100 * m[key] / full[key] if full.get(key) and m[key] is not None else None
+
+    for m in out.values():
+        m["wall_clock_all_pct_of_full"] = pct(m, "wall_clock_all_s")
+        m["wall_clock_succ_pct_of_full"] = pct(m, "wall_clock_succ_s")
+    return {"protocols": out, "suites": sorted({r["suite"] for r in rows})}
+
+
+def calibration(rows: list[dict]) -> dict:
+    """Per protocol run at more than one (alpha, K): each setting's success and wall-clock over its episodes, and
+    the chosen one, the paper's rule (App. A): the highest mean success; ties go to the shorter mean wall-clock,
+    then to the lower alpha and K."""
+    import numpy as np
+
+    out = {}
+    for protocol in PROTOCOLS:
+        mine = [r for r in rows if r["protocol"] == protocol and r["error"] is None]
+        keys = sorted({(round(r["alpha"], 6), r["top_k"]) for r in mine})
+        if len(keys) < 2:
+            continue
+        settings = []
+        for alpha, top_k in keys:
+            group = [r for r in mine if (round(r["alpha"], 6), r["top_k"]) == (alpha, top_k)]
+            settings.append({"alpha": alpha, "top_k": top_k, "episodes": len(group),
+                             "success": float(np.mean([r["success"] for r in group])),
+                             "wall_clock_all_s": float(np.mean([r["wall_clock_s"] for r in group]))})
+        best = max(settings, key=lambda m: (m["success"], -m["wall_clock_all_s"], -m["alpha"], -m["top_k"]))
+        out[protocol] = {"settings": settings, "chosen": {"alpha": best["alpha"], "top_k": best["top_k"]}}
+    return out
+
+
+def calibrated(path: Path) -> dict:
+    """The chosen alpha and K of a calibration sweep (its premover protocol's, else its only protocol's)."""
+    try:
+        sweep = json.loads(path.read_text())
+        protocol = "premover" if "premover" in sweep else next(iter(sweep))
+        chosen = sweep[protocol]["chosen"]
+        return {"alpha": float(chosen["alpha"]), "top_k": int(chosen["top_k"])}
+    except (OSError, json.JSONDecodeError, StopIteration, KeyError, TypeError, ValueError) as exc:
+        raise ConfigError(f"--calibration {path}: not a rollout calibration.json with a chosen setting "
+                          f"({exc.__class__.__name__})") from None
+
+
+def chosen_rows(rows: list[dict], sweep: dict) -> list[dict]:
+    """The rows Table 1 reports: a swept protocol's at its chosen setting only."""
+    def keep(r):
+        chosen = sweep.get(r["protocol"], {}).get("chosen")
+        return chosen is None or (round(r["alpha"], 6), r["top_k"]) == (chosen["alpha"], chosen["top_k"])
+
+    return [r for r in rows if keep(r)]
+
+
+def calibration_png(sweep: dict, path: Path) -> None:
+    """Success (solid) and wall-clock time (dashed, right axis) against alpha (against K when only K was swept),
+    one line per protocol and other setting, the chosen setting circled: the paper's floor-scale figure."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from premover_data.io import atomic_path
+
+    fig, ax = plt.subplots(figsize=(6.4, 4))
+    clock = ax.twinx()
+    for protocol, c in sweep.items():
+        x_key, line_key = (("alpha", "top_k") if len({m["alpha"] for m in c["settings"]}) > 1
+                           else ("top_k", "alpha"))
+        for value in sorted({m[line_key] for m in c["settings"]}):
+            line = sorted((m for m in c["settings"] if m[line_key] == value), key=lambda m: m[x_key])
+            x = [m[x_key] for m in line]
+            label = f"{protocol}, {'K' if line_key == 'top_k' else 'alpha'}={value:g}"
+            drawn = ax.plot(x, [100 * m["success"] for m in line], "o-", label=label)
+            clock.plot(x, [m["wall_clock_all_s"] for m in line], "--", color=drawn[0].get_color(), alpha=0.6)
+        chosen = c["chosen"]
+        best = next(m for m in c["settings"] if (m["alpha"], m["top_k"]) == (chosen["alpha"], chosen["top_k"]))
+        ax.plot([best[x_key]], [100 * best["success"]], "o", markersize=14, fillstyle="none", color="black")
+        ax.set_xlabel("floor scale alpha (1: no injection)" if x_key == "alpha" else "K of the readiness score")
+    ax.set_ylabel("success (%), solid")
+    clock.set_ylabel("wall-clock (s), dashed")
+    ax.set_ylim(-2, 102)
+    ax.legend(loc="upper right", fontsize=8)
+    ax.set_title("calibration: the chosen setting circled")
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, format="png", dpi=120, bbox_inches="tight", metadata={"Software": None})
+    plt.close(fig)
+
+
+def table_rows(metrics: dict) -> list[list[str]]:
+    def fmt(value, unit=""):
+        return "n/a" if value is None else f"{value:.1f}{unit}"
+
+    return [[p, str(m["episodes"]), fmt(None if m["success"] is None else 100 * m["success"], "%"),
+             fmt(m["wall_clock_all_s"], " s"), fmt(m["wall_clock_all_pct_of_full"], "%"),
+             fmt(m["wall_clock_succ_s"], " s"), fmt(m["wall_clock_succ_pct_of_full"], "%"),
+             str(m["never_committed"]), str(m["errors"])] for p, m in metrics["protocols"].items()]
+
+
+HEADER = ["Protocol", "Episodes", "Success", "Wall-Clock (All)", "% of full", "Wall-Clock (Succ.)", "% of full",
+          "Never committed", "Errors"]
+
+
+def markdown(metrics: dict) -> str:
+    lines = ["| " + " | ".join(HEADER) + " |", "|" + "---|" * len(HEADER)]
+    lines += ["| " + " | ".join(row) + " |" for row in table_rows(metrics)]
+    return "\n".join(lines) + "\n"
+
+
+def table_png(metrics: dict, path: Path) -> None:
+    """The same table as a picture (deterministic bytes: no timestamp in the PNG)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from premover_data.io import atomic_path
+
+    rows = table_rows(metrics)
+    fig, ax = plt.subplots(figsize=(10, 0.5 + 0.35 * (len(rows) + 1)))
+    ax.axis("off")
+    ax.table(cellText=rows, colLabels=HEADER, loc="center", cellLoc="center")
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, format="png", dpi=120, bbox_inches="tight", metadata={"Software": None})
+    plt.close(fig)
