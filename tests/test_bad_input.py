@@ -220,3 +220,18 @@ def test_a_truncated_shard_in_an_input_folder_is_one_line(replayed, tmp_path):
     shard.write_bytes(shard.read_bytes()[:1000])
     with pytest.raises(ArtifactError, match=r"shard-00001.parquet: cannot be read .*truncated or damaged"):
         Frames(copy)
+
+
+def test_backbone_statistics_from_a_file_that_is_no_demo_file_is_one_line(demo_file, tmp_path):
+    """`backbone --demos` needs every file's states and actions: a page saved as .hdf5 stops it in one line, exit 2,
+    and nothing is written."""
+    folder = tmp_path / "demos"
+    copy_file(demo_file, folder / demo_file.name)
+    (folder / "download.hdf5").write_text("<html>not found</html>")
+    result = subprocess.run([sys.executable, "-m", "premover_data.cli.app", "backbone", "--out",
+                             str(tmp_path / "out"), "--demos", str(folder)], capture_output=True, text=True)
+    assert result.returncode == EXIT_USAGE
+    assert result.stderr.strip().splitlines() == [
+        f"error: {folder / 'download.hdf5'}: not a LIBERO-layout demo file with obs/ee_states, obs/gripper_states "
+        f"and actions (OSError: Unable to synchronously open file (file signature not found))"]
+    assert not (tmp_path / "out").exists()

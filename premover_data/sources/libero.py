@@ -135,9 +135,15 @@ def proprio_and_actions(path: Path) -> tuple[np.ndarray, np.ndarray]:
     `obs/gripper_states`, the state openpi's and LeRobot's LIBERO datasets carry) and 7-d action, over the file's
     demos in index order."""
     states, actions = [], []
-    with h5py.File(path, "r") as f:
-        for key in sorted_demo_keys(f["data"]):
-            demo = f["data"][key]
-            states.append(np.hstack([demo["obs/ee_states"][:], demo["obs/gripper_states"][:]]))
-            actions.append(demo["actions"][:])
+    try:
+        with h5py.File(path, "r") as f:
+            for key in sorted_demo_keys(f["data"]):
+                demo = f["data"][key]
+                states.append(np.hstack([demo["obs/ee_states"][:], demo["obs/gripper_states"][:]]))
+                actions.append(demo["actions"][:])
+    except (OSError, KeyError, ValueError) as exc:
+        raise InputError(path, f"not a LIBERO-layout demo file with obs/ee_states, obs/gripper_states and actions "
+                               f"({exc.__class__.__name__}: {str(exc).splitlines()[0] if str(exc) else ''})") from None
+    if not states:
+        raise InputError(path, "no demos")
     return np.concatenate(states), np.concatenate(actions)
