@@ -293,3 +293,22 @@ def test_the_replan_interval_is_the_checkpoints_own(lerobot_checkpoint, backbone
     steps, warned = replan_interval(converted, "openpi")
     assert steps == 5 and len(warned) == 1
     assert warned[0].startswith("warning: ") and "chunk_size 50 disagrees with the action_horizon 10" in warned[0]
+
+
+@pytest.mark.parametrize("checkpoint", ["../../data/checkpoints/pi05_libero", "tests/no_such_checkpoint", "ckpt"])
+def test_a_checkpoint_path_that_does_not_exist_is_one_line_without_a_hub_request(checkpoint, monkeypatch):
+    """What is plainly a path (dots, or a first folder that exists here, or no <org>/<name> shape) is never sent
+    to the hub: both possibilities are named at once."""
+    import huggingface_hub
+
+    from premover_data.backbones.pi05 import weights_file
+
+    def no_hub(*_args, **_kwargs):
+        raise AssertionError("a hub request for a local path")
+
+    monkeypatch.setattr(huggingface_hub, "hf_hub_download", no_hub)
+    for probe in (weights_file, detect_prompt_format):
+        with pytest.raises(ConfigError, match=rf"^{checkpoint}: no such checkpoint directory, and not a hub id "
+                                              rf"\(<org>/<name>\): put the checkpoint there, or name it by its hub "
+                                              rf"id$"):
+            probe(checkpoint)

@@ -20,6 +20,7 @@ import numpy as np
 import torch
 
 from premover_data.backbones.cameras import camera_slots, views_of
+from premover_data.backbones.hub import checkpoint_file
 from premover_data.backbones.options import DEFAULT_LAYER
 from premover_data.backbones.prompts import OpenpiPrompts
 from premover_data.errors import ConfigError
@@ -31,18 +32,8 @@ PRECISIONS = ("bfloat16", "float32")  # LeRobot's pi05 `dtype`
 
 def weights_file(checkpoint: str | Path) -> Path:
     """The weight file LeRobot's `from_pretrained` loads: the local directory's, else the resolved hub snapshot's."""
-    local = Path(checkpoint)
-    if local.is_dir():
-        path = local / WEIGHTS
-    else:
-        from huggingface_hub import hf_hub_download
-
-        try:
-            path = Path(hf_hub_download(str(checkpoint), WEIGHTS))
-        except Exception as exc:  # noqa: BLE001 - any hub failure is the same refusal
-            raise ConfigError(f"{checkpoint}: not a local checkpoint directory, and its {WEIGHTS} could not be "
-                              f"resolved on the hub ({exc.__class__.__name__})") from None
-    if not path.is_file():
+    path = checkpoint_file(checkpoint, WEIGHTS)
+    if path is None:
         raise ConfigError(f"{checkpoint}: no {WEIGHTS} (LeRobot would return a random-init policy)")
     return path
 
@@ -62,10 +53,8 @@ def identity_files(checkpoint: str | Path) -> dict[str, Path]:
     if local.is_dir():
         for pattern in IDENTITY_PATTERNS:
             files |= {p.relative_to(local).as_posix(): p for p in local.glob(pattern) if p.is_file()}
-    else:
-        from huggingface_hub import hf_hub_download
-
-        files["config.json"] = Path(hf_hub_download(str(checkpoint), "config.json"))
+    elif (config := checkpoint_file(checkpoint, "config.json")) is not None:
+        files["config.json"] = config
     return dict(sorted(files.items()))
 
 
@@ -215,12 +204,7 @@ def checkpoint_facts(checkpoint: str | Path) -> CheckpointFacts:
     from premover_data.backbones.tiny import MARKER
 
     local = Path(checkpoint)
-    if local.is_dir():
-        config_file = local / "config.json"
-    else:
-        from huggingface_hub import hf_hub_download
-
-        config_file = Path(hf_hub_download(str(checkpoint), "config.json"))
+    config_file = checkpoint_file(checkpoint, "config.json") or local / "config.json"
     try:
         config = json.loads(config_file.read_text())
         images = tuple(k for k, f in config["input_features"].items() if f.get("type") == "VISUAL")

@@ -43,16 +43,9 @@ def clean(prefix: str) -> str:
 
 
 def _preprocessor_file(checkpoint: str | Path) -> Path | None:
-    local = Path(checkpoint)
-    if local.is_dir():
-        return local / PREPROCESSOR if (local / PREPROCESSOR).is_file() else None
-    from huggingface_hub import hf_hub_download
-    from huggingface_hub.errors import EntryNotFoundError
+    from premover_data.backbones.hub import checkpoint_file
 
-    try:
-        return Path(hf_hub_download(str(checkpoint), PREPROCESSOR))
-    except EntryNotFoundError:
-        return None
+    return checkpoint_file(checkpoint, PREPROCESSOR)
 
 
 def detect_prompt_format(checkpoint: str | Path) -> PromptFormat:
