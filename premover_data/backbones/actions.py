@@ -135,13 +135,10 @@ def action_postprocessor(checkpoint: str | Path, norm_stats: str | Path | None =
     """The function from the policy's (B, chunk, max_action_dim) output to the robot's (B, chunk, 7) commands:
     `norm_stats` (openpi's file) when given, else the checkpoint's LeRobot postprocessor, else openpi's statistics
     beside it; neither is one line."""
-    if norm_stats:
-        stats = read_norm_stats(norm_stats)["actions"]
-        return OpenpiUnnormalize(stats["q01"], stats["q99"], str(norm_stats))
     local = Path(checkpoint)
-    if not local.is_dir() or (local / POSTPROCESSOR).is_file():
+    if not norm_stats and (not local.is_dir() or (local / POSTPROCESSOR).is_file()):
         return lerobot_postprocessor(checkpoint)
-    found = find_norm_stats(local)
+    found = norm_stats or find_norm_stats(local)
     if found is not None:
         stats = read_norm_stats(found)["actions"]
         return OpenpiUnnormalize(stats["q01"], stats["q99"], str(found))
