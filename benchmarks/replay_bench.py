@@ -38,7 +38,7 @@ def main() -> None:
     from premover_data.sim.libero_env import make_env
     from premover_data.sim.render import CAMERA_NAMES
     from premover_data.sources import libero as libero_source
-    from premover_data.sources.demo import read_demos
+    from premover_data.sources.read import read_demos
     from premover_data.stages import replay as stage
     from premover_data.stages.replay import ReplayConfig
 

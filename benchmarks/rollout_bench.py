@@ -5,16 +5,29 @@ run.
     .venv/bin/python benchmarks/rollout_bench.py [--checkpoint data/backbone --heads data/heads/heads.safetensors]
     .venv/bin/python benchmarks/rollout_bench.py --full-size   # full-size random-init pi05 (bf16 on a GPU)
     .venv/bin/python benchmarks/rollout_bench.py --episodes 4  # the rollout stage: --workers 2 against 1
+    .venv/bin/python benchmarks/rollout_bench.py --rendering   # cameras on demand against every step rendered
 
 Target: a premover step at most 1.10x a plain step (the hook and two small MLPs are all it adds). With
 --episodes, the same episodes (LIBERO libero_spatial task 0, premover, 24 steps) run through the stage with one
 worker and with two, and the episodes/s of each are printed with their ratio (bound: the cores, and one
 worker's own threads).
+
+With --rendering, the same episodes (libero_spatial task 4, episode 15: a 19-token prompt, so 216 held steps for
+full, then the suite's 220) run under each protocol at the paper's 12 steps per token, once with the cameras rendered
+only for the observations the loop reads and once with every step rendered (`--render-every-step`, as openpi's
+client and VLA-Arena's evaluator render), interleaved per protocol. Printed: episodes/s of each and their ratio
+(target: at least 3x for full and naive), the ratio of the time in the simulator alone (`sim`: what rendering on
+demand changes; the policy's forwards cost both the same), whether the two episodes are the same (actions, states,
+commit, readiness), and the
+per-step split solved from the two runs: physics and control (a step without rendering), rendering (the extra of a
+rendered step), the policy forward, and the rest (the reset, which rebuilds the scene, and the policy's image
+preparation).
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
 from pathlib import Path
@@ -45,9 +58,17 @@ def main() -> None:
                                                                  "GPU, fp32 on a CPU: about 15 GB)")
     parser.add_argument("--repeats", type=int, default=10)
     parser.add_argument("--episodes", type=int, default=0, help="also time the stage: N episodes, 1 vs 2 workers")
+    parser.add_argument("--rendering", action="store_true", help="episodes/s with the cameras rendered on demand "
+                                                                 "against every step rendered, per protocol")
+    parser.add_argument("--suite", default="libero_spatial", help="with --rendering: the LIBERO suite")
+    parser.add_argument("--task", type=int, default=4, help="with --rendering: the task index")
+    parser.add_argument("--protocols", default="full,naive,premover,gate,inject", help="with --rendering")
     args = parser.parse_args()
     if args.episodes:
         episodes_per_second(args)
+        return
+    if args.rendering:
+        rendering(args)
         return
 
     import numpy as np
@@ -100,7 +121,6 @@ def main() -> None:
 
 
 def episodes_per_second(args) -> None:
-    import os
     import tempfile
 
     from premover_data import api
@@ -117,6 +137,69 @@ def episodes_per_second(args) -> None:
     print(f"rollout stage, {args.episodes} premover episodes of 24 steps, {os.cpu_count()} cores")
     for workers, rate in rates.items():
         print(f"--workers {workers}   {rate:6.3f} episodes/s   {rate / rates[1]:.2f}x one worker")
+
+
+class Traced:
+    """The simulator, with every step's action and proprio state written down."""
+
+    def __init__(self, env):
+        self.env, self.trace = env, []
+
+    def step(self, action, render=True):
+        out = self.env.step(action, render=render)
+        self.trace.append((list(action), out[0]["robot0_eef_pos"].tobytes(), out[0]["robot0_gripper_qpos"].tobytes()))
+        return out
+
+    def __getattr__(self, name):
+        return getattr(self.env, name)
+
+
+def rendering(args) -> None:
+    from premover_data.rollout.clock import Protocol
+    from premover_data.rollout.episode import Schedule, episode_noise, prompt_prefixes, run_episode
+    from premover_data.rollout.policy import load_premover
+    from premover_data.rollout.tasks import suite_tasks
+    from premover_data.sim.libero_env import RolloutEnv
+    from premover_data.sim.resize import Resize
+
+    task = suite_tasks(args.suite)[args.task]
+    init, seed = task.start(15)
+    premover, postprocess = load_premover(args.heads, args.checkpoint, "cpu")
+    tokens = len(prompt_prefixes(task.instruction, premover.prefix.tokenizer)) - 1
+    schedules = {every: Schedule(steps_per_token=12, acting_budget=task.max_steps, render_every_step=every)
+                 for every in (False, True)}
+    env = RolloutEnv(task.bddl, camera_size=256, horizon=schedules[True].simulator_steps(tokens) + 1)
+    print(f"{task.suite} task {task.index} episode 15 ({tokens} tokens, 12 steps per token, budget "
+          f"{task.max_steps}), {args.checkpoint}, both cameras at 256 px, CPU ({os.cpu_count()} cores)")
+    print(f"{'protocol':9} {'steps':>5} {'rendered':>8} {'on demand':>10} {'every step':>10} {'ratio':>6} "
+          f"{'sim':>6} {'same':>5} | per step, ms: {'physics':>7} {'render':>7} {'forward':>7} {'rest':>6}")
+    try:
+        for protocol in map(Protocol, args.protocols.split(",")):
+            premover.alpha = 0.2 if protocol.injects else 1.0
+            runs = {}
+            for every in (False, True):
+                traced = Traced(env)
+                start = time.perf_counter()
+                record = run_episode(traced, init, task.instruction, premover, protocol, schedules[every],
+                                     Resize.openpi, postprocess, episode_noise(0, task.name, 15), env_seed=seed)
+                runs[every] = (record, time.perf_counter() - start, traced.trace)
+            (lazy, lazy_s, lazy_trace), (every, every_s, every_trace) = runs[False], runs[True]
+            same = (lazy_trace == every_trace and lazy.commit_step == every.commit_step
+                    and lazy.readiness == every.readiness and lazy.success == every.success and not lazy.error)
+            steps = len(every_trace)
+            render = (every.simulator_seconds - lazy.simulator_seconds) / max(steps - lazy.rendered_steps, 1)
+            physics = every.simulator_seconds / steps - render
+            forward = lazy.forward_seconds / max(lazy.forwards, 1)
+            rest = (lazy_s - lazy.simulator_seconds - lazy.forward_seconds) / steps
+            print(f"{protocol:9} {steps:5d} {lazy.rendered_steps:8d} {1 / lazy_s:8.4f}/s {1 / every_s:8.4f}/s "
+                  f"{every_s / lazy_s:5.2f}x {every.simulator_seconds / lazy.simulator_seconds:5.2f}x "
+                  f"{'yes' if same else 'NO':>5} | {'':14}{physics * 1e3:7.1f} "
+                  f"{render * 1e3:7.1f} {forward * 1e3:7.1f} {rest * 1e3:6.1f}")
+            print(f"{'':9} on demand {lazy_s:6.1f} s = simulator {lazy.simulator_seconds:6.1f} s "
+                  f"({lazy.rendered_steps} rendered) + {lazy.forwards} forwards {lazy.forward_seconds:5.1f} s + rest "
+                  f"{lazy_s - lazy.simulator_seconds - lazy.forward_seconds:4.1f} s; every step {every_s:6.1f} s")
+    finally:
+        env.close()
 
 
 if __name__ == "__main__":

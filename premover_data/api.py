@@ -45,7 +45,7 @@ def verify(manifest_path: Path, out: Path | None = None, root: Path | None = Non
 
 def inspect_demos(paths: list[Path]) -> Iterator[tuple[Path, list, list]]:
     """Read demo files with every check the stages make (images included); yields (path, demos, problems)."""
-    from premover_data.sources.demo import read_demos
+    from premover_data.sources.read import read_demos
 
     for path in paths:
         demos, problems = read_demos(path, images=True)

@@ -225,7 +225,7 @@ def present_manifest(manifest: Manifest, out: Path) -> tuple[Manifest, list[File
 
 def first_pin_problem(path: Path) -> str | None:
     """Why a file must not be pinned: it is no demo file the readers accept (no readable demo), else None."""
-    from premover_data.sources.demo import read_demos
+    from premover_data.sources.read import read_demos
 
     demos, problems = read_demos(path, images=False)
     if demos:

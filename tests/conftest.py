@@ -6,6 +6,46 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 from tests.factories import fast_replay_config, make_demo_dir  # noqa: E402
 
+# With --fail-on-skip (CI's run on a plain clone), a skip fails the run unless its reason holds one of these: a
+# missing install step (ray, openpi-client, .venv-arena, ...) must fail CI, not pass as a skip. Only the team's
+# sample recordings may be absent from a clone.
+ALLOWED_SKIPS = ("the team's sample recordings",)
+
+
+def pytest_addoption(parser):
+    parser.addoption("--fail-on-skip", action="store_true",
+                     help=f"a skip whose reason holds none of {ALLOWED_SKIPS} fails the run (CI)")
+
+
+def pytest_configure(config):
+    if config.getoption("--fail-on-skip"):
+        config.pluginmanager.register(SkipGuard(), "skip-guard")
+
+
+class SkipGuard:
+    """Collects the skips whose reason is not allowed; the session fails if there is one."""
+
+    def __init__(self):
+        self.unexpected = []
+
+    def note(self, report):
+        if report.skipped:
+            reason = report.longrepr[-1] if isinstance(report.longrepr, tuple) else str(report.longrepr)
+            if not any(allowed in reason for allowed in ALLOWED_SKIPS):
+                self.unexpected.append(f"{report.nodeid}: {reason}")
+
+    def pytest_runtest_logreport(self, report):  # a test's skip
+        self.note(report)
+
+    def pytest_collectreport(self, report):  # a module's: importorskip at its top
+        self.note(report)
+
+    def pytest_sessionfinish(self, session):
+        if self.unexpected:
+            print(f"\n--fail-on-skip: {len(self.unexpected)} skipped for a reason not in tests/conftest.py's "
+                  f"ALLOWED_SKIPS:", *self.unexpected, sep="\n  ")
+            session.exitstatus = 1
+
 
 @pytest.fixture(scope="session")
 def demo_file(tmp_path_factory):

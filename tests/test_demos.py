@@ -3,7 +3,7 @@ import json
 import numpy as np
 
 from premover_data.io import sha256_file
-from premover_data.sources.demo import read_demos
+from premover_data.sources.read import read_demos
 from tests.factories import SUITE, TASK, make_demo_dir
 
 

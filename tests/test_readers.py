@@ -3,8 +3,9 @@ import json
 import h5py
 import numpy as np
 
-from premover_data.sources.demo import Demo, DemoProblem, Layout, iter_demos, read_demos
+from premover_data.sources.demo import Demo, DemoProblem, Layout
 from premover_data.sources.model_xml import joint_dims
+from premover_data.sources.read import iter_demos, read_demos
 from premover_data.sources.vla_arena import default_tasks_root
 from tests.factories import (ARENA_LEVEL, ARENA_SUITE, ARENA_TASK, SUITE, TASK, copy_file, to_noops_layout,
                              to_raw_layout)
@@ -200,3 +201,34 @@ def test_vla_arena_manifest_uses_the_canonical_names():
     manifest = load_manifest(Path(__file__).parent.parent / "manifests" / "vla_arena.yaml")
     assert manifest.suite_names == "vla-arena-1.0.0" and len(manifest.files) == 55
     assert all(canonical_suite(f.path) == f.path for f in manifest.files)
+
+
+def test_an_init_state_file_is_read_without_running_its_code(tmp_path):
+    """VLA-Arena's init-state files are torch pickles: read weights-only, numpy's arrays admitted, anything else
+    refused in one line naming the file, and its code never runs."""
+    import pytest
+    import torch
+
+    from premover_data.errors import InputError
+    from premover_data.sources.vla_arena import init_states, read_init_states
+
+    states = np.random.default_rng(0).random((2, 47))
+    good = tmp_path / "good.pruned_init"
+    torch.save(states, good)
+    np.testing.assert_array_equal(np.asarray(read_init_states(good)), states)
+
+    ran = tmp_path / "ran"
+
+    class Payload:
+        def __reduce__(self):
+            return open, (str(ran), "w")
+
+    bad = tmp_path / "bad.pruned_init"
+    torch.save([states[0], Payload()], bad)
+    with pytest.raises(InputError) as caught:
+        read_init_states(bad)
+    assert not ran.exists()
+    assert str(caught.value) == (f"{bad}: not an init-state file of numeric arrays: it holds _io.open, refused "
+                                 f"unread (a pickle can run code)")
+    packaged = next((default_tasks_root() / "bddl_files").glob("*/level_0/*.bddl"))
+    assert np.asarray(init_states(packaged)).dtype == np.float64  # a packaged file, as VLA-Arena saved it

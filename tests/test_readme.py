@@ -14,7 +14,7 @@ README = (Path(__file__).resolve().parents[1] / "README.md").read_text(encoding=
 REPO = Path(__file__).resolve().parents[1]
 GLOBAL = {"--help", "--debug", "--version"}
 # options of the other tools the README quotes (ray start, lerobot-eval); the benchmarks' and scripts' are read
-OTHER_TOOLS = {"--head", "--address", "--env"}  # lerobot-eval --env.type
+OTHER_TOOLS = {"--head", "--address", "--env", "--strict-markers"}  # lerobot-eval --env.type, pytest
 
 
 def commands() -> dict[str, click.Command]:
@@ -39,7 +39,8 @@ def options(command: click.Command) -> set[str]:
 
 def script_options() -> set[str]:
     """The options the benchmarks and scripts parse (argparse)."""
-    text = "".join(p.read_text() for p in (*REPO.glob("benchmarks/*.py"), *REPO.glob("scripts/**/*.py")))
+    text = "".join(p.read_text() for p in (*REPO.glob("benchmarks/*.py"), *REPO.glob("scripts/**/*.py"),
+                                           REPO / "tests" / "conftest.py"))  # and the test command's own
     return set(re.findall(r"""["'](--[a-z][a-z0-9-]*)["']""", text))
 
 
@@ -71,9 +72,9 @@ def test_every_option_the_readme_mentions_exists():
     assert mentioned - program - script_options() - OTHER_TOOLS == set()
 
 
-def test_the_readme_names_the_paper_by_title_not_by_a_path_no_clone_has():
+def test_the_readme_names_the_paper_by_title_and_arxiv_id_not_by_a_path_no_clone_has():
     assert "Premover: Fast Vision-Language-Action Control by Acting Before Instructions Are Complete" in (
-        README.replace("\n", " ").replace("*", ""))
+        README.replace("\n", " ").replace("*", "")) and "arXiv:2605.12160" in README
     assert "../shared" not in README.split("## Two commands")[0] and "premover-paper.tex" not in README
 
 

@@ -27,7 +27,7 @@ import pytest
 pytest.importorskip("lerobot")
 
 from premover_data.rollout.clock import Protocol  # noqa: E402
-from premover_data.sim.remote import arena_python  # noqa: E402
+from premover_data.sim.arena_setup import arena_python  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 DRIVER = ROOT / "scripts" / "reference" / "vla_arena_openpi_episode.py"
@@ -99,10 +99,10 @@ def arena_or_skip():
     try:
         python = arena_python()
     except ConfigError:
-        pytest.skip("no .venv-arena: run scripts/setup-vla-arena.sh")
+        pytest.skip("no VLA-Arena environment: run premover-data setup-arena")
     check = subprocess.run([str(python), "-c", "import openpi_client, tyro"], capture_output=True)
     if check.returncode:
-        pytest.skip(".venv-arena lacks openpi_client: run scripts/setup-vla-arena.sh")
+        pytest.skip("the VLA-Arena environment lacks openpi_client: run premover-data setup-arena")
 
 
 def compare(ours, env, reference, acting: int):
@@ -222,7 +222,7 @@ def our_lerobot_episode(checkpoint, heads_file, budget: int):
     from premover_data.backbones.pi05 import open_prefix
     from premover_data.rollout.episode import Schedule, run_episode
     from premover_data.rollout.policy import PremoverPolicy
-    from premover_data.sim.libero_env import make_env
+    from premover_data.sim.libero_env import RolloutEnv
     from premover_data.sim.resize import Resize
 
     task = task0()
@@ -231,7 +231,7 @@ def our_lerobot_episode(checkpoint, heads_file, budget: int):
     premover = PremoverPolicy(prefix.policy, load_heads(heads_file), prefix, alpha=1.0)
     replan, _ = replan_interval(checkpoint, "lerobot")
     schedule = Schedule(steps_per_token=0, acting_budget=budget, replan_steps=replan)
-    env = Recorded(make_env(task.bddl, camera_size=224, horizon=schedule.simulator_steps(40)))
+    env = Recorded(RolloutEnv(task.bddl, camera_size=224, horizon=schedule.simulator_steps(40)))
     try:
         record = run_episode(env, init, task.instruction, premover, Protocol.full, schedule, Resize.lerobot,
                              action_postprocessor(checkpoint), torch.Generator().manual_seed(NOISE_SEED),

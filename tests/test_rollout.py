@@ -313,7 +313,7 @@ class ScriptedEnv:
     def set_init_state(self, state):
         return self.obs
 
-    def step(self, action):
+    def step(self, action, render=True):
         self.actions.append(list(action))
         return self.obs, 0.0, False, {}
 

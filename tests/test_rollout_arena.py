@@ -1,18 +1,20 @@
-"""VLA-Arena's simulator (robosuite 1.5.1) in its own process and venv (.venv-arena, scripts/setup-vla-arena.sh):
+"""VLA-Arena's simulator (robosuite 1.5.1) in its own process and venv (`premover-data setup-arena`):
 the remote environment against LIBERO's own on a LIBERO task both can build, a rollout through it, and its
 failures as one line each."""
 
 import numpy as np
 import pytest
 
-from premover_data.sim.remote import PYTHON_ENV, RemoteEnv, SimulatorError, arena_python
+from premover_data.errors import ConfigError
+from premover_data.sim.arena_setup import PYTHON_ENV, arena_python
+from premover_data.sim.remote import RemoteEnv, SimulatorError
 
 try:
     arena_python()
     HAVE_ARENA = True
-except Exception:  # noqa: BLE001
+except ConfigError:  # no venv at the path: anything else is a failure, not a skip
     HAVE_ARENA = False
-needs_arena = pytest.mark.skipif(not HAVE_ARENA, reason="no .venv-arena: run scripts/setup-vla-arena.sh")
+needs_arena = pytest.mark.skipif(not HAVE_ARENA, reason="no VLA-Arena environment: run premover-data setup-arena")
 
 HOLD = [0.0] * 6 + [-1.0]
 
@@ -75,8 +77,9 @@ def test_no_vla_arena_environment_is_one_line(monkeypatch, tmp_path):
     from premover_data.errors import ConfigError
 
     monkeypatch.setenv(PYTHON_ENV, str(tmp_path / "nowhere" / "python"))
-    with pytest.raises(ConfigError, match=r"no VLA-Arena environment at .*nowhere/python: run "
-                                          r"scripts/setup-vla-arena.sh"):
+    with pytest.raises(ConfigError, match=r"^no VLA-Arena environment \(\$PREMOVER_VLA_ARENA_PYTHON names "
+                                          r".*nowhere/python, which does not exist\): run `premover-data "
+                                          r"setup-arena`"):
         arena_python()
 
 

@@ -113,12 +113,12 @@ def test_a_calibration_sweep_chooses_a_setting_and_films_the_episodes(heads_file
 def test_a_rollout_in_vla_arenas_simulator_and_a_scene_it_cannot_build(heads_file, backbone_dir, tmp_path):
     """The same loop through VLA-Arena's own environment in its process; a VLA-Arena task whose objects are not
     installed fails its episodes with the simulator's one line, and the other episodes go on."""
-    from premover_data.sim.remote import arena_python
+    from premover_data.sim.arena_setup import arena_python
 
     try:
         arena_python()
     except ConfigError:
-        pytest.skip("no .venv-arena: run scripts/setup-vla-arena.sh")
+        pytest.skip("no VLA-Arena environment: run premover-data setup-arena")
 
     report = api.rollout(heads_file, tmp_path / "libero", config(backbone_dir, protocols=("naive",),
                                                                  max_steps=6, simulator="vla_arena"))
@@ -127,17 +127,19 @@ def test_a_rollout_in_vla_arenas_simulator_and_a_scene_it_cannot_build(heads_fil
     assert row["suite"] == "libero_spatial"
     lemon = (arena_python().parents[1] / "lib").glob("python*/site-packages/vla_arena/vla_arena/assets/"
                                                      "stable_scanned_objects/lemon/lemon.xml")
-    if any(lemon):
-        pytest.skip("VLA-Arena's full asset tree is installed: the lemon task builds")
+    have_lemon = any(lemon)  # VLA-Arena's full asset tree installed (setup-arena --assets): the task builds
     report = api.rollout(heads_file, tmp_path / "arena", config(backbone_dir, suite="safety_hazard_avoidance",
                                                                 tasks=(1,), episodes=(15, 16), protocols=("naive",),
                                                                 max_steps=6))
     rows = ds.dataset(tmp_path / "arena" / "data", format="parquet").to_table().to_pylist()
     assert [r["episode"] for r in rows] == [15, 16] and not any(r["success"] for r in rows)
-    assert all(r["error"].startswith("SimulatorError: FileNotFoundError: ") and "lemon/lemon.xml" in r["error"]
-               for r in rows)
     assert rows[0]["suite"] == "safety_hazard_avoidance/level_1"
-    assert len(report.problems) == 2
+    if have_lemon:
+        assert all(r["error"] is None for r in rows) and not report.problems
+    else:
+        assert all(r["error"].startswith("SimulatorError: FileNotFoundError: ") and "lemon/lemon.xml" in r["error"]
+                   for r in rows)
+        assert len(report.problems) == 2
 
 
 @pytest.mark.slow
@@ -164,15 +166,15 @@ def test_every_protocol_starts_from_the_same_observation(heads_file, backbone_di
     from premover_data.rollout.episode import Schedule, episode_noise, run_episode
     from premover_data.rollout.policy import load_premover
     from premover_data.rollout.tasks import suite_tasks
-    from premover_data.sim.libero_env import make_env
+    from premover_data.sim.libero_env import RolloutEnv
     from premover_data.sim.resize import Resize
 
     class Observed:
         def __init__(self, env):
             self.env, self.seen = env, []
 
-        def step(self, action):
-            out = self.env.step(action)
+        def step(self, action, render=True):
+            out = self.env.step(action, render=render)
             self.seen.append(out[0])
             return out
 
@@ -182,8 +184,9 @@ def test_every_protocol_starts_from_the_same_observation(heads_file, backbone_di
     task = suite_tasks("libero_spatial")[0]
     init, seed = task.start(15)
     premover, postprocess = load_premover(heads_file, str(backbone_dir), "cpu")
-    schedule = Schedule(steps_per_token=1, acting_budget=2)
-    env = make_env(task.bddl, camera_size=256, horizon=schedule.simulator_steps(18))
+    # every step rendered: full reads no observation at step 0 (tests/test_rollout_rendering.py: the same episode)
+    schedule = Schedule(steps_per_token=1, acting_budget=2, render_every_step=True)
+    env = RolloutEnv(task.bddl, camera_size=256, horizon=schedule.simulator_steps(18))
     first = {}
     try:
         for protocol in (Protocol.full, Protocol.naive, Protocol.premover):

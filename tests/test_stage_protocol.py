@@ -49,6 +49,18 @@ def test_rerun_skips_and_clears_a_stale_shard(replayed, tmp_path):
     assert "**/meta/run.json" in (ROOT / ".dvcignore").read_text().split()
 
 
+def test_the_progress_bar_counts_this_runs_work_at_tqdms_own_rate(replayed, tmp_path, capsys):
+    """One rate, tqdm's, averaged over the run: skipped shards leave the bar's total instead of counting as done in
+    no time (before, a rate of our own beside tqdm's read "0.0 tasks/s" for slow units)."""
+    out = tmp_path / "prefixes"
+    api.prefixes(replayed[1], out, PrefixesConfig())
+    first = capsys.readouterr().err.replace("\r", "\n").splitlines()[-1]
+    api.prefixes(replayed[1], out, PrefixesConfig())
+    again = capsys.readouterr().err.replace("\r", "\n").splitlines()[-1]
+    assert "shards/s" not in first + again and "shard/s]" in first
+    assert " 2/2 " in first and "prefixes: 0shard [" in again  # nothing left to do: no total, no rate
+
+
 @pytest.fixture
 def prefixes_copy(prefixes_dir, tmp_path):
     copy = tmp_path / "copy"

@@ -5,7 +5,8 @@ from pathlib import Path
 
 import pytest
 
-from premover_data.sources.demo import Layout, read_demos
+from premover_data.sources.demo import Layout
+from premover_data.sources.read import read_demos
 from premover_data.sources.vla_arena import PACKAGED_TASKS, find_task_bddl
 
 SAMPLE = Path(__file__).resolve().parents[2] / "shared" / "vla-arena-sample"

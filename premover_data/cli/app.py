@@ -298,7 +298,7 @@ def rollout(
                                             "when not named; either generation's suite name).")] = (
         RolloutConfig.suite),
     simulator: Annotated[Simulator, typer.Option(help="auto: the benchmark's own (VLA-Arena's in its own process "
-                                                      "and venv, scripts/setup-vla-arena.sh); vla_arena also runs "
+                                                      "and venv: premover-data setup-arena); vla_arena also runs "
                                                       "LIBERO's tasks.")] = Simulator.auto,
     tasks: Annotated[str, typer.Option(help="Task indices in the suite, e.g. 0-9.")] = "0",
     episodes: Annotated[str, typer.Option(help="Episode indices, e.g. 15-49 (the paper's evaluation; 10-14 its "
@@ -344,6 +344,11 @@ def rollout(
                                                              "commits there, as full does. Default: it keeps "
                                                              "waiting, the paper's rule; its never-committed "
                                                              "episodes are counted in Table 1.")] = False,
+    render_every_step: Annotated[bool, typer.Option(help="Render both cameras at every simulator step, as openpi's "
+                                                         "client and VLA-Arena's evaluator do. Default: only the "
+                                                         "steps whose observation is read (a policy forward, a "
+                                                         "filmed frame): the same episodes, bit for bit, 3-5x "
+                                                         "faster.")] = False,
     seed: Seed = RolloutConfig.seed,
     device: Device = RolloutConfig.device,
     workers: Workers = 1,
@@ -364,8 +369,8 @@ def rollout(
                            protocols=str_list(protocol), alpha=float_list(alpha), top_k=int_list(top_k),
                            calibration=calibration, videos=videos, steps_per_token=steps_per_token,
                            replan_steps=replan_steps, max_steps=max_steps, norm_stats=norm_stats,
-                           commit_on_full_prompt=commit_on_full_prompt, seed=seed, device=device,
-                           simulator=simulator)
+                           commit_on_full_prompt=commit_on_full_prompt, render_every_step=render_every_step,
+                           seed=seed, device=device, simulator=simulator)
     _print(api.rollout(heads, out, config, workers=workers, executor=executor))
 
 
@@ -383,6 +388,26 @@ def backbone(
     from premover_data import api
 
     typer.echo(str(api.make_backbone(out, seed=seed, demos=demos)))
+
+
+@app.command("setup-arena")
+def setup_arena(
+    target: Annotated[Optional[Path], typer.Argument(help="Where to make it (default: inside this package's own "
+                                                         "virtual environment, PREFIX/vla-arena).")] = None,
+    assets: Annotated[Optional[Path], typer.Option(help="VLA-Arena's asset tree (its hub download); LIBERO's "
+                                                        "assets fill in the rest. Without it only LIBERO's "
+                                                        "objects exist.")] = None,
+    python: Annotated[Optional[str], typer.Option(help="The Python to make it with (default: this one's base "
+                                                       "interpreter).")] = None,
+) -> None:
+    """Make VLA-Arena's simulator environment (robosuite 1.5.1, mujoco 3.3.7, numpy 1.26.4, vla-arena 1.0.0, its
+    openpi evaluator's client) in its own virtual environment, link its assets and task files, and record where it
+    is: `rollout --simulator vla_arena` and VLA-Arena's suites find it there ($PREMOVER_VLA_ARENA_PYTHON
+    overrides). Idempotent."""
+    from premover_data.sim.arena_setup import default_dir
+    from premover_data.sim.arena_setup import setup_arena as make
+
+    make(target or default_dir(), assets=assets, python=python, say=lambda line: typer.echo(line, err=True))
 
 
 @app.command()

@@ -81,12 +81,15 @@ class Gate:
     commit_on_full_prompt: bool = False
     committed_at: int | None = None
 
+    def would_act(self, step: int, ready: bool | None = None) -> bool:
+        """Whether the protocol acts at `step`, without committing: what `acts` would answer."""
+        if self.committed_at is not None or self.protocol in (Protocol.naive, Protocol.inject):
+            return True
+        if self.protocol == Protocol.full:
+            return step >= self.clock.complete_at
+        return bool(ready) or (self.commit_on_full_prompt and step >= self.clock.complete_at)
+
     def acts(self, step: int, ready: bool | None = None) -> bool:
-        if self.committed_at is None:
-            if self.protocol in (Protocol.naive, Protocol.inject):
-                self.committed_at = step
-            elif self.protocol == Protocol.full and step >= self.clock.complete_at:
-                self.committed_at = step
-            elif self.protocol.gated and (ready or (self.commit_on_full_prompt and step >= self.clock.complete_at)):
-                self.committed_at = step
+        if self.committed_at is None and self.would_act(step, ready):
+            self.committed_at = step
         return self.committed_at is not None

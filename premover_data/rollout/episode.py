@@ -7,6 +7,10 @@ What streaming adds: the prompt visible at a step is its first `clock.visible(st
 decides whether the step sends a policy action or holds (LIBERO's dummy action: no motion, gripper open). Every
 protocol runs the same horizon, the typing window plus the suite's acting budget (rollout/clock.py), and robosuite's
 own horizon is set past it so that it never ends an episode first.
+
+Where it parts from those loops, without changing a trajectory (sim/rollout_calls.py): the cameras render only for
+the steps whose observation the loop reads (a forward, a filmed frame), unless `Schedule.render_every_step` asks for
+every step, as openpi's client and VLA-Arena's evaluator render; and every reset draws as an environment's first.
 """
 
 from __future__ import annotations
@@ -40,6 +44,7 @@ class Schedule:
     replan_steps: int = REPLAN_STEPS
     commit_on_full_prompt: bool = False
     settle_steps: int = SETTLE_STEPS
+    render_every_step: bool = False  # the benchmarks' own loops' way: the same episode, slower
 
     def clock(self, tokens: int) -> StreamingClock:
         return StreamingClock(tokens, self.steps_per_token)
@@ -60,6 +65,8 @@ class EpisodeRecord:
     commit_tokens: int = -1
     forwards: int = 0
     forward_seconds: float = 0.0
+    rendered_steps: int = 0  # simulator steps (settle steps included) whose cameras rendered
+    simulator_seconds: float = 0.0  # in env.step: physics, control, success check, and rendering where asked
     readiness: list = field(default_factory=list)
     readiness_steps: list = field(default_factory=list)
     error: str | None = None
@@ -143,15 +150,34 @@ def run_episode(env, init_state, instruction: str, premover, protocol: Protocol,
     slots = list(zip(prefix.config.image_features, prefix.slots))
     premover.reset()
     plan: list = []
+
+    def forwards(acts: bool) -> bool:
+        """Whether the policy runs a forward at a step where the gate `acts` or not: every step while a gated
+        protocol holds, else once acting and the plan is spent."""
+        return (protocol.gated and gate.committed_at is None) or (acts and not plan)
+
+    def reads(step: int) -> bool:
+        """Whether the loop reads the observation it has at the start of `step` (what the step before returns)."""
+        return schedule.render_every_step or (step < record.horizon and (
+            film is not None or forwards(gate.would_act(step))))
+
+    def advance(action, render: bool):
+        start = time.perf_counter()
+        out = env.step(action, render=render)
+        record.simulator_seconds += time.perf_counter() - start
+        record.rendered_steps += render
+        return out
+
     try:
         env.seed(env_seed)  # numpy's global seed, in the simulator's process: per episode, so none depends on the last
         env.reset()
         obs = env.set_init_state(init_state)
-        for _ in range(schedule.settle_steps):
-            obs, _, _, _ = env.step(HOLD_ACTION)
+        for i in range(schedule.settle_steps):
+            obs, _, _, _ = advance(HOLD_ACTION, schedule.render_every_step
+                                   or (i == schedule.settle_steps - 1 and reads(0)))
         for step in range(record.horizon):
             visible = prefixes[clock.visible(step)]
-            if (protocol.gated and gate.committed_at is None) or (gate.acts(step) and not plan):
+            if forwards(gate.acts(step)):
                 batch, state = observation(obs, slots, method)
                 out, seconds = policy_forward(premover, batch, visible, state, generator)
                 record.forward_seconds += seconds
@@ -167,10 +193,11 @@ def run_episode(env, init_state, instruction: str, premover, protocol: Protocol,
                 film.append(film_frame(obs, premover, method, visible,
                                        status(protocol, step, record, premover, acting)))
             if acting:
-                obs, _, done, _ = env.step(plan.pop(0).tolist())
+                action = plan.pop(0).tolist()
             else:
                 record.held_steps += 1
-                obs, _, done, _ = env.step(HOLD_ACTION)
+                action = HOLD_ACTION
+            obs, _, done, _ = advance(action, reads(step + 1))
             record.steps = step + 1
             if done:
                 record.success = True

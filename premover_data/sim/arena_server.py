@@ -1,13 +1,17 @@
 """VLA-Arena's simulator in its own process and virtual environment: its code needs robosuite 1.5.1, which cannot
 share one with LIBERO's robosuite 1.4.0, so the rollout runs it as openpi runs its LIBERO client beside the policy
-server. `sim/remote.py` starts this file with the VLA-Arena environment's Python (scripts/setup-vla-arena.sh); it
-imports nothing of premover_data, only the standard library, numpy and vla_arena.
+server. `sim/remote.py` starts this file with the VLA-Arena environment's Python (sim/arena_setup.py); of
+premover_data it imports only `sim/rollout_calls.py` (numpy only, from beside it); else the standard library, numpy
+and vla_arena.
 
 Protocol, on stdin and stdout: each message is a 4-byte big-endian length and a pickle of builtins only (arrays
 travel as (dtype, shape, bytes)), so the two sides' numpy versions need not agree.
-Requests: {"op": "make", "bddl": path, "camera_size": n, "env_kwargs": {...}}, {"op": "seed", "seed": n}, {"op": "reset"},
-{"op": "set_init_state", "state": array}, {"op": "step", "action": [7 floats]}, {"op": "close"}.
-Replies: {"obs": {key: array}, "reward": float, "done": bool} or {"error": "Type: message"}.
+Requests: {"op": "make", "bddl": path, "camera_size": n, "env_kwargs": {...}}, {"op": "seed", "seed": n},
+{"op": "reset"}, {"op": "set_init_state", "state": array}, {"op": "step", "action": [7 floats], "render": bool},
+{"op": "close"}.
+Replies: {"obs": {key: array}, "reward": float, "done": bool} or {"error": "Type: message"}. As in LIBERO's process
+(sim/rollout_calls.py): every reset draws as the first one does, and a step with `render` false renders no camera
+and its `obs` has no picture.
 
 `python arena_server.py link-assets ROOT [ROOT ...]` fills VLA-Arena's asset folder (inside its installed package:
 its object classes find their XML only there) with links into the given asset trees, the first tree that has an
@@ -65,8 +69,9 @@ def receive(stream) -> dict | None:
 
 def serve(requests, replies) -> None:
     import numpy as np
+    from rollout_calls import construction_samplers, first_reset, step  # beside this file: no premover_data here
 
-    env = None
+    env = samplers = None
     while (request := receive(requests)) is not None:
         op = request["op"]
         try:
@@ -75,6 +80,7 @@ def serve(requests, replies) -> None:
 
                 env = OffScreenRenderEnv(bddl_file_name=request["bddl"], camera_heights=request["camera_size"],
                                          camera_widths=request["camera_size"], **request.get("env_kwargs", {}))
+                samplers = construction_samplers(env)
                 send(replies, {})
             elif op == "seed":
                 np.random.seed(request["seed"])  # what LIBERO's env.seed does; VLA-Arena's seed() calls a None
@@ -86,14 +92,14 @@ def serve(requests, replies) -> None:
                 return
             else:
                 if op == "reset":
-                    obs, reward, done = env.reset(), 0.0, False
+                    obs, reward, done = first_reset(env, samplers), 0.0, False
                 elif op == "set_init_state":
                     obs, reward, done = env.set_init_state(request["state"]), 0.0, False
                 elif op == "step":
-                    obs, reward, done, _ = env.step(request["action"])
+                    obs, reward, done, _ = step(env, request["action"], request.get("render", True))
                 else:
                     raise ValueError(f"unknown request {op!r}")
-                send(replies, {"obs": {k: np.asarray(obs[k]) for k in OBS_KEYS}, "reward": float(reward),
+                send(replies, {"obs": {k: np.asarray(obs[k]) for k in OBS_KEYS if k in obs}, "reward": float(reward),
                                "done": bool(done)})
         except Exception as exc:  # noqa: BLE001 - the client records it as the episode's error
             text = str(exc).splitlines()[0] if str(exc) else ""

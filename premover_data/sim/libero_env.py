@@ -1,4 +1,5 @@
-"""LIBERO's own environment (robosuite 1.4.0), used to synthesize demos and as the reference replay path."""
+"""LIBERO's own environment (robosuite 1.4.0), used to synthesize demos, as the reference replay path and for the
+rollout."""
 
 from __future__ import annotations
 
@@ -30,3 +31,34 @@ def make_env(bddl_file: str | Path, camera_size: int = 128, segmentation: str | 
         env = OffScreenRenderEnv(bddl_file_name=str(bddl_file), camera_heights=camera_size,
                                  camera_widths=camera_size, camera_segmentations=segmentation, **env_kwargs)
     return env
+
+
+class RolloutEnv:
+    """LIBERO's OffScreenRenderEnv behind the calls a rollout makes, as `sim/remote.py`'s RemoteEnv puts VLA-Arena's
+    (sim/rollout_calls.py): every reset draws as the first one does, and `step(action, render=False)` renders no
+    camera."""
+
+    def __init__(self, bddl_file: str | Path, camera_size: int = 256, **env_kwargs):
+        from premover_data.sim.rollout_calls import construction_samplers
+
+        self.env = make_env(bddl_file, camera_size, **env_kwargs)
+        self.samplers = construction_samplers(self.env)
+
+    def seed(self, seed: int) -> None:
+        self.env.seed(seed)
+
+    def reset(self) -> dict:
+        from premover_data.sim.rollout_calls import first_reset
+
+        return first_reset(self.env, self.samplers)
+
+    def set_init_state(self, state) -> dict:
+        return self.env.set_init_state(state)
+
+    def step(self, action, render: bool = True):
+        from premover_data.sim.rollout_calls import step
+
+        return step(self.env, action, render)
+
+    def close(self) -> None:
+        self.env.close()

@@ -1,36 +1,21 @@
 """A simulator in another process and virtual environment, behind the few calls a rollout makes of LIBERO's
-OffScreenRenderEnv (seed, reset, set_init_state, step, close), so `rollout/episode.py` runs the same loop on
-either. VLA-Arena's environment runs this way (`sim/arena_server.py`, robosuite 1.5.1 in `.venv-arena`)."""
+OffScreenRenderEnv (seed, reset, set_init_state, step, close), as `sim/libero_env.py`'s RolloutEnv puts LIBERO's, so
+`rollout/episode.py` runs the same loop on either. VLA-Arena's environment runs this way (`sim/arena_server.py`,
+robosuite 1.5.1 in the environment `premover-data setup-arena` makes: sim/arena_setup.py)."""
 
 from __future__ import annotations
 
-import os
 import subprocess
 import tempfile
 from pathlib import Path
 
-from premover_data.errors import ConfigError
 from premover_data.sim import arena_server
+from premover_data.sim.arena_setup import arena_python
 from premover_data.sim.gl import configure_offscreen_gl
-
-PYTHON_ENV = "PREMOVER_VLA_ARENA_PYTHON"
-SETUP = "scripts/setup-vla-arena.sh"
 
 
 class SimulatorError(RuntimeError):
     """The simulator process raised (the message is its one line) or died."""
-
-
-def arena_python() -> Path:
-    """VLA-Arena's Python: $PREMOVER_VLA_ARENA_PYTHON, else `.venv-arena` beside the package's repository."""
-    if os.environ.get(PYTHON_ENV):
-        python = Path(os.environ[PYTHON_ENV])
-    else:
-        python = Path(__file__).resolve().parents[2] / ".venv-arena" / "bin" / "python"
-    if not python.is_file():
-        raise ConfigError(f"no VLA-Arena environment at {python}: run {SETUP} (robosuite 1.5.1 and vla-arena "
-                          f"1.0.0 in their own venv), or set {PYTHON_ENV}")
-    return python
 
 
 class RemoteEnv:
@@ -71,8 +56,9 @@ class RemoteEnv:
 
         return self.call("set_init_state", state=np.asarray(state, dtype=np.float64))["obs"]
 
-    def step(self, action) -> tuple[dict, float, bool, dict]:
-        reply = self.call("step", action=[float(a) for a in action])
+    def step(self, action, render: bool = True) -> tuple[dict, float, bool, dict]:
+        """With `render` False no camera renders and the observation has no picture (sim/rollout_calls.py)."""
+        reply = self.call("step", action=[float(a) for a in action], render=bool(render))
         return reply["obs"], reply["reward"], reply["done"], {}
 
     def close(self) -> None:

@@ -1,11 +1,12 @@
-"""The one typed demo record every reader returns, and the entry point that picks the reader for a file."""
+"""The one typed demo record every reader returns (sources/libero.py, sources/vla_arena.py), and the checks they
+share; `sources/read.py` picks the reader for a file."""
 
 from __future__ import annotations
 
 import enum
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable, Iterable, Iterator
+from typing import Iterable
 
 import h5py
 import numpy as np
@@ -163,56 +164,3 @@ def check_arrays(states: np.ndarray, actions: np.ndarray, model_xml: str | None,
         if frames.shape[0] != states.shape[0] or frames.ndim != 4 or frames.shape[-1] != 3:
             return f"{camera} images have shape {frames.shape}, expected ({states.shape[0]}, H, W, 3)"
     return None
-
-
-Reader = Callable[..., Iterator["Demo | DemoProblem"]]
-
-
-def detect_layout(path: Path, f: h5py.File) -> Layout:
-    if "data" not in f:
-        raise InputError(path, "no 'data' group: not a LIBERO or VLA-Arena demo file")
-    data = f["data"]
-    keys = sorted_demo_keys(data)
-    if "problem_info" in data.attrs:
-        has_obs = any("obs" in data[k] for k in keys)
-        return Layout.LIBERO if has_obs else Layout.LIBERO_RAW
-    if keys and "language_instruction" in data[keys[0]]:
-        return Layout.VLA_ARENA_NOOPS
-    raise InputError(path, "missing attribute data.attrs['problem_info'] (and no per-demo language_instruction)")
-
-
-def iter_demos(path: str | Path, *, images: bool = True, tasks_root: Path | None = None,
-               keys: Iterable[str] | None = None) -> Iterator[Demo | DemoProblem]:
-    """Every demo of a file, in demo-index order, as a `Demo`, or a `DemoProblem` for one that can't be read.
-
-    A file-level problem (unreadable, truncated, not a demo file, missing attributes) yields one `DemoProblem`
-    with `demo=None`. `tasks_root` is VLA-Arena's task folder (bddl_files/, init_files/), for files that store no BDDL.
-    `keys` limits the read to those demo groups (`demo_3`, ...).
-    """
-    from premover_data.sources import libero, vla_arena
-
-    path = Path(path)
-    try:
-        f = h5py.File(path, "r")
-    except OSError as exc:
-        reason = "truncated or unreadable HDF5 file" if path.exists() else "no such file"
-        yield DemoProblem(path, None, f"{reason} ({exc.__class__.__name__}: {str(exc).splitlines()[0]})")
-        return
-    with f:
-        try:
-            layout = detect_layout(path, f)
-            reader = vla_arena.read_noops if layout is Layout.VLA_ARENA_NOOPS else libero.read_libero
-            yield from reader(path, f, layout, images=images, tasks_root=tasks_root, keys=keys)
-        except InputError as exc:
-            yield DemoProblem(exc.path, exc.demo, exc.problem)
-        except OSError as exc:  # h5py raises OSError reading past a truncation
-            yield DemoProblem(path, None, f"truncated or unreadable HDF5 file ({str(exc).splitlines()[0]})")
-
-
-def read_demos(path: str | Path, **kwargs) -> tuple[list[Demo], list[DemoProblem]]:
-    """All readable demos of a file, and the problems of those that are not."""
-    demos: list[Demo] = []
-    problems: list[DemoProblem] = []
-    for item in iter_demos(path, **kwargs):
-        (demos if isinstance(item, Demo) else problems).append(item)
-    return demos, problems

@@ -133,12 +133,33 @@ def suite_bddl_files(suite: str, tasks_root: Path | None = None) -> list[Path]:
 def init_states(bddl_file: Path) -> list:
     """The task's packaged initial states (`init_files/<suite>/level_<n>/<task>.pruned_init`, a torch pickle of
     flattened MuJoCo states: VLA-Arena ships one per task)."""
-    import torch
-
     parts = bddl_file.parts
     at = parts.index("bddl_files")
-    path = Path(*parts[:at], "init_files", *parts[at + 1:]).with_suffix(".pruned_init")
-    return list(torch.load(path, weights_only=False))
+    return read_init_states(Path(*parts[:at], "init_files", *parts[at + 1:]).with_suffix(".pruned_init"))
+
+
+def read_init_states(path: Path) -> list:
+    """An init-state file's numeric arrays, read without running any of its code: torch's weights-only unpickler,
+    which admits numpy's array reconstruction and nothing else; a file holding any other object is one line."""
+    import pickle
+
+    import torch
+
+    reconstruct = np._core.multiarray._reconstruct  # named numpy.core.* in files pickled under numpy 1
+    numeric_dtypes = {type(np.dtype(code)) for code in "?" + np.typecodes["AllInteger"] + np.typecodes["AllFloat"]}
+    allowed = [np.ndarray, np.dtype, *numeric_dtypes, (reconstruct, "numpy.core.multiarray._reconstruct"),
+               (reconstruct, "numpy._core.multiarray._reconstruct")]
+    try:
+        with torch.serialization.safe_globals(allowed):
+            states = torch.load(path, weights_only=True)
+    except pickle.UnpicklingError as exc:
+        found = str(exc).split("Unsupported global: GLOBAL ")[-1].split(" ")[0] if "GLOBAL" in str(exc) else ""
+        raise InputError(path, f"not an init-state file of numeric arrays: it holds {found or 'other objects'}, "
+                               f"refused unread (a pickle can run code)") from None
+    arrays = [np.asarray(s) for s in states]
+    if not arrays or any(a.dtype.kind not in "biuf" for a in arrays):
+        raise InputError(path, "not an init-state file of numeric arrays")
+    return list(states)
 
 
 def link_task_files(benchmark_root: Path) -> int:

@@ -287,13 +287,19 @@ def run_stage(stage: Stage, *, executor: str = "local", workers: int = 1) -> Rep
     (stage.out / layout.INFO).unlink(missing_ok=True)
     size = {j.shard: j.size for j in plan.jobs}
     started, done, results = time.perf_counter(), 0, []
-    with tqdm(total=sum(size.values()), desc=stage.name, unit=stage.unit) as bar:
+    # the bar counts this run's work only: a skipped shard leaves its total, so tqdm's rate (averaged over the run,
+    # smoothing 0) is the run's own, as the report's
+    with tqdm(total=sum(size.values()), desc=stage.name, unit=stage.unit, smoothing=0) as bar:
         for result in run(execute, stage, plan.jobs, executor=executor, workers=workers, num_gpus=stage.num_gpus):
             results.append(result)
-            done += 0 if result.skipped else size[result.shard]
-            bar.update(size[result.shard])
+            if result.skipped:
+                bar.total -= size[result.shard]
+                bar.refresh()
+            else:
+                done += size[result.shard]
+                bar.update(size[result.shard])
             extra = stage.progress(results)
-            bar.set_postfix_str(f"{done / max(time.perf_counter() - started, 1e-9):.1f} {stage.unit}s/s"
-                                + (f", {extra}" if extra else ""))
+            if extra:
+                bar.set_postfix_str(extra)
     results.sort(key=lambda r: r.shard)
     return stage.finish(results, Run(time.perf_counter() - started, done, plan))

@@ -129,7 +129,7 @@ def bddl_scene(demo) -> str:
 
 def borrowed_scene(worker: WorkerScene, source: Path, demo) -> str:
     """The model_file of the first good demo of `source`, a LIBERO-layout file of the same task."""
-    from premover_data.sources.demo import iter_demos
+    from premover_data.sources.read import iter_demos
 
     key = (str(source), demo.task)
     if key not in worker.borrowed:
@@ -296,7 +296,7 @@ class ReplayStage(Stage[ReplayConfig]):
         """Every input read and checked first (no images): file- and demo-level problems are reported here, once,
         and only good demos are planned, in shards over the inputs in order. A file repeating another's episodes
         (the same task twice) is refused."""
-        from premover_data.sources.demo import iter_demos
+        from premover_data.sources.read import iter_demos
 
         source = self.config.scene_from
         if source not in (None, "bddl") and not Path(source).is_file():
@@ -352,7 +352,7 @@ class ReplayStage(Stage[ReplayConfig]):
 
     def run_one(self, job: Job, worker: WorkerScene) -> ShardResult:
         """Replay one shard's demos; bad demos are reported and skipped."""
-        from premover_data.sources.demo import iter_demos
+        from premover_data.sources.read import iter_demos
 
         rows, demos, problems = [], [], []
         for item in iter_demos(job.work["file"], images=self.config.fidelity_frames > 0, keys=job.work["keys"]):

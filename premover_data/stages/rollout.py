@@ -8,6 +8,10 @@ the only difference. `full` and `naive` run the plain policy
 `gate` and `inject` do one each. Every protocol has the same horizon, the prompt's typing window plus the suite's
 acting budget (`max_steps`, openpi's per-suite limits by default: rollout/clock.py, rollout/tasks.py).
 
+The cameras render only for the observations the loop reads (sim/rollout_calls.py: the same episodes as with every
+step rendered, `render_every_step`, as the benchmarks' own loops render, 2.3-3.5x the episodes/s on a CPU), and
+every reset of a worker's environment draws as its first, so an episode is the same whichever ran before it.
+
 The policy's actions leave it as the checkpoint's training pipeline expects (backbones/actions.py: LeRobot's saved
 postprocessor, or openpi's un-normalisation from norm_stats.json; LIBERO's 7 dims), and each chunk is executed for
 the checkpoint's own replan interval (openpi's 5, LeRobot's `n_action_steps`) unless `replan_steps` says otherwise.
@@ -56,6 +60,7 @@ class RolloutConfig:
     max_steps: int = 0  # the acting budget after the typing window; 0: the suite's limit (rollout/tasks.py)
     norm_stats: str = ""  # openpi's norm_stats.json for the actions (default: the checkpoint's own)
     commit_on_full_prompt: bool = False  # a gated protocol commits once the whole prompt is visible (paper: waits)
+    render_every_step: bool = False  # as the benchmarks' loops render; default: only the observations read
     seed: int = 0
     device: str = "auto"
     simulator: Simulator = Simulator.auto  # the benchmark's own; vla_arena also runs LIBERO's tasks
@@ -120,9 +125,9 @@ class RolloutWorker:
 
                 self.envs[key] = RemoteEnv(bddl, camera_size=256, horizon=steps + 1)
             else:
-                from premover_data.sim.libero_env import make_env
+                from premover_data.sim.libero_env import RolloutEnv
 
-                self.envs[key] = make_env(bddl, camera_size=256, horizon=steps + 1)
+                self.envs[key] = RolloutEnv(bddl, camera_size=256, horizon=steps + 1)
         return self.envs[key]
 
     def __enter__(self):
@@ -191,7 +196,7 @@ class RolloutStage(Stage[RolloutConfig]):
             task = tasks[index]
             simulator = task.simulator(config.simulator)
             if simulator == Simulator.vla_arena:
-                from premover_data.sim.remote import arena_python
+                from premover_data.sim.arena_setup import arena_python
 
                 arena_python()  # set up, or one line now rather than a failure per episode
             for number, episode in enumerate(config.episodes):
@@ -231,7 +236,7 @@ class RolloutStage(Stage[RolloutConfig]):
         generator = episode_noise(config.seed, work["task"], work["episode"])
         film = [] if work["film"] else None
         schedule = Schedule(config.steps_per_token, config.max_steps or task.max_steps, work["replan_steps"],
-                            config.commit_on_full_prompt)
+                            config.commit_on_full_prompt, render_every_step=config.render_every_step)
         tokens = len(prompt_prefixes(instruction, premover.prefix.tokenizer)) - 1
         try:
             env = worker.env(str(task.bddl), work["simulator"], schedule.simulator_steps(tokens))
@@ -263,7 +268,10 @@ class RolloutStage(Stage[RolloutConfig]):
             files.append(self.out / layout.VIDEO.format(shard=job.shard))
             write_mp4(film, files[-1])
         result = self.result(job, 1, files, problems, success=record.success)
-        return replace(result, timing={"seconds_per_forward": record.forward_seconds / max(record.forwards, 1)})
+        return replace(result, timing={"seconds_per_forward": record.forward_seconds / max(record.forwards, 1),
+                                       "simulator_seconds": record.simulator_seconds,
+                                       "simulator_steps": record.steps + schedule.settle_steps,
+                                       "rendered_steps": record.rendered_steps})
 
     def progress(self, results: list[ShardResult]) -> str:
         done = [r.stats["success"] for r in results if "success" in r.stats]
@@ -286,6 +294,8 @@ class RolloutStage(Stage[RolloutConfig]):
         write_text_atomic(self.out / "table.md", markdown(metrics))
         table_png(metrics, self.out / "table.png")
         measured = [r.timing["seconds_per_forward"] for r in results if "seconds_per_forward" in r.timing]
+        simulated = {key: sum(r.timing.get(key, 0) for r in results)
+                     for key in ("simulator_seconds", "simulator_steps", "rendered_steps")}
         by = metrics["protocols"]
         headline = ", ".join(f"{p}: {m['success']:.0%} success, {m['wall_clock_all_s']:.1f} s"
                              if m["episodes"] else f"{p}: {m['errors']} errored" for p, m in by.items())
@@ -295,4 +305,4 @@ class RolloutStage(Stage[RolloutConfig]):
                              info=run.plan.facts,
                              warnings=[f"calibration of {p}: {c['tied']}" for p, c in sweep.items() if "tied" in c],
                              timing={"seconds_per_forward_measured": (sum(measured) / len(measured)) if measured
-                                     else None})
+                                     else None, **simulated})

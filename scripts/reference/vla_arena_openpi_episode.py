@@ -40,8 +40,8 @@ class Recorded:
     def __init__(self, env):
         self.env, self.actions, self.eef_pos, self.done = env, [], [], []
 
-    def step(self, action):
-        obs, reward, done, info = self.env.step(action)
+    def step(self, action, **how):  # how: our loop's render flag (sim/rollout_calls.py); the evaluator passes none
+        obs, reward, done, info = self.env.step(action, **how)
         self.actions.append([float(a) for a in action])
         self.eef_pos.append([float(x) for x in obs["robot0_eef_pos"]])
         self.done.append(bool(done))

@@ -63,7 +63,8 @@ def main() -> None:
 
     from premover_data.rollout.tasks import suite_tasks
     from premover_data.sim import arena_server
-    from premover_data.sim.remote import RemoteEnv, arena_python
+    from premover_data.sim.arena_setup import arena_python
+    from premover_data.sim.remote import RemoteEnv
 
     sample = args.shared / "vla-arena-sample"
     with h5py.File(sample / "safety_hazard_avoidance_lemon_on_white_bowl_stove_on_L1.hdf5") as f:
