@@ -1,4 +1,7 @@
-"""The same shards, byte for byte, whichever executor schedules them."""
+"""The same shards, byte for byte, whichever executor schedules them; a crashed local worker costs a rerun."""
+
+import contextlib
+import os
 
 import pytest
 
@@ -42,3 +45,33 @@ def test_workers_close_their_gl_contexts_before_exit(demo_file, tmp_path):
     done = subprocess.run(args, capture_output=True, text=True, timeout=600)
     assert done.returncode == 0, done.stderr
     assert "EGL" not in done.stderr and "Exception ignored" not in done.stderr, done.stderr[-2000:]
+
+
+class AbortOnce:
+    """Four jobs; job 1 aborts its process the first time it runs, as a native crash would (heap corruption in a
+    GL driver was seen once in CI)."""
+
+    name = "abort-once"
+
+    def __init__(self, flag):
+        self.flag = flag
+
+    def worker(self):
+        return contextlib.nullcontext()
+
+
+def abort_once(stage, state, job):
+    if job == 1 and not stage.flag.exists():
+        stage.flag.touch()
+        os.abort()
+    return job * 10
+
+
+def test_a_local_worker_that_dies_costs_its_unfinished_jobs_a_rerun_not_the_run(tmp_path, capfd):
+    from premover_data.executors.local import WorkerDied, run_local
+
+    results = list(run_local(abort_once, AbortOnce(tmp_path / "crashed"), [0, 1, 2, 3], workers=2))
+    assert sorted(results) == [0, 10, 20, 30]
+    assert "abort-once: a worker process died (exit code -6); its " in capfd.readouterr().err
+    with pytest.raises(WorkerDied, match=r"^a worker process died \(exit code -6\)$"):
+        list(run_local(abort_once, AbortOnce(tmp_path / "again"), [0, 1, 2, 3], workers=2, retries=0))

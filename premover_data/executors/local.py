@@ -8,6 +8,7 @@ import multiprocessing as mp
 import os
 import pickle
 import queue
+import sys
 import traceback
 from typing import Any, Callable, Iterator
 
@@ -45,14 +46,33 @@ def _worker(fn, stage, env: dict[str, str], todo, done) -> None:
                 return
 
 
-def run_local(fn: Callable, stage, jobs: list, workers: int = 1) -> Iterator[Any]:
+class WorkerDied(RuntimeError):
+    """A worker process exited without reporting (a native crash: a signal, an abort)."""
+
+
+def run_local(fn: Callable, stage, jobs: list, workers: int = 1, retries: int = 1) -> Iterator[Any]:
     """`fn(stage, state, job)` for each job, in this process when workers == 1, else in `workers` spawned
-    processes; results come back as they complete."""
+    processes; results come back as they complete. When a worker process dies, the jobs without a result run
+    again in a new pool, `retries` times: a stage's jobs are idempotent (a finished shard's marker makes it a skip),
+    so a native crash in one process costs a rerun, not the run."""
     if workers <= 1 or len(jobs) <= 1:
         with stage.worker() as state:
             for job in jobs:
                 yield fn(stage, state, job)
         return
+    pending = dict(enumerate(jobs))
+    try:
+        for index, result in _pool(fn, stage, jobs, workers):
+            del pending[index]
+            yield result
+    except WorkerDied as exc:
+        if not retries:
+            raise
+        print(f"{stage.name}: {exc}; its {len(pending)} unfinished jobs run again in a new pool", file=sys.stderr)
+        yield from run_local(fn, stage, list(pending.values()), workers, retries - 1)
+
+
+def _pool(fn: Callable, stage, jobs: list, workers: int) -> Iterator[tuple[int, Any]]:
     ctx = mp.get_context("spawn")
     todo, done = ctx.Queue(), ctx.Queue()
     count = min(workers, len(jobs))
@@ -68,15 +88,15 @@ def run_local(fn: Callable, stage, jobs: list, workers: int = 1) -> Iterator[Any
         for _ in jobs:
             while True:
                 try:
-                    _, result, error = done.get(timeout=1.0)
+                    index, result, error = done.get(timeout=1.0)
                     break
                 except queue.Empty:
                     dead = [p.exitcode for p in procs if p.exitcode not in (None, 0)]
                     if dead:
-                        raise RuntimeError(f"a worker process died (exit code {dead[0]})") from None
+                        raise WorkerDied(f"a worker process died (exit code {dead[0]})") from None
             if error is not None:
                 raise error
-            yield result
+            yield index, result
         finished = True
     finally:
         for proc in procs:

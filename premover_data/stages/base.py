@@ -301,5 +301,6 @@ def run_stage(stage: Stage, *, executor: str = "local", workers: int = 1) -> Rep
             extra = stage.progress(results)
             if extra:
                 bar.set_postfix_str(extra)
+    remove_leftovers(stage.out)  # a worker that crashed (and was rerun) or was stopped left its temporary files
     results.sort(key=lambda r: r.shard)
     return stage.finish(results, Run(time.perf_counter() - started, done, plan))
