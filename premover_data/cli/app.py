@@ -347,8 +347,8 @@ def rollout(
     render_every_step: Annotated[bool, typer.Option(help="Render both cameras at every simulator step, as openpi's "
                                                          "client and VLA-Arena's evaluator do. Default: only the "
                                                          "steps whose observation is read (a policy forward, a "
-                                                         "filmed frame): the same episodes, bit for bit, 3-5x "
-                                                         "faster.")] = False,
+                                                         "filmed frame): the same episodes, bit for bit, "
+                                                         "2.3-3.5x the episodes/s on a CPU.")] = False,
     seed: Seed = RolloutConfig.seed,
     device: Device = RolloutConfig.device,
     workers: Workers = 1,
