@@ -70,3 +70,8 @@ class DemoProblem:
     @classmethod
     def from_json(cls, record: dict) -> "DemoProblem":
         return cls(Path(record["file"]), record["demo"], record["problem"])
+
+
+def last_line(output: str) -> str:
+    """The last non-blank line of a process's output, stripped: what a failed child process said last."""
+    return ([line for line in output.splitlines() if line.strip()] or [""])[-1].strip()

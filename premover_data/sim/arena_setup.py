@@ -19,7 +19,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-from premover_data.errors import ConfigError
+from premover_data.errors import ConfigError, last_line
 
 PYTHON_ENV = "PREMOVER_VLA_ARENA_PYTHON"
 RECORD = Path(sys.prefix) / "share" / "premover-data" / "vla-arena.json"
@@ -90,6 +90,6 @@ def run(command: list[str]) -> str:
     """A set-up step; its failure is one line with the step and the last line it printed."""
     done = subprocess.run(command, capture_output=True, text=True)
     if done.returncode != 0:
-        last = ([line for line in (done.stderr + done.stdout).splitlines() if line.strip()] or [""])[-1]
-        raise ConfigError(f"setup-arena: `{' '.join(command[:6])} ...` failed ({done.returncode}): {last.strip()}")
+        raise ConfigError(f"setup-arena: `{' '.join(command[:6])} ...` failed ({done.returncode}): "
+                          f"{last_line(done.stderr + done.stdout)}")
     return done.stdout

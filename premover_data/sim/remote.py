@@ -9,6 +9,7 @@ import subprocess
 import tempfile
 from pathlib import Path
 
+from premover_data.errors import last_line
 from premover_data.sim import arena_server
 from premover_data.sim.arena_setup import arena_python
 from premover_data.sim.gl import configure_offscreen_gl
@@ -37,10 +38,8 @@ class RemoteEnv:
             reply = None
         if reply is None:
             self.log.seek(0)
-            last = ([line for line in self.log.read().decode(errors="replace").splitlines() if line.strip()]
-                    or [""])[-1]
             raise SimulatorError(f"the VLA-Arena simulator process exited (code {self.process.wait()}) during "
-                                 f"{op}: {last.strip()}")
+                                 f"{op}: {last_line(self.log.read().decode(errors='replace'))}")
         if "error" in reply:
             raise SimulatorError(reply["error"])
         return reply
