@@ -114,7 +114,7 @@ def main() -> None:
         stage = CacheStage(config, Path(tmp), args.frames, args.prefixes)
         job = stage.plan().jobs[0]
         with stage.worker() as state:
-            encoder, _ = state.get()
+            encoder = state.get()
             raw = raw_forward_rate(encoder, frames, pairs, args.batch_size)
             start = time.perf_counter()
             result = execute(stage, state, job)  # the stage's own per-shard work, the same core every executor runs

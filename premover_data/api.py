@@ -6,16 +6,17 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Iterator
 
-from premover_data.executors import Executor
+from premover_data.executors import Executor, RayOptions
 from premover_data.manifest import FileCheck
 from premover_data.stages.base import Report, run_stage
 
 
-def make_demos(config, out: Path, workers: int = 1, executor: str = Executor.local) -> Report:
+def make_demos(config, out: Path, workers: int = 1, executor: str = Executor.local,
+               ray: RayOptions | None = None) -> Report:
     """Synthesize demos per task (resumable), and out/manifest.yaml listing them."""
     from premover_data.stages.demos import DemosStage
 
-    return run_stage(DemosStage(config, out), executor=executor, workers=workers)
+    return run_stage(DemosStage(config, out), executor=executor, workers=workers, ray=ray)
 
 
 def verify(manifest_path: Path, out: Path | None = None, root: Path | None = None) -> list[FileCheck]:
@@ -73,7 +74,7 @@ def replay_inputs(manifest: Path | None, files: list[Path]) -> tuple[list[tuple[
 
 
 def replay(out: Path, config, manifest: Path | None = None, files: list[Path] = (), workers: int = 1,
-           executor: str = Executor.local) -> Report:
+           executor: str = Executor.local, ray: RayOptions | None = None) -> Report:
     """Replay demos into frame shards under `out` (resumable), with meta/info.json and meta/report.json."""
     from dataclasses import replace
 
@@ -83,30 +84,33 @@ def replay(out: Path, config, manifest: Path | None = None, files: list[Path] = 
     config = replace(config, asset_roots=user_asset_roots(config.asset_roots))
     inputs, split_rule, refused = replay_inputs(manifest, list(files))
     return run_stage(ReplayStage(config, out, inputs, split_rule, refused, manifest), executor=executor,
-                     workers=workers)
+                     workers=workers, ray=ray)
 
 
-def prefixes(frames_dir: Path, out: Path, config, workers: int = 1, executor: str = Executor.local) -> Report:
+def prefixes(frames_dir: Path, out: Path, config, workers: int = 1, executor: str = Executor.local,
+             ray: RayOptions | None = None) -> Report:
     """Four prefixes per frame with readiness labels, one shard per frames shard."""
     from premover_data.stages.prefixes import PrefixesStage
 
-    return run_stage(PrefixesStage(config, out, frames_dir), executor=executor, workers=workers)
+    return run_stage(PrefixesStage(config, out, frames_dir), executor=executor, workers=workers, ray=ray)
 
 
 def cache_hidden(frames_dir: Path, prefixes_dir: Path, out: Path, config,
-                 executor: str = Executor.local) -> Report:
+                 executor: str = Executor.local,
+                 ray: RayOptions | None = None) -> Report:
     """Hidden states of every (frame, prefix) pair at one layer, sharded and resumable; refuses to start when the
     projected size exceeds the free disk space."""
     from premover_data.stages.cache import CacheStage
 
-    return run_stage(CacheStage(config, out, frames_dir, prefixes_dir), executor=executor)
+    return run_stage(CacheStage(config, out, frames_dir, prefixes_dir), executor=executor, ray=ray)
 
 
-def rollout(heads_file: Path, out: Path, config, workers: int = 1, executor: str = Executor.local) -> Report:
+def rollout(heads_file: Path, out: Path, config, workers: int = 1, executor: str = Executor.local,
+            ray: RayOptions | None = None) -> Report:
     """Streaming rollouts in LIBERO under the configured protocols, one episode per job, resumable."""
     from premover_data.stages.rollout import RolloutStage
 
-    return run_stage(RolloutStage(config, out, heads_file), executor=executor, workers=workers)
+    return run_stage(RolloutStage(config, out, heads_file), executor=executor, workers=workers, ray=ray)
 
 
 def make_backbone(out: Path, seed: int = 0, demos: Path | None = None) -> Path:

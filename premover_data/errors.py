@@ -49,6 +49,10 @@ class SceneError(PremoverError):
     """The scene cannot be rebuilt (unresolvable assets, wrong state width, ...)."""
 
 
+class ClusterError(PremoverError):
+    """The cluster cannot run the jobs: unreachable, too small for one worker, or every worker lost."""
+
+
 def problem_line(path: str | Path, demo: str | None, problem: str) -> str:
     return f"{path}: {demo}: {problem}" if demo else f"{path}: {problem}"
 

@@ -29,8 +29,10 @@ def test_ray_executor_on_a_local_cluster(demo_file, tmp_path, local_shards):
     ray = pytest.importorskip("ray")
     try:
         result = api.replay(tmp_path, CONFIG, files=[demo_file], executor="ray")
+        addresses = {node["NodeManagerAddress"] for node in ray.nodes()}
     finally:
         ray.shutdown()
+    assert addresses == {"127.0.0.1"}  # the local Ray listens on the loopback address, not the network's
     assert result.shards == 2 and result.problems == ()
     assert [sha256_file(layout.shard_path(tmp_path, s)) for s in (0, 1)] == local_shards
 
@@ -75,3 +77,13 @@ def test_a_local_worker_that_dies_costs_its_unfinished_jobs_a_rerun_not_the_run(
     assert "abort-once: a worker process died (exit code -6); its " in capfd.readouterr().err
     with pytest.raises(WorkerDied, match=r"^a worker process died \(exit code -6\)$"):
         list(run_local(abort_once, AbortOnce(tmp_path / "again"), [0, 1, 2, 3], workers=2, retries=0))
+
+
+def test_ray_actors_fill_the_cluster_by_cpus_or_by_gpus():
+    from premover_data.executors.ray import actors_that_fit
+
+    assert actors_that_fit({"CPU": 16.0}, cpus=1, gpus=0) == 16
+    assert actors_that_fit({"CPU": 16.0, "GPU": 8.0}, cpus=1, gpus=1) == 8
+    assert actors_that_fit({"CPU": 16.0, "GPU": 8.0}, cpus=1, gpus=0.5) == 16  # two actors share each GPU
+    assert actors_that_fit({"CPU": 16.0, "GPU": 8.0}, cpus=4, gpus=0.5) == 4
+    assert actors_that_fit({"CPU": 2.0}, cpus=1, gpus=1) == 0  # a GPU stage on a cluster without GPUs

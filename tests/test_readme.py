@@ -13,8 +13,9 @@ from premover_data.cli.app import app
 README = (Path(__file__).resolve().parents[1] / "README.md").read_text(encoding="utf-8")
 REPO = Path(__file__).resolve().parents[1]
 GLOBAL = {"--help", "--debug", "--version"}
-# options of the other tools the README quotes (ray start, lerobot-eval); the benchmarks' and scripts' are read
-OTHER_TOOLS = {"--head", "--address", "--env", "--strict-markers"}  # lerobot-eval --env.type, pytest
+# options of the other tools the README quotes (ray start, ray get-auth-token, lerobot-eval, pytest); the
+# benchmarks' and scripts' are read
+OTHER_TOOLS = {"--head", "--address", "--port", "--node-ip-address", "--generate", "--env", "--strict-markers"}
 
 
 def commands() -> dict[str, click.Command]:
@@ -88,3 +89,14 @@ def test_the_python_example_runs(replayed, cached, tmp_path, monkeypatch, capsys
     key, split, mask, *shape, width = capsys.readouterr().out.split()
     assert key.endswith("/00000") and split == "train" and int(mask) >= 0
     assert " ".join(shape) == f"(512, {width})" and int(width) > 0
+
+
+def test_the_scale_tables_are_what_scale_py_prints():
+    import subprocess
+    import sys
+
+    printed = subprocess.run([sys.executable, str(REPO / "benchmarks" / "scale.py")], capture_output=True, text=True,
+                             check=True).stdout.strip()
+    held = README.split("<!-- scale:begin -->\n")[1].split("\n<!-- scale:end -->")[0]
+    assert held == printed
+    assert "| LIBERO, 4 suites | 40 | 720 |" in held  # 40 files, 18 demos each (10 train, 5 calibration, 3)

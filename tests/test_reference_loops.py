@@ -241,32 +241,22 @@ def our_lerobot_episode(checkpoint, heads_file, budget: int):
     return record, env, replan
 
 
-def test_the_loop_sends_what_lerobot_eval_sends(lerobot_checkpoint, heads_file, tmp_path, monkeypatch):
+@pytest.mark.slow
+def test_a_whole_episode_matches_lerobot_eval(lerobot_checkpoint, heads_file, tmp_path, monkeypatch):
     """lerobot-eval executes the checkpoint's n_action_steps (50) per chunk, through its saved pre- and
     postprocessors and its LIBERO environment (seeded as its --seed, initial state 0, 10 settle steps); our loop,
-    given the same seed and noise stream, sends the same actions and sees the same robot."""
-    ours, env, replan = our_lerobot_episode(lerobot_checkpoint, heads_file, budget=60)
-    reference = lerobot_eval(lerobot_checkpoint, tmp_path, episode_length=60, monkeypatch=monkeypatch)
-    assert replan == 50 and ours.forwards == 2
+    given the same seed and noise stream, sends the same actions and sees the same robot, for lerobot-eval's own
+    limit for libero_spatial (280 steps after its settle steps; openpi's is 220): six chunks of 50 (the last cut at
+    30), every action and position equal, the same outcome."""
+    from lerobot.envs.libero import TASK_SUITE_MAX_STEPS
+
+    budget = TASK_SUITE_MAX_STEPS["libero_spatial"]
+    ours, env, replan = our_lerobot_episode(lerobot_checkpoint, heads_file, budget=budget)
+    reference = lerobot_eval(lerobot_checkpoint, tmp_path, episode_length=budget, monkeypatch=monkeypatch)
+    assert budget == 280 and replan == 50 and ours.forwards == 6
     policy_actions = env.actions[10:]  # LeRobot's env settles inside its reset, not through its step()
-    assert len(reference["actions"]) == len(policy_actions) == 60
+    assert len(reference["actions"]) == len(policy_actions) == 280
     np.testing.assert_allclose(reference["actions"], policy_actions, rtol=0, atol=0)
     np.testing.assert_allclose(reference["eef_pos"], env.eef_pos[10:], rtol=0, atol=0)
     assert reference["done"] == env.done[10:]
     assert reference["info"]["overall"]["pc_success"] == 100.0 * ours.success == 0.0
-
-
-@pytest.mark.slow
-def test_a_whole_episode_matches_lerobot_eval(lerobot_checkpoint, heads_file, tmp_path, monkeypatch):
-    """lerobot-eval's own limit for libero_spatial (280 steps after its settle steps; openpi's is 220): six chunks
-    of 50 (the last cut at 30), every action and position equal, the same outcome."""
-    from lerobot.envs.libero import TASK_SUITE_MAX_STEPS
-
-    budget = TASK_SUITE_MAX_STEPS["libero_spatial"]
-    ours, env, _ = our_lerobot_episode(lerobot_checkpoint, heads_file, budget=budget)
-    reference = lerobot_eval(lerobot_checkpoint, tmp_path, episode_length=budget, monkeypatch=monkeypatch)
-    assert budget == 280 and len(reference["actions"]) == len(env.actions[10:]) == 280 and ours.forwards == 6
-    np.testing.assert_allclose(reference["actions"], env.actions[10:], rtol=0, atol=0)
-    np.testing.assert_allclose(reference["eef_pos"], env.eef_pos[10:], rtol=0, atol=0)
-    assert reference["done"] == env.done[10:]
-    assert reference["info"]["overall"]["pc_success"] == 100.0 * ours.success

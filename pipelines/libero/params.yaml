@@ -7,7 +7,7 @@ replay:
   splits: train,calibration,evaluation:3  # evaluation demos are rollout initial states; 3 per task for `evaluate`
   frame_stride: 4
   workers: 8
-  executor: local  # or ray: set RAY_ADDRESS to the cluster's head
+  executor: local  # or ray: a pool of Ray actors; RAY_ADDRESS=HEAD:PORT joins a cluster (README, Ray)
 prefixes:
   instruction: policy
   seed: 0
@@ -39,5 +39,5 @@ rollout:  # the paper's Table 1 (Section 4, Appendix A): tasks 0-9, evaluation e
   episodes: 15-49
   protocols: full,naive,premover
   videos: 2  # episodes 15 and 16 of each task filmed under every protocol
-  workers: 4  # each worker holds its own pi05 (about 7 GB in bf16); --executor ray: one GPU per episode
+  workers: 4  # each worker holds its own pi05 (about 7 GB in bf16); --executor ray: one GPU per actor
   executor: local

@@ -11,7 +11,7 @@ replay:
   frame_stride: 4
   asset_root: data/assets  # VLA-Arena's asset tree (its ~69 objects beyond LIBERO's)
   workers: 8
-  executor: local  # or ray: set RAY_ADDRESS to the cluster's head
+  executor: local  # or ray: a pool of Ray actors; RAY_ADDRESS=HEAD:PORT joins a cluster (README, Ray)
 prefixes:
   instruction: policy
   seed: 0

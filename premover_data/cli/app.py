@@ -12,10 +12,10 @@ import typer
 
 from premover_data import __version__
 from premover_data.backbones.options import Attention, PromptFormat
-from premover_data.cli.options import (Device, ExecutorOption, Out, Seed, Splits, Workers, float_list, int_list,
-                                      str_list)
+from premover_data.cli.options import (Device, ExecutorOption, Out, RayActors, RayAddress, RayCpus, RayGpus, Seed,
+                                      Splits, Workers, float_list, int_list, str_list)
 from premover_data.errors import EXIT_REJECTED, EXIT_USAGE, PremoverError
-from premover_data.executors import Executor
+from premover_data.executors import Executor, RayOptions
 from premover_data.language.prefixes import Readiness
 from premover_data.manifest import GOOD
 from premover_data.rollout.tasks import Simulator
@@ -91,6 +91,10 @@ def demos(
     seed: Seed = DemosConfig.seed,
     workers: Workers = 1,
     executor: ExecutorOption = Executor.local,
+    ray_address: RayAddress = RayOptions.address,
+    ray_actors: RayActors = RayOptions.actors,
+    ray_cpus: RayCpus = RayOptions.cpus,
+    ray_gpus: RayGpus = RayOptions.gpus,
 ) -> None:
     """Synthesize demos in real LIBERO scenes with a scripted grasp-and-lift policy.
 
@@ -101,7 +105,8 @@ def demos(
 
     config = DemosConfig(suites=str_list(suites), tasks=int_list(tasks), demos_per_task=demos_per_task,
                          steps=steps, seed=seed)
-    _print(api.make_demos(config, out, workers=workers, executor=executor))
+    _print(api.make_demos(config, out, workers=workers, executor=executor,
+                          ray=RayOptions(ray_address, ray_actors, ray_cpus, ray_gpus)))
 
 
 @app.command()
@@ -141,6 +146,10 @@ def replay(
     splits: Splits = ",".join(ReplayConfig.splits),
     workers: Workers = 1,
     executor: ExecutorOption = Executor.local,
+    ray_address: RayAddress = RayOptions.address,
+    ray_actors: RayActors = RayOptions.actors,
+    ray_cpus: RayCpus = RayOptions.cpus,
+    ray_gpus: RayGpus = RayOptions.gpus,
 ) -> None:
     """Replay demo states in segmentation-enabled MuJoCo: both cameras as the policy sees them, target masks on
     the 16x16 patch grid, into OUT/data/shard-NNNNN.parquet, OUT/meta/info.json and OUT/meta/report.json.
@@ -156,7 +165,7 @@ def replay(
                           demos_per_shard=demos_per_shard, fidelity_frames=fidelity_frames, asset_roots=tuple(map(str, asset_root or ())),
                           scene_from=scene_from, keep_guessed_poses=keep_guessed_poses, splits=str_list(splits))
     _print(api.replay(out, config, manifest=None if files else manifest, files=files or [], workers=workers,
-                      executor=executor))
+                      executor=executor, ray=RayOptions(ray_address, ray_actors, ray_cpus, ray_gpus)))
 
 
 @app.command()
@@ -219,6 +228,10 @@ def cache_hidden(
         CacheConfig.attention),
     splits: Splits = ",".join(CacheConfig.splits),
     executor: ExecutorOption = Executor.local,
+    ray_address: RayAddress = RayOptions.address,
+    ray_actors: RayActors = RayOptions.actors,
+    ray_cpus: RayCpus = RayOptions.cpus,
+    ray_gpus: RayGpus = RayOptions.gpus,
 ) -> None:
     """Run the frozen pi0.5 backbone over every (frame, prefix) pair and cache layer-k hidden states: image patches
     and the prefix's own tokens, into OUT/data/shard-NNNNN.safetensors with OUT/index/shard-NNNNN.parquet.
@@ -231,7 +244,8 @@ def cache_hidden(
 
     config = CacheConfig(checkpoint=checkpoint, layer=layer, prompt_format=prompt_format, batch_size=batch_size,
                          device=device, dtype=dtype, attention=attention, splits=str_list(splits))
-    _print(api.cache_hidden(frames, prefixes, out, config, executor=executor))
+    _print(api.cache_hidden(frames, prefixes, out, config, executor=executor,
+                            ray=RayOptions(ray_address, ray_actors, ray_cpus, ray_gpus)))
 
 
 @app.command("train-heads")
@@ -353,6 +367,10 @@ def rollout(
     device: Device = RolloutConfig.device,
     workers: Workers = 1,
     executor: ExecutorOption = Executor.local,
+    ray_address: RayAddress = RayOptions.address,
+    ray_actors: RayActors = RayOptions.actors,
+    ray_cpus: RayCpus = RayOptions.cpus,
+    ray_gpus: RayGpus = RayOptions.gpus,
 ) -> None:
     """Streaming rollouts: pi05 acts in LIBERO or VLA-Arena (VLA-Arena's simulator in its own venv and process)
     while the instruction arrives one token every STEPS_PER_TOKEN steps, under each protocol from the same initial
@@ -371,7 +389,8 @@ def rollout(
                            replan_steps=replan_steps, max_steps=max_steps, norm_stats=norm_stats,
                            commit_on_full_prompt=commit_on_full_prompt, render_every_step=render_every_step,
                            seed=seed, device=device, simulator=simulator)
-    _print(api.rollout(heads, out, config, workers=workers, executor=executor))
+    _print(api.rollout(heads, out, config, workers=workers, executor=executor,
+                       ray=RayOptions(ray_address, ray_actors, ray_cpus, ray_gpus)))
 
 
 @app.command()

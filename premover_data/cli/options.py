@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Optional
 
 import typer
 
@@ -18,8 +18,22 @@ Splits = Annotated[str, typer.Option("--splits", help="The splits to process, ea
                                                       "of each task), e.g. train,calibration,evaluation:3 (the real "
                                                       "pipelines: evaluation episodes are rollout initial states, "
                                                       "a few suffice offline). Empty: all.")]
-ExecutorOption = Annotated[Executor, typer.Option("--executor", help="local (processes) or ray ($RAY_ADDRESS, else "
-                                                                     "a local Ray; one GPU per job on a cluster).")]
+ExecutorOption = Annotated[Executor, typer.Option("--executor", help="local (processes) or ray (a pool of Ray actors, "
+                                                                     "each entering the stage's worker state once: "
+                                                                     "see --ray-address).")]
+RayAddress = Annotated[Optional[str], typer.Option("--ray-address", help="With --executor ray: auto or HOST:PORT joins "
+                                                                       "a running cluster (every node with this "
+                                                                       "repository, its .venv and the data folders "
+                                                                       "at the same paths); default $RAY_ADDRESS, "
+                                                                       "else a local Ray on 127.0.0.1.")]
+RayActors = Annotated[int, typer.Option("--ray-actors", min=0, help="With --executor ray: actors (workers); 0: as "
+                                                                   "many as the cluster's CPUs, or GPUs for a GPU "
+                                                                   "stage, hold.")]
+RayCpus = Annotated[float, typer.Option("--ray-cpus", min=0.0, help="With --executor ray: CPUs per actor.")]
+RayGpus = Annotated[Optional[float], typer.Option("--ray-gpus", min=0.0, help="With --executor ray: GPUs per actor, "
+                                                                             "a fraction to share one (0.5: two "
+                                                                             "per GPU); default 1 for a stage on "
+                                                                             "cuda, else 0.")]
 
 
 def int_list(text: str) -> tuple[int, ...]:

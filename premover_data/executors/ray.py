@@ -1,31 +1,199 @@
-"""An existing Ray cluster (or a local one started on demand): the same per-job function as a Ray task.
+"""A pool of Ray actors: each enters the stage's worker state once (a loaded backbone, a policy and its simulators,
+GL renderers) and takes jobs one at a time until the plan is done.
 
-Connects to `$RAY_ADDRESS` when set (`ray start --head` on the cluster, then run from any node), else starts a local
-Ray. Each job is a task with one CPU (and `num_gpus` GPUs), retried on worker failure; a retried job redoes only
-its own files, as the completion markers guarantee. A task enters the stage's worker state for its one job and
-closes it before returning, so nothing is left to a Ray worker's exit.
+Where: `RayOptions.address` (`auto` or HOST:PORT) joins a running cluster (`ray start --head` on one node, `ray
+start --address HEAD:PORT` on the others); without one, `$RAY_ADDRESS`, else a local Ray bound to 127.0.0.1. Every
+node runs the same repository and environment, and sees the stage's folders at the same path (a shared
+filesystem): an actor works in the driver's working folder.
+
+The fault model (tests/test_ray_cluster.py has a test of each):
+- an actor's process dies (killed, a native crash, out of memory) or its node goes: the job it held goes back to
+  the queue and runs on the next free actor; Ray restarts the lost actor (`RESTARTS` times) where the cluster has
+  room, and it takes jobs again once it has entered its worker state. A job lost `JOB_ATTEMPTS` times stops the run.
+- a job that raises (bad input that is not a reported problem, a bug) stops the run, as on the local executor.
+- the driver dies: Ray ends its actors. A rerun resumes from the completion markers: a finished shard is skipped,
+  an unfinished one was never visible (atomic writes) and runs again; the temporary files it left are removed.
+- no actor can be placed (every node gone, or the cluster too small for one): the run stops after
+  `PLACEMENT_TIMEOUT_S` seconds without one, in one line naming what the cluster has.
 """
 
 from __future__ import annotations
 
 import os
+import sys
+import time
+from collections import Counter, deque
 from typing import Any, Callable, Iterator
 
+from premover_data.errors import ClusterError
 
-def _task(fn, stage, job):
-    with stage.worker() as state:
-        return fn(stage, state, job)
+RESTARTS = 3  # per actor
+JOB_ATTEMPTS = 3  # per job, counting only attempts lost with their actor
+PLACEMENT_TIMEOUT_S = 600.0
+LOOPBACK = "127.0.0.1"
 
 
-def run_ray(fn: Callable, stage, jobs: list, num_cpus: float = 1.0, num_gpus: float = 0.0,
-            max_retries: int = 2) -> Iterator[Any]:
+class StageActor:
+    """One worker: the stage's worker state, entered in `__init__` (so a restarted actor re-enters it)."""
+
+    def __init__(self, fn: Callable, stage, cwd: str, env: dict[str, str]):
+        os.chdir(cwd)
+        os.environ.update(env)
+        self._fn, self._stage = fn, stage
+        self._worker = stage.worker()
+        self._state = self._worker.__enter__()
+
+    def node(self) -> str:
+        import ray
+
+        return ray.get_runtime_context().get_node_id()
+
+    def run(self, job) -> Any:
+        return self._fn(self._stage, self._state, job)
+
+    def close(self) -> None:
+        self._worker.__exit__(None, None, None)
+
+
+def keep_loopback() -> None:
+    """Let 127.0.0.1 be a node's address. Ray (2.61) replaces a loopback address with the machine's network
+    address wherever it takes one (`ray start --node-ip-address`, `ray.init`'s address and node address), so a
+    cluster asked to stay on this machine would listen on the network."""
+    from ray._private import services
+
+    if getattr(services.resolve_ip_for_localhost, "keeps_loopback", False):
+        return
+    resolve = services.resolve_ip_for_localhost
+
+    def resolve_but_loopback(host: str) -> str:
+        return host if host == LOOPBACK else resolve(host)
+
+    resolve_but_loopback.keeps_loopback = True
+    services.resolve_ip_for_localhost = resolve_but_loopback
+
+
+def is_loopback(address: str | None) -> bool:
+    return address is None or address.rsplit(":", 1)[0] in (LOOPBACK, "localhost")
+
+
+def connect(address: str | None) -> Any:
+    """`ray`, initialised: the cluster at `address` (or $RAY_ADDRESS), else a local Ray on 127.0.0.1."""
     import ray
 
-    if not ray.is_initialized():
-        ray.init(address=os.environ.get("RAY_ADDRESS"), log_to_driver=False, include_dashboard=False,
-                 runtime_env={"env_vars": {"MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}})
-    task = ray.remote(num_cpus=num_cpus, num_gpus=num_gpus, max_retries=max_retries)(_task)
-    pending = [task.remote(fn, stage, job) for job in jobs]
-    while pending:
-        ready, pending = ray.wait(pending, num_returns=1)
-        yield ray.get(ready[0])
+    if ray.is_initialized():
+        return ray
+    address = address or os.environ.get("RAY_ADDRESS") or None
+    kwargs: dict[str, Any] = {"log_to_driver": False, "include_dashboard": False,
+                              "runtime_env": {"env_vars": {"MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}}}
+    if is_loopback(address):
+        keep_loopback()
+        kwargs["_node_ip_address"] = LOOPBACK
+    try:
+        ray.init(address=address, **kwargs)
+    except (ConnectionError, RuntimeError, ValueError) as exc:
+        raise ClusterError(f"--ray-address {address}: cannot join the Ray cluster: {first_line(exc)}") from None
+    return ray
+
+
+def actors_that_fit(resources: dict[str, float], cpus: float, gpus: float) -> int:
+    """How many actors of `cpus` CPUs and `gpus` GPUs the cluster's total resources hold."""
+    fits = [int(resources.get("CPU", 0) // cpus)] if cpus > 0 else []
+    if gpus > 0:
+        fits.append(int(resources.get("GPU", 0) // gpus))
+    return min(fits) if fits else 1
+
+
+def run_ray(fn: Callable, stage, jobs: list, options, facts: dict) -> Iterator[Any]:
+    if not jobs:
+        return
+    ray = connect(options.address)
+    from ray.exceptions import GetTimeoutError, RayActorError
+
+    gpus = stage.num_gpus if options.gpus is None else options.gpus
+    resources = ray.cluster_resources()
+    count = min(options.actors or actors_that_fit(resources, options.cpus, gpus), len(jobs))
+    if count < 1:
+        raise ClusterError(f"the Ray cluster ({_describe(resources)}) holds no actor of {options.cpus:g} CPUs and "
+                           f"{gpus:g} GPUs: lower --ray-cpus/--ray-gpus or add nodes")
+    threads = str(max(1, int(options.cpus)))
+    env = {"LP_NUM_THREADS": threads, "OMP_NUM_THREADS": threads}
+    env = {k: os.environ.get(k, v) for k, v in env.items()}
+    actor_class = ray.remote(num_cpus=options.cpus, num_gpus=gpus, max_restarts=RESTARTS,
+                             max_task_retries=0)(StageActor)
+    actors = [actor_class.remote(fn, stage, os.getcwd(), env) for _ in range(count)]
+    facts.update(executor="ray", actors=count, cpus_per_actor=options.cpus, gpus_per_actor=gpus)
+    per_node: Counter[str] = Counter()
+    queue, lost = deque(range(len(jobs))), Counter()
+    running: dict[Any, tuple[Any, int, str]] = {}  # a job's result ref -> its actor, job index, node
+    waiting = {actor.node.remote(): actor for actor in actors}  # ready once the actor has entered its state
+    idle: list[tuple[Any, str]] = []
+    remaining, finished, last_loss = len(jobs), False, ""
+
+    def dispatch() -> None:
+        while idle and queue:
+            actor, node = idle.pop()
+            index = queue.popleft()
+            running[actor.run.remote(jobs[index])] = (actor, index, node)
+
+    try:
+        last_progress = time.monotonic()
+        while remaining:
+            if not running and not waiting:
+                raise ClusterError(f"{stage.name}: every Ray actor was lost ({RESTARTS} restarts each), {remaining} "
+                                   f"jobs not run; last: {last_loss}")
+            ready, _ = ray.wait([*running, *waiting], num_returns=1, timeout=10.0)
+            if not ready:
+                if not running and time.monotonic() - last_progress > PLACEMENT_TIMEOUT_S:
+                    raise ClusterError(f"no Ray actor could be placed for {PLACEMENT_TIMEOUT_S:.0f} s; the cluster "
+                                       f"has {_describe(ray.cluster_resources())}")
+                continue
+            ref = ready[0]
+            last_progress = time.monotonic()
+            if ref in waiting:
+                actor = waiting.pop(ref)
+                try:
+                    idle.append((actor, ray.get(ref)))
+                except RayActorError as exc:  # lost for good: its restarts used up, or its worker state failed
+                    last_loss = first_line(exc)
+                    continue
+                dispatch()
+                continue
+            actor, index, node = running.pop(ref)
+            try:
+                result = ray.get(ref)
+            except RayActorError as exc:
+                lost[index] += 1
+                last_loss = first_line(exc)
+                if lost[index] >= JOB_ATTEMPTS:
+                    raise ClusterError(f"{stage.name}: job {index} was lost with its Ray actor {lost[index]} "
+                                       f"times; last: {last_loss}") from None
+                print(f"{stage.name}: a Ray actor was lost (node {node[:8]}); its job runs again",
+                      file=sys.stderr)
+                queue.appendleft(index)
+                waiting[actor.node.remote()] = actor  # answers once Ray has restarted it
+                dispatch()
+                continue
+            remaining -= 1
+            per_node[node] += 1
+            idle.append((actor, node))
+            dispatch()
+            yield result
+        finished = True
+    finally:
+        if finished:
+            closing = [actor.close.remote() for actor, _ in idle]
+            try:
+                ray.get(closing, timeout=120)
+            except (GetTimeoutError, RayActorError):
+                pass
+        for actor in actors:
+            ray.kill(actor)
+        facts.update(jobs_per_node=dict(sorted(per_node.items())), nodes=len(per_node), lost_jobs=sum(lost.values()))
+
+
+def first_line(exc: BaseException) -> str:
+    return (str(exc).strip().splitlines() or [type(exc).__name__])[0]
+
+
+def _describe(resources: dict[str, float]) -> str:
+    return ", ".join(f"{resources.get(k, 0):g} {k}s" for k in ("CPU", "GPU"))

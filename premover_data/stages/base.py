@@ -25,11 +25,14 @@ import time
 from abc import ABC, abstractmethod
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
-from typing import Any, ClassVar, ContextManager, Generic, TypeVar
+from typing import TYPE_CHECKING, Any, ClassVar, ContextManager, Generic, TypeVar
 
 from premover_data import __version__, layout
 from premover_data.errors import ConfigError, DemoProblem
 from premover_data.io import atomic_path, canonical_json, config_hash, write_json_atomic
+
+if TYPE_CHECKING:
+    from premover_data.executors import RayOptions
 
 C = TypeVar("C")
 
@@ -83,6 +86,7 @@ class Run:
     seconds: float  # wall time of the run
     units_done: int  # progress units done this run (not skipped)
     plan: Plan  # what the run planned: its problems and facts
+    executor: dict[str, Any] = field(default_factory=dict)  # where the jobs ran (on Ray: actors, jobs per node)
 
     @property
     def rate(self) -> float:
@@ -114,7 +118,7 @@ class Stage(ABC, Generic[C]):
     schema: ClassVar[Any] = None  # the TableSchema of its rows, when it writes any
     templates: ClassVar[dict[str, str]] = {}  # the per-shard outputs; those with {shard} drive stale clean-up
     unit: ClassVar[str] = "shard"
-    num_gpus: float = 0.0  # per job, on Ray
+    num_gpus: float = 0.0  # per worker, on Ray (RayOptions.gpus overrides)
 
     def __init__(self, config: C, out: Path):
         self.config = config
@@ -183,7 +187,8 @@ class Stage(ABC, Generic[C]):
             "warnings": list(warnings), **details})
         write_json_atomic(self.out / layout.RUN, {
             "skipped_shards": sum(r.skipped for r in results), f"{self.unit}s_this_run": run.units_done,
-            "seconds_this_run": round(run.seconds, 2), f"{self.unit}s_per_second": round(rate, 3), **(timing or {})})
+            "seconds_this_run": round(run.seconds, 2), f"{self.unit}s_per_second": round(rate, 3), **(timing or {}),
+            "executor": run.executor})
         inputs = {path: digest for r in results for path, digest in r.stats.get("inputs", {}).items()}
         StageInfo.for_run(self, results, inputs, info or {}).write(self.out)
         return Report(self.name, self.out, len(results), sum(r.skipped for r in results), rows, rate, headline,
@@ -271,7 +276,7 @@ def check_out(out: Path, inputs: list[Path]) -> None:
             raise ConfigError(f"--out {out} would write into the input folder {folder}: choose another --out")
 
 
-def run_stage(stage: Stage, *, executor: str = "local", workers: int = 1) -> Report:
+def run_stage(stage: Stage, *, executor: str = "local", workers: int = 1, ray: RayOptions | None = None) -> Report:
     """Plan, run every job through one executor with a progress bar (units/s), and finish."""
     from tqdm import tqdm
 
@@ -286,11 +291,11 @@ def run_stage(stage: Stage, *, executor: str = "local", workers: int = 1) -> Rep
     remove_stale_shards(stage.out, [*stage.templates.values(), layout.DONE], {j.shard for j in plan.jobs})
     (stage.out / layout.INFO).unlink(missing_ok=True)
     size = {j.shard: j.size for j in plan.jobs}
-    started, done, results = time.perf_counter(), 0, []
+    started, done, results, facts = time.perf_counter(), 0, [], {}
     # the bar counts this run's work only: a skipped shard leaves its total, so tqdm's rate (averaged over the run,
     # smoothing 0) is the run's own, as the report's
     with tqdm(total=sum(size.values()), desc=stage.name, unit=stage.unit, smoothing=0) as bar:
-        for result in run(execute, stage, plan.jobs, executor=executor, workers=workers, num_gpus=stage.num_gpus):
+        for result in run(execute, stage, plan.jobs, executor=executor, workers=workers, ray=ray, facts=facts):
             results.append(result)
             if result.skipped:
                 bar.total -= size[result.shard]
@@ -303,4 +308,4 @@ def run_stage(stage: Stage, *, executor: str = "local", workers: int = 1) -> Rep
                 bar.set_postfix_str(extra)
     remove_leftovers(stage.out)  # a worker that crashed (and was rerun) or was stopped left its temporary files
     results.sort(key=lambda r: r.shard)
-    return stage.finish(results, Run(time.perf_counter() - started, done, plan))
+    return stage.finish(results, Run(time.perf_counter() - started, done, plan, facts))

@@ -1,6 +1,7 @@
 """One-off check of the rollout's VLA-Arena path on a real VLA-Arena task, against VLA-Arena's own recording.
 
-The team's sample (../shared/vla-arena-sample) has the lemon task's meshes but not VLA-Arena's `lemon.xml`. This
+The team's sample (vla-arena-sample, in the team's folder) has the lemon task's meshes but not VLA-Arena's
+`lemon.xml`. This
 script rebuilds that object file from the lemon recording's `model_file` (the compiled scene holds the object's
 meshes, material and geoms under `lemon_1_`). It links it, the sample's meshes and LIBERO's assets into the VLA-Arena
 venv, and builds `safety_hazard_avoidance/level_1` task 1 in VLA-Arena's simulator through `sim/remote.py`. Then it:
@@ -10,7 +11,7 @@ venv, and builds `safety_hazard_avoidance/level_1` task 1 in VLA-Arena's simulat
 
 The stove's pose is sampled at every reset and stored nowhere, so a small difference around it remains.
 
-    .venv/bin/python scripts/reference/vla_arena_scene_check.py [--shared ../shared]
+    .venv/bin/python scripts/reference/vla_arena_scene_check.py --shared FOLDER   # the folder holding vla-arena-sample
 
 It relinks the VLA-Arena venv's assets: run scripts/setup-vla-arena.sh afterwards to restore them.
 """
@@ -51,7 +52,8 @@ def lemon_xml(model_file: str) -> str:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--shared", type=Path, default=ROOT.parent / "shared")
+    parser.add_argument("--shared", type=Path, required=True,
+                        help="the folder that holds vla-arena-sample (the team's recordings; no clone has it)")
     args = parser.parse_args()
     if not (args.shared / "vla-arena-sample").is_dir():
         parser.error(f"{args.shared / 'vla-arena-sample'}: no such folder (the team's VLA-Arena sample recordings, "

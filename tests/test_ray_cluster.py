@@ -1,0 +1,279 @@
+"""A real two-node Ray cluster of separate processes on this machine (a head and a second node, one CPU each, both
+on the loopback address): replay, cache-hidden and a short rollout run there through --ray-address and write the
+local executor's bytes on both nodes; and the fault model of `executors/ray.py`, one test per fault: an actor's
+process killed, the driver killed (a rerun resumes), the second node stopped (the last test: it leaves one node).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import secrets
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+import pytest
+
+pytest.importorskip("ray")
+pytest.importorskip("lerobot")
+
+from premover_data import api, layout  # noqa: E402
+from premover_data.executors import RayOptions  # noqa: E402
+from premover_data.io import sha256_file  # noqa: E402
+from premover_data.stages.replay import ReplayConfig  # noqa: E402
+from premover_data.stages.rollout import RolloutConfig  # noqa: E402
+
+RAY = [sys.executable, str(Path(__file__).with_name("loopback_ray.py"))]  # `ray`, kept on the loopback address
+LOOPBACK = "127.0.0.1"
+REPLAY = ReplayConfig(frame_stride=2, fidelity_frames=0, demos_per_shard=1)  # 2 shards of a few seconds each
+# faster failure detection than Ray's defaults (a node is declared dead after about 3 s, not 15 to 30)
+HEALTH = {"RAY_health_check_period_ms": "500", "RAY_health_check_failure_threshold": "5",
+          "RAY_health_check_initial_delay_ms": "1000", "RAY_USAGE_STATS_ENABLED": "0"}
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind((LOOPBACK, 0))
+        return s.getsockname()[1]
+
+
+def listening(port: int) -> bool:
+    with socket.socket() as s:
+        return s.connect_ex((LOOPBACK, port)) == 0
+
+
+class Cluster:
+    """`ray start --block` processes, each in its own process group, stopped by their own ids."""
+
+    def __init__(self):
+        self.temp = tempfile.mkdtemp(prefix="ray", dir="/tmp")  # short: Ray's socket paths must fit 107 bytes
+        self.port = free_port()
+        self.address = f"{LOOPBACK}:{self.port}"
+        self.token = secrets.token_hex(32)  # Ray's token authentication: every node and driver of the cluster
+        self.nodes: list[subprocess.Popen] = []
+        self.logs: list[Path] = []
+
+    def start(self, head: bool) -> subprocess.Popen:
+        args = [*RAY, "start", "--block", "--node-ip-address", LOOPBACK, "--num-cpus", "1", "--num-gpus", "0",
+                "--dashboard-agent-listen-port", str(free_port()), "--disable-usage-stats"]
+        if head:
+            args += ["--head", "--port", str(self.port), "--include-dashboard", "false", "--temp-dir", self.temp]
+        else:
+            args += ["--address", self.address]
+        log = Path(self.temp) / f"node{len(self.nodes)}.log"
+        with log.open("w") as sink:
+            proc = subprocess.Popen(args, stdout=sink, stderr=subprocess.STDOUT, start_new_session=True,
+                                    env={**os.environ, **HEALTH, "RAY_AUTH_TOKEN": self.token})
+        self.nodes.append(proc)
+        self.logs.append(log)
+        return proc
+
+    def alive_nodes(self) -> int:
+        import ray
+
+        return sum(n["Alive"] for n in ray.nodes())
+
+    def wait_for(self, count: int, timeout: float = 120.0) -> None:
+        import ray
+
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if ray.is_initialized() and self.alive_nodes() == count:
+                return
+            for proc, log in zip(self.nodes, self.logs):
+                assert proc.poll() is None, f"a Ray node exited: {log.read_text()[-2000:]}"
+            time.sleep(0.5)
+        raise AssertionError(f"{count} Ray nodes not alive after {timeout:.0f} s")
+
+    @staticmethod
+    def stop(proc: subprocess.Popen) -> None:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGTERM)
+            try:
+                proc.wait(timeout=5)
+            except subprocess.TimeoutExpired:
+                os.killpg(proc.pid, signal.SIGKILL)
+                proc.wait(timeout=30)
+        with_pgid = subprocess.run(["pgrep", "-g", str(proc.pid)], capture_output=True, text=True).stdout.split()
+        for pid in map(int, with_pgid):  # what outlived its `ray start`, by its own process id
+            os.kill(pid, signal.SIGKILL)
+
+    def close(self) -> None:
+        import ray
+
+        ray.shutdown()
+        for proc in reversed(self.nodes):
+            self.stop(proc)
+        left = subprocess.run(["pgrep", "-f", self.temp], capture_output=True, text=True).stdout.split()
+        for pid in map(int, left):
+            os.kill(pid, signal.SIGKILL)
+
+
+@pytest.fixture(scope="module")
+def cluster():
+    from ray._private.authentication_test_utils import reset_auth_token_state  # Ray's own tests' reset
+
+    from premover_data.executors.ray import connect
+
+    cluster = Cluster()
+    token = os.environ.get("RAY_AUTH_TOKEN")
+    os.environ["RAY_AUTH_TOKEN"] = cluster.token  # this process's driver, and the drivers it starts
+    reset_auth_token_state()  # this process may hold the token of an earlier local Ray (~/.ray/auth_token)
+    try:
+        cluster.start(head=True)
+        head_listens = lambda: cluster.nodes[0].poll() is not None or listening(cluster.port)  # noqa: E731
+        assert when(head_listens, timeout=120, every=0.5) and cluster.nodes[0].poll() is None, (
+            cluster.logs[0].read_text()[-2000:])
+        connect(cluster.address)
+        cluster.start(head=False)
+        cluster.wait_for(2)
+        yield cluster
+    finally:
+        cluster.close()
+        if token is None:
+            os.environ.pop("RAY_AUTH_TOKEN")
+        else:
+            os.environ["RAY_AUTH_TOKEN"] = token
+        reset_auth_token_state()
+
+
+def on_ray(cluster, **kw) -> dict:
+    return {"executor": "ray", "ray": RayOptions(address=cluster.address, **kw)}
+
+
+def digests(out: Path, *patterns: str) -> dict[str, str]:
+    return {str(p.relative_to(out)): sha256_file(p) for pattern in patterns for p in sorted(out.glob(pattern))}
+
+
+def run_facts(out: Path) -> dict:
+    return json.loads((out / layout.RUN).read_text())["executor"]
+
+
+@pytest.fixture(scope="module")
+def local_replay(demo_file, tmp_path_factory):
+    out = tmp_path_factory.mktemp("local_replay")
+    api.replay(out, REPLAY, files=[demo_file])
+    return digests(out, "data/*.parquet")
+
+
+def test_replay_on_two_nodes_writes_the_local_bytes(cluster, demo_file, local_replay, tmp_path):
+    report = api.replay(tmp_path, REPLAY, files=[demo_file], **on_ray(cluster))
+    assert_local_bytes(report, tmp_path, local_replay)
+    facts = run_facts(tmp_path)
+    assert facts["executor"] == "ray" and facts["actors"] == 2 and facts["lost_jobs"] == 0
+    assert facts["nodes"] == 2 and sorted(facts["jobs_per_node"].values()) == [1, 1], facts
+
+
+def test_cache_hidden_on_two_nodes_writes_the_local_bytes(cluster, cached, replayed, prefixes_dir, tmp_path):
+    _, local, config = cached
+    report = api.cache_hidden(replayed[1], prefixes_dir, tmp_path, config, **on_ray(cluster))
+    assert report.shards == 2
+    patterns = ("data/*.safetensors", "index/*.parquet")
+    assert digests(tmp_path, *patterns) == digests(local, *patterns) != {}
+    facts = run_facts(tmp_path)
+    assert facts["nodes"] == 2 and facts["gpus_per_actor"] == 0, facts
+
+
+def test_rollout_on_two_nodes_writes_the_local_bytes(cluster, heads_file, backbone_dir, tmp_path):
+    config = RolloutConfig(checkpoint=str(backbone_dir), suite="libero_spatial", tasks=(0,), episodes=(15,),
+                           protocols=("full", "premover"), max_steps=5, steps_per_token=1, device="cpu", videos=0)
+    api.rollout(heads_file, tmp_path / "local", config)
+    report = api.rollout(heads_file, tmp_path / "ray", config, **on_ray(cluster))
+    assert report.shards == 2  # one episode under each protocol
+    assert digests(tmp_path / "ray", "data/*.parquet") == digests(tmp_path / "local", "data/*.parquet") != {}
+    assert run_facts(tmp_path / "ray")["nodes"] == 2
+
+
+def actor_processes(running_only: bool = True) -> list[int]:
+    """Our actors' process ids: Ray titles an actor's process `ray::StageActor` (`ray::StageActor.run` while it
+    runs a job)."""
+    title = "ray::StageActor.run" if running_only else "ray::StageActor"
+    found = subprocess.run(["pgrep", "-f", f"^{title}"], capture_output=True, text=True).stdout.split()
+    return [int(p) for p in found]
+
+
+def when(condition, timeout: float = 300.0, every: float = 0.05):
+    """Wait (in a thread's loop) until `condition()` returns something true; that value, or None at the timeout."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        value = condition()
+        if value:
+            return value
+        time.sleep(every)
+    return None
+
+
+def replay_while(fault, cluster, demo_file, out: Path):
+    """Replay on the cluster while `fault` runs in a thread; the report once both are done."""
+    watcher = threading.Thread(target=fault, daemon=True)
+    watcher.start()
+    report = api.replay(out, REPLAY, files=[demo_file], **on_ray(cluster))
+    watcher.join(timeout=60)
+    return report
+
+
+def assert_local_bytes(report, out: Path, local_replay: dict) -> None:
+    assert report.shards == 2 and report.problems == ()
+    assert digests(out, "data/*.parquet") == local_replay
+    assert not list(out.rglob(".*.tmp"))  # no temporary file of a lost job left
+
+
+def test_an_actor_killed_mid_job_costs_a_rerun_not_the_run(cluster, demo_file, local_replay, tmp_path, capfd):
+    killed = []
+
+    def kill_one_running_actor():
+        pids = when(actor_processes)
+        if pids:
+            os.kill(pids[0], signal.SIGKILL)
+            killed.append(pids[0])
+
+    report = replay_while(kill_one_running_actor, cluster, demo_file, tmp_path)
+    assert killed, "no actor was seen running a job"
+    assert_local_bytes(report, tmp_path, local_replay)
+    assert run_facts(tmp_path)["lost_jobs"] == 1
+    assert "a Ray actor was lost" in capfd.readouterr().err
+
+
+def test_a_killed_driver_resumes_from_its_markers(cluster, demo_file, local_replay, tmp_path):
+    command = [sys.executable, "-m", "premover_data.cli.app", "replay", str(demo_file), "--out", str(tmp_path),
+               "--frame-stride", "2", "--fidelity-frames", "0", "--demos-per-shard", "1",
+               "--executor", "ray", "--ray-address", cluster.address, "--ray-actors", "1"]
+    driver = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, start_new_session=True)
+    try:
+        first = when(lambda: list(tmp_path.glob("meta/done/*")) or driver.poll() is not None, timeout=300)
+        assert first and driver.poll() is None, "the driver ended before its first shard was done"
+        os.killpg(driver.pid, signal.SIGKILL)
+    finally:
+        if driver.poll() is None:
+            os.killpg(driver.pid, signal.SIGKILL)
+        driver.wait(timeout=30)
+    assert not (tmp_path / layout.INFO).exists()  # an unfinished run, as the readers see it
+    when(lambda: not actor_processes(running_only=False), timeout=60, every=0.5)  # Ray ends the dead driver's
+    done = subprocess.run(command, capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert json.loads((tmp_path / layout.RUN).read_text())["skipped_shards"] == 1
+    assert digests(tmp_path, "data/*.parquet") == local_replay
+    assert not list(tmp_path.rglob(".*.tmp"))  # the killed run's temporary file, removed by the rerun
+
+
+def test_a_node_stopped_mid_run_costs_its_jobs_a_rerun(cluster, demo_file, local_replay, tmp_path):
+    """Last: it leaves the cluster with one node."""
+    stopped = []
+
+    def stop_second_node_when_both_work():
+        if when(lambda: len(actor_processes()) == 2):
+            Cluster.stop(cluster.nodes[1])
+            stopped.append(True)
+
+    report = replay_while(stop_second_node_when_both_work, cluster, demo_file, tmp_path)
+    assert stopped, "the two actors were never seen working at once"
+    assert_local_bytes(report, tmp_path, local_replay)
+    facts = run_facts(tmp_path)
+    assert facts["lost_jobs"] == 1 and facts["nodes"] == 1, facts
+    assert cluster.alive_nodes() == 1
