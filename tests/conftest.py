@@ -3,6 +3,14 @@ import os
 import pytest
 
 os.environ.setdefault("MUJOCO_GL", "egl")
+# pytest-xdist's workers (-n): each its share of the cores for Mesa's rasterizer and torch, as the local executor
+# gives its workers (executors/local.py), before anything starts their threads; unshared, two workers' spinning
+# OpenMP and llvmpipe threads made the rendering tests several times slower
+_workers = int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1"))
+if _workers > 1:
+    _share = str(max(1, len(os.sched_getaffinity(0)) // _workers))
+    for _name in ("LP_NUM_THREADS", "OMP_NUM_THREADS"):
+        os.environ.setdefault(_name, _share)
 
 from tests.factories import fast_replay_config, make_demo_dir  # noqa: E402
 
@@ -18,8 +26,22 @@ def pytest_addoption(parser):
 
 
 def pytest_configure(config):
-    if config.getoption("--fail-on-skip"):
+    # on the controller only: pytest-xdist's workers send it their reports, their modules' skips included
+    if config.getoption("--fail-on-skip") and not hasattr(config, "workerinput"):
         config.pluginmanager.register(SkipGuard(), "skip-guard")
+
+
+def pytest_collection_modifyitems(items):
+    """The slow tests (a minute or more each) first: one left for the end keeps a worker busy while the others
+    idle."""
+    items.sort(key=lambda item: item.get_closest_marker("slow") is None)
+
+
+def pytest_xdist_auto_num_workers(config):
+    """`-n auto`: a worker per core, at most 4 (each builds the session's fixtures and holds a LIBERO scene, a
+    tiny pi05 and its renderers: about 3 GB). Tests whose module fixtures are costly or that share the machine's
+    Ray processes run on one worker together: their module's `xdist_group`."""
+    return max(1, min(len(os.sched_getaffinity(0)), 4))
 
 
 class SkipGuard:

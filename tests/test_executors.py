@@ -25,6 +25,7 @@ def test_two_local_workers_write_the_same_bytes(demo_file, tmp_path, local_shard
     assert [sha256_file(layout.shard_path(tmp_path, s)) for s in (0, 1)] == local_shards
 
 
+@pytest.mark.xdist_group("ray")  # with tests/test_ray_cluster.py: not beside its cluster
 def test_ray_executor_on_a_local_cluster(demo_file, tmp_path, local_shards):
     ray = pytest.importorskip("ray")
     try:

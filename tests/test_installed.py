@@ -15,6 +15,7 @@ import pytest
 from premover_data.sim.arena_setup import arena_python
 
 REPO = Path(__file__).resolve().parents[1]
+pytestmark = pytest.mark.xdist_group("installed")  # one wheel, one venv, for both tests
 
 
 def clean_env(**extra) -> dict:

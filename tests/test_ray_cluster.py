@@ -22,6 +22,8 @@ import pytest
 
 pytest.importorskip("ray")
 pytest.importorskip("lerobot")
+# one worker runs every test that starts Ray: a local `ray.init()` joins a cluster already running on the machine
+pytestmark = [pytest.mark.xdist_group("ray"), pytest.mark.slow]
 
 from premover_data import api, layout  # noqa: E402
 from premover_data.executors import RayOptions  # noqa: E402
@@ -183,7 +185,14 @@ def test_cache_hidden_on_two_nodes_writes_the_local_bytes(cluster, cached, repla
 def test_rollout_on_two_nodes_writes_the_local_bytes(cluster, heads_file, backbone_dir, tmp_path):
     config = RolloutConfig(checkpoint=str(backbone_dir), suite="libero_spatial", tasks=(0,), episodes=(15,),
                            protocols=("full", "premover"), max_steps=5, steps_per_token=1, device="cpu", videos=0)
-    api.rollout(heads_file, tmp_path / "local", config)
+    import torch
+
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)  # the actors' (--ray-cpus 1): a CPU forward's rounding depends on torch's threads
+    try:
+        api.rollout(heads_file, tmp_path / "local", config)
+    finally:
+        torch.set_num_threads(threads)
     report = api.rollout(heads_file, tmp_path / "ray", config, **on_ray(cluster))
     assert report.shards == 2  # one episode under each protocol
     assert digests(tmp_path / "ray", "data/*.parquet") == digests(tmp_path / "local", "data/*.parquet") != {}

@@ -7,6 +7,8 @@ import pyarrow.dataset as ds
 import pytest
 
 pytest.importorskip("lerobot")
+# one worker runs the module: `rolled`, the episodes its tests read, runs once
+pytestmark = [pytest.mark.xdist_group("rollout_episodes"), pytest.mark.slow]
 
 from premover_data import api  # noqa: E402
 from premover_data.errors import ConfigError  # noqa: E402
@@ -142,7 +144,6 @@ def test_a_rollout_in_vla_arenas_simulator_and_a_scene_it_cannot_build(heads_fil
         assert len(report.problems) == 2
 
 
-@pytest.mark.slow
 def test_at_the_papers_clock_full_still_acts_the_suites_whole_budget(heads_file, backbone_dir, tmp_path):
     """Real parameters: 12 steps per token, openpi's libero_spatial limit. Task 4's prompt has 19 tokens, so its
     typing window (216 steps) is longer than the old 220-step cap left room for (228 > 220: full acted 0 steps);
