@@ -2,15 +2,13 @@ import os
 
 import pytest
 
+from premover_data.executors.local import worker_env  # stdlib only: starts no thread
+
 os.environ.setdefault("MUJOCO_GL", "egl")
 # pytest-xdist's workers (-n): each its share of the cores for Mesa's rasterizer and torch, as the local executor
-# gives its workers (executors/local.py), before anything starts their threads; unshared, two workers' spinning
-# OpenMP and llvmpipe threads made the rendering tests several times slower
-_workers = int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1"))
-if _workers > 1:
-    _share = str(max(1, len(os.sched_getaffinity(0)) // _workers))
-    for _name in ("LP_NUM_THREADS", "OMP_NUM_THREADS"):
-        os.environ.setdefault(_name, _share)
+# gives its workers, before anything starts their threads; unshared, two workers' spinning OpenMP and llvmpipe
+# threads made the rendering tests several times slower
+os.environ.update(worker_env(int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1"))))
 
 from tests.factories import fast_replay_config, make_demo_dir  # noqa: E402
 
