@@ -95,14 +95,13 @@ def prefixes(frames_dir: Path, out: Path, config, workers: int = 1, executor: st
     return run_stage(PrefixesStage(config, out, frames_dir), executor=executor, workers=workers, ray=ray)
 
 
-def cache_hidden(frames_dir: Path, prefixes_dir: Path, out: Path, config,
-                 executor: str = Executor.local,
-                 ray: RayOptions | None = None) -> Report:
+def cache_hidden(frames_dir: Path, prefixes_dir: Path, out: Path, config, workers: int = 1,
+                 executor: str = Executor.local, ray: RayOptions | None = None) -> Report:
     """Hidden states of every (frame, prefix) pair at one layer, sharded and resumable; refuses to start when the
     projected size exceeds the free disk space."""
     from premover_data.stages.cache import CacheStage
 
-    return run_stage(CacheStage(config, out, frames_dir, prefixes_dir), executor=executor, ray=ray)
+    return run_stage(CacheStage(config, out, frames_dir, prefixes_dir), executor=executor, workers=workers, ray=ray)
 
 
 def rollout(heads_file: Path, out: Path, config, workers: int = 1, executor: str = Executor.local,

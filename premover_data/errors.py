@@ -79,3 +79,8 @@ class DemoProblem:
 def last_line(output: str) -> str:
     """The last non-blank line of a process's output, stripped: what a failed child process said last."""
     return ([line for line in output.splitlines() if line.strip()] or [""])[-1].strip()
+
+
+def first_line(exc: BaseException) -> str:
+    """The first line of an exception's message (its type's name when it has none)."""
+    return (str(exc).strip().splitlines() or [type(exc).__name__])[0]

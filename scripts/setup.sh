@@ -33,12 +33,15 @@ if [ -z "$python" ]; then
 fi
 
 [ -x .venv/bin/python ] || "$python" -m venv .venv
-.venv/bin/python -m pip install -q --upgrade pip
-.venv/bin/python -m pip install -q -e ".[dev,pipeline,ray,backbone]"
+.venv/bin/python -m pip install -q --upgrade pip uv
+# uv installs what pip would, from PyPI, several times faster (its cache links files instead of unpacking them);
+# pip stays in the venv for what calls it (the tests build the wheel with it)
+install=(.venv/bin/uv pip install -q --python .venv/bin/python)
+"${install[@]}" -e ".[dev,pipeline,ray,backbone]"
 # openpi's own image resize, the tests' reference (tests/test_resize.py), and its msgpack_numpy, which the rollout's
 # policy server for openpi's clients packs with; its numpy<2 pin is for its websocket client, which runs in
 # .venv-arena (VLA-Arena's openpi evaluator), not here
-.venv/bin/python -m pip install -q --no-deps "openpi-client==0.1.2"
+"${install[@]}" --no-deps "openpi-client==0.1.2"
 # VLA-Arena's simulator in its own venv (.venv-arena: robosuite 1.5.1), for rollouts on VLA-Arena's suites
 bash scripts/setup-vla-arena.sh
 echo "setup: ready ($(.venv/bin/premover-data --version), $(.venv/bin/python --version))"

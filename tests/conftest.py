@@ -3,6 +3,7 @@ import os
 import pytest
 
 from premover_data.executors.local import worker_env  # stdlib only: starts no thread
+from premover_data.executors.threads import usable_cores
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 # pytest-xdist's workers (-n): each its share of the cores for Mesa's rasterizer and torch, as the local executor
@@ -12,21 +13,26 @@ os.environ.update(worker_env(int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1"
 
 from tests.factories import fast_replay_config, make_demo_dir  # noqa: E402
 
-# With --fail-on-skip (CI's run on a plain clone), a skip fails the run unless its reason holds one of these: a
+# With --fail-on-skip (CI), a skip fails the run unless it is a `sample_data` test skipped for this reason: a
 # missing install step (ray, openpi-client, .venv-arena, ...) must fail CI, not pass as a skip. Only the team's
-# sample recordings may be absent from a clone.
-ALLOWED_SKIPS = ("the team's sample recordings",)
+# sample recordings may be absent from a clone, and with --require-sample-data (CI's run in the checkout) not even
+# they. An expected failure (xfail) is a failure CI does not accept either: there is none to allow.
+ALLOWED_SKIPS = {"sample_data": "the team's sample recordings"}  # marker -> the words its skip reason holds
 
 
 def pytest_addoption(parser):
     parser.addoption("--fail-on-skip", action="store_true",
-                     help=f"a skip whose reason holds none of {ALLOWED_SKIPS} fails the run (CI)")
+                     help="a skip fails the run, except a sample_data test's for the sample recordings' absence; an "
+                          "xfail fails it too (CI)")
+    parser.addoption("--require-sample-data", action="store_true",
+                     help="with --fail-on-skip: the sample recordings' absence fails the run too")
 
 
 def pytest_configure(config):
     # on the controller only: pytest-xdist's workers send it their reports, their modules' skips included
     if config.getoption("--fail-on-skip") and not hasattr(config, "workerinput"):
-        config.pluginmanager.register(SkipGuard(), "skip-guard")
+        allowed = {} if config.getoption("--require-sample-data") else ALLOWED_SKIPS
+        config.pluginmanager.register(SkipGuard(allowed), "skip-guard")
 
 
 def pytest_collection_modifyitems(items):
@@ -37,22 +43,27 @@ def pytest_collection_modifyitems(items):
 
 def pytest_xdist_auto_num_workers(config):
     """`-n auto`: a worker per core, at most 4 (each builds the session's fixtures and holds a LIBERO scene, a
-    tiny pi05 and its renderers: about 3 GB). Tests whose module fixtures are costly or that share the machine's
-    Ray processes run on one worker together: their module's `xdist_group`."""
-    return max(1, min(len(os.sched_getaffinity(0)), 4))
+    tiny pi05 and its renderers: about 3 GB). Tests whose fixtures are costly or that share the machine's Ray
+    processes run on one worker together: their `xdist_group`."""
+    return max(1, min(usable_cores(), 4))
 
 
 class SkipGuard:
-    """Collects the skips whose reason is not allowed; the session fails if there is one."""
+    """Collects the skips (and xfails) that are not allowed; the session fails if there is one."""
 
-    def __init__(self):
-        self.unexpected = []
+    def __init__(self, allowed: dict[str, str]):
+        self.allowed, self.unexpected = allowed, []
 
     def note(self, report):
-        if report.skipped:
-            reason = report.longrepr[-1] if isinstance(report.longrepr, tuple) else str(report.longrepr)
-            if not any(allowed in reason for allowed in ALLOWED_SKIPS):
-                self.unexpected.append(f"{report.nodeid}: {reason}")
+        if not report.skipped:
+            return
+        if hasattr(report, "wasxfail"):
+            self.unexpected.append(f"{report.nodeid}: an expected failure (xfail): {report.wasxfail}")
+            return
+        reason = report.longrepr[-1] if isinstance(report.longrepr, tuple) else str(report.longrepr)
+        marks = getattr(report, "keywords", {})  # a test's markers; a module's collection report has none
+        if not any(mark in marks and words in reason for mark, words in self.allowed.items()):
+            self.unexpected.append(f"{report.nodeid}: {reason}")
 
     def pytest_runtest_logreport(self, report):  # a test's skip
         self.note(report)
@@ -62,8 +73,8 @@ class SkipGuard:
 
     def pytest_sessionfinish(self, session):
         if self.unexpected:
-            print(f"\n--fail-on-skip: {len(self.unexpected)} skipped for a reason not in tests/conftest.py's "
-                  f"ALLOWED_SKIPS:", *self.unexpected, sep="\n  ")
+            print(f"\n--fail-on-skip: {len(self.unexpected)} skipped for a reason tests/conftest.py does not allow "
+                  f"(ALLOWED_SKIPS, --require-sample-data):", *self.unexpected, sep="\n  ")
             session.exitstatus = 1
 
 

@@ -14,6 +14,7 @@ REPO = Path(__file__).resolve().parents[1]
 
 
 @pytest.mark.slow
+@pytest.mark.long
 def test_the_device_check_runs_every_step_in_smoke_mode(tmp_path):
     done = subprocess.run([sys.executable, "benchmarks/device_check.py", "--smoke", "--keep", str(tmp_path / "w")],
                           cwd=REPO, capture_output=True, text=True, timeout=1200)
@@ -30,3 +31,5 @@ def test_the_device_check_runs_every_step_in_smoke_mode(tmp_path):
     assert len(lines) == len(expected), lines
     for pattern, line in zip(expected, lines):
         assert re.match(r"- " + pattern, line), (pattern, line)
+        numbers = [float(x) for x in re.findall(r"(?<![\w.])(\d+(?:\.\d+)?)x?(?![\w.])", line.split(": ", 1)[-1])]
+        assert numbers and all(x > 0 for x in numbers), f"a rate, a time or a ratio of 0: {line}"

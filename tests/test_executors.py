@@ -1,11 +1,19 @@
-"""The same shards, byte for byte, whichever executor schedules them; a crashed local worker costs a rerun."""
+"""The same shards, byte for byte, whichever executor schedules them; a crashed local worker costs a rerun; on Ray
+(a local one, on 127.0.0.1), each way a run can fail is the stage's own error or one line: a job that raises, a
+worker state that cannot start, a job that kills its actor every time, an actor no node can hold, an address where
+no cluster answers. (The two-node cluster and its faults: tests/test_ray_cluster.py, the second tier.)"""
 
 import contextlib
 import os
+import subprocess
+import sys
+import time
 
 import pytest
 
 from premover_data import api, layout
+from premover_data.errors import ClusterError, ConfigError
+from premover_data.executors import RayOptions, run
 from premover_data.io import sha256_file
 from premover_data.stages.replay import ReplayConfig
 
@@ -25,14 +33,30 @@ def test_two_local_workers_write_the_same_bytes(demo_file, tmp_path, local_shard
     assert [sha256_file(layout.shard_path(tmp_path, s)) for s in (0, 1)] == local_shards
 
 
-@pytest.mark.xdist_group("ray")  # with tests/test_ray_cluster.py: not beside its cluster
-def test_ray_executor_on_a_local_cluster(demo_file, tmp_path, local_shards):
+ON_RAY = pytest.mark.xdist_group("ray")  # with the other tests that start Ray: one at a time
+
+
+@pytest.fixture(scope="module")
+def local_ray():
+    """A local Ray (`executors/ray.py: connect`), this module's test stages pickled by value for its workers."""
     ray = pytest.importorskip("ray")
+    from ray import cloudpickle
+
+    from premover_data.executors.ray import connect
+
+    cloudpickle.register_pickle_by_value(sys.modules[__name__])
+    connect(None)
     try:
-        result = api.replay(tmp_path, CONFIG, files=[demo_file], executor="ray")
-        addresses = {node["NodeManagerAddress"] for node in ray.nodes()}
+        yield ray
     finally:
         ray.shutdown()
+        cloudpickle.unregister_pickle_by_value(sys.modules[__name__])
+
+
+@ON_RAY
+def test_ray_executor_on_a_local_cluster(local_ray, demo_file, tmp_path, local_shards):
+    result = api.replay(tmp_path, CONFIG, files=[demo_file], executor="ray")
+    addresses = {node["NodeManagerAddress"] for node in local_ray.nodes()}
     assert addresses == {"127.0.0.1"}  # the local Ray listens on the loopback address, not the network's
     assert result.shards == 2 and result.problems == ()
     assert [sha256_file(layout.shard_path(tmp_path, s)) for s in (0, 1)] == local_shards
@@ -88,3 +112,78 @@ def test_ray_actors_fill_the_cluster_by_cpus_or_by_gpus():
     assert actors_that_fit({"CPU": 16.0, "GPU": 8.0}, cpus=1, gpus=0.5) == 16  # two actors share each GPU
     assert actors_that_fit({"CPU": 16.0, "GPU": 8.0}, cpus=4, gpus=0.5) == 4
     assert actors_that_fit({"CPU": 2.0}, cpus=1, gpus=1) == 0  # a GPU stage on a cluster without GPUs
+
+
+class Probe:
+    """A stage as the executors see it (a name, a worker state, the per-job function below), failing on purpose:
+    its worker state cannot start, or job `raise_on` raises, or job `die_on` kills its process every time."""
+
+    name = "probe"
+    num_gpus = 0.0
+
+    def __init__(self, state_fails: bool = False, raise_on: int = -1, die_on: int = -1):
+        self.state_fails, self.raise_on, self.die_on = state_fails, raise_on, die_on
+
+    def worker(self):
+        if self.state_fails:
+            raise ConfigError("probe: the worker state cannot start (a checkpoint that does not load)")
+        return contextlib.nullcontext()
+
+
+def probe_job(stage, state, job):
+    if job == stage.raise_on:
+        raise ConfigError(f"probe: job {job} is bad input")
+    if job == stage.die_on:
+        os._exit(1)
+    return job * 10
+
+
+@pytest.mark.parametrize("executor", ["local", pytest.param("ray", marks=ON_RAY)])
+@pytest.mark.parametrize("stage, error", [
+    (Probe(raise_on=2), r"^probe: job 2 is bad input$"),
+    (Probe(state_fails=True), r"^probe: the worker state cannot start \(a checkpoint that does not load\)$"),
+], ids=["a raising job", "a worker state that cannot start"])
+def test_a_failing_job_or_worker_state_stops_the_run_with_its_own_error(request, executor, stage, error):
+    """The error itself, as the stage raised it (the CLI's one line), on either executor: not Ray's wrapper."""
+    if executor == "ray":
+        request.getfixturevalue("local_ray")
+    with pytest.raises(ConfigError, match=error):
+        list(run(probe_job, stage, [0, 1, 2, 3], executor=executor, workers=2))
+
+
+@ON_RAY
+def test_a_job_that_kills_its_actor_every_time_stops_the_run_after_its_attempts(local_ray):
+    from premover_data.executors.ray import JOB_ATTEMPTS
+
+    with pytest.raises(ClusterError, match=rf"^probe: job 1 was lost with its Ray actor {JOB_ATTEMPTS} times; "
+                                           r"last: .*"):
+        list(run(probe_job, Probe(die_on=1), [0, 1, 2], executor="ray", ray=RayOptions(actors=1)))
+
+
+@ON_RAY
+def test_an_actor_no_node_can_hold_is_one_line_before_any_actor_starts(local_ray):
+    cpus = local_ray.cluster_resources()["CPU"]
+    with pytest.raises(ClusterError, match=rf"^no node of the Ray cluster \({cpus:g} CPUs, 0 GPUs in all\) holds an "
+                                           r"actor of 64 CPUs and 0 GPUs: lower --ray-cpus/--ray-gpus or add nodes$"):
+        list(run(probe_job, Probe(), [0, 1], executor="ray", ray=RayOptions(cpus=64)))
+    with pytest.raises(ClusterError, match=r"holds an actor of 1 CPUs and 2 GPUs"):  # a GPU stage, no GPU
+        list(run(probe_job, Probe(), [0, 1], executor="ray", ray=RayOptions(gpus=2)))
+
+
+@ON_RAY
+def test_an_address_where_no_cluster_answers_is_one_line_at_once(demo_file, tmp_path):
+    """Ray itself retries such an address for minutes, printing a warning every few seconds."""
+    import socket
+
+    with socket.socket() as s:  # a port nothing listens on
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    started = time.monotonic()
+    done = subprocess.run([sys.executable, "-m", "premover_data.cli.app", "replay", str(demo_file), "--out",
+                           str(tmp_path), "--executor", "ray", "--ray-address", f"127.0.0.1:{port}"],
+                          capture_output=True, text=True, timeout=120, env={**os.environ, "RAY_ADDRESS": ""})
+    assert done.returncode == 2 and time.monotonic() - started < 60, done.stderr[-2000:]
+    assert done.stderr.strip().splitlines()[-1] == (
+        f"error: --ray-address 127.0.0.1:{port}: no Ray cluster answers there (Connection refused): start one "
+        f"(`ray start --head`) or correct the address"), done.stderr[-2000:]
+    assert "Failed to connect" not in done.stderr

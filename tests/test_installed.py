@@ -58,12 +58,19 @@ def installed(tmp_path_factory):
 
 
 @pytest.mark.slow
-def test_the_installed_package_replays_a_demo_file_from_any_folder(installed, demo_file):
+def test_the_installed_package_replays_a_demo_file_from_any_folder(installed, demo_file, replayed):
+    """The installed command, from a folder outside the checkout, writes the checkout's own bytes (the tests'
+    replay of the same file with the same parameters, `tests/factories.fast_replay_config`)."""
+    from premover_data.io import sha256_file
+
     bin_dir, work = installed
     run([bin_dir / "premover-data", "replay", demo_file, "--out", "frames", "--frame-stride", "8",
-         "--fidelity-frames", "2"], cwd=work)
+         "--fidelity-frames", "2", "--demos-per-shard", "1"], cwd=work)
     info = json.loads((work / "frames" / "meta" / "info.json").read_text())
-    assert info["rows"] == 10 and any((work / "frames" / "data").glob("shard-*.parquet"))
+    ours, theirs = sorted((work / "frames" / "data").glob("shard-*.parquet")), sorted(
+        (replayed[1] / "data").glob("shard-*.parquet"))
+    assert info["rows"] == 10 and [p.name for p in ours] == [p.name for p in theirs] != []
+    assert [sha256_file(p) for p in ours] == [sha256_file(p) for p in theirs]
 
 
 @pytest.mark.slow

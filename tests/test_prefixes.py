@@ -1,6 +1,8 @@
 import json
+import os
 
 import pyarrow.dataset as ds
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -27,7 +29,6 @@ def test_a_frames_prefixes(n, data, episode, rank, seed):
         assert any(c < e for c in counts), "a prefix before the label turns"
     if turn and min(PREFIXES_PER_FRAME, n) > 2:
         assert e in counts, "the prefix where the label turns (identified rule)"
-    assert counts == prefix_word_counts(n, e, episode, rank, seed, include_turn=turn), "deterministic"
 
 
 @settings(max_examples=200, deadline=None)
@@ -39,6 +40,28 @@ def test_an_episode_covers_every_word_count(n, data, episode, seed):
     for rank in range(frames):
         seen.update(prefix_word_counts(n, e, episode, rank, seed))
     assert seen == set(range(1, n + 1))
+
+
+def test_a_frames_prefixes_are_the_same_in_any_process():
+    """The rule is a function of its arguments alone (episode key, frame rank, seed, ...): interpreters with other
+    hash seeds, as every worker process and every run has, give the same word counts."""
+    import random
+    import subprocess
+    import sys
+
+    rng = random.Random(0)
+    cases = []
+    for _ in range(300):
+        n = rng.randint(1, 30)
+        cases.append((n, rng.randint(1, n), f"libero_spatial/task_{rng.randint(0, 9)}/demo_{rng.randint(0, 49)}",
+                      rng.randint(0, 500), rng.randint(0, 9), rng.random() < 0.5))
+    here = [prefix_word_counts(n, e, ep, rank, seed, include_turn=turn) for n, e, ep, rank, seed, turn in cases]
+    code = ("import json, sys; from premover_data.language.prefixes import prefix_word_counts as f; "
+            "print(json.dumps([f(n, e, ep, r, s, include_turn=t) for n, e, ep, r, s, t in json.load(sys.stdin)]))")
+    for hash_seed in ("0", "12345"):
+        done = subprocess.run([sys.executable, "-c", code], input=json.dumps(cases), capture_output=True, text=True,
+                              check=True, env={**os.environ, "PYTHONHASHSEED": hash_seed})
+        assert json.loads(done.stdout) == here
 
 
 def test_labels():
@@ -105,10 +128,29 @@ def test_the_named_rule_gives_the_papers_labels_and_prefixes_as_before(replayed,
     assert info["config"]["readiness"] == "named"
 
 
-def test_instruction_source_parameter(replayed, tmp_path):
+@pytest.mark.parametrize("source", ["policy", "bddl", "stored"])
+def test_instruction_source_parameter(replayed, demo_file, tmp_path, source):
+    """Every prefix of every frame cuts the chosen instruction, read here from the demo file itself: `policy` the
+    one LIBERO derives from the file's task name, `bddl` the BDDL's `(:language ...)` (lower-cased, as LIBERO's
+    BDDL parser reads it), `stored` the file's own per-demo instruction, which a LIBERO file has none of: the
+    policy's, recorded as such."""
+    import re
+
+    import h5py
+
     _, frames_dir = replayed
-    api.prefixes(frames_dir, tmp_path, PrefixesConfig(instruction="bddl"))
-    row = ds.dataset(tmp_path / "data", format="parquet").to_table().slice(0, 1).to_pylist()[0]
-    assert row["instruction_source"] == "bddl"
-    assert row["instruction"] == "pick the akita black bowl between the plate and the ramekin and place it on the plate"
-    assert row["emergence"] == 5  # "pick the akita black bowl": "black bowl" ends at word 5
+    with h5py.File(demo_file, "r") as f:
+        bddl = f["data"].attrs["bddl_file_content"]
+        assert not any("language_instruction" in f["data"][demo] for demo in f["data"])
+    language = re.search(r"\(:language\s+([^)]*)\)", bddl).group(1).strip().lower()
+    from_name = demo_file.name.removesuffix("_demo.hdf5").replace("_", " ")
+    expected = {"policy": (from_name, "policy"), "bddl": (language, "bddl"), "stored": (from_name, "policy")}[source]
+    api.prefixes(frames_dir, tmp_path, PrefixesConfig(instruction=source))
+    rows = ds.dataset(tmp_path / "data", format="parquet").to_table().to_pylist()
+    frames = ds.dataset(frames_dir / "data", format="parquet").count_rows()
+    assert len(rows) == 4 * frames
+    words = expected[0].split()
+    for row in rows:
+        assert (row["instruction"], row["instruction_source"]) == expected
+        assert row["num_words"] == len(words) and row["prefix"] == " ".join(words[:row["prefix_words"]])
+        assert row["emergence"] == 5  # "pick up the black bowl" / "pick the akita black bowl": word 5 either way

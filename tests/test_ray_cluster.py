@@ -1,11 +1,15 @@
-"""A real two-node Ray cluster of separate processes on this machine (a head and a second node, one CPU each, both
-on the loopback address): replay, cache-hidden and a short rollout run there through --ray-address and write the
-local executor's bytes on both nodes; and the fault model of `executors/ray.py`, one test per fault: an actor's
-process killed, the driver killed (a rerun resumes), the second node stopped (the last test: it leaves one node).
+"""A real two-node Ray cluster of separate processes on this machine (a head and a second node, one CPU each, each
+node's processes limited to one core, both on the loopback address): replay, cache-hidden and a short rollout run
+there through --ray-address, $RAY_ADDRESS or `auto` and write the bytes of the local executor (this process, on
+every core it may use) on both nodes; and the fault model of `executors/ray.py`, one test per fault: an actor's
+process killed mid-job in replay, cache-hidden and the rollout, the driver killed (a rerun resumes), the second
+node lost abruptly, its whole process group killed (the last test: it leaves one node). Every process a test
+finds or kills is one of this cluster's own: a descendant of its `ray start` processes.
 """
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import secrets
@@ -16,6 +20,7 @@ import sys
 import tempfile
 import threading
 import time
+from collections import defaultdict
 from pathlib import Path
 
 import pytest
@@ -23,7 +28,7 @@ import pytest
 pytest.importorskip("ray")
 pytest.importorskip("lerobot")
 # one worker runs every test that starts Ray: a local `ray.init()` joins a cluster already running on the machine
-pytestmark = [pytest.mark.xdist_group("ray"), pytest.mark.slow]
+pytestmark = [pytest.mark.xdist_group("ray"), pytest.mark.long]
 
 from premover_data import api, layout  # noqa: E402
 from premover_data.executors import RayOptions  # noqa: E402
@@ -55,6 +60,7 @@ class Cluster:
 
     def __init__(self):
         self.temp = tempfile.mkdtemp(prefix="ray", dir="/tmp")  # short: Ray's socket paths must fit 107 bytes
+        self.cores = sorted(os.sched_getaffinity(0))  # node i runs on core i only (the driver on all of them)
         self.port = free_port()
         self.address = f"{LOOPBACK}:{self.port}"
         self.token = secrets.token_hex(32)  # Ray's token authentication: every node and driver of the cluster
@@ -69,9 +75,12 @@ class Cluster:
         else:
             args += ["--address", self.address]
         log = Path(self.temp) / f"node{len(self.nodes)}.log"
+        core = {self.cores[len(self.nodes) % len(self.cores)]}
+        env = {k: v for k, v in os.environ.items() if k not in ("OMP_NUM_THREADS", "LP_NUM_THREADS")}
         with log.open("w") as sink:
             proc = subprocess.Popen(args, stdout=sink, stderr=subprocess.STDOUT, start_new_session=True,
-                                    env={**os.environ, **HEALTH, "RAY_AUTH_TOKEN": self.token})
+                                    env={**env, **HEALTH, "RAY_AUTH_TOKEN": self.token},
+                                    preexec_fn=lambda: os.sched_setaffinity(0, core))
         self.nodes.append(proc)
         self.logs.append(log)
         return proc
@@ -93,28 +102,44 @@ class Cluster:
             time.sleep(0.5)
         raise AssertionError(f"{count} Ray nodes not alive after {timeout:.0f} s")
 
-    @staticmethod
-    def stop(proc: subprocess.Popen) -> None:
-        if proc.poll() is None:
-            os.killpg(proc.pid, signal.SIGTERM)
+    def processes(self, node: subprocess.Popen | None = None) -> list[int]:
+        """The process ids of one node (or of every node): its `ray start` and all that descends from it (Ray's
+        workers, actors among them, run in process groups of their own)."""
+        children = defaultdict(list)
+        for stat in Path("/proc").glob("[0-9]*/stat"):
             try:
-                proc.wait(timeout=5)
+                parent = int(stat.read_text().rsplit(")", 1)[1].split()[1])
+            except (OSError, IndexError, ValueError):
+                continue
+            children[parent].append(int(stat.parent.name))
+        found, todo = [], [n.pid for n in ([node] if node else self.nodes)]
+        while todo:
+            pid = todo.pop()
+            found.append(pid)
+            todo.extend(children[pid])
+        return found
+
+    def stop(self, node: subprocess.Popen, abruptly: bool = False) -> None:
+        """SIGTERM to the node's process group, then SIGKILL (at once when `abruptly`: a node lost, not shut down),
+        and SIGKILL to whatever of it outlived that, each by its own process id."""
+        family = self.processes(node)
+        if node.poll() is None:
+            os.killpg(node.pid, signal.SIGKILL if abruptly else signal.SIGTERM)
+            try:
+                node.wait(timeout=5)
             except subprocess.TimeoutExpired:
-                os.killpg(proc.pid, signal.SIGKILL)
-                proc.wait(timeout=30)
-        with_pgid = subprocess.run(["pgrep", "-g", str(proc.pid)], capture_output=True, text=True).stdout.split()
-        for pid in map(int, with_pgid):  # what outlived its `ray start`, by its own process id
-            os.kill(pid, signal.SIGKILL)
+                os.killpg(node.pid, signal.SIGKILL)
+                node.wait(timeout=30)
+        for pid in family:
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(pid, signal.SIGKILL)
 
     def close(self) -> None:
         import ray
 
         ray.shutdown()
-        for proc in reversed(self.nodes):
-            self.stop(proc)
-        left = subprocess.run(["pgrep", "-f", self.temp], capture_output=True, text=True).stdout.split()
-        for pid in map(int, left):
-            os.kill(pid, signal.SIGKILL)
+        for node in reversed(self.nodes):
+            self.stop(node)
 
 
 @pytest.fixture(scope="module")
@@ -182,29 +207,52 @@ def test_cache_hidden_on_two_nodes_writes_the_local_bytes(cluster, cached, repla
     assert facts["nodes"] == 2 and facts["gpus_per_actor"] == 0, facts
 
 
-def test_rollout_on_two_nodes_writes_the_local_bytes(cluster, heads_file, backbone_dir, tmp_path):
-    config = RolloutConfig(checkpoint=str(backbone_dir), suite="libero_spatial", tasks=(0,), episodes=(15,),
-                           protocols=("full", "premover"), max_steps=5, steps_per_token=1, device="cpu", videos=0)
-    import torch
+ROLLOUT = dict(suite="libero_spatial", tasks=(0,), episodes=(15,), protocols=("full", "premover"), max_steps=5,
+               steps_per_token=1, device="cpu", videos=0)
 
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)  # the actors' (--ray-cpus 1): a CPU forward's rounding depends on torch's threads
-    try:
-        api.rollout(heads_file, tmp_path / "local", config)
-    finally:
-        torch.set_num_threads(threads)
-    report = api.rollout(heads_file, tmp_path / "ray", config, **on_ray(cluster))
+
+@pytest.fixture(scope="module")
+def local_rollout(heads_file, backbone_dir, tmp_path_factory):
+    """The rollout's episodes on the local executor, in this process (all its cores, the tests' thread variables)."""
+    out = tmp_path_factory.mktemp("local_rollout")
+    api.rollout(heads_file, out, RolloutConfig(checkpoint=str(backbone_dir), **ROLLOUT))
+    return digests(out, "data/*.parquet")
+
+
+def test_rollout_on_two_nodes_writes_the_local_bytes(cluster, heads_file, backbone_dir, local_rollout, tmp_path):
+    """The actors run on one core each, this process on all: the recorded `threads` make the bytes the same."""
+    report = api.rollout(heads_file, tmp_path, RolloutConfig(checkpoint=str(backbone_dir), **ROLLOUT),
+                         **on_ray(cluster))
     assert report.shards == 2  # one episode under each protocol
-    assert digests(tmp_path / "ray", "data/*.parquet") == digests(tmp_path / "local", "data/*.parquet") != {}
-    assert run_facts(tmp_path / "ray")["nodes"] == 2
+    assert digests(tmp_path, "data/*.parquet") == local_rollout != {}
+    assert run_facts(tmp_path)["nodes"] == 2
 
 
-def actor_processes(running_only: bool = True) -> list[int]:
-    """Our actors' process ids: Ray titles an actor's process `ray::StageActor` (`ray::StageActor.run` while it
-    runs a job)."""
+def test_the_cluster_at_ray_address_or_auto_is_joined(cluster, demo_file, local_replay, tmp_path):
+    """A driver of its own (the command line) with no --ray-address joins the cluster at $RAY_ADDRESS; with
+    `--ray-address auto` the one running on this machine (this test's: its head's GCS is the machine's only)."""
+    command = [sys.executable, "-m", "premover_data.cli.app", "replay", str(demo_file), "--frame-stride", "2",
+               "--fidelity-frames", "0", "--demos-per-shard", "1", "--executor", "ray"]
+    env = {k: v for k, v in os.environ.items() if k != "RAY_ADDRESS"}
+    for name, extra, address in (("environment", [], cluster.address), ("auto", ["--ray-address", "auto"], None)):
+        out = tmp_path / name
+        done = subprocess.run([*command, "--out", str(out), *extra], capture_output=True, text=True, timeout=600,
+                              env={**env, **({"RAY_ADDRESS": address} if address else {})})
+        assert done.returncode == 0, done.stderr[-2000:]
+        assert digests(out, "data/*.parquet") == local_replay
+        assert run_facts(out)["nodes"] == 2, name  # both of this cluster's nodes ran jobs: not a local Ray
+
+
+def actor_processes(cluster, running_only: bool = True) -> list[int]:
+    """This cluster's actors' process ids: Ray titles an actor's process `ray::StageActor` (`ray::StageActor.run`
+    while it runs a job)."""
     title = "ray::StageActor.run" if running_only else "ray::StageActor"
-    found = subprocess.run(["pgrep", "-f", f"^{title}"], capture_output=True, text=True).stdout.split()
-    return [int(p) for p in found]
+    found = []
+    for pid in cluster.processes():
+        with contextlib.suppress(OSError):
+            if Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")[0].decode().startswith(title):
+                found.append(pid)
+    return found
 
 
 def when(condition, timeout: float = 300.0, every: float = 0.05):
@@ -218,13 +266,27 @@ def when(condition, timeout: float = 300.0, every: float = 0.05):
     return None
 
 
-def replay_while(fault, cluster, demo_file, out: Path):
-    """Replay on the cluster while `fault` runs in a thread; the report once both are done."""
+def while_faulting(fault, stage_run):
+    """`stage_run()` while `fault` runs in a thread; the report once both are done."""
     watcher = threading.Thread(target=fault, daemon=True)
     watcher.start()
-    report = api.replay(out, REPLAY, files=[demo_file], **on_ray(cluster))
+    report = stage_run()
     watcher.join(timeout=60)
     return report
+
+
+def replay_while(fault, cluster, demo_file, out: Path):
+    return while_faulting(fault, lambda: api.replay(out, REPLAY, files=[demo_file], **on_ray(cluster)))
+
+
+def kill_one_running_actor(cluster, killed: list):
+    """A fault: SIGKILL to the first of this cluster's actors seen running a job."""
+    def fault():
+        pids = when(lambda: actor_processes(cluster))
+        if pids:
+            os.kill(pids[0], signal.SIGKILL)
+            killed.append(pids[0])
+    return fault
 
 
 def assert_local_bytes(report, out: Path, local_replay: dict) -> None:
@@ -235,18 +297,29 @@ def assert_local_bytes(report, out: Path, local_replay: dict) -> None:
 
 def test_an_actor_killed_mid_job_costs_a_rerun_not_the_run(cluster, demo_file, local_replay, tmp_path, capfd):
     killed = []
-
-    def kill_one_running_actor():
-        pids = when(actor_processes)
-        if pids:
-            os.kill(pids[0], signal.SIGKILL)
-            killed.append(pids[0])
-
-    report = replay_while(kill_one_running_actor, cluster, demo_file, tmp_path)
+    report = replay_while(kill_one_running_actor(cluster, killed), cluster, demo_file, tmp_path)
     assert killed, "no actor was seen running a job"
     assert_local_bytes(report, tmp_path, local_replay)
     assert run_facts(tmp_path)["lost_jobs"] == 1
     assert "a Ray actor was lost" in capfd.readouterr().err
+
+
+def test_an_actor_killed_mid_job_in_cache_hidden_costs_a_rerun(cluster, cached, replayed, prefixes_dir, tmp_path):
+    _, local, config = cached
+    killed = []
+    report = while_faulting(kill_one_running_actor(cluster, killed), lambda: api.cache_hidden(
+        replayed[1], prefixes_dir, tmp_path, config, **on_ray(cluster)))
+    assert killed and report.shards == 2 and run_facts(tmp_path)["lost_jobs"] == 1
+    patterns = ("data/*.safetensors", "index/*.parquet")
+    assert digests(tmp_path, *patterns) == digests(local, *patterns) and not list(tmp_path.rglob(".*.tmp"))
+
+
+def test_an_actor_killed_mid_episode_costs_a_rerun(cluster, heads_file, backbone_dir, local_rollout, tmp_path):
+    killed = []
+    report = while_faulting(kill_one_running_actor(cluster, killed), lambda: api.rollout(
+        heads_file, tmp_path, RolloutConfig(checkpoint=str(backbone_dir), **ROLLOUT), **on_ray(cluster)))
+    assert killed and report.shards == 2 and run_facts(tmp_path)["lost_jobs"] == 1
+    assert digests(tmp_path, "data/*.parquet") == local_rollout and not list(tmp_path.rglob(".*.tmp"))
 
 
 def test_a_killed_driver_resumes_from_its_markers(cluster, demo_file, local_replay, tmp_path):
@@ -263,7 +336,8 @@ def test_a_killed_driver_resumes_from_its_markers(cluster, demo_file, local_repl
             os.killpg(driver.pid, signal.SIGKILL)
         driver.wait(timeout=30)
     assert not (tmp_path / layout.INFO).exists()  # an unfinished run, as the readers see it
-    when(lambda: not actor_processes(running_only=False), timeout=60, every=0.5)  # Ray ends the dead driver's
+    when(lambda: not actor_processes(cluster, running_only=False), timeout=60, every=0.5)  # Ray ends the dead
+    # driver's actors
     done = subprocess.run(command, capture_output=True, text=True, timeout=600)
     assert done.returncode == 0, done.stderr[-2000:]
     assert json.loads((tmp_path / layout.RUN).read_text())["skipped_shards"] == 1
@@ -271,17 +345,18 @@ def test_a_killed_driver_resumes_from_its_markers(cluster, demo_file, local_repl
     assert not list(tmp_path.rglob(".*.tmp"))  # the killed run's temporary file, removed by the rerun
 
 
-def test_a_node_stopped_mid_run_costs_its_jobs_a_rerun(cluster, demo_file, local_replay, tmp_path):
-    """Last: it leaves the cluster with one node."""
-    stopped = []
+def test_a_node_lost_mid_run_costs_its_jobs_a_rerun(cluster, demo_file, local_replay, tmp_path):
+    """The second node lost abruptly (SIGKILL to its whole process group and all it started: no shutdown, as a
+    machine that fails). Last: it leaves the cluster with one node."""
+    lost = []
 
-    def stop_second_node_when_both_work():
-        if when(lambda: len(actor_processes()) == 2):
-            Cluster.stop(cluster.nodes[1])
-            stopped.append(True)
+    def kill_second_node_when_both_work():
+        if when(lambda: len(actor_processes(cluster)) == 2):
+            cluster.stop(cluster.nodes[1], abruptly=True)
+            lost.append(True)
 
-    report = replay_while(stop_second_node_when_both_work, cluster, demo_file, tmp_path)
-    assert stopped, "the two actors were never seen working at once"
+    report = replay_while(kill_second_node_when_both_work, cluster, demo_file, tmp_path)
+    assert lost, "the two actors were never seen working at once"
     assert_local_bytes(report, tmp_path, local_replay)
     facts = run_facts(tmp_path)
     assert facts["lost_jobs"] == 1 and facts["nodes"] == 1, facts

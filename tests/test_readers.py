@@ -206,6 +206,9 @@ def test_vla_arena_manifest_uses_the_canonical_names():
 def test_an_init_state_file_is_read_without_running_its_code(tmp_path):
     """VLA-Arena's init-state files are torch pickles: read weights-only, numpy's arrays admitted, anything else
     refused in one line naming the file, and its code never runs."""
+    import pickle
+    import warnings
+
     import pytest
     import torch
 
@@ -230,5 +233,13 @@ def test_an_init_state_file_is_read_without_running_its_code(tmp_path):
     assert not ran.exists()
     assert str(caught.value) == (f"{bad}: not an init-state file of numeric arrays: it holds _io.open, refused "
                                  f"unread (a pickle can run code)")
+    legacy = tmp_path / "legacy.pruned_init"  # a plain pickle of protocol 4, not torch's zip: torch warns of it
+    legacy.write_bytes(pickle.dumps([states[0], Payload()], protocol=4))
+    with pytest.raises(InputError) as caught, warnings.catch_warnings(record=True) as warned:
+        warnings.simplefilter("always")
+        read_init_states(legacy)
+    assert not ran.exists() and [str(w.message) for w in warned] == []  # the refusal's line alone
+    assert str(caught.value) == (f"{legacy}: not an init-state file of numeric arrays: it holds other objects, "
+                                 f"refused unread (a pickle can run code)")
     packaged = next((default_tasks_root() / "bddl_files").glob("*/level_0/*.bddl"))
     assert np.asarray(init_states(packaged)).dtype == np.float64  # a packaged file, as VLA-Arena saved it

@@ -15,7 +15,8 @@ REPO = Path(__file__).resolve().parents[1]
 GLOBAL = {"--help", "--debug", "--version"}
 # options of the other tools the README quotes (ray start, ray get-auth-token, lerobot-eval, pytest); the
 # benchmarks' and scripts' are read
-OTHER_TOOLS = {"--head", "--address", "--port", "--node-ip-address", "--generate", "--env", "--strict-markers"}
+OTHER_TOOLS = {"--head", "--address", "--port", "--node-ip-address", "--generate", "--env", "--strict-markers",
+               "--durations"}
 
 
 def commands() -> dict[str, click.Command]:
@@ -25,7 +26,7 @@ def commands() -> dict[str, click.Command]:
 
     def walk(group, prefix):
         for name, command in group.commands.items():
-            if isinstance(command, click.Group):
+            if hasattr(command, "commands"):  # a group (Typer's own is no click.Group): `show frames`
                 walk(command, f"{prefix}{name} ")
             else:
                 found[f"{prefix}{name}"] = command
@@ -38,11 +39,21 @@ def options(command: click.Command) -> set[str]:
     return {o for p in command.params for o in (*p.opts, *p.secondary_opts) if o.startswith("--")}
 
 
-def script_options() -> set[str]:
-    """The options the benchmarks and scripts parse (argparse)."""
-    text = "".join(p.read_text() for p in (*REPO.glob("benchmarks/*.py"), *REPO.glob("scripts/**/*.py"),
-                                           REPO / "tests" / "conftest.py"))  # and the test command's own
-    return set(re.findall(r"""["'](--[a-z][a-z0-9-]*)["']""", text))
+def script_options() -> dict[str, set[str]]:
+    """The options each benchmark and script parses (argparse), by file name; conftest.py: the test command's."""
+    files = (*REPO.glob("benchmarks/*.py"), *REPO.glob("scripts/**/*.py"), REPO / "tests" / "conftest.py")
+    return {p.name: set(re.findall(r"""["'](--[a-z][a-z0-9-]*)["']""", p.read_text())) for p in files}
+
+
+def blocks(section: str) -> list[str]:
+    """A section's paragraphs, top-level list items (with their nested items) and table rows."""
+    out, current = [], []
+    for line in section.splitlines():
+        if current and (not line.strip() or line.startswith(("- ", "| "))):
+            out.append("\n".join(current))
+            current = []
+        current.append(line)
+    return out + ["\n".join(current)]
 
 
 def quoted_lines() -> list[str]:
@@ -67,10 +78,34 @@ def test_every_quoted_command_line_names_a_command_and_its_options():
             assert token in options(known[name]) | GLOBAL, f"README: `{line}`: {name} has no option {token}"
 
 
-def test_every_option_the_readme_mentions_exists():
-    program = set().union(*map(options, commands().values())) | GLOBAL
-    mentioned = set(re.findall(r"(?<![\w-])--[a-z][a-z0-9-]*", README))
-    assert mentioned - program - script_options() - OTHER_TOOLS == set()
+def test_every_option_the_readme_mentions_is_an_option_of_what_it_is_said_of():
+    """An option the prose mentions belongs to the command or script it is said of: a quoted command line's own
+    (checked above), `NAME's --option` NAME's, else the section's command (`## Replay (premover-data replay)`),
+    a command or script the same paragraph or list item names, or a tool the README quotes; only where nothing is
+    named can it be any command's."""
+    known, scripts = commands(), script_options()
+    text = re.sub(r"```.*?```", "", README, flags=re.S)  # code blocks: the quoted-lines test
+    wrong = []
+    for section in re.split(r"\n(?=#{2,3} )", text):
+        title = section.splitlines()[0]
+        home = re.search(r"`premover-data ([a-z-]+)`", title)
+        home = home.group(1) if home and home.group(1) in known else None
+        for block in blocks(section):
+            pool = set(GLOBAL) | OTHER_TOOLS | set().union(*(o for name, o in scripts.items() if name in block))
+            named = [c for c in known if re.search(rf"(?<![\w/-]){re.escape(c)}(?![\w/-])", block)]
+            pool |= set().union(*(options(known[c]) for c in ([home] if home else named)))
+            if not home and not named and not any(name in block for name in scripts):
+                pool |= set().union(*map(options, known.values()))  # nothing to attribute it to
+            for found in re.finditer(r"(?<![\w-])--[a-z][a-z0-9-]*", block):
+                option, before = found.group(0), block[max(0, found.start() - 80):found.start()]
+                quoted = re.search(r"`premover-data ([a-z-]+)[^`]*$", before)
+                if quoted and quoted.group(1) in known:
+                    continue  # inside a quoted command line
+                said_of = re.search(r"(?<![\w-])([a-z-]+)'s? `$", before)
+                allowed = options(known[said_of.group(1)]) if said_of and said_of.group(1) in known else pool
+                if option not in allowed:
+                    wrong.append(f"{title.strip('# ')[:40]}: {option} in {block.strip()[:90]!r}")
+    assert wrong == []
 
 
 def test_the_readme_names_the_paper_by_title_and_arxiv_id_not_by_a_path_no_clone_has():
@@ -100,3 +135,38 @@ def test_the_scale_tables_are_what_scale_py_prints():
     held = README.split("<!-- scale:begin -->\n")[1].split("\n<!-- scale:end -->")[0]
     assert held == printed
     assert "| LIBERO, 4 suites | 40 | 720 |" in held  # 40 files, 18 demos each (10 train, 5 calibration, 3)
+
+
+def test_the_scale_tables_numbers_follow_from_what_they_rest_on():
+    """The tables' numbers recomputed here from the facts they rest on, not through scale.py: the manifests' files
+    and split rules (50 demos a file, the evaluation split capped at 3 demos), the mean demo lengths of LeRobot's
+    no-op-filtered LIBERO conversions (frames / episodes; VLA-Arena publishes none: 150 assumed), params.yaml's
+    frame stride and rollout settings, four prefixes per frame, a bf16 pair of 512 image and 12 prefix tokens at
+    width 2048, 127 kB of frames Parquet a frame (measured), 200 pairs/s on one GPU (the FLOP ceiling)."""
+    import math
+
+    import yaml
+
+    means = {"libero_spatial": 53229 / 434, "libero_object": 67309 / 457, "libero_goal": 52895 / 433,
+             "libero_10": 104280 / 388}
+    held = README.split("<!-- scale:begin -->\n")[1].split("\n<!-- scale:end -->")[0]
+    for name, label in (("libero", "LIBERO, 4 suites"), ("vla_arena", "VLA-Arena, level 1")):
+        manifest = yaml.safe_load((REPO / "manifests" / f"{name}.yaml").read_text())
+        params = yaml.safe_load((REPO / "pipelines" / name / "params.yaml").read_text())
+        split = manifest["split"]
+        per_file = sum(min(last, 49) - first + 1 for first, last in (split["train"], split["calibration"])) + min(
+            split["evaluation"][1] - split["evaluation"][0] + 1, 3)
+        files = [f["path"] for f in manifest["files"]]
+        stride = params["replay"]["frame_stride"]
+        frames = sum(per_file * math.ceil(means.get(f.split("/")[0], 150.0) / stride) for f in files)
+        pairs = 4 * frames
+        rollout = params["rollout"]
+        first, last = map(int, rollout["episodes"].split("-"))
+        tasks = sum(int(str(s["tasks"]).split("-")[1]) + 1 for s in rollout["suites"].values())
+        episodes = tasks * (last - first + 1) * len(rollout["protocols"].split(","))
+        if name == "libero":  # its calibration sweep: episodes 10-14 of every task, premover, 11 alphas
+            episodes += tasks * 5 * len(params["calibrate"]["alpha"].split(","))
+        row = (f"| {label} | {len(files)} | {len(files) * per_file:,} | {frames:,} | {pairs:,} | "
+               f"{frames * 127_000 / 1e9:.1f} GB | {pairs * (512 + 12) * 2048 * 2 / 1e12:.2f} TB | {episodes:,} |")
+        assert row in held.splitlines(), (row, held)
+        assert f"| {label} | cache-hidden (P) | {pairs / 200 / 3600:.2g} |" in held

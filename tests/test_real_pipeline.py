@@ -60,6 +60,7 @@ def small_params(folder: Path, backbone: Path) -> None:
 
 
 @pytest.mark.slow
+@pytest.mark.long
 def test_the_real_libero_pipeline_runs_on_two_files_to_the_rollout(subset, backbone_dir):
     folder = subset / "pipelines" / "libero"
     tracked = (subset / "manifests" / "libero.yaml").read_bytes()

@@ -128,6 +128,7 @@ def test_the_loop_sends_what_vla_arenas_openpi_evaluator_sends(heads_file, backb
 
 
 @pytest.mark.slow
+@pytest.mark.long  # its first-tier twin: test_the_loop_sends_what_vla_arenas_openpi_evaluator_sends
 def test_a_whole_episode_matches_vla_arenas_openpi_evaluator(heads_file, backbone_dir, tmp_path):
     """The evaluator's whole episode, its own limit (300 steps after the 10 waits on a LIBERO suite): the random
     tiny policy never succeeds, so both run to the end, 60 chunks, every action and position equal."""
@@ -241,7 +242,26 @@ def our_lerobot_episode(checkpoint, heads_file, budget: int):
     return record, env, replan
 
 
+def matches_lerobot_eval(lerobot_checkpoint, heads_file, tmp_path, monkeypatch, budget: int):
+    """Our loop and lerobot-eval, `budget` steps each after the settle steps: every action and position equal."""
+    ours, env, replan = our_lerobot_episode(lerobot_checkpoint, heads_file, budget=budget)
+    reference = lerobot_eval(lerobot_checkpoint, tmp_path, episode_length=budget, monkeypatch=monkeypatch)
+    assert replan == 50 and ours.forwards == -(-budget // 50)
+    policy_actions = env.actions[10:]  # LeRobot's env settles inside its reset, not through its step()
+    assert len(reference["actions"]) == len(policy_actions) == budget
+    np.testing.assert_allclose(reference["actions"], policy_actions, rtol=0, atol=0)
+    np.testing.assert_allclose(reference["eef_pos"], env.eef_pos[10:], rtol=0, atol=0)
+    assert reference["done"] == env.done[10:]
+    assert reference["info"]["overall"]["pc_success"] == 100.0 * ours.success == 0.0
+
+
+def test_a_short_episode_matches_lerobot_eval(lerobot_checkpoint, heads_file, tmp_path, monkeypatch):
+    """The whole episode's first-tier twin: 60 steps, two chunks of 50 (the second cut at 10)."""
+    matches_lerobot_eval(lerobot_checkpoint, heads_file, tmp_path, monkeypatch, budget=60)
+
+
 @pytest.mark.slow
+@pytest.mark.long
 def test_a_whole_episode_matches_lerobot_eval(lerobot_checkpoint, heads_file, tmp_path, monkeypatch):
     """lerobot-eval executes the checkpoint's n_action_steps (50) per chunk, through its saved pre- and
     postprocessors and its LIBERO environment (seeded as its --seed, initial state 0, 10 settle steps); our loop,
@@ -251,12 +271,5 @@ def test_a_whole_episode_matches_lerobot_eval(lerobot_checkpoint, heads_file, tm
     from lerobot.envs.libero import TASK_SUITE_MAX_STEPS
 
     budget = TASK_SUITE_MAX_STEPS["libero_spatial"]
-    ours, env, replan = our_lerobot_episode(lerobot_checkpoint, heads_file, budget=budget)
-    reference = lerobot_eval(lerobot_checkpoint, tmp_path, episode_length=budget, monkeypatch=monkeypatch)
-    assert budget == 280 and replan == 50 and ours.forwards == 6
-    policy_actions = env.actions[10:]  # LeRobot's env settles inside its reset, not through its step()
-    assert len(reference["actions"]) == len(policy_actions) == 280
-    np.testing.assert_allclose(reference["actions"], policy_actions, rtol=0, atol=0)
-    np.testing.assert_allclose(reference["eef_pos"], env.eef_pos[10:], rtol=0, atol=0)
-    assert reference["done"] == env.done[10:]
-    assert reference["info"]["overall"]["pc_success"] == 100.0 * ours.success == 0.0
+    assert budget == 280
+    matches_lerobot_eval(lerobot_checkpoint, heads_file, tmp_path, monkeypatch, budget)

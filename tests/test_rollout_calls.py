@@ -115,7 +115,10 @@ def arena_task_env():
     env.close()
 
 
-PAPER_PROTOCOLS = (Protocol.full, Protocol.naive, Protocol.premover)
+# full in the first tier (its held window and its acting steps); naive and premover, a forward at nearly every step
+# at 12 steps per token, a minute or more each, in the second
+LONG = pytest.mark.long
+PAPER_PROTOCOLS = (Protocol.full, pytest.param(Protocol.naive, marks=LONG), pytest.param(Protocol.premover, marks=LONG))
 
 
 @pytest.mark.slow
@@ -129,7 +132,8 @@ def test_liberos_episodes_are_the_same_rendered_on_demand(libero_task_env, loade
 
 @needs_arena
 @pytest.mark.slow
-@pytest.mark.parametrize("protocol", (Protocol.full, Protocol.premover))  # naive's schedule: LIBERO's test above
+@pytest.mark.parametrize("protocol", (Protocol.full, pytest.param(Protocol.premover, marks=LONG)))  # naive's
+# schedule: LIBERO's test above
 def test_vla_arenas_episodes_are_the_same_rendered_on_demand(arena_task_env, loaded, protocol, monkeypatch):
     task, env = arena_task_env
     check_protocol(env, task, loaded, protocol, monkeypatch)
@@ -207,19 +211,30 @@ def test_every_reset_puts_the_fixtures_where_a_fresh_environments_first_reset_do
 
 @needs_arena
 def test_every_reset_of_vla_arenas_simulator_shows_the_first_resets_scene():
-    """The same task in VLA-Arena's simulator (its BDDL environment appends the samplers too): seeded 7, the second
-    and third resets' pictures are the first's (with VLA-Arena's own reset in the server, this test fails: the
-    cabinet moves)."""
+    """The same task in VLA-Arena's simulator (its BDDL environment appends the samplers too): seeded 7, every
+    reset of one environment shows what a freshly built environment's first reset shows, both cameras' pictures
+    and the robot's state (with VLA-Arena's own reset in the server, this test fails: the cabinet moves)."""
     from premover_data.rollout.tasks import suite_tasks
     from premover_data.sim.remote import RemoteEnv
 
+    def first_reset_scene(env) -> list[np.ndarray]:
+        env.seed(7)
+        obs = env.reset()
+        return [obs[key] for key in ("agentview_image", "robot0_eye_in_hand_image", *PROPRIO)]
+
     task = suite_tasks("libero_spatial")[4]
+    fresh = []
+    for _ in range(2):  # the reference: a new environment (a new simulator process) each time, its first reset
+        env = RemoteEnv(task.bddl, camera_size=CAMERA, horizon=100)
+        try:
+            fresh.append(first_reset_scene(env))
+        finally:
+            env.close()
+    assert all(np.array_equal(a, b) for a, b in zip(*fresh))
     env = RemoteEnv(task.bddl, camera_size=CAMERA, horizon=100)
     try:
-        seen = []
-        for _ in range(3):
-            env.seed(7)
-            seen.append(env.reset()["agentview_image"])
+        seen = [first_reset_scene(env) for _ in range(3)]
     finally:
         env.close()
-    assert np.array_equal(seen[0], seen[1]) and np.array_equal(seen[0], seen[2])
+    for scene in seen:
+        assert all(np.array_equal(a, b) for a, b in zip(scene, fresh[0]))

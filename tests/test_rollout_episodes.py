@@ -7,17 +7,19 @@ import pyarrow.dataset as ds
 import pytest
 
 pytest.importorskip("lerobot")
-# one worker runs the module: `rolled`, the episodes its tests read, runs once
-pytestmark = [pytest.mark.xdist_group("rollout_episodes"), pytest.mark.slow]
 
 from premover_data import api  # noqa: E402
 from premover_data.errors import ConfigError  # noqa: E402
 from premover_data.stages.rollout import RolloutConfig  # noqa: E402
 
 
+BUDGET = 10  # acting steps after the typing window: two chunks of openpi's 5, enough for every property here
+ROLLED = pytest.mark.xdist_group("rollout_episodes")  # the tests that read `rolled`: one worker, its episodes run once
+
+
 def config(backbone_dir, **kw):
     return RolloutConfig(**{"checkpoint": str(backbone_dir), "suite": "libero_spatial", "tasks": (0,),
-                            "episodes": (15,), "max_steps": 30, "steps_per_token": 1, "device": "cpu", **kw})
+                            "episodes": (15,), "max_steps": BUDGET, "steps_per_token": 1, "device": "cpu", **kw})
 
 
 @pytest.fixture(scope="module")
@@ -27,6 +29,8 @@ def rolled(heads_file, backbone_dir, tmp_path_factory):
     return report, out
 
 
+@ROLLED
+@pytest.mark.slow
 def test_three_protocols_from_the_same_state(rolled):
     report, out = rolled
     rows = ds.dataset(out / "data", format="parquet").to_table().to_pylist()
@@ -36,12 +40,12 @@ def test_three_protocols_from_the_same_state(rolled):
     assert n == 18  # "pick up the black bowl between the plate and the ramekin and place it on the plate"
     # one horizon for every protocol: the typing window (token 1 at step 0, token 18 at step 17 here, one step per
     # token) plus the acting budget; the random policy never succeeds, so every episode runs to it
-    assert all(r["error"] is None and r["steps"] == r["horizon"] == n - 1 + 30 for r in rows)
+    assert all(r["error"] is None and r["steps"] == r["horizon"] == n - 1 + BUDGET for r in rows)
     # full idles through the typing window, then acts the whole budget on the whole prompt
     assert by["full"]["held_steps"] == by["full"]["commit_step"] == n - 1 and by["full"]["commit_tokens"] == n
-    assert by["full"]["acting_steps"] == 30 and by["full"]["replan_steps"] == 5  # openpi's, for this checkpoint
+    assert by["full"]["acting_steps"] == BUDGET and by["full"]["replan_steps"] == 5  # openpi's, for this checkpoint
     assert by["naive"]["commit_step"] == 0 and by["naive"]["held_steps"] == 0 and by["naive"]["commit_tokens"] == 1
-    assert by["naive"]["acting_steps"] == n - 1 + 30
+    assert by["naive"]["acting_steps"] == n - 1 + BUDGET
     assert by["full"]["alpha"] == by["naive"]["alpha"] == 1.0 and by["premover"]["alpha"] == pytest.approx(0.2)
     # premover: a forward at every held step until it commits
     premover = by["premover"]
@@ -53,6 +57,7 @@ def test_three_protocols_from_the_same_state(rolled):
     assert "| premover |" in (out / "table.md").read_text() and (out / "table.png").stat().st_size > 5_000
 
 
+@ROLLED
 def test_rerun_skips_and_bytes_repeat(rolled, heads_file, backbone_dir, tmp_path):
     report, out = rolled
     again = api.rollout(heads_file, out, config(backbone_dir))
@@ -89,11 +94,13 @@ def test_bad_requests_are_refused_before_any_episode(heads_file, backbone_dir, t
         api.rollout(heads_file, tmp_path / "out", config(other))
 
 
+@pytest.mark.slow
 def test_a_calibration_sweep_chooses_a_setting_and_films_the_episodes(heads_file, backbone_dir, tmp_path):
     import av
 
+    # the whole prompt from step 0 (a filmed episode renders every step): 12 steps, 12 frames
     report = api.rollout(heads_file, tmp_path, config(backbone_dir, protocols=("naive", "premover"),
-                                                      alpha=(0.2, 1.0), videos=1, max_steps=12))
+                                                      alpha=(0.2, 1.0), videos=1, max_steps=12, steps_per_token=0))
     rows = ds.dataset(tmp_path / "data", format="parquet").to_table().to_pylist()
     assert sorted((r["protocol"], r["alpha"]) for r in rows) == [("naive", 1.0), ("premover", pytest.approx(0.2)),
                                                                  ("premover", 1.0)]
@@ -109,9 +116,10 @@ def test_a_calibration_sweep_chooses_a_setting_and_films_the_episodes(heads_file
     assert [v.name for v in videos] == ["shard-00000.mp4", "shard-00001.mp4", "shard-00002.mp4"]
     with av.open(str(videos[0])) as container:
         frames = [f.to_ndarray(format="rgb24") for f in container.decode(video=0)]
-    assert len(frames) == rows[0]["horizon"] == 17 + 12 and frames[0].shape == (264, 448, 3)
+    assert len(frames) == rows[0]["horizon"] == 12 and frames[0].shape == (264, 448, 3)
 
 
+@pytest.mark.slow
 def test_a_rollout_in_vla_arenas_simulator_and_a_scene_it_cannot_build(heads_file, backbone_dir, tmp_path):
     """The same loop through VLA-Arena's own environment in its process; a VLA-Arena task whose objects are not
     installed fails its episodes with the simulator's one line, and the other episodes go on."""
@@ -144,6 +152,8 @@ def test_a_rollout_in_vla_arenas_simulator_and_a_scene_it_cannot_build(heads_fil
         assert len(report.problems) == 2
 
 
+@pytest.mark.slow
+@pytest.mark.long
 def test_at_the_papers_clock_full_still_acts_the_suites_whole_budget(heads_file, backbone_dir, tmp_path):
     """Real parameters: 12 steps per token, openpi's libero_spatial limit. Task 4's prompt has 19 tokens, so its
     typing window (216 steps) is longer than the old 220-step cap left room for (228 > 220: full acted 0 steps);
@@ -170,11 +180,16 @@ def test_every_protocol_starts_from_the_same_observation(heads_file, backbone_di
     from premover_data.sim.libero_env import RolloutEnv
     from premover_data.sim.resize import Resize
 
+    class Settled(Exception):
+        """Ends the episode once the settle steps are done: what step 0 sees is all this test reads."""
+
     class Observed:
-        def __init__(self, env):
-            self.env, self.seen = env, []
+        def __init__(self, env, steps: int):
+            self.env, self.seen, self.steps = env, [], steps
 
         def step(self, action, render=True):
+            if len(self.seen) == self.steps:
+                raise Settled
             out = self.env.step(action, render=render)
             self.seen.append(out[0])
             return out
@@ -191,9 +206,10 @@ def test_every_protocol_starts_from_the_same_observation(heads_file, backbone_di
     first = {}
     try:
         for protocol in (Protocol.full, Protocol.naive, Protocol.premover):
-            observed = Observed(env)
-            run_episode(observed, init, task.instruction, premover, protocol, schedule, Resize.openpi, postprocess,
-                        episode_noise(0, task.name, 15), env_seed=seed)
+            observed = Observed(env, schedule.settle_steps)
+            record = run_episode(observed, init, task.instruction, premover, protocol, schedule, Resize.openpi,
+                                 postprocess, episode_noise(0, task.name, 15), env_seed=seed)
+            assert record.error == "Settled: " and len(observed.seen) == schedule.settle_steps
             first[protocol] = observed.seen[schedule.settle_steps - 1]  # after the settle steps: what step 0 sees
     finally:
         env.close()

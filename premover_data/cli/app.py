@@ -13,7 +13,7 @@ import typer
 from premover_data import __version__
 from premover_data.backbones.options import Attention, PromptFormat
 from premover_data.cli.options import (Device, ExecutorOption, Out, RayActors, RayAddress, RayCpus, RayGpus, Seed,
-                                      Splits, Workers, float_list, int_list, str_list)
+                                      Splits, Threads, Workers, float_list, int_list, str_list)
 from premover_data.errors import EXIT_REJECTED, EXIT_USAGE, PremoverError
 from premover_data.executors import Executor, RayOptions
 from premover_data.language.prefixes import Readiness
@@ -227,6 +227,8 @@ def cache_hidden(
                                                       "sdpa (faster; equal to float tolerance).")] = (
         CacheConfig.attention),
     splits: Splits = ",".join(CacheConfig.splits),
+    threads: Threads = CacheConfig.threads,
+    workers: Workers = 1,
     executor: ExecutorOption = Executor.local,
     ray_address: RayAddress = RayOptions.address,
     ray_actors: RayActors = RayOptions.actors,
@@ -243,8 +245,8 @@ def cache_hidden(
     from premover_data import api
 
     config = CacheConfig(checkpoint=checkpoint, layer=layer, prompt_format=prompt_format, batch_size=batch_size,
-                         device=device, dtype=dtype, attention=attention, splits=str_list(splits))
-    _print(api.cache_hidden(frames, prefixes, out, config, executor=executor,
+                         device=device, dtype=dtype, attention=attention, splits=str_list(splits), threads=threads)
+    _print(api.cache_hidden(frames, prefixes, out, config, workers=workers, executor=executor,
                             ray=RayOptions(ray_address, ray_actors, ray_cpus, ray_gpus)))
 
 
@@ -263,6 +265,7 @@ def train_heads(
     eval_split: Annotated[str, typer.Option(help="Evaluated after every epoch.")] = TrainConfig.eval_split,
     device: Device = (
         TrainConfig.device),
+    threads: Threads = TrainConfig.threads,
 ) -> None:
     """Train f_img, f_lang and tau on the cache (read through memory maps, a batch ahead of the compute; a bfloat16
     cache feeds float32 heads): OUT/heads.safetensors,
@@ -272,7 +275,7 @@ def train_heads(
     from premover_data import api
 
     config = TrainConfig(epochs=epochs, batch_size=batch_size, lr=lr, weight_decay=weight_decay, seed=seed,
-                         train_split=train_split, eval_split=eval_split, device=device)
+                         train_split=train_split, eval_split=eval_split, device=device, threads=threads)
     typer.echo(api.train_heads(hidden, frames, out, config).headline)
 
 
@@ -289,6 +292,7 @@ def evaluate(
     top_k: Annotated[int, typer.Option(min=1, help="K of precision at K.")] = EvaluateConfig.top_k,
     device: Device = (
         EvaluateConfig.device),
+    threads: Threads = EvaluateConfig.threads,
 ) -> None:
     """Measure trained heads on held-out episodes: focus IoU, AUROC and precision at K against the target masks,
     readiness accuracy and F1, the commit point against the referent's emergence, and the seconds the gate saves
@@ -297,7 +301,7 @@ def evaluate(
     from premover_data import api
 
     metrics = api.evaluate(heads, hidden, frames, prefixes, out, EvaluateConfig(split=split, top_k=top_k,
-                                                                                    device=device))
+                                                                                    device=device, threads=threads))
     typer.echo(f"{metrics.headline}; {out / 'metrics.json'}")
 
 
@@ -365,6 +369,7 @@ def rollout(
                                                          "2.3-3.5x the episodes/s on a CPU.")] = False,
     seed: Seed = RolloutConfig.seed,
     device: Device = RolloutConfig.device,
+    threads: Threads = RolloutConfig.threads,
     workers: Workers = 1,
     executor: ExecutorOption = Executor.local,
     ray_address: RayAddress = RayOptions.address,
@@ -388,7 +393,7 @@ def rollout(
                            calibration=calibration, videos=videos, steps_per_token=steps_per_token,
                            replan_steps=replan_steps, max_steps=max_steps, norm_stats=norm_stats,
                            commit_on_full_prompt=commit_on_full_prompt, render_every_step=render_every_step,
-                           seed=seed, device=device, simulator=simulator)
+                           seed=seed, device=device, simulator=simulator, threads=threads)
     _print(api.rollout(heads, out, config, workers=workers, executor=executor,
                        ray=RayOptions(ray_address, ray_actors, ray_cpus, ray_gpus)))
 

@@ -13,6 +13,11 @@ from premover_data.executors import Executor
 Out = Annotated[Path, typer.Option("--out", help="Folder the stage writes its outputs under.")]
 Workers = Annotated[int, typer.Option("--workers", min=1, help="Local worker processes (one GL context each).")]
 Seed = Annotated[int, typer.Option("--seed", help="Seed: same inputs, parameters and seed give the same bytes.")]
+Threads = Annotated[int, typer.Option("--threads", min=1, help="torch's CPU threads per worker (a local process, a "
+                                                           "Ray actor, this process): fixed and recorded, because a "
+                                                           "CPU forward's rounding depends on it; the same value "
+                                                           "gives the same bytes whichever executor, worker count "
+                                                           "or machine. On a CPU scale with --workers.")]
 Device = Annotated[str, typer.Option("--device", help="auto (cuda when available), cpu, cuda, cuda:1, ...")]
 Splits = Annotated[str, typer.Option("--splits", help="The splits to process, each whole or as NAME:N (the first N demos "
                                                       "of each task), e.g. train,calibration,evaluation:3 (the real "

@@ -12,16 +12,19 @@ import sys
 import traceback
 from typing import Any, Callable, Iterator
 
-# Mesa's software rasterizer (llvmpipe) and torch's CPU kernels (OpenMP) each run as many threads as there are
-# cores in every process; with several workers that oversubscribes the cores, so each worker gets its share of
-# both unless the user chose a number.
+from premover_data.executors.threads import usable_cores
+
+# Mesa's software rasterizer (llvmpipe) and OpenMP's pool each start as many threads as there are cores in every
+# process; with several workers that oversubscribes the cores, so each worker gets its share of the cores this
+# process may use (its affinity) unless the user chose a number. torch's own kernels run the stage's fixed
+# `threads` whatever this says (executors/threads.py): their rounding depends on it.
 THREAD_VARIABLES = ("LP_NUM_THREADS", "OMP_NUM_THREADS")
 
 
 def worker_env(workers: int) -> dict[str, str]:
     if workers <= 1:
         return {}
-    share = str(max(1, (os.cpu_count() or 1) // workers))
+    share = str(max(1, usable_cores() // workers))
     return {name: share for name in THREAD_VARIABLES if name not in os.environ}
 
 
@@ -36,14 +39,17 @@ def _portable(exc: BaseException) -> BaseException:
 
 def _worker(fn, stage, env: dict[str, str], todo, done) -> None:
     os.environ.update(env)
-    with stage.worker() as state:
-        while (item := todo.get()) is not None:
-            index, job = item
-            try:
-                done.put((index, fn(stage, state, job), None))
-            except BaseException as exc:  # reported to the driver, which stops the run
-                done.put((index, None, _portable(exc)))
-                return
+    try:
+        with stage.worker() as state:
+            while (item := todo.get()) is not None:
+                index, job = item
+                try:
+                    done.put((index, fn(stage, state, job), None))
+                except BaseException as exc:  # reported to the driver, which stops the run
+                    done.put((index, None, _portable(exc)))
+                    return
+    except BaseException as exc:  # the worker state could not start (or close): the driver stops with its error
+        done.put((None, None, _portable(exc)))
 
 
 class WorkerDied(RuntimeError):

@@ -142,6 +142,7 @@ def read_init_states(path: Path) -> list:
     """An init-state file's numeric arrays, read without running any of its code: torch's weights-only unpickler,
     which admits numpy's array reconstruction and nothing else; a file holding any other object is one line."""
     import pickle
+    import warnings
 
     import torch
 
@@ -150,7 +151,10 @@ def read_init_states(path: Path) -> list:
     allowed = [np.ndarray, np.dtype, *numeric_dtypes, (reconstruct, "numpy.core.multiarray._reconstruct"),
                (reconstruct, "numpy._core.multiarray._reconstruct")]
     try:
-        with torch.serialization.safe_globals(allowed):
+        # torch warns of the protocol a file was pickled with (VLA-Arena's use protocol 4) before it refuses one:
+        # the refusal's own line says all there is to say
+        with torch.serialization.safe_globals(allowed), warnings.catch_warnings():
+            warnings.filterwarnings("ignore", message="Detected pickle protocol", category=UserWarning)
             states = torch.load(path, weights_only=True)
     except pickle.UnpicklingError as exc:
         found = str(exc).split("Unsupported global: GLOBAL ")[-1].split(" ")[0] if "GLOBAL" in str(exc) else ""

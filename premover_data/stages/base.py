@@ -29,6 +29,7 @@ from typing import TYPE_CHECKING, Any, ClassVar, ContextManager, Generic, TypeVa
 
 from premover_data import __version__, layout
 from premover_data.errors import ConfigError, DemoProblem
+from premover_data.executors.threads import oversubscribed
 from premover_data.io import atomic_path, canonical_json, config_hash, write_json_atomic
 
 if TYPE_CHECKING:
@@ -214,6 +215,12 @@ def check_choices(config) -> None:
                                   f"not {value!r}") from None
 
 
+def check_threads(threads: int) -> None:
+    """A config's `threads` (torch's CPU threads per worker, executors/threads.py) must be a positive count."""
+    if isinstance(threads, bool) or not isinstance(threads, int) or threads < 1:
+        raise ConfigError(f"threads must be a whole number of at least 1, not {threads!r}")
+
+
 def finished(marker: Path, fingerprint: str, root: Path) -> dict | None:
     """The marker's record if it matches `fingerprint` and every file it lists exists with its recorded size."""
     if not marker.is_file():
@@ -284,7 +291,9 @@ def run_stage(stage: Stage, *, executor: str = "local", workers: int = 1, ray: R
 
     check_out(stage.out, stage.input_folders())
     plan = stage.plan()
-    for note in plan.notes:
+    threads = getattr(stage.config, "threads", None)  # a stage that runs torch
+    crowded = oversubscribed(min(workers, len(plan.jobs)), threads) if threads and executor == "local" else None
+    for note in (*plan.notes, *filter(None, [crowded])):
         print(f"{stage.name}: {note}", file=sys.stderr)
     stage.out.mkdir(parents=True, exist_ok=True)
     remove_leftovers(stage.out)

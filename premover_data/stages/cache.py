@@ -24,10 +24,11 @@ from premover_data import __version__, layout
 from premover_data.artifacts.frames import decode_image
 from premover_data.backbones.options import DEFAULT_LAYER, Attention, PromptFormat
 from premover_data.errors import ArtifactError, ConfigError, PremoverError
+from premover_data.executors.threads import DEFAULT_THREADS, torch_threads
 from premover_data.io import atomic_path, canonical_json, pick_device, sha256_file
 from premover_data.manifest import parse_splits, select
 from premover_data.schema import BYTES_PER_ELEMENT, HIDDEN_INDEX, PATCHES, TENSOR_IMAGE, TENSOR_LANG, VIEWS
-from premover_data.stages.base import Job, Plan, Report, Run, ShardResult, Stage, check_choices
+from premover_data.stages.base import Job, Plan, Report, Run, ShardResult, Stage, check_choices, check_threads
 
 DTYPES = ("auto", "bfloat16", "float32")
 
@@ -42,9 +43,11 @@ class CacheConfig:
     dtype: str = "auto"  # auto: LeRobot's bfloat16 policy on GPU, float32 on CPU
     attention: Attention = Attention.eager
     splits: tuple[str, ...] = ()  # the splits cached, e.g. ("train", "calibration", "evaluation:3"); (): all
+    threads: int = DEFAULT_THREADS  # torch's CPU threads per worker: its rounding depends on them
 
     def __post_init__(self):
         check_choices(self)
+        check_threads(self.threads)
         parse_splits(self.splits)
         if self.dtype not in DTYPES:
             raise ConfigError(f"dtype must be one of {', '.join(DTYPES)}, not {self.dtype!r}")
@@ -64,6 +67,7 @@ class Encoder:
     def __init__(self, config: CacheConfig):
         self.config = config
         self.loaded = None
+        self.threads = torch_threads(config.threads)
 
     def get(self):
         """The Pi05Prefix of the configured checkpoint, layer and (resolved) prompt format."""
@@ -76,6 +80,7 @@ class Encoder:
         return self.loaded
 
     def __enter__(self) -> "Encoder":
+        self.threads.__enter__()
         return self
 
     def __exit__(self, *exc) -> None:
@@ -84,6 +89,7 @@ class Encoder:
 
         if torch.cuda.is_available():
             torch.cuda.empty_cache()
+        self.threads.__exit__(None, None, None)
 
 
 def encode_pairs(encoder, frames: list[dict], pairs: list[dict], batch_size: int):

@@ -21,10 +21,11 @@ from premover_data.artifacts.heads import load_heads
 from premover_data.artifacts.hidden import HiddenCache
 from premover_data.artifacts.prefixes import Prefixes
 from premover_data.errors import ArtifactError
+from premover_data.executors.threads import DEFAULT_THREADS, torch_threads
 from premover_data.heads.metrics import ReadinessCounts, auroc, iou, mean_or_none, precision_at_k, seconds_for
 from premover_data.io import pick_device, write_json_atomic
 from premover_data.schema import FOCUS_THRESHOLD, TOP_K
-from premover_data.stages.base import check_out
+from premover_data.stages.base import check_out, check_threads
 
 
 @dataclass(frozen=True)
@@ -34,6 +35,10 @@ class EvaluateConfig:
     top_k: int = TOP_K  # precision at K
     figures: int = 4  # frames drawn in the qualitative figure
     device: str = "auto"  # auto: cuda when available
+    threads: int = DEFAULT_THREADS  # torch's CPU threads: its rounding depends on them (executors/threads.py)
+
+    def __post_init__(self):
+        check_threads(self.threads)
 
 
 @dataclass(frozen=True)
@@ -82,7 +87,7 @@ def evaluate(heads_file: Path, hidden_dir: Path, frames_dir: Path, prefixes_dir:
              config: EvaluateConfig) -> EvalMetrics:
     import torch
 
-    with torch.no_grad():
+    with torch.no_grad(), torch_threads(config.threads):
         return _evaluate(heads_file, hidden_dir, frames_dir, prefixes_dir, out, config)
 
 

@@ -17,10 +17,11 @@ from premover_data.artifacts.frames import Frames
 from premover_data.artifacts.heads import HEADS_FILE, save_heads
 from premover_data.artifacts.hidden import HiddenCache, Samples
 from premover_data.errors import ArtifactError
+from premover_data.executors.threads import DEFAULT_THREADS, torch_threads
 from premover_data.heads.metrics import ReadinessCounts, iou
 from premover_data.io import config_hash, pick_device, write_json_atomic
 from premover_data.schema import FOCUS_THRESHOLD
-from premover_data.stages.base import check_out
+from premover_data.stages.base import check_out, check_threads
 
 
 @dataclass(frozen=True)
@@ -36,6 +37,10 @@ class TrainConfig:
     hidden: int = 512  # the heads' hidden width
     embedding: int = 256  # the shared image-language space
     device: str = "auto"  # auto: cuda when available
+    threads: int = DEFAULT_THREADS  # torch's CPU threads: its rounding depends on them (executors/threads.py)
+
+    def __post_init__(self):
+        check_threads(self.threads)
 
 
 @dataclass(frozen=True)
@@ -89,11 +94,16 @@ def train(hidden_dir: Path, frames_dir: Path, out: Path, config: TrainConfig, pr
     """Train the heads; write heads.safetensors, config.json, metrics.json and plots/curves.json under `out`.
     `progress(total)` makes the progress bar (a tqdm, or anything with `update(n)` and `close()`), counted in
     samples; it is called once the inputs are checked."""
+    check_out(out, [hidden_dir, frames_dir])
+    with torch_threads(config.threads):
+        return _train(hidden_dir, frames_dir, Path(out), config, progress)
+
+
+def _train(hidden_dir: Path, frames_dir: Path, out: Path, config: TrainConfig, progress) -> TrainResult:
     import torch
 
     from premover_data.heads.model import HeadsConfig, PremoverHeads, parameter_count
 
-    check_out(out, [hidden_dir, frames_dir])
     torch.manual_seed(config.seed)
     cache, frames = HiddenCache(hidden_dir), Frames(frames_dir)
     train_set, eval_set = cache.samples(config.train_split, frames), cache.samples(config.eval_split, frames)
@@ -127,7 +137,6 @@ def train(hidden_dir: Path, frames_dir: Path, out: Path, config: TrainConfig, pr
         curves.append({"epoch": epoch, "train_loss": total / seen, **{f"eval_{k}": v for k, v in metrics.items()}})
     if bar is not None:
         bar.close()
-    out = Path(out)
     save_heads(model.cpu(), out / HEADS_FILE)
     identity = {"backbone": cache.info.details.get("backbone"), "precision": cache.info.details.get("precision"),
                 "layer": cache.info.config["layer"],

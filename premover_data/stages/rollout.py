@@ -31,6 +31,7 @@ from pathlib import Path
 from premover_data import layout
 from premover_data.backbones.options import PromptFormat
 from premover_data.errors import ConfigError
+from premover_data.executors.threads import DEFAULT_THREADS, torch_threads
 from premover_data.io import pick_device, sha256_file, write_json_atomic, write_text_atomic
 from premover_data.rollout.clock import Protocol, StreamingClock
 from premover_data.rollout.report import (PROTOCOLS, calibrated, calibration, calibration_png, chosen_rows, markdown,
@@ -38,7 +39,7 @@ from premover_data.rollout.report import (PROTOCOLS, calibrated, calibration, ca
 from premover_data.rollout.tasks import Simulator, suite_tasks
 from premover_data.schema import PAPER_ALPHA, ROLLOUT_EPISODES, STEPS_PER_TOKEN
 from premover_data.sim.resize import Resize
-from premover_data.stages.base import Job, Plan, Report, Run, ShardResult, Stage, check_choices
+from premover_data.stages.base import Job, Plan, Report, Run, ShardResult, Stage, check_choices, check_threads
 
 TABLE1 = (Protocol.full, Protocol.naive, Protocol.premover)
 
@@ -64,9 +65,11 @@ class RolloutConfig:
     seed: int = 0
     device: str = "auto"
     simulator: Simulator = Simulator.auto  # the benchmark's own; vla_arena also runs LIBERO's tasks
+    threads: int = DEFAULT_THREADS  # torch's CPU threads per worker: its rounding depends on them
 
     def __post_init__(self):
         check_choices(self)
+        check_threads(self.threads)
         if self.calibration:
             chosen = calibrated(Path(self.calibration))
             object.__setattr__(self, "alpha", (chosen["alpha"],))
@@ -130,7 +133,11 @@ class RolloutWorker:
                 self.envs[key] = RolloutEnv(bddl, camera_size=256, horizon=steps + 1)
         return self.envs[key]
 
+    def __post_init__(self):
+        self.threads = torch_threads(self.stage.config.threads)
+
     def __enter__(self):
+        self.threads.__enter__()
         return self
 
     def __exit__(self, *exc):
@@ -138,6 +145,7 @@ class RolloutWorker:
             env.close()
         self.envs.clear()
         self.loaded = None
+        self.threads.__exit__(None, None, None)
 
 
 class RolloutStage(Stage[RolloutConfig]):

@@ -1,0 +1,51 @@
+"""The embedded default's dvc.lock is reproducible: its first stages (demos, replay, prefixes, backbone), run by
+`dvc repro` with params.yaml's own settings (two workers where it says so) in two copies of the checkout at
+different paths, give the same output hashes as each other and as the committed dvc.lock. (The rest of the chain
+runs from these outputs; the README's first command on a fresh clone runs it all.)"""
+
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import yaml
+
+pytestmark = [pytest.mark.long, pytest.mark.slow]
+
+REPO = Path(__file__).resolve().parents[1]
+STAGES = ("demos", "replay", "prefixes", "backbone")
+
+
+def copy_checkout(dest: Path) -> Path:
+    """The checkout's tracked files (its working copy of them), in a git repository of its own at `dest`."""
+    listed = subprocess.run(["git", "ls-files", "-z"], cwd=REPO, capture_output=True, text=True, check=True).stdout
+    for name in filter(None, listed.split("\0")):
+        source = REPO / name
+        if source.is_file():
+            (dest / name).parent.mkdir(parents=True, exist_ok=True)
+            shutil.copy2(source, dest / name)
+    subprocess.run(["git", "init", "-q", str(dest)], check=True)
+    return dest
+
+
+def outs(lock: dict) -> dict[str, list[tuple[str, str]]]:
+    return {stage: [(o["path"], o["md5"]) for o in lock["stages"][stage]["outs"]] for stage in STAGES}
+
+
+def test_the_first_stages_hash_as_the_committed_lock_in_any_folder(tmp_path):
+    committed = outs(yaml.safe_load((REPO / "dvc.lock").read_text()))
+    # as a user runs it: the project's venv on the path, none of the tests' thread shares or project variables
+    env = {k: v for k, v in os.environ.items()
+           if k not in ("OMP_NUM_THREADS", "LP_NUM_THREADS") and not k.startswith(("PREMOVER_", "VLA_ARENA_"))}
+    env["PATH"] = f"{Path(sys.executable).parent}{os.pathsep}{env['PATH']}"
+    found = {}
+    for where in ("a", "b/deeper/premover-data"):
+        folder = copy_checkout(tmp_path / where)
+        done = subprocess.run([str(Path(sys.executable).parent / "dvc"), "repro", *STAGES], cwd=folder, env=env,
+                              capture_output=True, text=True, timeout=1800)
+        assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
+        found[where] = outs(yaml.safe_load((folder / "dvc.lock").read_text()))
+    assert found["a"] == found["b/deeper/premover-data"], "two folders, two sets of outputs"
+    assert found["a"] == committed, "the committed dvc.lock is not what these stages give: rerun the main job"
