@@ -93,6 +93,7 @@ stages:
     cmd: >-
       premover-data cache-hidden data/frames data/prefixes --checkpoint data/backbone --out data/hidden
       --layer ${cache.layer} --prompt-format ${cache.prompt_format} --batch-size ${cache.batch_size}
+      --workers ${cache.workers}
     deps:
       - data/frames
       - data/prefixes

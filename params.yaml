@@ -27,6 +27,7 @@ cache:
   layer: 12
   prompt_format: auto
   batch_size: 16
+  workers: 2  # torch runs one thread per worker (--threads): two workers use both cores
 heads:
   epochs: 5
   batch_size: 32

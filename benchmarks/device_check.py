@@ -102,7 +102,7 @@ def main() -> int:
     try:
         from tests.factories import make_demo_dir
 
-        demo_file = make_demo_dir(work / "demos", demos_per_task=2, steps=40 if smoke else 120)
+        demo_file = make_demo_dir(work / "demos", demos_per_task=2, steps=20 if smoke else 120)
         stride = "8" if smoke else "1"
         frames, prefixes, hidden = work / "frames", work / "prefixes", work / "hidden"
         replay = [*check.cli, "replay", str(demo_file), "--frame-stride", stride, "--fidelity-frames", "0",

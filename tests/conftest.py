@@ -1,4 +1,5 @@
 import os
+import shutil
 
 import pytest
 
@@ -78,10 +79,30 @@ class SkipGuard:
             session.exitstatus = 1
 
 
+def built_once(tmp_path_factory, name: str, build):
+    """`build(folder)`'s result, built once per test session whatever the number of xdist workers: the first worker
+    to ask builds it in the session's common temporary folder under a file lock, the others wait for it and read
+    its result (pickled) and folder. So every worker reads the same files (the same paths in their records)."""
+    import pickle
+
+    from filelock import FileLock
+
+    root = tmp_path_factory.getbasetemp()
+    root = root.parent if "PYTEST_XDIST_WORKER" in os.environ else root  # the session's, shared by its workers
+    result = root / f"{name}.pickle"
+    with FileLock(str(root / f"{name}.lock")):
+        if not result.is_file():
+            folder = root / name
+            shutil.rmtree(folder, ignore_errors=True)  # a build that failed in another worker
+            folder.mkdir()
+            result.write_bytes(pickle.dumps(build(folder)))
+    return pickle.loads(result.read_bytes())
+
+
 @pytest.fixture(scope="session")
 def demo_file(tmp_path_factory):
     """A synthesized LIBERO demo file (2 demos, 40 steps) in a real LIBERO scene. Read-only: copy to modify."""
-    return make_demo_dir(tmp_path_factory.mktemp("demos"))
+    return built_once(tmp_path_factory, "demos", make_demo_dir)
 
 
 @pytest.fixture(scope="session")
@@ -89,8 +110,8 @@ def replayed(demo_file, tmp_path_factory):
     """(ReplayResult, frames folder) of `demo_file` replayed with the fast test config. Read-only."""
     from premover_data import api
 
-    out = tmp_path_factory.mktemp("frames")
-    return api.replay(out, fast_replay_config(), files=[demo_file]), out
+    return built_once(tmp_path_factory, "frames",
+                      lambda out: (api.replay(out, fast_replay_config(), files=[demo_file]), out))
 
 
 @pytest.fixture(scope="session")
@@ -100,7 +121,7 @@ def backbone_dir(demo_file, tmp_path_factory):
     pytest.importorskip("lerobot")
     from premover_data import api
 
-    return api.make_backbone(tmp_path_factory.mktemp("backbone"), demos=demo_file.parent)
+    return built_once(tmp_path_factory, "backbone", lambda out: api.make_backbone(out, demos=demo_file.parent))
 
 
 @pytest.fixture(scope="session")
@@ -108,9 +129,11 @@ def prefixes_dir(replayed, tmp_path_factory):
     from premover_data import api
     from premover_data.stages.prefixes import PrefixesConfig
 
-    out = tmp_path_factory.mktemp("prefixes")
-    api.prefixes(replayed[1], out, PrefixesConfig())
-    return out
+    def build(out):
+        api.prefixes(replayed[1], out, PrefixesConfig())
+        return out
+
+    return built_once(tmp_path_factory, "prefixes", build)
 
 
 @pytest.fixture(scope="session")
@@ -119,9 +142,9 @@ def cached(replayed, prefixes_dir, backbone_dir, tmp_path_factory):
     from premover_data import api
     from premover_data.stages.cache import CacheConfig
 
-    out = tmp_path_factory.mktemp("hidden")
     config = CacheConfig(checkpoint=str(backbone_dir), batch_size=8)
-    return api.cache_hidden(replayed[1], prefixes_dir, out, config), out, config
+    return built_once(tmp_path_factory, "hidden",
+                      lambda out: (api.cache_hidden(replayed[1], prefixes_dir, out, config), out, config))
 
 
 @pytest.fixture(scope="session")
@@ -129,7 +152,9 @@ def heads_file(cached, replayed, tmp_path_factory):
     """Heads trained one epoch on the test cache (the rollout tests' heads). Read-only."""
     from premover_data.stages.heads import TrainConfig, train
 
-    out = tmp_path_factory.mktemp("rollout_heads")
-    train(cached[1], replayed[1], out, TrainConfig(epochs=1, lr=1e-3, batch_size=16, eval_split="train",
-                                                   device="cpu"))
-    return out / "heads.safetensors"
+    def build(out):
+        train(cached[1], replayed[1], out, TrainConfig(epochs=1, lr=1e-3, batch_size=16, eval_split="train",
+                                                       device="cpu"))
+        return out / "heads.safetensors"
+
+    return built_once(tmp_path_factory, "rollout_heads", build)

@@ -146,7 +146,7 @@ def test_params_yaml_documents_the_config_defaults():
     params = yaml.safe_load((root / "params.yaml").read_text())
     configs = {"demos": DemosConfig(), "replay": ReplayConfig(), "prefixes": PrefixesConfig(),
                "cache": CacheConfig(), "heads": TrainConfig(), "rollout": RolloutConfig()}
-    overrides = {("heads", "lr"): 1e-3, ("demos", "workers"): 2, ("replay", "workers"): 2,
+    overrides = {("heads", "lr"): 1e-3, ("demos", "workers"): 2, ("replay", "workers"): 2, ("cache", "workers"): 2,
                  ("rollout", "episodes"): "15,16", ("rollout", "steps_per_token"): 2, ("rollout", "max_steps"): 40,
                  ("rollout", "workers"): 2, ("rollout", "videos"): 1}
     for section, values in params.items():
