@@ -9,6 +9,8 @@ stages:
       --demos-per-task ${demos.demos_per_task} --steps ${demos.steps} --seed ${demos.seed} --workers ${demos.workers}
     deps:
       - premover_data/stages/demos.py
+      - premover_data/sim
+      - premover_data/sources
       - premover_data/api.py
       - premover_data/stages/base.py
       - premover_data/schema.py

@@ -111,7 +111,7 @@ def test_a_downstream_stage_refuses_an_unfinished_input(prefixes_copy, replayed,
 
 def test_every_dvc_stage_depends_on_the_code_it_runs_through():
     shared = ["api.py", "stages/base.py", "schema.py", "artifacts", "io.py", "layout.py", "errors.py", "executors"]
-    own = {"demos": ["stages/demos.py"], "replay": ["stages/replay.py", "sim"],
+    own = {"demos": ["stages/demos.py", "sim", "sources"], "replay": ["stages/replay.py", "sim"],
            "prefixes": ["stages/prefixes.py", "language"], "cache-hidden": ["stages/cache.py", "backbones"],
            "train-heads": ["stages/heads.py", "heads"], "evaluate": ["stages/evaluate.py", "heads"]}
     for dvc_file in (ROOT / "dvc.yaml", *sorted(ROOT.glob("pipelines/*/dvc.yaml"))):

@@ -84,6 +84,7 @@ def synthesize_task(suite: str, task_index: int, cfg: DemosConfig, out: Path) ->
     import h5py
 
     from premover_data.sim.libero_env import make_env
+    from premover_data.sim.rollout_calls import cameras_off, step
     from premover_data.sources import libero as libero_source
     from premover_data.sources.bddl import read_bddl
     import robosuite.utils.transform_utils as T
@@ -99,8 +100,9 @@ def synthesize_task(suite: str, task_index: int, cfg: DemosConfig, out: Path) ->
         # recorded states: seed it so the scene (and so the file) is a function of the seed.
         np.random.seed([cfg.seed, task_index])
         env.seed(cfg.seed)
-        env.reset()
         inner = env.env
+        with cameras_off(inner):  # pictures only where they are recorded (sim/rollout_calls.py: the same bytes)
+            env.reset()
         body_id = inner.obj_body_id[spec.manipulated]
         problem_info = {"problem_name": env.problem_name, "domain_name": env.domain_name,
                         "language_instruction": env.language_instruction}
@@ -120,7 +122,8 @@ def synthesize_task(suite: str, task_index: int, cfg: DemosConfig, out: Path) ->
             grp.attrs["env_args"] = json.dumps(env_args)
             for d in range(cfg.demos_per_task):
                 rng = np.random.default_rng([cfg.seed, task_index, d])
-                obs = env.set_init_state(inits[d % len(inits)])
+                with cameras_off(inner):
+                    obs = env.set_init_state(inits[d % len(inits)])
                 env.env.timestep = 0
                 points = Waypoints.sample(rng)
                 rec = {k: [] for k in ("states", "actions", "agentview_rgb", "eye_in_hand_rgb", "gripper_states",
@@ -134,7 +137,7 @@ def synthesize_task(suite: str, task_index: int, cfg: DemosConfig, out: Path) ->
                     action = scripted_action(k, total, obs["robot0_eef_pos"], obj_pos, points, lift_from)
                     action[:3] += rng.normal(0.0, 0.02, size=3) * (action[:3] != 0)
                     state = inner.sim.get_state().flatten()
-                    obs, _, _, _ = env.step(action)
+                    obs, _, _, _ = step(env, action, render=k >= DROPPED_STEPS)
                     if k < DROPPED_STEPS:
                         continue
                     rec["states"].append(state)
