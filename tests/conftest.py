@@ -37,9 +37,14 @@ def pytest_configure(config):
 
 
 def pytest_collection_modifyitems(items):
-    """The slow tests (a minute or more each) first: one left for the end keeps a worker busy while the others
-    idle."""
-    items.sort(key=lambda item: item.get_closest_marker("slow") is None)
+    """The longest first: a long test left for the end keeps one worker busy while the others idle. The `slow`
+    tests before the rest, the longer of them first by their `slow(seconds=...)` (a rough cost on 2 cores, 60
+    unless given; it orders, nothing else). xdist hands out its groups first, the largest first, then these in
+    this order, two to a worker at a time (measured on the second tier: 1670 s in collection order, 1470 s so)."""
+    def cost(item) -> float:
+        return max((mark.kwargs.get("seconds", 60) for mark in item.iter_markers("slow")), default=0)
+
+    items.sort(key=lambda item: -cost(item))
 
 
 def pytest_xdist_auto_num_workers(config):

@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-pytestmark = [pytest.mark.long, pytest.mark.slow]
+pytestmark = [pytest.mark.long, pytest.mark.slow(seconds=1100)]
 
 REPO = Path(__file__).resolve().parents[1]
 STAGES = ("demos", "replay", "prefixes", "backbone")

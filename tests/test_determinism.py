@@ -52,7 +52,8 @@ def recorded_threads(out: Path) -> int:
 
 # (name, local workers, cores): one worker on two cores in the first tier (without the fixed count it ran torch's
 # default of two threads: the case that differed), two workers sharing one core in the second
-CASES = [("1 worker, 2 cores", 1, 2), pytest.param("2 workers, 1 core", 2, 1, marks=pytest.mark.long)]
+CASES = [("1 worker, 2 cores", 1, 2),
+         pytest.param("2 workers, 1 core", 2, 1, marks=[pytest.mark.long, pytest.mark.slow(seconds=130)])]
 
 
 def cores(count: int) -> set[int]:

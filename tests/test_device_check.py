@@ -13,7 +13,7 @@ pytest.importorskip("lerobot")
 REPO = Path(__file__).resolve().parents[1]
 
 
-@pytest.mark.slow
+@pytest.mark.slow(seconds=160)
 @pytest.mark.long
 def test_the_device_check_runs_every_step_in_smoke_mode(tmp_path):
     done = subprocess.run([sys.executable, "benchmarks/device_check.py", "--smoke", "--keep", str(tmp_path / "w")],

@@ -59,7 +59,7 @@ def small_params(folder: Path, backbone: Path) -> None:
     path.write_text(yaml.safe_dump(params, sort_keys=False))
 
 
-@pytest.mark.slow
+@pytest.mark.slow(seconds=300)
 @pytest.mark.long
 def test_the_real_libero_pipeline_runs_on_two_files_to_the_rollout(subset, backbone_dir):
     folder = subset / "pipelines" / "libero"

@@ -127,7 +127,7 @@ def test_the_loop_sends_what_vla_arenas_openpi_evaluator_sends(heads_file, backb
     assert not ours.success and ours.steps == 20
 
 
-@pytest.mark.slow
+@pytest.mark.slow(seconds=220)
 @pytest.mark.long  # its first-tier twin: test_the_loop_sends_what_vla_arenas_openpi_evaluator_sends
 def test_a_whole_episode_matches_vla_arenas_openpi_evaluator(heads_file, backbone_dir, tmp_path):
     """The evaluator's whole episode, its own limit (300 steps after the 10 waits on a LIBERO suite): the random
@@ -260,7 +260,7 @@ def test_a_short_episode_matches_lerobot_eval(lerobot_checkpoint, heads_file, tm
     matches_lerobot_eval(lerobot_checkpoint, heads_file, tmp_path, monkeypatch, budget=60)
 
 
-@pytest.mark.slow
+@pytest.mark.slow(seconds=140)
 @pytest.mark.long
 def test_a_whole_episode_matches_lerobot_eval(lerobot_checkpoint, heads_file, tmp_path, monkeypatch):
     """lerobot-eval executes the checkpoint's n_action_steps (50) per chunk, through its saved pre- and

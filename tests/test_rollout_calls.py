@@ -118,7 +118,9 @@ def arena_task_env():
 # full in the first tier (its held window and its acting steps); naive and premover, a forward at nearly every step
 # at 12 steps per token, a minute or more each, in the second
 LONG = pytest.mark.long
-PAPER_PROTOCOLS = (Protocol.full, pytest.param(Protocol.naive, marks=LONG), pytest.param(Protocol.premover, marks=LONG))
+LONGEST = [LONG, pytest.mark.slow(seconds=90)]
+PAPER_PROTOCOLS = (Protocol.full, pytest.param(Protocol.naive, marks=LONG),
+                   pytest.param(Protocol.premover, marks=LONGEST))
 
 
 @pytest.mark.slow
@@ -132,7 +134,7 @@ def test_liberos_episodes_are_the_same_rendered_on_demand(libero_task_env, loade
 
 @needs_arena
 @pytest.mark.slow
-@pytest.mark.parametrize("protocol", (Protocol.full, pytest.param(Protocol.premover, marks=LONG)))  # naive's
+@pytest.mark.parametrize("protocol", (Protocol.full, pytest.param(Protocol.premover, marks=LONGEST)))  # naive's
 # schedule: LIBERO's test above
 def test_vla_arenas_episodes_are_the_same_rendered_on_demand(arena_task_env, loaded, protocol, monkeypatch):
     task, env = arena_task_env
