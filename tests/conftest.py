@@ -40,7 +40,8 @@ def pytest_collection_modifyitems(items):
     """The longest first: a long test left for the end keeps one worker busy while the others idle. The `slow`
     tests before the rest, the longer of them first by their `slow(seconds=...)` (a rough cost on 2 cores, 60
     unless given; it orders, nothing else). xdist hands out its groups first, the largest first, then these in
-    this order, two to a worker at a time (measured on the second tier: 1670 s in collection order, 1470 s so)."""
+    this order, two to a worker at a time (the second tier took 1670 s in collection order; a model of that
+    hand-out with its measured durations gives 1653 s so and 1531 s in this order)."""
     def cost(item) -> float:
         return max((mark.kwargs.get("seconds", 60) for mark in item.iter_markers("slow")), default=0)
 
