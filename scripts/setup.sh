@@ -37,8 +37,8 @@ fi
 # uv installs what pip would, from PyPI, several times faster (its cache links files instead of unpacking them);
 # pip stays in the venv for what calls it (the tests build the wheel with it). --compile-bytecode: the .pyc files
 # pip writes and uv does not by default; without them, where PYTHONDONTWRITEBYTECODE is set (this machine, CI),
-# every process compiles torch, transformers and the rest from source again at import (the first tier took 970 s
-# so, against 760 s with them)
+# every process compiles torch, transformers and the rest from source again at import (CI's first tier on a fresh
+# clone: 972 s without them, 687 s with)
 install=(.venv/bin/uv pip install -q --compile-bytecode --python .venv/bin/python)
 "${install[@]}" -e ".[dev,pipeline,ray,backbone]"
 # openpi's own image resize, the tests' reference (tests/test_resize.py), and its msgpack_numpy, which the rollout's
