@@ -5,8 +5,7 @@
 stages:
   demos:
     cmd: >-
-      premover-data demos --out data/demos --suites ${demos.suites} --tasks ${demos.tasks}
-      --demos-per-task ${demos.demos_per_task} --steps ${demos.steps} --seed ${demos.seed} --workers ${demos.workers}
+      premover-data demos --params params.yaml:demos --out data/demos
     deps:
       - premover_data/stages/demos.py
       - premover_data/sim
@@ -26,11 +25,7 @@ stages:
           persist: true
   replay:
     cmd: >-
-      premover-data replay --manifest data/demos/manifest.yaml --out data/frames
-      --frame-stride ${replay.frame_stride} --render-size ${replay.render_size} --image-size ${replay.image_size}
-      --mask-threshold ${replay.mask_threshold} --orientation ${replay.orientation} --resize ${replay.resize}
-      --demos-per-shard ${replay.demos_per_shard} --fidelity-frames ${replay.fidelity_frames}
-      --workers ${replay.workers}
+      premover-data replay --params params.yaml:replay --manifest data/demos/manifest.yaml --out data/frames
       && premover-data show frames data/frames --out data/frames/meta/frames.png
     deps:
       - data/demos
@@ -52,8 +47,7 @@ stages:
           persist: true
   prefixes:
     cmd: >-
-      premover-data prefixes data/frames --out data/prefixes --instruction ${prefixes.instruction}
-      --seed ${prefixes.seed} --readiness ${prefixes.readiness}
+      premover-data prefixes data/frames --params params.yaml:prefixes --out data/prefixes
     deps:
       - data/frames
       - premover_data/stages/prefixes.py
@@ -72,7 +66,7 @@ stages:
       - data/prefixes:
           persist: true
   backbone:
-    cmd: premover-data backbone --out data/backbone --seed ${backbone.seed} --demos data/demos
+    cmd: premover-data backbone --params params.yaml:backbone --out data/backbone --demos data/demos
     deps:
       - data/demos
       - premover_data/backbones/tiny.py
@@ -93,9 +87,8 @@ stages:
           persist: true
   cache-hidden:
     cmd: >-
-      premover-data cache-hidden data/frames data/prefixes --checkpoint data/backbone --out data/hidden
-      --layer ${cache.layer} --prompt-format ${cache.prompt_format} --batch-size ${cache.batch_size}
-      --workers ${cache.workers}
+      premover-data cache-hidden data/frames data/prefixes --params params.yaml:cache --checkpoint data/backbone
+      --out data/hidden
     deps:
       - data/frames
       - data/prefixes
@@ -117,8 +110,7 @@ stages:
           persist: true
   train-heads:
     cmd: >-
-      premover-data train-heads data/hidden data/frames --out data/heads --epochs ${heads.epochs}
-      --batch-size ${heads.batch_size} --lr ${heads.lr} --seed ${heads.seed}
+      premover-data train-heads data/hidden data/frames --params params.yaml:heads --out data/heads
     deps:
       - data/hidden
       - premover_data/heads
@@ -168,10 +160,8 @@ stages:
       - data/eval/focus.png
   rollout:  # short: 2 steps per token, 40 steps, episodes 15-16 (the paper: 12, the suite's limit, 15-49)
     cmd: >-
-      premover-data rollout data/heads/heads.safetensors --checkpoint data/backbone --out data/rollout
-      --suite ${rollout.suite} --tasks ${rollout.tasks} --episodes ${rollout.episodes}
-      --protocol ${rollout.protocols} --alpha ${rollout.alpha} --steps-per-token ${rollout.steps_per_token}
-      --max-steps ${rollout.max_steps} --seed ${rollout.seed} --videos ${rollout.videos} --workers ${rollout.workers}
+      premover-data rollout data/heads/heads.safetensors --params params.yaml:rollout --checkpoint data/backbone
+      --out data/rollout
     deps:
       - data/heads/heads.safetensors
       - data/heads/config.json

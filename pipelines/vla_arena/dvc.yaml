@@ -21,9 +21,7 @@ stages:
           cache: false
   replay:
     cmd: >-
-      premover-data replay --manifest data/manifest.yaml --out data/frames
-      --frame-stride ${replay.frame_stride} --asset-root ${replay.asset_root} --resize ${replay.resize} --splits ${replay.splits}
-      --workers ${replay.workers} --executor ${replay.executor}
+      premover-data replay --params params.yaml:replay --manifest data/manifest.yaml --out data/frames
     deps:
       - data/manifest.yaml
       - ../../premover_data/stages/replay.py
@@ -45,8 +43,7 @@ stages:
           cache: false
   prefixes:
     cmd: >-
-      premover-data prefixes data/frames --out data/prefixes
-      --instruction ${prefixes.instruction} --seed ${prefixes.seed} --readiness ${prefixes.readiness}
+      premover-data prefixes data/frames --params params.yaml:prefixes --out data/prefixes
     deps:
       - data/frames
       - ../../premover_data/stages/prefixes.py
@@ -66,9 +63,7 @@ stages:
           persist: true
   cache-hidden:
     cmd: >-
-      premover-data cache-hidden data/frames data/prefixes --checkpoint ${cache.checkpoint}
-      --out data/hidden --layer ${cache.layer} --prompt-format ${cache.prompt_format}
-      --batch-size ${cache.batch_size} --executor ${cache.executor}
+      premover-data cache-hidden data/frames data/prefixes --params params.yaml:cache --out data/hidden
     deps:
       - data/frames
       - data/prefixes
@@ -90,8 +85,7 @@ stages:
           cache: false
   train-heads:
     cmd: >-
-      premover-data train-heads data/hidden data/frames --out data/heads
-      --epochs ${heads.epochs} --batch-size ${heads.batch_size} --lr ${heads.lr} --seed ${heads.seed}
+      premover-data train-heads data/hidden data/frames --params params.yaml:heads --out data/heads
     deps:
       - data/hidden
       - ../../premover_data/stages/heads.py

@@ -12,6 +12,16 @@ from premover_data.schema import FRAMES, VIEWS
 STAGE = "replay"
 
 
+def encode_png(rgb: np.ndarray) -> bytes:
+    """PNG bytes of an (H, W, 3) uint8 RGB image (decode_image's inverse)."""
+    import cv2
+
+    ok, buf = cv2.imencode(".png", np.ascontiguousarray(rgb[..., ::-1]))
+    if not ok:
+        raise RuntimeError("PNG encoding failed")
+    return buf.tobytes()
+
+
 def decode_image(cell) -> np.ndarray:
     """(H, W, 3) uint8 RGB of a frames image cell: the Image feature's {bytes, path} struct."""
     from PIL import Image

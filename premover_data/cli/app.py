@@ -11,23 +11,20 @@ from typing import Annotated, Optional
 import typer
 
 from premover_data import __version__
-from premover_data.backbones.options import Attention, PromptFormat
-from premover_data.cli.options import (Device, ExecutorOption, Out, RayActors, RayAddress, RayCpus, RayGpus, Seed,
-                                      Splits, Threads, Workers, float_list, int_list, str_list)
+from premover_data.cli.derive import derive
 from premover_data.errors import EXIT_REJECTED, EXIT_USAGE, PremoverError
-from premover_data.executors import Executor, RayOptions
-from premover_data.language.prefixes import Readiness
+from premover_data.executors import Jobs
 from premover_data.manifest import GOOD
-from premover_data.rollout.tasks import Simulator
-from premover_data.sim.orientation import Orientation
-from premover_data.sim.resize import Resize
+from premover_data.parameters import SEED_HELP
 from premover_data.stages.cache import CacheConfig
 from premover_data.stages.demos import DemosConfig
 from premover_data.stages.evaluate import EvaluateConfig
 from premover_data.stages.heads import TrainConfig
-from premover_data.stages.prefixes import InstructionSource, PrefixesConfig
+from premover_data.stages.prefixes import PrefixesConfig
 from premover_data.stages.replay import ReplayConfig
 from premover_data.stages.rollout import RolloutConfig
+
+Out = Annotated[Path, typer.Option("--out", help="Folder the stage writes its outputs under.")]
 
 app = typer.Typer(
     name="premover-data",
@@ -79,23 +76,8 @@ def main_options(
 
 
 @app.command()
-def demos(
-    out: Out = Path("data/demos"),
-    suites: Annotated[str, typer.Option(help="LIBERO suites, comma-separated.")] = ",".join(DemosConfig.suites),
-    tasks: Annotated[str, typer.Option(help="Task indices within each suite (benchmark order), e.g. 0,2-4.")] = (
-        ",".join(map(str, DemosConfig.tasks))),
-    demos_per_task: Annotated[int, typer.Option(min=1, help="Demos per task; demo i starts from init state i.")] = (
-        DemosConfig.demos_per_task),
-    steps: Annotated[int, typer.Option(min=10, help="Recorded steps per demo (after LIBERO's 5 dropped).")] = (
-        DemosConfig.steps),
-    seed: Seed = DemosConfig.seed,
-    workers: Workers = 1,
-    executor: ExecutorOption = Executor.local,
-    ray_address: RayAddress = RayOptions.address,
-    ray_actors: RayActors = RayOptions.actors,
-    ray_cpus: RayCpus = RayOptions.cpus,
-    ray_gpus: RayGpus = RayOptions.gpus,
-) -> None:
+@derive(config=DemosConfig, jobs=Jobs)
+def demos(out: Out = Path("data/demos"), *, config: DemosConfig, jobs: Jobs) -> None:
     """Synthesize demos in real LIBERO scenes with a scripted grasp-and-lift policy.
 
     Writes OUT/<suite>/<task>_demo.hdf5 in the released LIBERO layout, OUT/manifest.yaml (sizes, sha256, split)
@@ -103,53 +85,17 @@ def demos(
     """
     from premover_data import api
 
-    config = DemosConfig(suites=str_list(suites), tasks=int_list(tasks), demos_per_task=demos_per_task,
-                         steps=steps, seed=seed)
-    _print(api.make_demos(config, out, workers=workers, executor=executor,
-                          ray=RayOptions(ray_address, ray_actors, ray_cpus, ray_gpus)))
+    _print(api.make_demos(config, out, **jobs.kwargs()))
 
 
 @app.command()
+@derive(config=ReplayConfig, jobs=Jobs)
 def replay(
     files: Annotated[Optional[list[Path]], typer.Argument(help="Demo HDF5 files; default: the manifest's.")] = None,
     manifest: Annotated[Optional[Path], typer.Option(help="Manifest of inputs and split rule (used when no FILES "
                                                          "are given).")] = Path("data/demos/manifest.yaml"),
     out: Out = Path("data/frames"),
-    frame_stride: Annotated[int, typer.Option(min=1, help="Replay every N-th recorded step.")] = (
-        ReplayConfig.frame_stride),
-    render_size: Annotated[int, typer.Option(help="Render resolution (LIBERO's 256; a multiple of 16).")] = (
-        ReplayConfig.render_size),
-    image_size: Annotated[int, typer.Option(help="Stored RGB size, the backbone's input.")] = ReplayConfig.image_size,
-    mask_threshold: Annotated[float, typer.Option(help="Patch coverage at which a patch is a target patch.")] = (
-        ReplayConfig.mask_threshold),
-    orientation: Annotated[Orientation, typer.Option(help="policy (robosuite's obs rotated 180 degrees, as pi0.5's "
-                                                          "LIBERO policies see it), upright or robosuite.")] = (
-        ReplayConfig.orientation),
-    resize: Annotated[Resize, typer.Option(help="256 -> 224 as the checkpoint's prompt format was trained: openpi "
-                                                "(PIL bilinear, antialiased, as openpi's LIBERO client) or lerobot "
-                                                "(bilinear without antialiasing, as LeRobot's pi05). Recorded in "
-                                                "meta/info.json; cache-hidden warns on a mismatch.")] = (
-        ReplayConfig.resize),
-    demos_per_shard: Annotated[int, typer.Option(min=1, help="Demos per Parquet shard.")] = (
-        ReplayConfig.demos_per_shard),
-    fidelity_frames: Annotated[int, typer.Option(min=0, help="Frames per demo re-rendered against the stored "
-                                                             "images (0: off).")] = ReplayConfig.fidelity_frames,
-    asset_root: Annotated[Optional[list[Path]], typer.Option(
-        help="A folder of assets (the part of a recorded path after /assets/) searched before $PREMOVER_ASSET_ROOTS "
-             "and the packaged roots, e.g. VLA-Arena's asset tree; repeatable.")] = None,
-    scene_from: Annotated[Optional[str], typer.Option(
-        help="For demos that store no model_file (VLA-Arena no-noops): a LIBERO-layout file of the same task whose "
-             "scene to borrow, or bddl (LIBERO's build from the BDDL); such frames are flagged.")] = None,
-    keep_guessed_poses: Annotated[bool, typer.Option(
-        help="Keep (flagged in the `scene` column) or drop the frames of scenes whose fixture poses are not the "
-             "demo's own (--scene-from, a fresh LIBERO reset).")] = ReplayConfig.keep_guessed_poses,
-    splits: Splits = ",".join(ReplayConfig.splits),
-    workers: Workers = 1,
-    executor: ExecutorOption = Executor.local,
-    ray_address: RayAddress = RayOptions.address,
-    ray_actors: RayActors = RayOptions.actors,
-    ray_cpus: RayCpus = RayOptions.cpus,
-    ray_gpus: RayGpus = RayOptions.gpus,
+    *, config: ReplayConfig, jobs: Jobs,
 ) -> None:
     """Replay demo states in segmentation-enabled MuJoCo: both cameras as the policy sees them, target masks on
     the 16x16 patch grid, into OUT/data/shard-NNNNN.parquet, OUT/meta/info.json and OUT/meta/report.json.
@@ -160,28 +106,15 @@ def replay(
     """
     from premover_data import api
 
-    config = ReplayConfig(render_size=render_size, image_size=image_size, frame_stride=frame_stride,
-                          mask_threshold=mask_threshold, orientation=orientation, resize=resize,
-                          demos_per_shard=demos_per_shard, fidelity_frames=fidelity_frames, asset_roots=tuple(map(str, asset_root or ())),
-                          scene_from=scene_from, keep_guessed_poses=keep_guessed_poses, splits=str_list(splits))
-    _print(api.replay(out, config, manifest=None if files else manifest, files=files or [], workers=workers,
-                      executor=executor, ray=RayOptions(ray_address, ray_actors, ray_cpus, ray_gpus)))
+    _print(api.replay(out, config, manifest=None if files else manifest, files=files or [], **jobs.kwargs()))
 
 
 @app.command()
+@derive(config=PrefixesConfig, jobs=Jobs)
 def prefixes(
     frames: Annotated[Path, typer.Argument(help="A replay output folder.")] = Path("data/frames"),
     out: Out = Path("data/prefixes"),
-    instruction: Annotated[InstructionSource, typer.Option(
-        help="Which instruction to cut: policy (the benchmark's prompt: LIBERO's from the task name, VLA-Arena's "
-             "BDDL), bddl (BDDL's :language) or stored (the demo's own).")] = PrefixesConfig.instruction,
-    seed: Seed = PrefixesConfig.seed,
-    readiness: Annotated[Readiness, typer.Option(
-        help="Where the label turns: identified (once the prefix singles the primary target out of the other "
-             "instances of its category in the scene: the end of its referring expression, 'the black bowl between "
-             "the plate and the ramekin'; where it is named when the scene holds no look-alike) or named (once it "
-             "names the target's category: the paper's literal rule).")] = PrefixesConfig.readiness,
-    workers: Workers = 1,
+    *, config: PrefixesConfig, jobs: Jobs,
 ) -> None:
     """Four word-level prefixes per frame with readiness labels, into OUT/data/shard-NNNNN.parquet.
 
@@ -192,48 +125,16 @@ def prefixes(
     """
     from premover_data import api
 
-    _print(api.prefixes(frames, out, PrefixesConfig(instruction=instruction, seed=seed, readiness=readiness),
-                        workers=workers))
+    _print(api.prefixes(frames, out, config, **jobs.kwargs()))
 
 
 @app.command("cache-hidden")
+@derive(config=CacheConfig, jobs=Jobs)
 def cache_hidden(
     frames: Annotated[Path, typer.Argument(help="A replay output folder.")] = Path("data/frames"),
     prefixes: Annotated[Path, typer.Argument(help="A prefixes output folder.")] = Path("data/prefixes"),
-    checkpoint: Annotated[str, typer.Option(help="pi05 checkpoint: a local directory or a hub id.")] = (
-        CacheConfig.checkpoint),
     out: Out = Path("data/hidden"),
-    layer: Annotated[int, typer.Option(help="Language-model layer k: the output of language_model.layers[k].")] = (
-        CacheConfig.layer),
-    prompt_format: Annotated[PromptFormat, typer.Option(help="auto (the checkpoint's own: lerobot when it carries "
-                                                             "LeRobot's saved pi05 preprocessor; refused when it "
-                                                             "looks LeRobot-trained without it; else openpi, or "
-                                                             "openpi_state where its openpi_config.json says "
-                                                             "discrete_state_input), openpi (text only, as openpi's "
-                                                             "pi05_libero), openpi_state (openpi's pi05 default: "
-                                                             "text and the 256-bin state normalised with its "
-                                                             "norm_stats.json) or lerobot (text and the 256-bin "
-                                                             "state, built by the checkpoint's own LeRobot "
-                                                             "preprocessor). A forced format that disagrees with "
-                                                             "the checkpoint is warned about.")] = (
-        CacheConfig.prompt_format),
-    batch_size: Annotated[int, typer.Option(min=1, help="(frame, prefix) pairs per forward.")] = CacheConfig.batch_size,
-    device: Device = (
-        CacheConfig.device),
-    dtype: Annotated[str, typer.Option(help="auto (LeRobot's bfloat16 policy on GPU: vision tower, projector and "
-                                            "norms stay float32; float32 on CPU), bfloat16, float32.")] = (
-        CacheConfig.dtype),
-    attention: Annotated[Attention, typer.Option(help="eager (as LeRobot's pi05 runs the prefix at inference) or "
-                                                      "sdpa (faster; equal to float tolerance).")] = (
-        CacheConfig.attention),
-    splits: Splits = ",".join(CacheConfig.splits),
-    threads: Threads = CacheConfig.threads,
-    workers: Workers = 1,
-    executor: ExecutorOption = Executor.local,
-    ray_address: RayAddress = RayOptions.address,
-    ray_actors: RayActors = RayOptions.actors,
-    ray_cpus: RayCpus = RayOptions.cpus,
-    ray_gpus: RayGpus = RayOptions.gpus,
+    *, config: CacheConfig, jobs: Jobs,
 ) -> None:
     """Run the frozen pi0.5 backbone over every (frame, prefix) pair and cache layer-k hidden states: image patches
     and the prefix's own tokens, into OUT/data/shard-NNNNN.safetensors with OUT/index/shard-NNNNN.parquet.
@@ -244,28 +145,17 @@ def cache_hidden(
     """
     from premover_data import api
 
-    config = CacheConfig(checkpoint=checkpoint, layer=layer, prompt_format=prompt_format, batch_size=batch_size,
-                         device=device, dtype=dtype, attention=attention, splits=str_list(splits), threads=threads)
-    _print(api.cache_hidden(frames, prefixes, out, config, workers=workers, executor=executor,
-                            ray=RayOptions(ray_address, ray_actors, ray_cpus, ray_gpus)))
+    _print(api.cache_hidden(frames, prefixes, out, config, **jobs.kwargs()))
 
 
 @app.command("train-heads")
+@derive(config=TrainConfig)
 def train_heads(
     hidden: Annotated[Path, typer.Argument(help="A cache-hidden output folder.")] = Path("data/hidden"),
     frames: Annotated[Path, typer.Argument(help="The replay output the cache was built from (target masks).")] = Path(
         "data/frames"),
     out: Out = Path("data/heads"),
-    epochs: Annotated[int, typer.Option(min=1)] = TrainConfig.epochs,
-    batch_size: Annotated[int, typer.Option(min=1)] = TrainConfig.batch_size,
-    lr: Annotated[float, typer.Option(help="AdamW learning rate (the paper: 1e-4).")] = TrainConfig.lr,
-    weight_decay: Annotated[float, typer.Option()] = TrainConfig.weight_decay,
-    seed: Seed = TrainConfig.seed,
-    train_split: Annotated[str, typer.Option()] = TrainConfig.train_split,
-    eval_split: Annotated[str, typer.Option(help="Evaluated after every epoch.")] = TrainConfig.eval_split,
-    device: Device = (
-        TrainConfig.device),
-    threads: Threads = TrainConfig.threads,
+    *, config: TrainConfig,
 ) -> None:
     """Train f_img, f_lang and tau on the cache (read through memory maps, a batch ahead of the compute; a bfloat16
     cache feeds float32 heads): OUT/heads.safetensors,
@@ -274,12 +164,11 @@ def train_heads(
     and OUT/plots/curves.json (dvc plots)."""
     from premover_data import api
 
-    config = TrainConfig(epochs=epochs, batch_size=batch_size, lr=lr, weight_decay=weight_decay, seed=seed,
-                         train_split=train_split, eval_split=eval_split, device=device, threads=threads)
     typer.echo(api.train_heads(hidden, frames, out, config).headline)
 
 
 @app.command()
+@derive(config=EvaluateConfig)
 def evaluate(
     heads: Annotated[Path, typer.Argument(help="heads.safetensors from train-heads.")] = Path(
         "data/heads/heads.safetensors"),
@@ -288,11 +177,7 @@ def evaluate(
     prefixes: Annotated[Path, typer.Argument(help="The prefixes folder (word counts, emergence).")] = Path(
         "data/prefixes"),
     out: Out = Path("data/eval"),
-    split: Annotated[str, typer.Option(help="evaluation or calibration.")] = EvaluateConfig.split,
-    top_k: Annotated[int, typer.Option(min=1, help="K of precision at K.")] = EvaluateConfig.top_k,
-    device: Device = (
-        EvaluateConfig.device),
-    threads: Threads = EvaluateConfig.threads,
+    *, config: EvaluateConfig,
 ) -> None:
     """Measure trained heads on held-out episodes: focus IoU, AUROC and precision at K against the target masks,
     readiness accuracy and F1, the commit point against the referent's emergence, and the seconds the gate saves
@@ -300,82 +185,17 @@ def evaluate(
     episode's first frame (the idle initial scene the gate sees at deployment). OUT/metrics.json, OUT/focus.png."""
     from premover_data import api
 
-    metrics = api.evaluate(heads, hidden, frames, prefixes, out, EvaluateConfig(split=split, top_k=top_k,
-                                                                                    device=device, threads=threads))
+    metrics = api.evaluate(heads, hidden, frames, prefixes, out, config)
     typer.echo(f"{metrics.headline}; {out / 'metrics.json'}")
 
 
 @app.command()
+@derive(config=RolloutConfig, jobs=Jobs)
 def rollout(
     heads: Annotated[Path, typer.Argument(help="heads.safetensors from train-heads (its config.json beside it).")] = (
         Path("data/heads/heads.safetensors")),
-    checkpoint: Annotated[str, typer.Option(help="The pi05 checkpoint the heads were trained on.")] = (
-        RolloutConfig.checkpoint),
     out: Out = Path("data/rollout"),
-    suite: Annotated[str, typer.Option(help="A LIBERO suite, or a VLA-Arena suite as <suite>/level_<n> (level 1 "
-                                            "when not named; either generation's suite name).")] = (
-        RolloutConfig.suite),
-    simulator: Annotated[Simulator, typer.Option(help="auto: the benchmark's own (VLA-Arena's in its own process "
-                                                      "and venv: premover-data setup-arena); vla_arena also runs "
-                                                      "LIBERO's tasks.")] = Simulator.auto,
-    tasks: Annotated[str, typer.Option(help="Task indices in the suite, e.g. 0-9.")] = "0",
-    episodes: Annotated[str, typer.Option(help="Episode indices, e.g. 15-49 (the paper's evaluation; 10-14 its "
-                                               "calibration): LIBERO's i-th initial state, VLA-Arena's one state "
-                                               "seeded 7 + i.")] = (
-        "15-49"),
-    protocol: Annotated[str, typer.Option(help="full (idle until the whole prompt is visible), naive (act on "
-                                               "whatever has arrived), premover (the readiness gate and the "
-                                               "focus-map injection), and the ablations gate (the gate alone) and "
-                                               "inject (the injection alone).")] = ",".join(RolloutConfig.protocols),
-    alpha: Annotated[str, typer.Option(help="Injection floor: w = alpha + (1 - alpha) p; 1 turns it off. Several "
-                                            "(0,0.1,...,1) sweep it: OUT/calibration.json holds each value's "
-                                            "success and the chosen one (highest success), calibration.png the "
-                                            "curve, and Table 1 reports the chosen one.")] = "0.2",
-    top_k: Annotated[str, typer.Option(help="K of the readiness score (empty: the heads' trained K); several "
-                                            "sweep it with alpha.")] = "",
-    calibration: Annotated[str, typer.Option(help="A calibration sweep's OUT/calibration.json: its chosen alpha "
-                                                  "and K replace --alpha and --top-k.")] = "",
-    videos: Annotated[int, typer.Option(min=0, help="Film the first N episodes of each task under every protocol: "
-                                                    "OUT/videos/shard-NNNNN.mp4 (the same shard's Parquet row), "
-                                                    "the focus map p >= 0.8 tinted, the typed prefix as caption.")]
-    = 0,
-    steps_per_token: Annotated[int, typer.Option(min=0, help="Simulator steps per revealed token (the paper: 12, "
-                                                            "52.24 WPM at ~13 Hz); the first token is revealed at "
-                                                            "step 0; 0: the whole prompt from step 0, as the "
-                                                            "benchmarks' own evaluations give it.")] = (
-        RolloutConfig.steps_per_token),
-    replan_steps: Annotated[int, typer.Option(min=0, help="Actions executed per predicted chunk; 0: the "
-                                                          "checkpoint's own evaluation's (openpi's client: 5; "
-                                                          "LeRobot: the config's n_action_steps).")] = (
-        RolloutConfig.replan_steps),
-    max_steps: Annotated[int, typer.Option(min=0, help="The acting budget: every protocol's horizon is the "
-                                                      "prompt's typing window plus this; 0: the suite's (LIBERO: "
-                                                      "openpi's 220, 280, 300, 520, 400; VLA-Arena: its "
-                                                      "evaluator's 300, 600 for long_horizon above level 0).")] = (
-        RolloutConfig.max_steps),
-    norm_stats: Annotated[str, typer.Option(help="openpi's norm_stats.json, to un-normalise an openpi-converted "
-                                                 "checkpoint's actions (default: the checkpoint's own: LeRobot's "
-                                                 "saved postprocessor, or norm_stats.json / "
-                                                 "assets/<asset_id>/norm_stats.json beside the weights).")] = "",
-    commit_on_full_prompt: Annotated[bool, typer.Option(help="A gated protocol (premover, gate) whose readiness "
-                                                             "is still below tau when the whole prompt is visible "
-                                                             "commits there, as full does. Default: it keeps "
-                                                             "waiting, the paper's rule; its never-committed "
-                                                             "episodes are counted in Table 1.")] = False,
-    render_every_step: Annotated[bool, typer.Option(help="Render both cameras at every simulator step, as openpi's "
-                                                         "client and VLA-Arena's evaluator do. Default: only the "
-                                                         "steps whose observation is read (a policy forward, a "
-                                                         "filmed frame): the same episodes, bit for bit, "
-                                                         "2.3-3.5x the episodes/s on a CPU.")] = False,
-    seed: Seed = RolloutConfig.seed,
-    device: Device = RolloutConfig.device,
-    threads: Threads = RolloutConfig.threads,
-    workers: Workers = 1,
-    executor: ExecutorOption = Executor.local,
-    ray_address: RayAddress = RayOptions.address,
-    ray_actors: RayActors = RayOptions.actors,
-    ray_cpus: RayCpus = RayOptions.cpus,
-    ray_gpus: RayGpus = RayOptions.gpus,
+    *, config: RolloutConfig, jobs: Jobs,
 ) -> None:
     """Streaming rollouts: pi05 acts in LIBERO or VLA-Arena (VLA-Arena's simulator in its own venv and process)
     while the instruction arrives one token every STEPS_PER_TOKEN steps, under each protocol from the same initial
@@ -388,20 +208,14 @@ def rollout(
     suite or task, or an episode beyond the task's initial states."""
     from premover_data import api
 
-    config = RolloutConfig(checkpoint=checkpoint, suite=suite, tasks=int_list(tasks), episodes=int_list(episodes),
-                           protocols=str_list(protocol), alpha=float_list(alpha), top_k=int_list(top_k),
-                           calibration=calibration, videos=videos, steps_per_token=steps_per_token,
-                           replan_steps=replan_steps, max_steps=max_steps, norm_stats=norm_stats,
-                           commit_on_full_prompt=commit_on_full_prompt, render_every_step=render_every_step,
-                           seed=seed, device=device, simulator=simulator, threads=threads)
-    _print(api.rollout(heads, out, config, workers=workers, executor=executor,
-                       ray=RayOptions(ray_address, ray_actors, ray_cpus, ray_gpus)))
+    _print(api.rollout(heads, out, config, **jobs.kwargs()))
 
 
 @app.command()
+@derive()
 def backbone(
     out: Out = Path("data/backbone"),
-    seed: Seed = 0,
+    seed: Annotated[int, typer.Option(help=SEED_HELP)] = 0,
     demos: Annotated[Optional[Path], typer.Option(
         help="A folder of LIBERO-layout demo files: openpi's action and state statistics (norm_stats.json) are "
              "computed from them and written beside the weights, so the rollout un-normalises the tiny policy's "

@@ -8,6 +8,8 @@ from dataclasses import dataclass
 from enum import StrEnum
 from typing import Any, Callable, Iterator
 
+from premover_data.parameters import param
+
 
 class Executor(StrEnum):
     local = "local"  # this process (workers 1) or spawned local processes
@@ -18,10 +20,29 @@ class Executor(StrEnum):
 class RayOptions:
     """How a stage runs on Ray: where, and how much of the cluster one worker (an actor) holds."""
 
-    address: str | None = None  # None: $RAY_ADDRESS, else a local Ray on 127.0.0.1; "auto" or HOST:PORT: join it
-    actors: int = 0  # 0: as many as the cluster's CPUs (GPUs, for a GPU stage) hold, at most one per job
-    cpus: float = 1.0  # per actor
-    gpus: float | None = None  # per actor (a fraction shares a GPU); None: the stage's own (1 for a CUDA stage)
+    address: str | None = param(None, "With --executor ray: auto or HOST:PORT joins a running cluster (every node "
+                                      "with this repository, its .venv and the data folders at the same paths); "
+                                      "default $RAY_ADDRESS, else a local Ray on 127.0.0.1.")
+    actors: int = param(0, "With --executor ray: actors (workers); 0: as many as the cluster's CPUs, or GPUs for a "
+                           "GPU stage, hold (at most one per job).", min=0)
+    cpus: float = param(1.0, "With --executor ray: CPUs per actor.", min=0.0)
+    gpus: float | None = param(None, "With --executor ray: GPUs per actor, a fraction to share one (0.5: two per "
+                                     "GPU); default 1 for a stage on cuda, else 0.", min=0.0)
+
+
+@dataclass(frozen=True)
+class Jobs:
+    """Where a stage's jobs run, one config shared by every stage that runs jobs (`run`'s arguments)."""
+
+    workers: int = param(1, "Local worker processes, each holding the stage's worker state (a GL context, a "
+                                   "loaded backbone).", min=1)
+    executor: Executor = param(Executor.local, "local (processes) or ray (a pool of Ray actors, each entering the "
+                                               "stage's worker state once: see --ray-address).")
+    ray: RayOptions = param(default_factory=RayOptions, help="With --executor ray: where and how big.")
+
+    def kwargs(self) -> dict:
+        """As `run` and the api functions take them."""
+        return {"workers": self.workers, "executor": self.executor, "ray": self.ray}
 
 
 def run(fn: Callable[[Any, Any, Any], Any], stage, jobs: list, *, executor: str = Executor.local, workers: int = 1,

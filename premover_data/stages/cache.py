@@ -20,13 +20,14 @@ from pathlib import Path
 
 import numpy as np
 
-from premover_data import __version__, layout
+from premover_data import __version__, layout, parameters
 from premover_data.artifacts.frames import decode_image
 from premover_data.backbones.options import DEFAULT_LAYER, Attention, PromptFormat
 from premover_data.errors import ArtifactError, ConfigError, PremoverError
 from premover_data.executors.threads import DEFAULT_THREADS, torch_threads
 from premover_data.io import atomic_path, canonical_json, pick_device, sha256_file
 from premover_data.manifest import parse_splits, select
+from premover_data.parameters import param
 from premover_data.schema import BYTES_PER_ELEMENT, HIDDEN_INDEX, PATCHES, TENSOR_IMAGE, TENSOR_LANG, VIEWS
 from premover_data.stages.base import Job, Plan, Report, Run, ShardResult, Stage, check_choices, check_threads
 
@@ -35,15 +36,24 @@ DTYPES = ("auto", "bfloat16", "float32")
 
 @dataclass(frozen=True)
 class CacheConfig:
-    checkpoint: str = "data/backbone"  # local checkpoint directory or hub id
-    layer: int = DEFAULT_LAYER  # the output of language_model.layers[layer]
-    prompt_format: PromptFormat = PromptFormat.auto  # auto: the checkpoint's own (backbones/prompts.py)
-    batch_size: int = 16  # (frame, prefix) pairs per forward
-    device: str = "auto"  # auto: cuda when available
-    dtype: str = "auto"  # auto: LeRobot's bfloat16 policy on GPU, float32 on CPU
-    attention: Attention = Attention.eager
-    splits: tuple[str, ...] = ()  # the splits cached, e.g. ("train", "calibration", "evaluation:3"); (): all
-    threads: int = DEFAULT_THREADS  # torch's CPU threads per worker: its rounding depends on them
+    checkpoint: str = param("data/backbone", "pi05 checkpoint: a local directory or a hub id.")
+    layer: int = param(DEFAULT_LAYER, "Language-model layer k: the output of language_model.layers[k].")
+    prompt_format: PromptFormat = param(PromptFormat.auto, "auto (the checkpoint's own: lerobot when it carries "
+                                        "LeRobot's saved pi05 preprocessor; refused when it looks LeRobot-trained "
+                                        "without it; else openpi, or openpi_state where its openpi_config.json says "
+                                        "discrete_state_input), openpi (text only, as openpi's pi05_libero), "
+                                        "openpi_state (openpi's pi05 default: text and the 256-bin state normalised "
+                                        "with its norm_stats.json) or lerobot (text and the 256-bin state, built by "
+                                        "the checkpoint's own LeRobot preprocessor). A forced format that disagrees "
+                                        "with the checkpoint is warned about.")
+    batch_size: int = param(16, "(frame, prefix) pairs per forward.", min=1)
+    device: str = parameters.device()
+    dtype: str = param("auto", "auto (LeRobot's bfloat16 policy on GPU: vision tower, projector and norms stay "
+                               "float32; float32 on CPU), bfloat16, float32.")
+    attention: Attention = param(Attention.eager, "eager (as LeRobot's pi05 runs the prefix at inference) or sdpa "
+                                                  "(faster; equal to float tolerance).")
+    splits: tuple[str, ...] = parameters.splits()
+    threads: int = parameters.threads(DEFAULT_THREADS)
 
     def __post_init__(self):
         check_choices(self)

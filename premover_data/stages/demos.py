@@ -9,13 +9,15 @@ The recording mirrors LIBERO's `scripts/create_dataset.py`: `states[k]` is the s
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from premover_data import parameters
 from premover_data.io import atomic_path, portable, portable_text, sha256_file
 from premover_data.manifest import Manifest, ManifestFile
+from premover_data.parameters import param
 from premover_data.stages.base import Job, Plan, Report, Run, ShardResult, Stage
 
 DROPPED_STEPS = 5  # LIBERO's create_dataset.py skips these: the force sensor is not stable at the start
@@ -25,14 +27,14 @@ DEFAULT_SUITES = ("libero_spatial", "libero_object", "libero_goal", "libero_10")
 
 @dataclass(frozen=True)
 class DemosConfig:
-    suites: tuple[str, ...] = DEFAULT_SUITES
-    tasks: tuple[int, ...] = (0,)  # task indices within each suite, in the benchmark's order
-    demos_per_task: int = 5
-    steps: int = 60  # recorded steps per demo, after the dropped ones
-    seed: int = 0
-    camera_size: int = 128  # LIBERO's released files store 128 x 128 images
-    split: dict[str, tuple[int, int]] = field(
-        default_factory=lambda: {"train": (0, 2), "calibration": (3, 3), "evaluation": (4, 4)})
+    suites: tuple[str, ...] = param(DEFAULT_SUITES, "LIBERO suites, comma-separated.")
+    tasks: tuple[int, ...] = param((0,), "Task indices within each suite (benchmark order), e.g. 0,2-4.")
+    demos_per_task: int = param(5, "Demos per task; demo i starts from init state i.", min=1)
+    steps: int = param(60, "Recorded steps per demo (after LIBERO's 5 dropped).", min=10)
+    seed: int = parameters.seed()
+    camera_size: int = param(128, "Stored image size (LIBERO's released files: 128 x 128).", min=16)
+    split: dict[str, tuple[int, int]] = param(
+        default_factory=lambda: {"train": (0, 2), "calibration": (3, 3), "evaluation": (4, 4)}, cli=False)
 
 
 TASK_FILE = "{suite}/{task}_demo.hdf5"

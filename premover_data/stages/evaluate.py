@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
+from premover_data import parameters
 from premover_data.artifacts.frames import Frames
 from premover_data.artifacts.heads import load_heads
 from premover_data.artifacts.hidden import HiddenCache
@@ -24,18 +25,19 @@ from premover_data.errors import ArtifactError
 from premover_data.executors.threads import DEFAULT_THREADS, torch_threads
 from premover_data.heads.metrics import ReadinessCounts, auroc, iou, mean_or_none, precision_at_k, seconds_for
 from premover_data.io import pick_device, write_json_atomic
+from premover_data.parameters import param
 from premover_data.schema import FOCUS_THRESHOLD, TOP_K
 from premover_data.stages.base import check_out, check_threads
 
 
 @dataclass(frozen=True)
 class EvaluateConfig:
-    split: str = "evaluation"  # evaluation or calibration
-    batch_size: int = 32
-    top_k: int = TOP_K  # precision at K
-    figures: int = 4  # frames drawn in the qualitative figure
-    device: str = "auto"  # auto: cuda when available
-    threads: int = DEFAULT_THREADS  # torch's CPU threads: its rounding depends on them (executors/threads.py)
+    split: str = param("evaluation", "evaluation or calibration.")
+    batch_size: int = param(32, "(frame, prefix) pairs per forward.", min=1)
+    top_k: int = param(TOP_K, "K of precision at K.", min=1)
+    figures: int = param(4, "Frames drawn in OUT/focus.png.", min=0)
+    device: str = parameters.device()
+    threads: int = parameters.threads(DEFAULT_THREADS)
 
     def __post_init__(self):
         check_threads(self.threads)

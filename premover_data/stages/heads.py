@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from premover_data import __version__
+from premover_data import __version__, parameters
 from premover_data.artifacts.frames import Frames
 from premover_data.artifacts.heads import HEADS_FILE, save_heads
 from premover_data.artifacts.hidden import HiddenCache, Samples
@@ -20,24 +20,25 @@ from premover_data.errors import ArtifactError
 from premover_data.executors.threads import DEFAULT_THREADS, torch_threads
 from premover_data.heads.metrics import ReadinessCounts, iou
 from premover_data.io import config_hash, pick_device, write_json_atomic
+from premover_data.parameters import param
 from premover_data.schema import FOCUS_THRESHOLD
 from premover_data.stages.base import check_out, check_threads
 
 
 @dataclass(frozen=True)
 class TrainConfig:
-    epochs: int = 5
-    batch_size: int = 32
-    lr: float = 1e-4  # AdamW, the paper's
-    weight_decay: float = 1e-4
-    clip: float = 1.0  # gradient norm
-    seed: int = 0
-    train_split: str = "train"
-    eval_split: str = "calibration"  # evaluated after every epoch
-    hidden: int = 512  # the heads' hidden width
-    embedding: int = 256  # the shared image-language space
-    device: str = "auto"  # auto: cuda when available
-    threads: int = DEFAULT_THREADS  # torch's CPU threads: its rounding depends on them (executors/threads.py)
+    epochs: int = param(5, "Passes over the training split.", min=1)
+    batch_size: int = param(32, "(frame, prefix) pairs per step.", min=1)
+    lr: float = param(1e-4, "AdamW learning rate (the paper: 1e-4).")
+    weight_decay: float = param(1e-4, "AdamW weight decay.")
+    clip: float = param(1.0, "Gradient norm clip.")
+    seed: int = parameters.seed()
+    train_split: str = param("train", "The split trained on.")
+    eval_split: str = param("calibration", "Evaluated after every epoch.")
+    hidden: int = param(512, "The heads' hidden width.", min=1, flag="--hidden-width")
+    embedding: int = param(256, "The shared image-language space's width.", min=1)
+    device: str = parameters.device()
+    threads: int = parameters.threads(DEFAULT_THREADS)
 
     def __post_init__(self):
         check_threads(self.threads)

@@ -12,10 +12,11 @@ from dataclasses import dataclass
 from enum import StrEnum
 from pathlib import Path
 
-from premover_data import layout
+from premover_data import layout, parameters
 from premover_data.io import atomic_path, sha256_file
 from premover_data.language.prefixes import Readiness, is_ready, prefix_text, prefix_word_counts
 from premover_data.language.referents import ReferentWarning, task_referents
+from premover_data.parameters import param
 from premover_data.schema import PREFIXES
 from premover_data.stages.base import Job, Plan, Report, Run, ShardResult, Stage, check_choices
 
@@ -32,9 +33,15 @@ FRAME_COLUMNS = ["frame_key", "episode", "suite", "task", "split", "frame_index"
 
 @dataclass(frozen=True)
 class PrefixesConfig:
-    instruction: InstructionSource = InstructionSource.policy
-    seed: int = 0
-    readiness: Readiness = Readiness.identified  # where the label turns (language/prefixes.py)
+    instruction: InstructionSource = param(InstructionSource.policy, "Which instruction to cut: policy (the "
+                                           "benchmark's prompt: LIBERO's from the task name, VLA-Arena's BDDL), bddl "
+                                           "(BDDL's :language) or stored (the demo's own).")
+    seed: int = parameters.seed()
+    readiness: Readiness = param(Readiness.identified, "Where the label turns: identified (once the prefix singles "
+                                 "the primary target out of the other instances of its category in the scene: the end "
+                                 "of its referring expression, 'the black bowl between the plate and the ramekin'; "
+                                 "where it is named when the scene holds no look-alike) or named (once it names the "
+                                 "target's category: the paper's literal rule).")
 
     def __post_init__(self):
         check_choices(self)

@@ -17,13 +17,14 @@ from pathlib import Path
 
 import numpy as np
 
-from premover_data import layout
-from premover_data.artifacts.frames import image_cell
+from premover_data import layout, parameters
+from premover_data.artifacts.frames import encode_png, image_cell
 from premover_data.errors import ConfigError, DemoProblem, SceneError
 from premover_data.io import portable, sha256_file
 from premover_data.language.prefixes import PREFIXES_PER_FRAME
 from premover_data.manifest import (LIBERO_SPLIT, SPLITS, UNASSIGNED, VLA_ARENA_SPLIT, benchmark_split, parse_splits,
                                     rule_text, select, split_of)
+from premover_data.parameters import param
 from premover_data.schema import BYTES_PER_ELEMENT, FRAMES, GRID, PATCHES, VIEWS
 from premover_data.sim.orientation import ORIENTATIONS, Orientation
 from premover_data.sim.resize import DESCRIPTIONS, Resize, resize
@@ -33,19 +34,28 @@ from premover_data.stages.base import Job, Plan, Report, Run, ShardResult, Stage
 
 @dataclass(frozen=True)
 class ReplayConfig:
-    render_size: int = 256  # LIBERO's render resolution for the pi0.5 policies; must be a multiple of 16
-    image_size: int = 224  # stored RGB size, the backbone's input
-    frame_stride: int = 4  # every 4th recorded step: 5 frames per second of a 20 Hz demo
-    mask_threshold: float = 0.25  # a patch is a target patch when at least a quarter of it shows a target
-    orientation: Orientation = Orientation.policy  # see sim.orientation
-    resize: Resize = Resize.openpi  # 256 -> 224 as the prompt format's training pipeline does (sim.resize)
-    demos_per_shard: int = 5
-    fidelity_frames: int = 3  # re-rendered frames per demo compared with the stored images (0: off)
-    fidelity_limit: float = 2.5  # agentview mean absolute difference (0-255) above which a demo is flagged
-    asset_roots: tuple[str, ...] = ()  # searched before $PREMOVER_ASSET_ROOTS and the packaged roots
-    scene_from: str | None = None  # demos without a model_file: a LIBERO-layout file of the task, or "bddl"
-    keep_guessed_poses: bool = True  # keep (flagged) the frames of scenes whose fixture poses are not the demo's
-    splits: tuple[str, ...] = ()  # the splits replayed, e.g. ("train", "calibration", "evaluation:3"); (): all
+    render_size: int = param(256, "Render resolution (LIBERO's 256 for the pi0.5 policies; a multiple of 16).")
+    image_size: int = param(224, "Stored RGB size, the backbone's input.")
+    frame_stride: int = param(4, "Replay every N-th recorded step (4: 5 frames per second of a 20 Hz demo).", min=1)
+    mask_threshold: float = param(0.25, "Patch coverage at which a patch is a target patch.")
+    orientation: Orientation = param(Orientation.policy, "policy (robosuite's obs rotated 180 degrees, as pi0.5's "
+                                                         "LIBERO policies see it), upright or robosuite.")
+    resize: Resize = param(Resize.openpi, "256 -> 224 as the checkpoint's prompt format was trained: openpi (PIL "
+                                          "bilinear, antialiased, as openpi's LIBERO client) or lerobot (bilinear "
+                                          "without antialiasing, as LeRobot's pi05). Recorded in meta/info.json; "
+                                          "cache-hidden warns on a mismatch.")
+    demos_per_shard: int = param(5, "Demos per Parquet shard.", min=1)
+    fidelity_frames: int = param(3, "Frames per demo re-rendered against the stored images (0: off).", min=0)
+    fidelity_limit: float = param(2.5, "Agentview mean absolute difference (0-255) above which a demo is flagged.")
+    asset_roots: tuple[str, ...] = param((), "A folder of assets (the part of a recorded path after /assets/) "
+                                             "searched before $PREMOVER_ASSET_ROOTS and the packaged roots, e.g. "
+                                             "VLA-Arena's asset tree; repeatable.", flag="--asset-root", repeat=True)
+    scene_from: str | None = param(None, "For demos that store no model_file (VLA-Arena no-noops): a LIBERO-layout "
+                                         "file of the same task whose scene to borrow, or bddl (LIBERO's build from "
+                                         "the BDDL); such frames are flagged.")
+    keep_guessed_poses: bool = param(True, "Keep (flagged in the `scene` column) or drop the frames of scenes "
+                                           "whose fixture poses are not the demo's (--scene-from, a LIBERO reset).")
+    splits: tuple[str, ...] = parameters.splits()
 
     def __post_init__(self):
         check_choices(self)
@@ -75,15 +85,6 @@ class WorkerScene:
 
     def __exit__(self, *exc) -> None:
         self.close()  # GL contexts left to the interpreter's exit raise EGL errors there
-
-
-def encode_png(rgb: np.ndarray) -> bytes:
-    import cv2
-
-    ok, buf = cv2.imencode(".png", np.ascontiguousarray(rgb[..., ::-1]))
-    if not ok:
-        raise RuntimeError("PNG encoding failed")
-    return buf.tobytes()
 
 
 def demo_split(demo, split_rule) -> str:

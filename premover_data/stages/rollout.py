@@ -28,11 +28,12 @@ from __future__ import annotations
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
-from premover_data import layout
+from premover_data import layout, parameters
 from premover_data.backbones.options import PromptFormat
 from premover_data.errors import ConfigError
 from premover_data.executors.threads import DEFAULT_THREADS, torch_threads
 from premover_data.io import pick_device, sha256_file, write_json_atomic, write_text_atomic
+from premover_data.parameters import param
 from premover_data.rollout.clock import Protocol, StreamingClock
 from premover_data.rollout.report import (PROTOCOLS, calibrated, calibration, calibration_png, chosen_rows, markdown,
                                           table1, table_png)
@@ -46,26 +47,53 @@ TABLE1 = (Protocol.full, Protocol.naive, Protocol.premover)
 
 @dataclass(frozen=True)
 class RolloutConfig:
-    checkpoint: str = "data/backbone"  # the pi05 the heads were trained on
-    suite: str = "libero_spatial"  # a LIBERO suite, or a VLA-Arena <suite>/level_<n>
-    tasks: tuple[int, ...] = (0,)  # indices in the suite (the benchmark's order)
-    episodes: tuple[int, ...] = tuple(range(15, 50))  # the paper's evaluation episodes
-    protocols: tuple[str, ...] = TABLE1  # and the ablations gate, inject
-    alpha: tuple[float, ...] = (PAPER_ALPHA,)  # the injection floor (paper: 0.2, calibrated on episodes 10-14); several
-    # values: a calibration sweep
-    top_k: tuple[int, ...] = ()  # the readiness score's K (empty: the heads' trained K); several: a sweep
-    calibration: str = ""  # a sweep's calibration.json: its chosen alpha and K replace alpha and top_k
-    videos: int = 0  # the first N episodes of each task are filmed under every protocol (MP4)
-    steps_per_token: int = STEPS_PER_TOKEN
-    replan_steps: int = 0  # actions executed per chunk; 0: the checkpoint's own (openpi's 5, LeRobot's n_action_steps)
-    max_steps: int = 0  # the acting budget after the typing window; 0: the suite's limit (rollout/tasks.py)
-    norm_stats: str = ""  # openpi's norm_stats.json for the actions (default: the checkpoint's own)
-    commit_on_full_prompt: bool = False  # a gated protocol commits once the whole prompt is visible (paper: waits)
-    render_every_step: bool = False  # as the benchmarks' loops render; default: only the observations read
-    seed: int = 0
-    device: str = "auto"
-    simulator: Simulator = Simulator.auto  # the benchmark's own; vla_arena also runs LIBERO's tasks
-    threads: int = DEFAULT_THREADS  # torch's CPU threads per worker: its rounding depends on them
+    checkpoint: str = param("data/backbone", "The pi05 checkpoint the heads were trained on.")
+    suite: str = param("libero_spatial", "A LIBERO suite, or a VLA-Arena suite as <suite>/level_<n> (level 1 when "
+                                         "not named; either generation's suite name).")
+    tasks: tuple[int, ...] = param((0,), "Task indices in the suite (the benchmark's order), e.g. 0-9.")
+    episodes: tuple[int, ...] = param(tuple(range(15, 50)), "Episode indices, e.g. 15-49 (the paper's evaluation; "
+                                      "10-14 its calibration): LIBERO's i-th initial state, VLA-Arena's one state "
+                                      "seeded 7 + i.")
+    protocols: tuple[str, ...] = param(TABLE1, "full (idle until the whole prompt is visible), naive (act on "
+                                       "whatever has arrived), premover (the readiness gate and the focus-map "
+                                       "injection), and the ablations gate (the gate alone) and inject (the "
+                                       "injection alone).", flag="--protocol")
+    alpha: tuple[float, ...] = param((PAPER_ALPHA,), "Injection floor: w = alpha + (1 - alpha) p; 1 turns it off. "
+                                     "Several (0,0.1,...,1) sweep it: OUT/calibration.json holds each value's "
+                                     "success and the chosen one (highest success), calibration.png the curve, and "
+                                     "Table 1 reports the chosen one.")
+    top_k: tuple[int, ...] = param((), "K of the readiness score (empty: the heads' trained K); several sweep it "
+                                       "with alpha.")
+    calibration: str = param("", "A calibration sweep's OUT/calibration.json: its chosen alpha and K replace "
+                                 "--alpha and --top-k.")
+    videos: int = param(0, "Film the first N episodes of each task under every protocol: OUT/videos/shard-NNNNN.mp4 "
+                           "(the same shard's Parquet row), the focus map p >= 0.8 tinted, the typed prefix as "
+                           "caption.", min=0)
+    steps_per_token: int = param(STEPS_PER_TOKEN, "Simulator steps per revealed token (the paper: 12, 52.24 WPM at "
+                                 "~13 Hz); the first token is revealed at step 0; 0: the whole prompt from step 0, "
+                                 "as the benchmarks' own evaluations give it.", min=0)
+    replan_steps: int = param(0, "Actions executed per predicted chunk; 0: the checkpoint's own evaluation's "
+                                 "(openpi's client: 5; LeRobot: the config's n_action_steps).", min=0)
+    max_steps: int = param(0, "The acting budget: every protocol's horizon is the prompt's typing window plus "
+                              "this; 0: the suite's (LIBERO: openpi's 220, 280, 300, 520, 400; VLA-Arena: its "
+                              "evaluator's 300, 600 for long_horizon above level 0).", min=0)
+    norm_stats: str = param("", "openpi's norm_stats.json, to un-normalise an openpi-converted checkpoint's actions "
+                                "(default: the checkpoint's own: LeRobot's saved postprocessor, or norm_stats.json / "
+                                "assets/<asset_id>/norm_stats.json beside the weights).")
+    commit_on_full_prompt: bool = param(False, "A gated protocol (premover, gate) whose readiness is still below "
+                                        "tau when the whole prompt is visible commits there, as full does. Default: "
+                                        "it keeps waiting, the paper's rule; its never-committed episodes are "
+                                        "counted in Table 1.")
+    render_every_step: bool = param(False, "Render both cameras at every simulator step, as openpi's client and "
+                                    "VLA-Arena's evaluator do. Default: only the steps whose observation is read (a "
+                                    "policy forward, a filmed frame): the same episodes, bit for bit, 2.3-3.5x the "
+                                    "episodes/s on a CPU.")
+    seed: int = parameters.seed()
+    device: str = parameters.device()
+    simulator: Simulator = param(Simulator.auto, "auto: the benchmark's own (VLA-Arena's in its own process and "
+                                                 "venv: premover-data setup-arena); vla_arena also runs LIBERO's "
+                                                 "tasks.")
+    threads: int = parameters.threads(DEFAULT_THREADS)
 
     def __post_init__(self):
         check_choices(self)

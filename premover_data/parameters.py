@@ -1,0 +1,89 @@
+"""How a stage parameter is declared: once, as a field of the stage's config dataclass, with its default and its
+help. The commands' options (cli/derive.py) and the params.yaml sections the DVC stages pass (`--params`) are derived
+from these fields; nothing else writes a parameter's name, default or help again.
+
+    frame_stride: int = param(4, "Replay every N-th recorded step.", min=1)
+
+A list-valued field is a tuple (`tuple[int, ...]`); on the command line and in params.yaml it is written as
+text: "0,2,5-7" for integers, "a,b" for names, "0,0.1" for numbers (`parse`)."""
+
+from __future__ import annotations
+
+from dataclasses import MISSING, field
+from typing import Any
+
+from premover_data.errors import ConfigError
+
+
+def param(default: Any = MISSING, help: str = "", *, flag: str | None = None, min: float | None = None,
+          repeat: bool = False, cli: bool = True, default_factory: Any = MISSING):
+    """A config field with what its command-line option needs: `help`; `flag`, the option's name where it is not
+    the field's (`--protocol` for `protocols`); `min`, the smallest value accepted; `repeat`, a tuple of paths
+    given as a repeatable option; `cli=False`, a field no command offers (set in code only)."""
+    return field(default=default, default_factory=default_factory,
+                 metadata={"help": help, "flag": flag, "min": min, "repeat": repeat, "cli": cli})
+
+
+# Parameters several stages share, declared here once.
+SEED_HELP = "Seed: same inputs, parameters and seed give the same bytes."
+
+
+def seed(default: int = 0):
+    return param(default, SEED_HELP)
+
+
+def device(default: str = "auto"):
+    return param(default, "auto (cuda when available), cpu, cuda, cuda:1, ...")
+
+
+def threads(default: int):
+    return param(default, "torch's CPU threads per worker (a local process, a Ray actor, this process): fixed and "
+                          "recorded, because a CPU forward's rounding depends on it; the same value gives the same "
+                          "bytes whichever executor, worker count or machine. On a CPU scale with --workers.", min=1)
+
+
+def splits():
+    return param((), "The splits to process, each whole or as NAME:N (the first N demos of each task), e.g. "
+                     "train,calibration,evaluation:3 (the real pipelines: evaluation episodes are rollout initial "
+                     "states, a few suffice offline). Empty: all.")
+
+
+def int_list(text: str) -> tuple[int, ...]:
+    """'0,2,5-7' -> (0, 2, 5, 6, 7)."""
+    out: list[int] = []
+    try:
+        for part in filter(None, (p.strip() for p in text.split(","))):
+            if "-" in part:
+                a, b = part.split("-", 1)
+                out.extend(range(int(a), int(b) + 1))
+            else:
+                out.append(int(part))
+    except ValueError:
+        raise ConfigError(f"{text!r} is not a list of integers and ranges such as 0,2,5-7") from None
+    return tuple(out)
+
+
+def int_text(values: tuple[int, ...]) -> str:
+    """(0, 2, 5, 6, 7) -> '0,2,5-7': int_list's inverse, for a default shown in --help."""
+    runs: list[list[int]] = []
+    for v in values:
+        if runs and v == runs[-1][-1] + 1:
+            runs[-1].append(v)
+        else:
+            runs.append([v])
+    return ",".join(str(r[0]) if len(r) == 1 else f"{r[0]}-{r[-1]}" for r in runs)
+
+
+def str_list(text: str) -> tuple[str, ...]:
+    return tuple(filter(None, (p.strip() for p in text.split(","))))
+
+
+def float_list(text: str) -> tuple[float, ...]:
+    """'0,0.1,0.2' -> (0.0, 0.1, 0.2)."""
+    try:
+        return tuple(float(p) for p in str_list(text))
+    except ValueError:
+        raise ConfigError(f"{text!r} is not a list of numbers such as 0,0.1,0.2") from None
+
+
+LIST_PARSERS = {int: int_list, str: str_list, float: float_list}
