@@ -14,8 +14,9 @@ pytest.importorskip("lerobot")
 
 from premover_data.backbones.cameras import camera_slots  # noqa: E402
 from premover_data.backbones.options import PromptFormat  # noqa: E402
-from premover_data.backbones.pi05 import Pi05Prefix, backbone_identity, load_policy  # noqa: E402
-from premover_data.backbones.prompts import LeRobotPrompts, detect_prompt_format, resolve_prompt_format  # noqa: E402
+from premover_data.backbones.checkpoint import backbone_identity, detect_prompt_format  # noqa: E402
+from premover_data.backbones.pi05 import Pi05Prefix, load_policy  # noqa: E402
+from premover_data.backbones.prompts import LeRobotPrompts, resolve_prompt_format  # noqa: E402
 from premover_data.backbones.tiny import make_tiny_checkpoint, shrunk, TinySizes  # noqa: E402
 from premover_data.backbones.tokenizer import PipelineTokenizer, SplintrGemma  # noqa: E402
 from premover_data.errors import ConfigError  # noqa: E402
@@ -70,7 +71,7 @@ def test_loaded_weights_equal_the_file_and_identity_is_their_sha256(backbone_dir
 
 def test_the_identity_covers_weights_config_statistics_and_precision(backbone_dir, tmp_path):
     """Whatever changes the hidden states, the prompt or the actions changes the identity; a README does not."""
-    from premover_data.backbones.pi05 import identity_files
+    from premover_data.backbones.checkpoint import identity_files
 
     assert list(identity_files(backbone_dir)) == ["assets/premover/tiny/norm_stats.json", "config.json",
                                                  "model.safetensors"]
@@ -253,7 +254,8 @@ def test_openpi_state_prompt_is_openpis_discrete_state_prompt(backbone_dir, tmp_
     from lerobot.lerobot_types import TransitionKey
     from lerobot.policies.pi05.processor_pi05 import Pi05PrepareStateTokenizerProcessorStep
 
-    from premover_data.backbones.actions import find_norm_stats, read_norm_stats
+    from premover_data.backbones.actions import read_norm_stats
+    from premover_data.backbones.checkpoint import find_norm_stats
     from premover_data.backbones.prompts import OpenpiStatePrompts
 
     checkpoint = tmp_path / "openpi_state"
@@ -301,7 +303,7 @@ def test_a_checkpoint_path_that_does_not_exist_is_one_line_without_a_hub_request
     to the hub: both possibilities are named at once."""
     import huggingface_hub
 
-    from premover_data.backbones.pi05 import weights_file
+    from premover_data.backbones.checkpoint import weights_file
 
     def no_hub(*_args, **_kwargs):
         raise AssertionError("a hub request for a local path")

@@ -22,27 +22,11 @@ from pathlib import Path
 
 import numpy as np
 
+from premover_data.backbones.checkpoint import NORM_STATS, OPENPI_CONFIG, POSTPROCESSOR, Checkpoint, resolve
 from premover_data.errors import ConfigError
 
-POSTPROCESSOR = "policy_postprocessor.json"
-NORM_STATS = "norm_stats.json"
 ROBOT_ACTION_DIMS = 7  # LIBERO's and VLA-Arena's Panda: 6 OSC_POSE deltas and the gripper
 QUANTILE_EPS = 1e-6  # openpi's
-
-
-def find_norm_stats(checkpoint: str | Path) -> Path | None:
-    """openpi's statistics beside a local checkpoint: `norm_stats.json`, or the one `assets/<asset_id>/norm_stats.json`
-    openpi's conversion copies (asset ids have a slash: `physical-intelligence/libero`)."""
-    local = Path(checkpoint)
-    if not local.is_dir():
-        return None
-    if (local / NORM_STATS).is_file():
-        return local / NORM_STATS
-    found = sorted(local.glob(f"assets/**/{NORM_STATS}"))
-    if len(found) > 1:
-        raise ConfigError(f"{checkpoint}: several {NORM_STATS} ({', '.join(str(p.relative_to(local)) for p in found)})"
-                          f": name the training run's with --norm-stats")
-    return found[0] if found else None
 
 
 def read_norm_stats(path: str | Path) -> dict[str, dict[str, np.ndarray]]:
@@ -108,7 +92,7 @@ class LeRobotPostprocess:
         return np.asarray(out.float().numpy(), dtype=np.float32)[..., :ROBOT_ACTION_DIMS]
 
 
-def lerobot_postprocessor(checkpoint: str | Path) -> LeRobotPostprocess:
+def lerobot_postprocessor(checkpoint: Checkpoint | str) -> LeRobotPostprocess:
     """The saved postprocessor, refused when its unnormaliser holds no action statistics."""
     from lerobot.configs.types import NormalizationMode
     from lerobot.processor import PolicyProcessorPipeline, UnnormalizerProcessorStep
@@ -131,14 +115,14 @@ def lerobot_postprocessor(checkpoint: str | Path) -> LeRobotPostprocess:
                       f"--norm-stats")
 
 
-def action_postprocessor(checkpoint: str | Path, norm_stats: str | Path | None = None):
+def action_postprocessor(checkpoint: Checkpoint | str | Path, norm_stats: str | Path | None = None):
     """The function from the policy's (B, chunk, max_action_dim) output to the robot's (B, chunk, 7) commands:
     `norm_stats` (openpi's file) when given, else the checkpoint's LeRobot postprocessor, else openpi's statistics
     beside it; neither is one line."""
-    local = Path(checkpoint)
-    if not norm_stats and (not local.is_dir() or (local / POSTPROCESSOR).is_file()):
+    checkpoint = resolve(checkpoint)
+    if not norm_stats and checkpoint.has_postprocessor:
         return lerobot_postprocessor(checkpoint)
-    found = norm_stats or find_norm_stats(local)
+    found = norm_stats or checkpoint.norm_stats
     if found is not None:
         stats = read_norm_stats(found)["actions"]
         return OpenpiUnnormalize(stats["q01"], stats["q99"], str(found))
@@ -149,25 +133,18 @@ def action_postprocessor(checkpoint: str | Path, norm_stats: str | Path | None =
 OPENPI_REPLAN_STEPS = 5  # openpi's LIBERO client (examples/libero/main.py) and VLA-Arena's openpi evaluator
 
 
-def replan_interval(checkpoint: str | Path, trained_by: str) -> tuple[int, list[str]]:
+def replan_interval(checkpoint: Checkpoint | str | Path, trained_by: str) -> tuple[int, list[str]]:
     """How many actions of each predicted chunk the checkpoint's own evaluation executes before the next forward:
     LeRobot's `n_action_steps` (config.json) for a LeRobot-trained checkpoint, openpi's client's 5 for one converted
     from openpi; and a warning where the config's chunk disagrees with the horizon openpi trained it with
     (`action_horizon` in openpi's conversion config, kept as openpi_config.json)."""
-    from premover_data.backbones.pi05 import checkpoint_facts
-    from premover_data.backbones.prompts import OPENPI_CONFIG
-
-    facts = checkpoint_facts(checkpoint)
+    checkpoint = resolve(checkpoint)
+    facts = checkpoint.facts
     warnings = []
-    openpi_config = Path(checkpoint) / OPENPI_CONFIG
-    if trained_by == "openpi" and openpi_config.is_file():
-        try:
-            horizon = json.loads(openpi_config.read_text()).get("action_horizon")
-        except (OSError, json.JSONDecodeError, AttributeError):
-            horizon = None
-        if horizon is not None and int(horizon) != facts.chunk_size:
-            warnings.append(f"warning: {checkpoint}: config.json's chunk_size {facts.chunk_size} disagrees with the "
-                            f"action_horizon {horizon} openpi trained it with ({OPENPI_CONFIG}): set chunk_size to "
-                            f"{horizon}")
+    horizon = checkpoint.openpi_horizon if trained_by == "openpi" else None
+    if horizon is not None and horizon != facts.chunk_size:
+        warnings.append(f"warning: {checkpoint}: config.json's chunk_size {facts.chunk_size} disagrees with the "
+                        f"action_horizon {horizon} openpi trained it with ({OPENPI_CONFIG}): set chunk_size to "
+                        f"{horizon}")
     steps = facts.n_action_steps if trained_by == "lerobot" else OPENPI_REPLAN_STEPS
     return min(steps, facts.chunk_size), warnings

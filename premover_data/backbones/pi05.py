@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import contextlib
 import io
-import json
 import logging
 from dataclasses import dataclass
 from pathlib import Path
@@ -20,66 +19,24 @@ import numpy as np
 import torch
 
 from premover_data.backbones.cameras import camera_slots, views_of
-from premover_data.backbones.hub import checkpoint_file
+from premover_data.backbones.checkpoint import Checkpoint, resolve
 from premover_data.backbones.options import DEFAULT_LAYER
 from premover_data.backbones.prompts import OpenpiPrompts
 from premover_data.errors import ConfigError
-from premover_data.io import sha256_file
 
-WEIGHTS = "model.safetensors"
 PRECISIONS = ("bfloat16", "float32")  # LeRobot's pi05 `dtype`
-
-
-def weights_file(checkpoint: str | Path) -> Path:
-    """The weight file LeRobot's `from_pretrained` loads: the local directory's, else the resolved hub snapshot's."""
-    path = checkpoint_file(checkpoint, WEIGHTS)
-    if path is None:
-        raise ConfigError(f"{checkpoint}: no {WEIGHTS} (LeRobot would return a random-init policy)")
-    return path
-
-
-# Beside the weights, what changes the hidden states, the prompt or the actions: the policy's config (sizes, image
-# resolution, chunk), LeRobot's processors and their statistics (the prompt's state bins, the un-normalisation),
-# openpi's norm_stats.json. The tokenizer is PaliGemma's whatever the checkpoint (backbones/tokenizer.py).
-IDENTITY_PATTERNS = ("config.json", "policy_*processor*.json", "policy_*processor_step_*.safetensors",
-                     "norm_stats.json", "assets/**/norm_stats.json")
-
-
-def identity_files(checkpoint: str | Path) -> dict[str, Path]:
-    """The files a backbone identity covers, by their path in the checkpoint: the weight file actually loaded and,
-    for a local directory, every file matching IDENTITY_PATTERNS (a hub id: its config.json)."""
-    files = {WEIGHTS: weights_file(checkpoint)}
-    local = Path(checkpoint)
-    if local.is_dir():
-        for pattern in IDENTITY_PATTERNS:
-            files |= {p.relative_to(local).as_posix(): p for p in local.glob(pattern) if p.is_file()}
-    elif (config := checkpoint_file(checkpoint, "config.json")) is not None:
-        files["config.json"] = config
-    return dict(sorted(files.items()))
-
-
-def backbone_identity(checkpoint: str | Path, precision: str) -> str:
-    """What the backbone is, never just a name: the sha256 of every file that changes its hidden states, its prompt
-    or its actions (identity_files), and the precision it runs in."""
-    import hashlib
-
-    from premover_data.io import canonical_json
-
-    record = {"files": {name: sha256_file(path) for name, path in identity_files(checkpoint).items()},
-              "precision": precision}
-    return hashlib.sha256(canonical_json(record).encode()).hexdigest()
 
 
 ACTION_EXPERT = ("gemma_expert.", "action_out_proj.")  # pi05's action expert and its action head
 
 
-def check_action_expert(checkpoint: str | Path) -> None:
+def check_action_expert(checkpoint: Checkpoint | str) -> None:
     """Refuse, from the weight file's header alone, a checkpoint that cannot act: one without pi05's action expert
     (a PaliGemma backbone, a prefix-only export). Caching hidden states needs only the prefix; a rollout needs
     both."""
     from safetensors import safe_open
 
-    weights = weights_file(checkpoint)
+    weights = resolve(checkpoint).weights
     with safe_open(str(weights), framework="pt") as f:
         keys = list(f.keys())
     missing = [part for part in ACTION_EXPERT if not any(part in k for k in keys)]
@@ -151,22 +108,23 @@ def default_precision(device: str) -> str:
     return "bfloat16" if str(device).startswith("cuda") else "float32"
 
 
-def load_policy(checkpoint: str | Path, device: str = "cpu", precision: str = "float32"):
+def load_policy(checkpoint: Checkpoint | str | Path, device: str = "cpu", precision: str = "float32"):
     """A pi05 policy from a local checkpoint directory or a hub id, through LeRobot's `from_pretrained` with LeRobot's
     own dtype policy (`bfloat16`: the vision tower, projector and norms stay float32), every parameter checked to
     come from the checkpoint. A tiny checkpoint (`premover_backbone.json`) is built with its own sizes."""
     from lerobot.configs.policies import PreTrainedConfig
     from lerobot.policies.pi05.modeling_pi05 import PI05Policy
 
-    from premover_data.backbones.tiny import MARKER, TinySizes, shrunk
+    from premover_data.backbones.tiny import TinySizes, shrunk
 
     if precision not in PRECISIONS:
         raise ConfigError(f"dtype must be one of {', '.join(PRECISIONS)} (LeRobot's pi05), not {precision!r}")
-    weights = weights_file(checkpoint)
+    checkpoint = resolve(checkpoint)
+    weights = checkpoint.weights
     config = PreTrainedConfig.from_pretrained(str(checkpoint))
     config.device, config.dtype = device, precision
-    marker = Path(checkpoint) / MARKER
-    sizes = shrunk(TinySizes(**json.loads(marker.read_text())["sizes"])) if marker.is_file() else contextlib.nullcontext()
+    tiny = checkpoint.tiny
+    sizes = shrunk(TinySizes(**tiny["sizes"])) if tiny is not None else contextlib.nullcontext()
     printed = io.StringIO()
     # LeRobot prints its load log and logs each odd key: check_loaded decides, and quotes it when it refuses
     with sizes, contextlib.redirect_stdout(printed), quiet_logging():
@@ -176,45 +134,6 @@ def load_policy(checkpoint: str | Path, device: str = "cpu", precision: str = "f
     policy.eval()
     policy.requires_grad_(False)
     return policy
-
-
-@dataclass(frozen=True)
-class CheckpointFacts:
-    """What a checkpoint's config.json says, read without loading its weights."""
-
-    width: int  # the language model's hidden width d
-    image_features: tuple[str, ...]  # the image slots, in the policy's order
-    chunk_size: int = 50  # actions predicted per forward
-    n_action_steps: int = 50  # of them, executed per chunk by LeRobot's own evaluation
-
-    @property
-    def slots(self) -> tuple[str | None, ...]:
-        return camera_slots(self.image_features)
-
-    @property
-    def views(self) -> tuple[str, ...]:
-        return views_of(self.slots)
-
-
-def checkpoint_facts(checkpoint: str | Path) -> CheckpointFacts:
-    """Width and image slots from config.json (a local directory, else the hub snapshot's); a tiny checkpoint's
-    width from its premover_backbone.json."""
-    from lerobot.policies.pi05.modeling_pi05 import get_gemma_config
-
-    from premover_data.backbones.tiny import MARKER
-
-    local = Path(checkpoint)
-    config_file = checkpoint_file(checkpoint, "config.json") or local / "config.json"
-    try:
-        config = json.loads(config_file.read_text())
-        images = tuple(k for k, f in config["input_features"].items() if f.get("type") == "VISUAL")
-        tiny = local / MARKER
-        width = (json.loads(tiny.read_text())["sizes"]["width"] if tiny.is_file()
-                 else get_gemma_config(config["paligemma_variant"]).width)
-    except (OSError, json.JSONDecodeError, KeyError, AttributeError) as exc:
-        raise ConfigError(f"{config_file}: not a pi05 checkpoint config ({exc.__class__.__name__}: {exc})") from None
-    return CheckpointFacts(int(width), images, int(config.get("chunk_size", 50)),
-                           int(config.get("n_action_steps", 50)))
 
 
 @dataclass(frozen=True)
@@ -336,13 +255,14 @@ class Pi05Prefix:
         return captured["h"]
 
 
-def open_prefix(checkpoint: str, layer: int, prompt_format: str, device: str, precision: str,
+def open_prefix(checkpoint: Checkpoint | str, layer: int, prompt_format: str, device: str, precision: str,
                 attention: str = "eager", norm_stats: str | None = None) -> Pi05Prefix:
     """The checkpoint loaded and wrapped as a Pi05Prefix with its tokenizer and prompt format (cache-hidden's and
     the rollout's one way in)."""
     from premover_data.backbones.prompts import prompts_for
     from premover_data.backbones.tokenizer import load_tokenizer
 
+    checkpoint = resolve(checkpoint)
     policy = load_policy(checkpoint, device=device, precision=precision)
     tokenizer = load_tokenizer(checkpoint)
     return Pi05Prefix(policy, tokenizer, layer, prompts_for(prompt_format, checkpoint, tokenizer, norm_stats),

@@ -20,19 +20,16 @@ QUANTILES checkpoints each get their own discretised state.
 
 from __future__ import annotations
 
-import json
 import warnings
 from pathlib import Path
 
 import numpy as np
 
+from premover_data.backbones.actions import QUANTILE_EPS, read_norm_stats
+from premover_data.backbones.checkpoint import PREPROCESSOR, Checkpoint, resolve
 from premover_data.backbones.options import PromptFormat
 from premover_data.errors import ConfigError
 
-PREPROCESSOR = "policy_preprocessor.json"
-LEROBOT_TRAINING_FILES = ("train_config.json", "policy_postprocessor.json")
-OPENPI_CONFIG = "openpi_config.json"  # openpi's conversion's config.json, kept under this name
-STATE_PROMPT_STEP = "pi05_prepare_state_tokenizer_processor_step"
 STATE_KEY = "observation.state"
 TASK_LEAD = "Task: "  # both state prompts begin with it; the instruction follows at this offset
 
@@ -42,50 +39,10 @@ def clean(prefix: str) -> str:
     return prefix.strip().replace("_", " ").replace("\n", " ")
 
 
-def _preprocessor_file(checkpoint: str | Path) -> Path | None:
-    from premover_data.backbones.hub import checkpoint_file
-
-    return checkpoint_file(checkpoint, PREPROCESSOR)
-
-
-def detect_prompt_format(checkpoint: str | Path) -> PromptFormat:
-    path = _preprocessor_file(checkpoint)
-    local = Path(checkpoint)
-    if path is None:
-        lerobot = [name for name in LEROBOT_TRAINING_FILES if (local / name).is_file()]
-        if lerobot:
-            raise ConfigError(f"{checkpoint}: has LeRobot's {', '.join(lerobot)} but no {PREPROCESSOR}, which its "
-                              f"prompt is built with: copy the checkpoint with its processor files, or force "
-                              f"--prompt-format")
-        return openpi_format(local)
-    try:
-        steps = [s.get("registry_name") for s in json.loads(path.read_text())["steps"]]
-    except (OSError, json.JSONDecodeError, KeyError, TypeError, AttributeError) as exc:
-        raise ConfigError(f"{path}: not a LeRobot processor config ({exc.__class__.__name__}: {exc})") from None
-    if STATE_PROMPT_STEP not in steps:
-        raise ConfigError(f"{path}: a LeRobot preprocessor without pi05's state-prompt step ({STATE_PROMPT_STEP}; "
-                          f"steps: {', '.join(map(str, steps))}): its prompt cannot be told; force --prompt-format")
-    return PromptFormat.lerobot
-
-
-def openpi_format(checkpoint: Path) -> PromptFormat:
-    """openpi's format for a converted checkpoint: its openpi config's `discrete_state_input` when it has one."""
-    config = checkpoint / OPENPI_CONFIG
-    if not config.is_file():
-        return PromptFormat.openpi
-    try:
-        discrete = json.loads(config.read_text()).get("discrete_state_input")
-    except (OSError, json.JSONDecodeError, AttributeError) as exc:
-        raise ConfigError(f"{config}: not openpi's config ({exc.__class__.__name__}: {exc})") from None
-    if discrete not in (None, True, False):
-        raise ConfigError(f"{config}: discrete_state_input must be true or false, not {discrete!r}")
-    return PromptFormat.openpi_state if discrete else PromptFormat.openpi
-
-
 def resolve_prompt_format(requested: str, checkpoint: str | Path) -> PromptFormat:
     """`auto` -> the checkpoint's format; a forced format that disagrees with the checkpoint's is kept, with a
     warning."""
-    detected = detect_prompt_format(checkpoint)
+    detected = resolve(checkpoint).prompt_format
     if requested == PromptFormat.auto:
         return detected
     forced = PromptFormat(requested)
@@ -120,10 +77,8 @@ class OpenpiStatePrompts:
 
     newline_suffix = False
 
-    def __init__(self, checkpoint: str | Path, norm_stats: str | Path | None = None):
-        from premover_data.backbones.actions import QUANTILE_EPS, find_norm_stats, read_norm_stats
-
-        path = norm_stats or find_norm_stats(checkpoint)
+    def __init__(self, checkpoint: Checkpoint | str, norm_stats: str | Path | None = None):
+        path = norm_stats or resolve(checkpoint).norm_stats
         if path is None:
             raise ConfigError(f"{checkpoint}: the openpi_state prompt needs the state's statistics, and there is no "
                               f"norm_stats.json beside it; give it with --norm-stats")
@@ -146,12 +101,12 @@ class LeRobotPrompts:
 
     newline_suffix = False
 
-    def __init__(self, checkpoint: str | Path, tokenizer):
+    def __init__(self, checkpoint: Checkpoint | str, tokenizer):
         from lerobot.processor import PolicyProcessorPipeline, TokenizerProcessorStep
 
         from premover_data.backbones.tokenizer import PipelineTokenizer
 
-        if _preprocessor_file(checkpoint) is None:
+        if resolve(checkpoint).file(PREPROCESSOR) is None:
             raise ConfigError(f"{checkpoint}: no {PREPROCESSOR}, which the lerobot prompt format is built with; "
                               f"use --prompt-format openpi (or auto)")
         # the tokenizer step would download PaliGemma's gated tokenizer; it is never run, the ids come from ours
@@ -181,9 +136,9 @@ class LeRobotPrompts:
         return out
 
 
-def prompts_for(prompt_format: str, checkpoint: str | Path, tokenizer, norm_stats: str | Path | None = None):
+def prompts_for(prompt_format: str, checkpoint: Checkpoint | str, tokenizer, norm_stats: str | Path | None = None):
     if prompt_format == PromptFormat.auto:
-        prompt_format = detect_prompt_format(checkpoint)
+        prompt_format = resolve(checkpoint).prompt_format
     if prompt_format == PromptFormat.lerobot:
         return LeRobotPrompts(checkpoint, tokenizer)
     if prompt_format == PromptFormat.openpi_state:

@@ -14,7 +14,7 @@ import json
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
-MARKER = "premover_backbone.json"
+from premover_data.backbones.checkpoint import MARKER
 
 
 @dataclass(frozen=True)

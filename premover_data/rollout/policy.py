@@ -19,6 +19,7 @@ from pathlib import Path
 
 import torch
 
+from premover_data.backbones.checkpoint import Checkpoint, resolve
 from premover_data.backbones.pi05 import Pi05Prefix, Tokens
 from premover_data.errors import ArtifactError
 from premover_data.schema import PATCHES
@@ -122,13 +123,14 @@ def heads_identity(heads_file: Path) -> dict:
                             f"heads' backbone, layer and prompt format cannot be checked") from None
 
 
-def load_premover(heads_file: Path, checkpoint: str, device: str, norm_stats: str | None = None):
+def load_premover(heads_file: Path, checkpoint: Checkpoint | str, device: str, norm_stats: str | None = None):
     """(PremoverPolicy, action postprocessor): the checkpoint at the heads' layer and prompt format, in LeRobot's
     precision for the device, with the heads."""
     from premover_data.artifacts.heads import load_heads
     from premover_data.backbones.actions import action_postprocessor
     from premover_data.backbones.pi05 import default_precision, open_prefix
 
+    checkpoint = resolve(checkpoint)
     identity = heads_identity(heads_file)
     prefix = open_prefix(checkpoint, identity["layer"], identity["prompt_format"], device, default_precision(device),
                          norm_stats=norm_stats)

@@ -61,7 +61,6 @@ def libero_assets() -> Path:
 def setup_arena(target: Path, assets: Path | None = None, python: str | None = None, say=print) -> Path:
     """Make (or bring up to date) VLA-Arena's environment in `target` and record it; returns its Python."""
     from premover_data.sim import arena_server
-    from premover_data.sources.vla_arena import link_task_files
 
     if assets is not None and not Path(assets).is_dir():
         raise ConfigError(f"--assets {assets}: not a folder (VLA-Arena's asset tree, its hub download)")
@@ -84,6 +83,30 @@ def setup_arena(target: Path, assets: Path | None = None, python: str | None = N
     say(f"setup-arena: ready: {arena} (assets in {linked} from {', '.join(roots) or 'LIBERO alone'}; recorded in "
         f"{RECORD})")
     return arena
+
+
+def link_task_files(benchmark_root: Path) -> int:
+    """Give an installed vla-arena (its wheel has no task files) the task files its own benchmark module reads at
+    import, and its evaluator with it: `benchmark_root/{bddl_files,init_files}/<suite>/level_<n>/` linked to the
+    packaged copy under vla-arena 1.0.0's suite names, and its `libero_<x>/level_0/` to LIBERO's own files (the
+    same BDDL and init files). Links only what is not there; returns how many it made."""
+    from premover_data.sources import libero
+    from premover_data.sources.vla_arena import PACKAGED_TASKS, SUITE_RENAMES
+
+    libero_root = libero.package_root()
+    made = 0
+    for kind in ("bddl_files", "init_files"):
+        target = Path(benchmark_root) / kind
+        target.mkdir(parents=True, exist_ok=True)
+        pairs = [(SUITE_RENAMES.get(d.name, d.name), d) for d in sorted((PACKAGED_TASKS / kind).iterdir()) if d.is_dir()]
+        pairs += [(f"{suite}/level_0", libero_root / kind / suite) for suite in libero.BENCHMARK_SUITES]
+        for name, source in pairs:
+            link = target / name
+            if not link.exists():
+                link.parent.mkdir(parents=True, exist_ok=True)
+                link.symlink_to(source.resolve(), target_is_directory=True)
+                made += 1
+    return made
 
 
 def run(command: list[str]) -> str:

@@ -164,26 +164,3 @@ def read_init_states(path: Path) -> list:
     if not arrays or any(a.dtype.kind not in "biuf" for a in arrays):
         raise InputError(path, "not an init-state file of numeric arrays")
     return list(states)
-
-
-def link_task_files(benchmark_root: Path) -> int:
-    """Give an installed vla-arena (its wheel has no task files) the task files its own benchmark module reads at
-    import, and its evaluator with it: `benchmark_root/{bddl_files,init_files}/<suite>/level_<n>/` linked to the
-    packaged copy under vla-arena 1.0.0's suite names, and its `libero_<x>/level_0/` to LIBERO's own files (the
-    same BDDL and init files). Links only what is not there; returns how many it made."""
-    from premover_data.sources import libero
-
-    libero_root = libero.package_root()
-    made = 0
-    for kind in ("bddl_files", "init_files"):
-        target = Path(benchmark_root) / kind
-        target.mkdir(parents=True, exist_ok=True)
-        pairs = [(SUITE_RENAMES.get(d.name, d.name), d) for d in sorted((PACKAGED_TASKS / kind).iterdir()) if d.is_dir()]
-        pairs += [(f"{suite}/level_0", libero_root / kind / suite) for suite in libero.BENCHMARK_SUITES]
-        for name, source in pairs:
-            link = target / name
-            if not link.exists():
-                link.parent.mkdir(parents=True, exist_ok=True)
-                link.symlink_to(source.resolve(), target_is_directory=True)
-                made += 1
-    return made

@@ -22,6 +22,7 @@ import numpy as np
 
 from premover_data import __version__, layout, parameters
 from premover_data.artifacts.frames import decode_image
+from premover_data.backbones.checkpoint import Checkpoint, resolve
 from premover_data.backbones.options import DEFAULT_LAYER, Attention, PromptFormat
 from premover_data.errors import ArtifactError, ConfigError, PremoverError
 from premover_data.executors.threads import DEFAULT_THREADS, torch_threads
@@ -74,8 +75,9 @@ def resolve_device(config: CacheConfig) -> tuple[str, str]:
 class Encoder:
     """A worker's backbone, loaded on the first job that is not skipped, freed when the worker closes."""
 
-    def __init__(self, config: CacheConfig):
+    def __init__(self, config: CacheConfig, checkpoint: Checkpoint | None = None):
         self.config = config
+        self.checkpoint = checkpoint or resolve(config.checkpoint)
         self.loaded = None
         self.threads = torch_threads(config.threads)
 
@@ -85,7 +87,7 @@ class Encoder:
             from premover_data.backbones.pi05 import open_prefix
 
             config = self.config
-            self.loaded = open_prefix(config.checkpoint, config.layer, config.prompt_format, *resolve_device(config),
+            self.loaded = open_prefix(self.checkpoint, config.layer, config.prompt_format, *resolve_device(config),
                                       attention=config.attention)
         return self.loaded
 
@@ -141,9 +143,10 @@ class CacheStage(Stage[CacheConfig]):
     def __init__(self, config: CacheConfig, out: Path, frames_dir: Path, prefixes_dir: Path):
         from premover_data.backbones.prompts import resolve_prompt_format
 
+        self.checkpoint = resolve(config.checkpoint)  # resolved once: plan() and every worker's backbone use it
         # the resolved format is what the config, the fingerprints and the index record
         super().__init__(replace(config, prompt_format=resolve_prompt_format(config.prompt_format,
-                                                                              config.checkpoint)), out)
+                                                                              self.checkpoint)), out)
         self.frames_dir, self.prefixes_dir = Path(frames_dir), Path(prefixes_dir)
         self.device, self.precision = resolve_device(config)
         self.num_gpus = 1.0 if self.device.startswith("cuda") else 0.0
@@ -156,19 +159,18 @@ class CacheStage(Stage[CacheConfig]):
         size exceeds the free disk space."""
         from premover_data.artifacts.frames import Frames
         from premover_data.artifacts.prefixes import Prefixes
-        from premover_data.backbones.pi05 import backbone_identity, checkpoint_facts
         from premover_data.backbones.tokenizer import load_tokenizer
 
         frames, prefixes = Frames(self.frames_dir).nonempty("cache-hidden"), Prefixes(self.prefixes_dir)
         if len(frames.files) != len(prefixes.files):
             raise ArtifactError(f"{self.prefixes_dir}: {len(prefixes.files)} prefixes shards for {len(frames.files)} "
                                 f"frames shards in {self.frames_dir}: re-run prefixes on these frames")
-        backbone = backbone_identity(self.config.checkpoint, self.precision)
+        backbone = self.checkpoint.identity(self.precision)
         jobs = [self.job(i, {str(f): sha256_file(f), str(p): sha256_file(p)}, {"backbone": backbone, **work},
                          size=rows) for i, (f, p, (rows, work)) in
                 enumerate(zip(frames.files, prefixes.files, self.selected(prefixes)))]
-        facts = checkpoint_facts(self.config.checkpoint)
-        tokenizer = load_tokenizer(self.config.checkpoint)
+        facts = self.checkpoint.facts
+        tokenizer = load_tokenizer(self.checkpoint)
         texts = set(prefixes.table(columns=["prefix"])["prefix"].to_pylist())
         mean_tokens = sum(len(tokenizer.encode(t, add_bos=False).ids) for t in texts) / max(len(texts), 1)
         itemsize = BYTES_PER_ELEMENT[self.precision]
@@ -209,7 +211,7 @@ class CacheStage(Stage[CacheConfig]):
                 for rows in shards]
 
     def worker(self) -> Encoder:
-        return Encoder(self.config)
+        return Encoder(self.config, self.checkpoint)
 
     def run_one(self, job: Job, encoder: Encoder) -> ShardResult:
         import pyarrow.parquet as pq

@@ -29,6 +29,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 from premover_data import layout, parameters
+from premover_data.backbones.checkpoint import resolve
 from premover_data.backbones.options import PromptFormat
 from premover_data.errors import ConfigError
 from premover_data.executors.threads import DEFAULT_THREADS, torch_threads
@@ -185,6 +186,7 @@ class RolloutStage(Stage[RolloutConfig]):
     def __init__(self, config: RolloutConfig, out: Path, heads_file: Path):
         super().__init__(config, out)
         self.heads_file = Path(heads_file)
+        self.checkpoint = resolve(config.checkpoint)  # resolved once: plan() and every worker's load() use it
         self.device = pick_device(config.device)
         self.num_gpus = 1.0 if self.device.startswith("cuda") else 0.0
 
@@ -194,21 +196,20 @@ class RolloutStage(Stage[RolloutConfig]):
         layer or prompt format than the checkpoint runs with here, an unknown suite or task, an episode beyond the
         task's initial states, VLA-Arena without its venv."""
         from premover_data.backbones.actions import action_postprocessor, replan_interval
-        from premover_data.backbones.pi05 import backbone_identity, check_action_expert, default_precision
-        from premover_data.backbones.prompts import resolve_prompt_format
+        from premover_data.backbones.pi05 import check_action_expert, default_precision
         from premover_data.rollout.policy import heads_identity
 
-        config = self.config
-        check_action_expert(config.checkpoint)
+        config, checkpoint = self.config, self.checkpoint
+        check_action_expert(checkpoint)
         identity = heads_identity(self.heads_file)
         precision = default_precision(self.device)
-        prompt_format = resolve_prompt_format("auto", config.checkpoint)
+        prompt_format = checkpoint.prompt_format
         if identity.get("precision") != precision:
             raise ConfigError(f"{self.heads_file}: trained on a cache made in "
                               f"{identity.get('precision') or 'an unrecorded precision (an older cache)'}, but the "
                               f"rollout runs {config.checkpoint} in {precision} on {self.device}: cache and roll "
                               f"out on the same kind of device")
-        backbone = backbone_identity(config.checkpoint, precision)
+        backbone = checkpoint.identity(precision)
         if identity.get("backbone") != backbone:
             raise ConfigError(f"{self.heads_file}: trained on backbone {str(identity.get('backbone'))[:12]}..., "
                               f"but {config.checkpoint} is {backbone[:12]}... (its weights, config or statistics "
@@ -216,8 +217,8 @@ class RolloutStage(Stage[RolloutConfig]):
         if identity.get("prompt_format") != prompt_format:
             raise ConfigError(f"{self.heads_file}: trained with the {identity.get('prompt_format')} prompt, but "
                               f"{config.checkpoint} is prompted with {prompt_format}")
-        actions = action_postprocessor(config.checkpoint, config.norm_stats or None)
-        replan, notes = replan_interval(config.checkpoint, prompt_format.trained_by)
+        actions = action_postprocessor(checkpoint, config.norm_stats or None)
+        replan, notes = replan_interval(checkpoint, checkpoint.trained_by)
         replan = config.replan_steps or replan
         tasks = suite_tasks(config.suite)
         jobs = []
@@ -253,7 +254,7 @@ class RolloutStage(Stage[RolloutConfig]):
         from premover_data.rollout.policy import load_premover
 
         config = self.config
-        return load_premover(self.heads_file, config.checkpoint, self.device, config.norm_stats or None)
+        return load_premover(self.heads_file, self.checkpoint, self.device, config.norm_stats or None)
 
     def worker(self) -> RolloutWorker:
         return RolloutWorker(self)
