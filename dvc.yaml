@@ -18,6 +18,9 @@ stages:
       - premover_data/layout.py
       - premover_data/errors.py
       - premover_data/executors
+      - premover_data/cli
+      - premover_data/manifest.py
+      - premover_data/parameters.py
     params:
       - demos
     outs:
@@ -40,6 +43,11 @@ stages:
       - premover_data/layout.py
       - premover_data/errors.py
       - premover_data/executors
+      - premover_data/cli
+      - premover_data/language
+      - premover_data/manifest.py
+      - premover_data/parameters.py
+      - premover_data/show.py
     params:
       - replay
     outs:
@@ -60,6 +68,8 @@ stages:
       - premover_data/layout.py
       - premover_data/errors.py
       - premover_data/executors
+      - premover_data/cli
+      - premover_data/parameters.py
     params:
       - prefixes
     outs:
@@ -69,9 +79,6 @@ stages:
     cmd: premover-data backbone --params params.yaml:backbone --out data/backbone --demos data/demos
     deps:
       - data/demos
-      - premover_data/backbones/tiny.py
-      - premover_data/backbones/actions.py
-      - premover_data/sources/libero.py
       - premover_data/api.py
       - premover_data/stages/base.py
       - premover_data/schema.py
@@ -80,6 +87,9 @@ stages:
       - premover_data/layout.py
       - premover_data/errors.py
       - premover_data/executors
+      - premover_data/backbones
+      - premover_data/cli
+      - premover_data/sources
     params:
       - backbone
     outs:
@@ -103,6 +113,10 @@ stages:
       - premover_data/layout.py
       - premover_data/errors.py
       - premover_data/executors
+      - premover_data/cli
+      - premover_data/manifest.py
+      - premover_data/parameters.py
+      - premover_data/sources
     params:
       - cache
     outs:
@@ -123,6 +137,10 @@ stages:
       - premover_data/layout.py
       - premover_data/errors.py
       - premover_data/executors
+      - premover_data/cli
+      - premover_data/manifest.py
+      - premover_data/parameters.py
+      - premover_data/sources
     params:
       - heads
     outs:
@@ -153,6 +171,10 @@ stages:
       - premover_data/layout.py
       - premover_data/errors.py
       - premover_data/executors
+      - premover_data/cli
+      - premover_data/manifest.py
+      - premover_data/parameters.py
+      - premover_data/sources
     metrics:
       - data/eval/metrics.json:
           cache: false
@@ -180,6 +202,8 @@ stages:
       - premover_data/layout.py
       - premover_data/errors.py
       - premover_data/executors
+      - premover_data/cli
+      - premover_data/parameters.py
     params:
       - rollout
     outs:

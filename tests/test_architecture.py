@@ -65,3 +65,51 @@ def test_no_import_circle_among_the_package_modules():
 def test_no_module_over_400_lines():
     long = {module_name(p): n for p in PACKAGE.rglob("*.py") if (n := len(p.read_text().splitlines())) > 400}
     assert long == {}
+
+
+# the package modules each command runs (its closure is followed); api.py and cli/ are listed, not followed (they
+# import every stage)
+COMMAND_MODULES = {"demos": ["stages.demos"], "replay": ["stages.replay"], "prefixes": ["stages.prefixes"],
+                   "backbone": ["backbones.tiny", "backbones.actions", "sources.libero"],
+                   "cache-hidden": ["stages.cache"], "train-heads": ["stages.heads"], "evaluate": ["stages.evaluate"],
+                   "rollout": ["stages.rollout"], "verify": ["manifest"], "show": ["show"]}
+PACKAGES = {"artifacts", "backbones", "cli", "executors", "heads", "language", "rollout", "sim", "sources", "stages"}
+
+
+def code_dependencies(commands: list[str]) -> list[str]:
+    """The premover_data paths (a subpackage's folder, else the module's file) that the commands' code is in."""
+    graph = import_graph()
+    seen, todo = set(), [f"premover_data.{m}" for c in commands for m in COMMAND_MODULES[c]]
+    while todo:
+        module = todo.pop()
+        if module not in seen:
+            seen.add(module)
+            todo += graph[module]
+    paths = {"premover_data/api.py", "premover_data/cli"}
+    for module in seen:
+        parts = module.split(".")[1:]
+        if parts[0] in PACKAGES and not (parts[0] == "stages" and len(parts) > 1):
+            paths.add(f"premover_data/{parts[0]}")
+        else:
+            paths.add("premover_data/" + "/".join(parts) + ("/__init__.py" if module + ".__init__" in graph
+                                                              else ".py"))
+    return sorted(paths)
+
+
+def dvc_stages():
+    import yaml
+
+    root = PACKAGE.parent
+    for dvc_file in (root / "dvc.yaml", *sorted(root.glob("pipelines/*/dvc.yaml"))):
+        for name, stage in yaml.safe_load(dvc_file.read_text())["stages"].items():
+            stage = stage.get("do", stage)
+            commands = [part.split()[1] for part in str(stage["cmd"]).split("&&")]
+            prefix = "" if dvc_file.parent == root else "../../"
+            yield dvc_file, name, commands, [d[len(prefix):] for d in stage["deps"] if d.startswith(prefix + "premover_data")]
+
+
+def test_every_dvc_stage_depends_on_all_the_code_its_commands_import():
+    """A stage's code dependencies cover the import closure of what its commands run (the command line's cli/ and
+    api.py included): a change anywhere in that code re-runs it."""
+    for dvc_file, name, commands, deps in dvc_stages():
+        assert set(code_dependencies(commands)) <= set(deps), (dvc_file, name, commands)

@@ -154,3 +154,35 @@ def test_evaluate_trained_heads(split_cache, replayed, prefixes_dir, tmp_path):
         assert m.commit_minus_identified_words == pytest.approx(m.commit_minus_emergence_words - 6)
     assert json.loads((tmp_path / "eval" / "metrics.json").read_text())["pairs"] == m.pairs
     assert (tmp_path / "eval" / "focus.png").stat().st_size > 10_000
+
+
+def test_train_heads_and_evaluate_follow_the_stage_protocol(split_cache, replayed, prefixes_dir, tmp_path):
+    """Both record meta/info.json (stage, config, input checksums) and a completion marker; a re-run with the same
+    inputs and parameters does nothing, a changed parameter runs again."""
+    pytest.importorskip("lerobot")
+    from premover_data import layout
+    from premover_data.artifacts.base import StageInfo
+    from premover_data.stages.base import run_stage
+    from premover_data.stages.evaluate import EvaluateConfig, EvaluateStage
+    from premover_data.stages.heads import TrainConfig, TrainStage
+
+    out, config = tmp_path / "heads", TrainConfig(epochs=1, lr=1e-3, batch_size=16)
+    first = run_stage(TrainStage(config, out, split_cache, replayed[1]))
+    info = StageInfo.read(out)
+    assert (first.shards, first.skipped, info.stage, info.config["epochs"]) == (1, 0, "train-heads", 1)
+    assert sorted(info.inputs) == sorted(str(f / layout.INFO) for f in (split_cache, replayed[1]))
+    assert sorted(info.shards[0].files) == ["config.json", "heads.safetensors", "metrics.json", "plots/curves.json"]
+    weights = (out / "heads.safetensors").read_bytes()
+    again = run_stage(TrainStage(config, out, split_cache, replayed[1]))
+    assert again.skipped == 1 and again.headline == first.headline
+    assert (out / "heads.safetensors").read_bytes() == weights
+    changed = run_stage(TrainStage(TrainConfig(epochs=2, lr=1e-3, batch_size=16), out, split_cache, replayed[1]))
+    assert changed.skipped == 0 and StageInfo.read(out).config["epochs"] == 2
+
+    stage = EvaluateStage(EvaluateConfig(split="calibration", figures=1), tmp_path / "eval", out / "heads.safetensors",
+                          split_cache, replayed[1], prefixes_dir)
+    measured = run_stage(stage)
+    assert StageInfo.read(tmp_path / "eval").stage == "evaluate" and measured.skipped == 0
+    assert run_stage(stage).skipped == 1
+    metrics = json.loads((tmp_path / "eval" / "metrics.json").read_text())
+    assert measured.details["metrics"] == metrics and metrics["split"] == "calibration"

@@ -14,6 +14,7 @@ stages:
       - ../../premover_data/api.py
       - ../../premover_data/io.py
       - ../../premover_data/errors.py
+      - ../../premover_data/cli
     params:
       - data
     outs:
@@ -35,6 +36,10 @@ stages:
       - ../../premover_data/layout.py
       - ../../premover_data/errors.py
       - ../../premover_data/executors
+      - ../../premover_data/cli
+      - ../../premover_data/language
+      - ../../premover_data/manifest.py
+      - ../../premover_data/parameters.py
     params:
       - replay
     outs:
@@ -56,6 +61,8 @@ stages:
       - ../../premover_data/layout.py
       - ../../premover_data/errors.py
       - ../../premover_data/executors
+      - ../../premover_data/cli
+      - ../../premover_data/parameters.py
     params:
       - prefixes
     outs:
@@ -77,6 +84,10 @@ stages:
       - ../../premover_data/layout.py
       - ../../premover_data/errors.py
       - ../../premover_data/executors
+      - ../../premover_data/cli
+      - ../../premover_data/manifest.py
+      - ../../premover_data/parameters.py
+      - ../../premover_data/sources
     params:
       - cache
     outs:
@@ -98,6 +109,10 @@ stages:
       - ../../premover_data/layout.py
       - ../../premover_data/errors.py
       - ../../premover_data/executors
+      - ../../premover_data/cli
+      - ../../premover_data/manifest.py
+      - ../../premover_data/parameters.py
+      - ../../premover_data/sources
     params:
       - heads
     outs:
@@ -130,6 +145,10 @@ stages:
       - ../../premover_data/layout.py
       - ../../premover_data/errors.py
       - ../../premover_data/executors
+      - ../../premover_data/cli
+      - ../../premover_data/manifest.py
+      - ../../premover_data/parameters.py
+      - ../../premover_data/sources
     metrics:
       - data/eval/metrics.json:
           cache: false
@@ -158,6 +177,11 @@ stages:
         - ../../premover_data/schema.py
         - ../../premover_data/io.py
         - ../../premover_data/executors
+        - ../../premover_data/artifacts
+        - ../../premover_data/cli
+        - ../../premover_data/errors.py
+        - ../../premover_data/layout.py
+        - ../../premover_data/parameters.py
       params:
         - calibrate
         - rollout
@@ -203,6 +227,11 @@ stages:
         - ../../premover_data/schema.py
         - ../../premover_data/io.py
         - ../../premover_data/executors
+        - ../../premover_data/artifacts
+        - ../../premover_data/cli
+        - ../../premover_data/errors.py
+        - ../../premover_data/layout.py
+        - ../../premover_data/parameters.py
       params:
         - rollout
       outs:

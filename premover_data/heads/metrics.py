@@ -72,3 +72,27 @@ def seconds_for(tokens: int) -> float:
 
 def mean_or_none(values) -> float | None:
     return float(np.mean(values)) if len(values) else None
+
+
+@dataclass(frozen=True)
+class Scored:
+    """One batch of pairs through the heads: numpy arrays, in the samples' order from `start`."""
+
+    start: int  # the batch's first pair, an index into `samples.rows`
+    p: np.ndarray  # (B, patches) focus map
+    ready: np.ndarray  # (B,) r >= tau
+    masks: np.ndarray  # (B, patches) target masks, as the cache reads them
+    labels: np.ndarray  # (B,) readiness labels
+    loss: float  # the batch's summed loss (mean loss x B)
+
+
+def scored_batches(model, samples, batch_size: int, device: str = "cpu"):
+    """The one evaluation loop (train-heads after every epoch, evaluate on its split): every batch of `samples`
+    through `model`, in order. Call under torch.no_grad()."""
+    start = 0
+    for batch in samples.batches(batch_size, device=device):
+        p, r = model(batch["h_img"], batch["h_lang"], batch["lang_mask"], views=len(samples.views))
+        loss = float(model.loss(p, r, batch["masks"], batch["labels"])["loss"]) * len(r)
+        yield Scored(start, p.cpu().numpy(), model.ready(r).cpu().numpy(), batch["masks"].cpu().numpy(),
+                     batch["labels"].cpu().numpy(), loss)
+        start += len(r)

@@ -119,6 +119,7 @@ class Stage(ABC, Generic[C]):
     schema: ClassVar[Any] = None  # the TableSchema of its rows, when it writes any
     templates: ClassVar[dict[str, str]] = {}  # the per-shard outputs; those with {shard} drive stale clean-up
     unit: ClassVar[str] = "shard"
+    bar: ClassVar[bool] = True  # run_stage's progress bar over the jobs (a one-job stage shows its own, or none)
     num_gpus: float = 0.0  # per worker, on Ray (RayOptions.gpus overrides)
 
     def __init__(self, config: C, out: Path):
@@ -303,7 +304,8 @@ def run_stage(stage: Stage, *, executor: str = "local", workers: int = 1, ray: R
     started, done, results, facts = time.perf_counter(), 0, [], {}
     # the bar counts this run's work only: a skipped shard leaves its total, so tqdm's rate (averaged over the run,
     # smoothing 0) is the run's own, as the report's
-    with tqdm(total=sum(size.values()), desc=stage.name, unit=stage.unit, smoothing=0) as bar:
+    with tqdm(total=sum(size.values()), desc=stage.name, unit=stage.unit, smoothing=0,
+              disable=not stage.bar) as bar:
         for result in run(execute, stage, plan.jobs, executor=executor, workers=workers, ray=ray, facts=facts):
             results.append(result)
             if result.skipped:

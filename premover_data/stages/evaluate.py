@@ -10,24 +10,26 @@ starts; the gate saves the time between its commit prefix and the full instructi
 
 from __future__ import annotations
 
+import contextlib
 from collections import defaultdict
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
 
-from premover_data import parameters
+from premover_data import layout, parameters
 from premover_data.artifacts.frames import Frames
 from premover_data.artifacts.heads import load_heads
 from premover_data.artifacts.hidden import HiddenCache
 from premover_data.artifacts.prefixes import Prefixes
 from premover_data.errors import ArtifactError
 from premover_data.executors.threads import DEFAULT_THREADS, torch_threads
-from premover_data.heads.metrics import ReadinessCounts, auroc, iou, mean_or_none, precision_at_k, seconds_for
-from premover_data.io import pick_device, write_json_atomic
+from premover_data.heads.metrics import (ReadinessCounts, auroc, iou, mean_or_none, precision_at_k, scored_batches,
+                                         seconds_for)
+from premover_data.io import pick_device, sha256_file, write_json_atomic
 from premover_data.parameters import param
 from premover_data.schema import FOCUS_THRESHOLD, TOP_K
-from premover_data.stages.base import check_out, check_threads
+from premover_data.stages.base import Job, Plan, Report, Run, ShardResult, Stage, check_threads, run_stage
 
 
 @dataclass(frozen=True)
@@ -85,37 +87,79 @@ class EvalMetrics:
                 f"episodes' first frames")
 
 
+class EvaluateStage(Stage[EvaluateConfig]):
+    """Heads, cache, frames and prefixes in, metrics.json and focus.png out: one job, under the stage protocol (a
+    completion marker: a re-run with the same inputs and parameters measures nothing again; meta/info.json)."""
+
+    name = "evaluate"
+    unit = "run"
+    bar = False  # one job
+
+    def __init__(self, config: EvaluateConfig, out: Path, heads_file: Path, hidden_dir: Path, frames_dir: Path,
+                 prefixes_dir: Path):
+        super().__init__(config, out)
+        self.heads_file = Path(heads_file)
+        self.hidden_dir, self.frames_dir, self.prefixes_dir = Path(hidden_dir), Path(frames_dir), Path(prefixes_dir)
+
+    def input_folders(self) -> list[Path]:
+        return [self.hidden_dir, self.frames_dir, self.prefixes_dir]
+
+    def samples(self):
+        """(frames, samples of the split); refuses an empty split in one line."""
+        frames = Frames(self.frames_dir)
+        samples = HiddenCache(self.hidden_dir).samples(self.config.split, frames)
+        if not len(samples):
+            raise ArtifactError(f"{self.hidden_dir}: no cached pairs in split {self.config.split!r}, which evaluate "
+                                f"measures: give it demos (replay's manifest, `split.{self.config.split}`) and "
+                                f"re-run replay")
+        return frames, samples
+
+    def plan(self) -> Plan:
+        load_heads(self.heads_file)  # a missing or unreadable checkpoint: one line, before anything is written
+        self.samples()
+        # the heads' bytes, and the input folders' meta/info.json (each names its shards' fingerprints)
+        infos = [folder / layout.INFO for folder in self.input_folders()]
+        return Plan([self.job(0, {str(f): sha256_file(f) for f in (self.heads_file, *infos)})])
+
+    @contextlib.contextmanager
+    def worker(self):
+        import torch
+
+        with torch.no_grad(), torch_threads(self.config.threads):
+            yield None
+
+    def run_one(self, job: Job, state) -> ShardResult:
+        metrics, drew = measure(self.heads_file, *self.samples(), Prefixes(self.prefixes_dir), self.out, self.config)
+        files = [self.out / "metrics.json", *([self.out / "focus.png"] if drew else [])]
+        return self.result(job, metrics.pairs, files, metrics=asdict(metrics))
+
+    def finish(self, results: list[ShardResult], run: Run) -> Report:
+        metrics = EvalMetrics(**results[0].stats["metrics"])
+        return self.conclude(results, run, headline=metrics.headline, report={"metrics": asdict(metrics)})
+
+
 def evaluate(heads_file: Path, hidden_dir: Path, frames_dir: Path, prefixes_dir: Path, out: Path,
              config: EvaluateConfig) -> EvalMetrics:
-    import torch
-
-    with torch.no_grad(), torch_threads(config.threads):
-        return _evaluate(heads_file, hidden_dir, frames_dir, prefixes_dir, out, config)
+    report = run_stage(EvaluateStage(config, out, heads_file, hidden_dir, frames_dir, prefixes_dir))
+    return EvalMetrics(**report.details["metrics"])
 
 
-def _evaluate(heads_file: Path, hidden_dir: Path, frames_dir: Path, prefixes_dir: Path, out: Path,
-              config: EvaluateConfig) -> EvalMetrics:
-    check_out(out, [hidden_dir, frames_dir, prefixes_dir])
+def measure(heads_file: Path, frames: Frames, samples, prefixes: Prefixes, out: Path,
+            config: EvaluateConfig) -> tuple[EvalMetrics, bool]:
+    """The metrics of the heads on `samples`, written to out/metrics.json, and out/focus.png when a prefix named
+    its target (whether it was drawn)."""
     device = pick_device(config.device)
     model = load_heads(heads_file).to(device)
-    frames = Frames(frames_dir)
-    samples = HiddenCache(hidden_dir).samples(config.split, frames)
-    if not len(samples):
-        raise ArtifactError(f"{hidden_dir}: no cached pairs in split {config.split!r}, which evaluate measures: "
-                            f"give it demos (replay's manifest, `split.{config.split}`) and re-run replay")
-    prefixes = Prefixes(prefixes_dir).table(
+    prefixes = prefixes.table(
         columns=["frame_key", "prefix_id", "prefix_words", "num_words", "emergence", "identified", "readiness",
                  "episode", "frame_index"]).to_pylist()
     words = {(p["frame_key"], p["prefix_id"]): p for p in prefixes}
     ious, aurocs, precisions, per_frame = [], [], [], defaultdict(list)
     counts, maps = ReadinessCounts(), {}
-    start = 0
-    for batch in samples.batches(config.batch_size, device=device):
-        p, r = model(batch["h_img"], batch["h_lang"], batch["lang_mask"], views=len(samples.views))
-        p, decision, y = p.cpu().numpy(), model.ready(r).cpu().numpy(), batch["labels"].cpu().numpy()
-        masks = batch["masks"].cpu().numpy().astype(bool)
+    for scored in scored_batches(model, samples, config.batch_size, device):
+        p, decision, y, masks = scored.p, scored.ready, scored.labels, scored.masks.astype(bool)
         counts.add(decision, y)
-        rows, start = samples.rows[start:start + len(y)], start + len(y)
+        rows = samples.rows[scored.start:scored.start + len(y)]
         for i, row in enumerate(rows):
             pi, mi = p[i], masks[i]
             if y[i]:
@@ -161,11 +205,11 @@ def _evaluate(heads_file: Path, hidden_dir: Path, frames_dir: Path, prefixes_dir
         first_frame_commit_before_identified_fraction=float(np.mean([
             commit_identified[k] is not None and commit_identified[k] < 0 for k in firsts])) if firsts else None,
         first_frame_never_committed_fraction=float(np.mean([commit[k] is None for k in firsts])) if firsts else None,
-        first_frame_seconds_saved=mean_or_none([saved[k] for k in firsts]), seconds_per_token=round(seconds_for(1), 4), config=asdict(config))
-    out = Path(out)
+        first_frame_seconds_saved=mean_or_none([saved[k] for k in firsts]),
+        seconds_per_token=round(seconds_for(1), 4), config=asdict(config))
     write_json_atomic(out / "metrics.json", asdict(metrics))
     if maps:
         from premover_data.show import focus_grid
 
         focus_grid(frames, maps, out / "focus.png", config.figures, views=samples.views)
-    return metrics
+    return metrics, bool(maps)

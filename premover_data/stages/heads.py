@@ -12,17 +12,17 @@ from pathlib import Path
 
 import numpy as np
 
-from premover_data import __version__, parameters
+from premover_data import __version__, layout, parameters
 from premover_data.artifacts.frames import Frames
 from premover_data.artifacts.heads import HEADS_FILE, save_heads
 from premover_data.artifacts.hidden import HiddenCache, Samples
 from premover_data.errors import ArtifactError
 from premover_data.executors.threads import DEFAULT_THREADS, torch_threads
-from premover_data.heads.metrics import ReadinessCounts, iou
-from premover_data.io import config_hash, pick_device, write_json_atomic
+from premover_data.heads.metrics import ReadinessCounts, iou, scored_batches
+from premover_data.io import config_hash, pick_device, sha256_file, write_json_atomic
 from premover_data.parameters import param
 from premover_data.schema import FOCUS_THRESHOLD
-from premover_data.stages.base import check_out, check_threads
+from premover_data.stages.base import Job, Plan, Report, Run, ShardResult, Stage, check_threads, run_stage
 
 
 @dataclass(frozen=True)
@@ -67,14 +67,10 @@ def evaluate_split(model, samples: Samples, batch_size: int, device: str = "cpu"
     model.eval()
     losses, ious, counts = [], [], ReadinessCounts()
     with torch.no_grad():
-        for batch in samples.batches(batch_size, device=device):
-            p, r = model(batch["h_img"], batch["h_lang"], batch["lang_mask"], views=len(samples.views))
-            losses.append(float(model.loss(p, r, batch["masks"], batch["labels"])["loss"]) * len(r))
-            y = batch["labels"].cpu().numpy()
-            counts.add(model.ready(r).cpu().numpy(), y)
-            for pi, mi, yi in zip(p.cpu().numpy(), batch["masks"].cpu().numpy(), y):
-                if yi:
-                    ious.append(iou(pi >= FOCUS_THRESHOLD, mi))
+        for scored in scored_batches(model, samples, batch_size, device):
+            losses.append(scored.loss)
+            counts.add(scored.ready, scored.labels)
+            ious += [iou(pi >= FOCUS_THRESHOLD, mi) for pi, mi, yi in zip(scored.p, scored.masks, scored.labels) if yi]
     return {"loss": sum(losses) / max(counts.n, 1), "focus_iou": float(np.mean(ious)) if ious else None,
             "ready_accuracy": counts.accuracy, "ready_f1": counts.f1, "samples": counts.n}
 
@@ -91,28 +87,76 @@ def code_sha256() -> str:
     return digest.hexdigest()
 
 
+class TrainStage(Stage[TrainConfig]):
+    """The cache and its frames in, the heads out: one job (a training run), under the same protocol as the
+    sharded stages (a completion marker, so a re-run with the same inputs and parameters trains nothing;
+    meta/info.json; meta/report.json with the curves)."""
+
+    name = "train-heads"
+    unit = "run"
+    bar = False  # one job: its own bar counts the training samples
+
+    def __init__(self, config: TrainConfig, out: Path, hidden_dir: Path, frames_dir: Path, progress=None):
+        super().__init__(config, out)
+        self.hidden_dir, self.frames_dir, self.bar = Path(hidden_dir), Path(frames_dir), progress
+
+    def input_folders(self) -> list[Path]:
+        return [self.hidden_dir, self.frames_dir]
+
+    def samples(self):
+        """(cache, training samples, evaluation samples); refuses an empty split in one line."""
+        config = self.config
+        cache, frames = HiddenCache(self.hidden_dir), Frames(self.frames_dir)
+        train_set, eval_set = cache.samples(config.train_split, frames), cache.samples(config.eval_split, frames)
+        for split, samples, role in ((config.train_split, train_set, "trains on"),
+                                     (config.eval_split, eval_set, "evaluates after every epoch")):
+            if not len(samples):
+                raise ArtifactError(f"{self.hidden_dir}: no cached pairs in split {split!r}, which train-heads "
+                                    f"{role}: give it demos (replay's manifest, `split.{split}`) and re-run replay")
+        return cache, train_set, eval_set
+
+    def plan(self) -> Plan:
+        self.samples()
+        # the input folders' meta/info.json: each names every shard's fingerprint, so it stands for their bytes
+        return Plan([self.job(0, {str(folder / layout.INFO): sha256_file(folder / layout.INFO)
+                                  for folder in self.input_folders()})])
+
+    def worker(self):
+        return torch_threads(self.config.threads)
+
+    def run_one(self, job: Job, state) -> ShardResult:
+        cache, train_set, eval_set = self.samples()
+        curves = fit(cache, train_set, eval_set, self.out, self.config, self.bar)
+        files = [self.out / HEADS_FILE, self.out / "config.json", self.out / "metrics.json", self.out / CURVES]
+        return self.result(job, len(train_set), files, curves=curves, train_samples=len(train_set),
+                           eval_samples=len(eval_set))
+
+    def finish(self, results: list[ShardResult], run: Run) -> Report:
+        stats = results[0].stats
+        result = TrainResult(self.out, stats["train_samples"], stats["eval_samples"], stats["curves"])
+        return self.conclude(results, run, headline=result.headline,
+                             report={key: stats[key] for key in ("train_samples", "eval_samples", "curves")})
+
+
+CURVES = "plots/curves.json"
+
+
 def train(hidden_dir: Path, frames_dir: Path, out: Path, config: TrainConfig, progress=None) -> TrainResult:
     """Train the heads; write heads.safetensors, config.json, metrics.json and plots/curves.json under `out`.
     `progress(total)` makes the progress bar (a tqdm, or anything with `update(n)` and `close()`), counted in
     samples; it is called once the inputs are checked."""
-    check_out(out, [hidden_dir, frames_dir])
-    with torch_threads(config.threads):
-        return _train(hidden_dir, frames_dir, Path(out), config, progress)
+    report = run_stage(TrainStage(config, out, hidden_dir, frames_dir, progress))
+    details = report.details
+    return TrainResult(Path(out), details["train_samples"], details["eval_samples"], details["curves"])
 
 
-def _train(hidden_dir: Path, frames_dir: Path, out: Path, config: TrainConfig, progress) -> TrainResult:
+def fit(cache, train_set: Samples, eval_set: Samples, out: Path, config: TrainConfig, progress) -> list[dict]:
+    """The training run: heads.safetensors, config.json, metrics.json and the curves under `out`; the curves."""
     import torch
 
     from premover_data.heads.model import HeadsConfig, PremoverHeads, parameter_count
 
     torch.manual_seed(config.seed)
-    cache, frames = HiddenCache(hidden_dir), Frames(frames_dir)
-    train_set, eval_set = cache.samples(config.train_split, frames), cache.samples(config.eval_split, frames)
-    for split, samples, role in ((config.train_split, train_set, "trains on"),
-                                 (config.eval_split, eval_set, "evaluates after every epoch")):
-        if not len(samples):
-            raise ArtifactError(f"{hidden_dir}: no cached pairs in split {split!r}, which train-heads {role}: give "
-                                f"it demos (replay's manifest, `split.{split}`) and re-run replay")
     heads_config = HeadsConfig(width=cache.width, hidden=config.hidden, embedding=config.embedding)
     device = pick_device(config.device)
     model = PremoverHeads(heads_config).to(device)
@@ -149,5 +193,5 @@ def _train(hidden_dir: Path, frames_dir: Path, out: Path, config: TrainConfig, p
     write_json_atomic(out / "metrics.json", {"train_samples": len(train_set), "eval_split": config.eval_split,
                                              "untrained": {k: v for k, v in curves[0].items() if k.startswith("eval_")},
                                              **final})
-    write_json_atomic(out / "plots" / "curves.json", curves)
-    return TrainResult(out, len(train_set), len(eval_set), curves)
+    write_json_atomic(out / CURVES, curves)
+    return curves
