@@ -21,6 +21,7 @@ stages:
       - premover_data/cli
       - premover_data/manifest.py
       - premover_data/parameters.py
+      - premover_data/benchmarks.py
     params:
       - demos
     outs:
@@ -48,6 +49,7 @@ stages:
       - premover_data/manifest.py
       - premover_data/parameters.py
       - premover_data/show.py
+      - premover_data/benchmarks.py
     params:
       - replay
     outs:
@@ -117,6 +119,8 @@ stages:
       - premover_data/manifest.py
       - premover_data/parameters.py
       - premover_data/sources
+      - premover_data/benchmarks.py
+      - premover_data/sim
     params:
       - cache
     outs:
@@ -141,6 +145,8 @@ stages:
       - premover_data/manifest.py
       - premover_data/parameters.py
       - premover_data/sources
+      - premover_data/benchmarks.py
+      - premover_data/sim
     params:
       - heads
     outs:
@@ -175,6 +181,8 @@ stages:
       - premover_data/manifest.py
       - premover_data/parameters.py
       - premover_data/sources
+      - premover_data/benchmarks.py
+      - premover_data/sim
     metrics:
       - data/eval/metrics.json:
           cache: false
@@ -204,6 +212,7 @@ stages:
       - premover_data/executors
       - premover_data/cli
       - premover_data/parameters.py
+      - premover_data/benchmarks.py
     params:
       - rollout
     outs:

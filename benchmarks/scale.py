@@ -74,8 +74,7 @@ def params_train_share(rule: dict, per_file: int) -> float:
 
 def rollout_cost(params: dict, name: str) -> tuple[int, float]:
     """(episodes, GPU-seconds) of the pipeline's rollouts (LIBERO's calibration sweep included), one worker a GPU."""
-    from premover_data.rollout.tasks import (LIBERO_MAX_STEPS, VLA_ARENA_LONG_HORIZON_MAX_STEPS,
-                                             VLA_ARENA_MAX_STEPS)
+    from premover_data.benchmarks import Libero, VlaArena
 
     rollout = params["rollout"]
     first, last = map(int, str(rollout["episodes"]).split("-"))
@@ -84,8 +83,8 @@ def rollout_cost(params: dict, name: str) -> tuple[int, float]:
     episodes, seconds = 0, 0.0
     for suite, setting in rollout["suites"].items():
         tasks = len(range(*(lambda a, b: (a, b + 1))(*map(int, str(setting["tasks"]).split("-")))))
-        budget = setting["max_steps"] or (LIBERO_MAX_STEPS.get(suite) or (
-            VLA_ARENA_LONG_HORIZON_MAX_STEPS if suite == "long_horizon" else VLA_ARENA_MAX_STEPS))
+        budget = setting["max_steps"] or (Libero.MAX_STEPS.get(suite) or (
+            VlaArena.LONG_HORIZON_MAX_STEPS if suite == "long_horizon" else VlaArena.MAX_STEPS))
         runs = tasks * (last - first + 1) * protocols
         if name == "libero":
             runs += tasks * 5 * CALIBRATION_ALPHAS  # calibrate: episodes 10-14, premover, each alpha

@@ -28,18 +28,19 @@ from pathlib import Path
 
 import yaml
 
+from premover_data.benchmarks import BENCHMARKS, benchmark
 from premover_data.errors import ManifestError
 from premover_data.io import sha256_file, write_text_atomic
 
 SPLITS = ("train", "calibration", "evaluation")
-LIBERO_SPLIT = {"train": (0, 9), "calibration": (10, 14), "evaluation": (15, 49)}
-VLA_ARENA_SPLIT = {"train": (0, 7), "calibration": (10, 14), "evaluation": (15, 49)}
+LIBERO_SPLIT = BENCHMARKS["libero"].split
+VLA_ARENA_SPLIT = BENCHMARKS["vla_arena"].split
 UNASSIGNED = "unassigned"
 
 
-def benchmark_split(benchmark: str) -> dict[str, tuple[int, int]]:
+def benchmark_split(name: str) -> dict[str, tuple[int, int]]:
     """A benchmark's own split rule, for inputs that come without a manifest."""
-    return VLA_ARENA_SPLIT if benchmark == "vla_arena" else LIBERO_SPLIT
+    return benchmark(name).split
 
 
 def rule_text(rule: dict[str, tuple[int, int]]) -> str:

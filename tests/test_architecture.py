@@ -105,7 +105,8 @@ def dvc_stages():
             stage = stage.get("do", stage)
             commands = [part.split()[1] for part in str(stage["cmd"]).split("&&")]
             prefix = "" if dvc_file.parent == root else "../../"
-            yield dvc_file, name, commands, [d[len(prefix):] for d in stage["deps"] if d.startswith(prefix + "premover_data")]
+            code = [d[len(prefix):] for d in stage["deps"] if d.startswith(prefix + "premover_data")]
+            yield dvc_file, name, commands, code
 
 
 def test_every_dvc_stage_depends_on_all_the_code_its_commands_import():
@@ -113,3 +114,27 @@ def test_every_dvc_stage_depends_on_all_the_code_its_commands_import():
     api.py included): a change anywhere in that code re-runs it."""
     for dvc_file, name, commands, deps in dvc_stages():
         assert set(code_dependencies(commands)) <= set(deps), (dvc_file, name, commands)
+
+
+def test_no_branch_on_a_benchmarks_name_outside_the_registry():
+    """What differs between benchmarks is asked of their entry (premover_data/benchmarks.py); only the readers,
+    which tell a file's benchmark, and the instruction rule they apply (sources/bddl.py) name one."""
+    import re
+
+    branch = re.compile(r"(benchmark|simulator)\s*[!=]=|Simulator\.(libero|vla_arena)"
+                        r"""|[!=]= ["'](libero|vla_arena)["']""")
+    found = [f"{p.relative_to(PACKAGE)}:{n}" for p in PACKAGE.rglob("*.py")
+             if p.name != "benchmarks.py" and p.parent.name != "sources"
+             for n, line in enumerate(p.read_text().splitlines(), 1) if branch.search(line.split("#")[0])]
+    assert found == []
+    assert branch.search('if demo.benchmark == "libero":') and branch.search("if simulator == Simulator.vla_arena:")
+
+
+def test_every_benchmark_entry_answers_for_its_suites():
+    from premover_data.benchmarks import BENCHMARKS, SIMULATORS, benchmark_of_suite
+
+    assert benchmark_of_suite("libero_goal").name == "libero"
+    assert benchmark_of_suite("safety_static_obstacles/level_1").name == "vla_arena"
+    for entry in BENCHMARKS.values():
+        assert entry.simulator in SIMULATORS and entry.name in SIMULATORS[entry.simulator].runs
+        assert set(entry.split) == {"train", "calibration", "evaluation"}

@@ -15,6 +15,8 @@ stages:
       - ../../premover_data/io.py
       - ../../premover_data/errors.py
       - ../../premover_data/cli
+      - ../../premover_data/benchmarks.py
+      - ../../premover_data/sim
     params:
       - data
     outs:
@@ -40,6 +42,7 @@ stages:
       - ../../premover_data/language
       - ../../premover_data/manifest.py
       - ../../premover_data/parameters.py
+      - ../../premover_data/benchmarks.py
     params:
       - replay
     outs:
@@ -88,6 +91,8 @@ stages:
       - ../../premover_data/manifest.py
       - ../../premover_data/parameters.py
       - ../../premover_data/sources
+      - ../../premover_data/benchmarks.py
+      - ../../premover_data/sim
     params:
       - cache
     outs:
@@ -113,6 +118,8 @@ stages:
       - ../../premover_data/manifest.py
       - ../../premover_data/parameters.py
       - ../../premover_data/sources
+      - ../../premover_data/benchmarks.py
+      - ../../premover_data/sim
     params:
       - heads
     outs:
@@ -149,6 +156,8 @@ stages:
       - ../../premover_data/manifest.py
       - ../../premover_data/parameters.py
       - ../../premover_data/sources
+      - ../../premover_data/benchmarks.py
+      - ../../premover_data/sim
     metrics:
       - data/eval/metrics.json:
           cache: false
@@ -182,6 +191,7 @@ stages:
         - ../../premover_data/errors.py
         - ../../premover_data/layout.py
         - ../../premover_data/parameters.py
+        - ../../premover_data/benchmarks.py
       params:
         - calibrate
         - rollout
@@ -232,6 +242,7 @@ stages:
         - ../../premover_data/errors.py
         - ../../premover_data/layout.py
         - ../../premover_data/parameters.py
+        - ../../premover_data/benchmarks.py
       params:
         - rollout
       outs:

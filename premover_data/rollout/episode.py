@@ -22,9 +22,9 @@ import numpy as np
 import torch
 
 from premover_data.backbones.prompts import clean
+from premover_data.benchmarks import ENV_SEED
 from premover_data.io import config_hash
 from premover_data.rollout.clock import Gate, Protocol, StreamingClock
-from premover_data.rollout.tasks import ENV_SEED
 from premover_data.sim.orientation import policy_image_from_robosuite
 from premover_data.sim.resize import Resize, resize
 from premover_data.sim.robot import quat2axisangle

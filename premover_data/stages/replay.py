@@ -19,6 +19,7 @@ import numpy as np
 
 from premover_data import layout, parameters
 from premover_data.artifacts.frames import encode_png, image_cell
+from premover_data.benchmarks import benchmark
 from premover_data.errors import ConfigError, DemoProblem, SceneError
 from premover_data.io import portable, sha256_file
 from premover_data.language.prefixes import PREFIXES_PER_FRAME
@@ -111,11 +112,8 @@ def bddl_scene(demo) -> str:
     from premover_data.sim.scene import scene_from_bddl
 
     with tempfile.TemporaryDirectory() as tmp:
-        if demo.benchmark == "libero":
-            from premover_data.sources.libero import bddl_path
-
-            path = bddl_path(demo.suite, demo.task)
-        else:
+        path = benchmark(demo.benchmark).bddl_file(demo.suite, demo.task)  # LIBERO's packaged task file
+        if path is None:
             path = Path(tmp) / f"{demo.task}.bddl"
             path.write_text(demo.bddl or "", encoding="utf-8")
         if not path.is_file():
@@ -173,7 +171,7 @@ def scene_for(worker: WorkerScene, demo, config: ReplayConfig, report: dict):
     try:
         scene = Scene.from_xml(xml, asset_roots(config.asset_roots))
     except SceneError as exc:
-        if demo.benchmark != "libero" or report["scene"] != "recorded":
+        if not benchmark(demo.benchmark).packaged_bddl or report["scene"] != "recorded":
             raise
         report["scene_note"] = f"built from LIBERO's BDDL ({exc})"
         scene = Scene.from_xml(bddl_scene(demo), asset_roots(config.asset_roots))

@@ -30,6 +30,7 @@ from pathlib import Path
 
 from premover_data import layout, parameters
 from premover_data.backbones.checkpoint import resolve
+from premover_data.benchmarks import SIMULATORS
 from premover_data.backbones.options import PromptFormat
 from premover_data.errors import ConfigError
 from premover_data.executors.threads import DEFAULT_THREADS, torch_threads
@@ -152,14 +153,7 @@ class RolloutWorker:
         600 steps)."""
         key = (bddl, simulator, steps)
         if key not in self.envs:
-            if simulator == Simulator.vla_arena:
-                from premover_data.sim.remote import RemoteEnv
-
-                self.envs[key] = RemoteEnv(bddl, camera_size=256, horizon=steps + 1)
-            else:
-                from premover_data.sim.libero_env import RolloutEnv
-
-                self.envs[key] = RolloutEnv(bddl, camera_size=256, horizon=steps + 1)
+            self.envs[key] = SIMULATORS[simulator].make(bddl, camera_size=256, horizon=steps + 1)
         return self.envs[key]
 
     def __post_init__(self):
@@ -232,10 +226,7 @@ class RolloutStage(Stage[RolloutConfig]):
                 raise ConfigError(f"--tasks {index}: {config.suite} has tasks 0-{len(tasks) - 1}")
             task = tasks[index]
             simulator = task.simulator(config.simulator)
-            if simulator == Simulator.vla_arena:
-                from premover_data.sim.arena_setup import arena_python
-
-                arena_python()  # set up, or one line now rather than a failure per episode
+            SIMULATORS[simulator].ready()  # set up, or one line now rather than a failure per episode
             for number, episode in enumerate(config.episodes):
                 task.start(episode)  # refuses an episode beyond the task's initial states
                 for protocol in map(Protocol, config.protocols):
