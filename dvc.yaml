@@ -15,7 +15,7 @@ stages:
       - premover_data/schema.py
       - premover_data/artifacts
       - premover_data/io.py
-      - premover_data/layout.py
+      - premover_data/paths.py
       - premover_data/errors.py
       - premover_data/executors
       - premover_data/cli
@@ -41,7 +41,7 @@ stages:
       - premover_data/schema.py
       - premover_data/artifacts
       - premover_data/io.py
-      - premover_data/layout.py
+      - premover_data/paths.py
       - premover_data/errors.py
       - premover_data/executors
       - premover_data/cli
@@ -50,6 +50,8 @@ stages:
       - premover_data/parameters.py
       - premover_data/show.py
       - premover_data/benchmarks.py
+      - premover_data/paper.py
+      - premover_data/transforms
     params:
       - replay
     outs:
@@ -67,7 +69,7 @@ stages:
       - premover_data/schema.py
       - premover_data/artifacts
       - premover_data/io.py
-      - premover_data/layout.py
+      - premover_data/paths.py
       - premover_data/errors.py
       - premover_data/executors
       - premover_data/cli
@@ -86,7 +88,7 @@ stages:
       - premover_data/schema.py
       - premover_data/artifacts
       - premover_data/io.py
-      - premover_data/layout.py
+      - premover_data/paths.py
       - premover_data/errors.py
       - premover_data/executors
       - premover_data/backbones
@@ -105,14 +107,14 @@ stages:
       - data/frames
       - data/prefixes
       - data/backbone
-      - premover_data/stages/cache.py
+      - premover_data/stages/cache_hidden.py
       - premover_data/backbones
       - premover_data/api.py
       - premover_data/stages/base.py
       - premover_data/schema.py
       - premover_data/artifacts
       - premover_data/io.py
-      - premover_data/layout.py
+      - premover_data/paths.py
       - premover_data/errors.py
       - premover_data/executors
       - premover_data/cli
@@ -132,13 +134,13 @@ stages:
     deps:
       - data/hidden
       - premover_data/heads
-      - premover_data/stages/heads.py
+      - premover_data/stages/train_heads.py
       - premover_data/api.py
       - premover_data/stages/base.py
       - premover_data/schema.py
       - premover_data/artifacts
       - premover_data/io.py
-      - premover_data/layout.py
+      - premover_data/paths.py
       - premover_data/errors.py
       - premover_data/executors
       - premover_data/cli
@@ -147,6 +149,7 @@ stages:
       - premover_data/sources
       - premover_data/benchmarks.py
       - premover_data/sim
+      - premover_data/paper.py
     params:
       - heads
     outs:
@@ -166,7 +169,7 @@ stages:
       - data/heads/heads.safetensors
       - data/hidden
       - premover_data/stages/evaluate.py
-      - premover_data/stages/heads.py
+      - premover_data/stages/train_heads.py
       - premover_data/heads
       - premover_data/show.py
       - premover_data/api.py
@@ -174,7 +177,7 @@ stages:
       - premover_data/schema.py
       - premover_data/artifacts
       - premover_data/io.py
-      - premover_data/layout.py
+      - premover_data/paths.py
       - premover_data/errors.py
       - premover_data/executors
       - premover_data/cli
@@ -183,6 +186,7 @@ stages:
       - premover_data/sources
       - premover_data/benchmarks.py
       - premover_data/sim
+      - premover_data/paper.py
     metrics:
       - data/eval/metrics.json:
           cache: false
@@ -207,12 +211,14 @@ stages:
       - premover_data/schema.py
       - premover_data/artifacts
       - premover_data/io.py
-      - premover_data/layout.py
+      - premover_data/paths.py
       - premover_data/errors.py
       - premover_data/executors
       - premover_data/cli
       - premover_data/parameters.py
       - premover_data/benchmarks.py
+      - premover_data/paper.py
+      - premover_data/transforms
     params:
       - rollout
     outs:

@@ -106,7 +106,7 @@ def main() -> None:
     from premover_data.artifacts.frames import Frames
     from premover_data.artifacts.prefixes import Prefixes
     from premover_data.stages.base import execute
-    from premover_data.stages.cache import CacheConfig, CacheStage
+    from premover_data.stages.cache_hidden import CacheConfig, CacheStage
 
     config = CacheConfig(checkpoint=args.checkpoint, batch_size=args.batch_size, attention=args.attention)
     frames, pairs = Frames(args.frames).read_shard(0), Prefixes(args.prefixes).read_shard(0)

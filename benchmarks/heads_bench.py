@@ -30,7 +30,7 @@ def main() -> None:
     from premover_data.artifacts.frames import Frames
     from premover_data.artifacts.hidden import HiddenCache
     from premover_data.heads.model import HeadsConfig, PremoverHeads
-    from premover_data.io import pick_device
+    from premover_data.executors.devices import pick_device
 
     samples = HiddenCache(args.hidden).samples("train", Frames(args.frames))
     device = pick_device(args.device)

@@ -41,7 +41,7 @@ def compare(args) -> None:
     from premover_data.executors.ray import connect, run_ray
     from premover_data.io import sha256_file
     from premover_data.stages.base import execute
-    from premover_data.stages.cache import CacheConfig, CacheStage
+    from premover_data.stages.cache_hidden import CacheConfig, CacheStage
 
     config = CacheConfig(checkpoint=args.checkpoint, batch_size=args.batch_size, device="cpu")
     connect(None)

@@ -160,7 +160,7 @@ def rendering(args) -> None:
     from premover_data.rollout.policy import load_premover
     from premover_data.rollout.tasks import suite_tasks
     from premover_data.sim.libero_env import RolloutEnv
-    from premover_data.sim.resize import Resize
+    from premover_data.transforms.resize import Resize
 
     task = suite_tasks(args.suite)[args.task]
     init, seed = task.start(15)

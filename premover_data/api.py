@@ -99,7 +99,7 @@ def cache_hidden(frames_dir: Path, prefixes_dir: Path, out: Path, config, worker
                  executor: str = Executor.local, ray: RayOptions | None = None) -> Report:
     """Hidden states of every (frame, prefix) pair at one layer, sharded and resumable; refuses to start when the
     projected size exceeds the free disk space."""
-    from premover_data.stages.cache import CacheStage
+    from premover_data.stages.cache_hidden import CacheStage
 
     return run_stage(CacheStage(config, out, frames_dir, prefixes_dir), executor=executor, workers=workers, ray=ray)
 
@@ -138,7 +138,7 @@ def train_heads(hidden_dir: Path, frames_dir: Path, out: Path, config):
     """Train Premover's heads on the cache; heads.safetensors, config.json, metrics.json, plots/curves.json."""
     from tqdm import tqdm
 
-    from premover_data.stages.heads import train
+    from premover_data.stages.train_heads import train
 
     return train(hidden_dir, frames_dir, out, config,
                  progress=lambda total: tqdm(total=total, desc="train-heads", unit="sample"))

@@ -111,12 +111,3 @@ def read_ahead(items: Iterable, depth: int = 2) -> Iterator:
                 ready.get_nowait()
             except queue.Empty:
                 thread.join(0.01)
-
-
-def pick_device(device: str) -> str:
-    """auto: cuda when torch sees a GPU, else cpu."""
-    if device != "auto":
-        return device
-    import torch
-
-    return "cuda" if torch.cuda.is_available() else "cpu"

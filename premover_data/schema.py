@@ -1,4 +1,4 @@
-"""Every artifact's schema and every number of the data contract, declared once. Writers are given the pyarrow
+"""Every artifact's schema and every number of the data contract, declared once (the method's own numbers: paper.py). Writers are given the pyarrow
 schema built here; the readers in `artifacts/` validate with it."""
 
 from __future__ import annotations
@@ -19,16 +19,6 @@ VIEWS = ("agentview", "eye_in_hand")
 TENSOR_IMAGE = "image"  # (pairs, image tokens, d): image-patch hidden states of each pair
 TENSOR_LANG = "lang"  # (prefix tokens of all pairs, d): each prefix's own tokens, packed
 BYTES_PER_ELEMENT = {"bfloat16": 2, "float16": 2, "float32": 4}
-
-# Heads and their evaluation.
-FOCUS_THRESHOLD = 0.5  # a patch is in the focus map when p >= this (IoU against the target mask)
-FIGURE_THRESHOLD = 0.8  # the qualitative figure's highlighted patches, as the paper's figure
-TOP_K = 10  # K of readiness's top-K mean and of precision at K
-PAPER_ALPHA = 0.2  # the injection floor the paper calibrated on LIBERO (App. A)
-
-# The streaming clock (paper Appendix D): one tokenizer token every 12 simulator steps, the policy at ~13 Hz.
-STEPS_PER_TOKEN = 12
-POLICY_HZ = 13.0
 
 # Hugging Face `datasets`' Image feature: a struct of the encoded bytes and an optional path, declared in the
 # Parquet schema's "huggingface" metadata so `load_dataset("parquet")` and the Hub viewer decode it as an image.

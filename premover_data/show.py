@@ -8,7 +8,8 @@ import numpy as np
 
 from premover_data.artifacts.frames import Frames, decode_image
 from premover_data.errors import ArtifactError
-from premover_data.schema import FIGURE_THRESHOLD, GRID, VIEWS
+from premover_data.paper import FIGURE_THRESHOLD
+from premover_data.schema import GRID, VIEWS
 
 
 def _heat(values: np.ndarray, size: int) -> np.ndarray:

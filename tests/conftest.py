@@ -146,7 +146,7 @@ def prefixes_dir(replayed, tmp_path_factory):
 def cached(replayed, prefixes_dir, backbone_dir, tmp_path_factory):
     """(CacheResult, cache folder, CacheConfig) of the test frames and prefixes on the tiny backbone."""
     from premover_data import api
-    from premover_data.stages.cache import CacheConfig
+    from premover_data.stages.cache_hidden import CacheConfig
 
     config = CacheConfig(checkpoint=str(backbone_dir), batch_size=8)
     return built_once(tmp_path_factory, "hidden",
@@ -156,7 +156,7 @@ def cached(replayed, prefixes_dir, backbone_dir, tmp_path_factory):
 @pytest.fixture(scope="session")
 def heads_file(cached, replayed, tmp_path_factory):
     """Heads trained one epoch on the test cache (the rollout tests' heads). Read-only."""
-    from premover_data.stages.heads import TrainConfig, train
+    from premover_data.stages.train_heads import TrainConfig, train
 
     def build(out):
         train(cached[1], replayed[1], out, TrainConfig(epochs=1, lr=1e-3, batch_size=16, eval_split="train",

@@ -71,9 +71,10 @@ def test_no_module_over_400_lines():
 # import every stage)
 COMMAND_MODULES = {"demos": ["stages.demos"], "replay": ["stages.replay"], "prefixes": ["stages.prefixes"],
                    "backbone": ["backbones.tiny", "backbones.actions", "sources.libero"],
-                   "cache-hidden": ["stages.cache"], "train-heads": ["stages.heads"], "evaluate": ["stages.evaluate"],
+                   "cache-hidden": ["stages.cache_hidden"], "train-heads": ["stages.train_heads"], "evaluate": ["stages.evaluate"],
                    "rollout": ["stages.rollout"], "verify": ["manifest"], "show": ["show"]}
-PACKAGES = {"artifacts", "backbones", "cli", "executors", "heads", "language", "rollout", "sim", "sources", "stages"}
+PACKAGES = {"artifacts", "backbones", "cli", "executors", "heads", "language", "rollout", "sim", "sources", "stages",
+            "transforms"}
 
 
 def code_dependencies(commands: list[str]) -> list[str]:

@@ -11,7 +11,7 @@ import h5py
 import numpy as np
 import pytest
 
-from premover_data import api, layout
+from premover_data import api, paths
 from premover_data.artifacts.frames import Frames
 from premover_data.errors import EXIT_OK, EXIT_REJECTED, EXIT_USAGE
 from premover_data.stages.replay import ReplayConfig
@@ -63,7 +63,7 @@ FILE_CASES = {
 
 def assert_no_partial_files(out):
     assert list(out.rglob("*.tmp")) == []
-    if (out / layout.INFO).is_file():
+    if (out / paths.INFO).is_file():
         Frames(out)  # every listed shard opens, carries its fingerprint and matches the schema
 
 
@@ -78,7 +78,7 @@ def test_a_bad_file_is_one_line_and_the_good_one_is_replayed(case, demo_file, tm
     episodes = set(Frames(tmp_path / "out").table(columns=["episode"])["episode"].to_pylist())
     assert episodes == {f"libero/{SUITE}/{TASK}/demo_{d}" for d in (0, 1)}  # the good file, whole
     assert_no_partial_files(tmp_path / "out")
-    report = json.loads((tmp_path / "out" / layout.REPORT).read_text())
+    report = json.loads((tmp_path / "out" / paths.REPORT).read_text())
     assert [p["file"] for p in report["problems"]] == [str(bad)]
 
 
@@ -140,7 +140,7 @@ def test_a_manifest_file_changed_after_pinning_is_refused(demo_file, tmp_path):
     lines = {p.path: p.problem for p in result.problems}
     assert "the file changed since it was pinned" in lines[same_size]
     assert "re-download it" in lines[shorter] and set(lines) == {same_size, shorter}
-    info = json.loads((tmp_path / "out" / layout.INFO).read_text())
+    info = json.loads((tmp_path / "out" / paths.INFO).read_text())
     assert list(info["inputs"]) == [str(good)]  # the provenance names only what was read
 
 
@@ -159,7 +159,7 @@ def test_a_target_never_in_view_is_flagged_per_demo(demo_file, tmp_path):
     result = api.replay(tmp_path / "out", FAST, files=[bad])
     sunk = [w for w in result.warnings if "demo_1" in w and "plate_1" in w]
     assert len(sunk) == 2 and all("never in the" in w for w in sunk)
-    report = json.loads((tmp_path / "out" / layout.REPORT).read_text())
+    report = json.loads((tmp_path / "out" / paths.REPORT).read_text())
     demo_1 = next(d for d in report["per_demo"] if d["episode"].endswith("demo_1"))
     assert {v: "plate_1" in names for v, names in demo_1["targets_never_visible"].items()} == {
         "agentview": True, "eye_in_hand": True}
@@ -179,7 +179,7 @@ def test_exit_codes(demo_file, tmp_path):
     mixed = cli("replay", bad, demo_file, "--out", tmp_path / "mixed", *FAST_ARGS)
     assert mixed.returncode == EXIT_REJECTED and "Traceback" not in mixed.stderr
     assert f"{bad}: data.attrs['env_args'] is not JSON" in mixed.stderr
-    assert json.loads((tmp_path / "mixed" / layout.REPORT).read_text())["rows"] > 0
+    assert json.loads((tmp_path / "mixed" / paths.REPORT).read_text())["rows"] > 0
     usage = cli("replay", demo_file, "--out", tmp_path / "u", "--render-size", "250")
     assert usage.returncode == EXIT_USAGE and usage.stderr.strip() == "error: render-size 250 is not a multiple of 16"
     inspect = cli("inspect", bad)
@@ -216,7 +216,7 @@ def test_a_truncated_shard_in_an_input_folder_is_one_line(replayed, tmp_path):
 
     copy = tmp_path / "frames"
     shutil.copytree(replayed[1], copy)
-    shard = layout.shard_path(copy, 1)
+    shard = paths.shard_path(copy, 1)
     shard.write_bytes(shard.read_bytes()[:1000])
     with pytest.raises(ArtifactError, match=r"shard-00001.parquet: cannot be read .*truncated or damaged"):
         Frames(copy)
@@ -241,7 +241,7 @@ def test_a_stage_never_runs_on_nothing(demo_file, cached, replayed, tmp_path):
     """Every input refused: replay exits 3 with 0 frames, and the stages after it stop in one line instead of
     writing 0 rows; heads whose evaluation split is empty stop before training instead of reporting nan."""
     from premover_data.errors import ArtifactError
-    from premover_data.stages.heads import TrainConfig
+    from premover_data.stages.train_heads import TrainConfig
     from premover_data.stages.prefixes import PrefixesConfig
 
     bad = damaged(demo_file, tmp_path, "empty", no_demos)

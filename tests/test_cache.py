@@ -10,11 +10,11 @@ import torch
 
 pytest.importorskip("lerobot")
 
-from premover_data import api, layout  # noqa: E402
+from premover_data import api, paths  # noqa: E402
 from premover_data.io import sha256_file  # noqa: E402
 from premover_data.schema import HIDDEN_INDEX  # noqa: E402
 from premover_data.artifacts.hidden import HiddenCache  # noqa: E402
-from premover_data.stages.cache import CacheConfig, Encoder  # noqa: E402
+from premover_data.stages.cache_hidden import CacheConfig, Encoder  # noqa: E402
 
 
 def test_index_covers_every_pair(cached, prefixes_dir):
@@ -27,9 +27,9 @@ def test_index_covers_every_pair(cached, prefixes_dir):
         sorted(zip(prefixes["frame_key"].to_pylist(), prefixes["prefix_id"].to_pylist()))
     assert result.rows == index.num_rows
     assert set(index["layer"].to_pylist()) == {12} and set(index["prompt_format"].to_pylist()) == {"openpi"}
-    info = json.loads((out / layout.INFO).read_text())
+    info = json.loads((out / paths.INFO).read_text())
     assert info["details"]["backbone"] == index["backbone"][0].as_py() and info["details"]["width"] == 64
-    assert info["templates"]["tensors"] == layout.TENSORS
+    assert info["templates"]["tensors"] == paths.TENSORS
 
 
 def test_cache_round_trip_is_bit_exact(cached, replayed, prefixes_dir):
@@ -37,16 +37,16 @@ def test_cache_round_trip_is_bit_exact(cached, replayed, prefixes_dir):
     a pair computed alone agrees to float tolerance (batching only pads)."""
     import pyarrow.parquet as pq
 
-    from premover_data.stages import cache as stage
+    from premover_data.stages import cache_hidden as stage
 
     _, out, config = cached
-    frames = pq.read_table(layout.shard_path(replayed[1], 0)).to_pylist()
-    pairs = pq.read_table(layout.shard_path(prefixes_dir, 0)).to_pylist()
+    frames = pq.read_table(paths.shard_path(replayed[1], 0)).to_pylist()
+    pairs = pq.read_table(paths.shard_path(prefixes_dir, 0)).to_pylist()
     encoder = Encoder(config).get()
     cache = HiddenCache(out)
     computed = {(p["frame_key"], p["prefix_id"]): (img, lang, span) for p, img, lang, span in
                 stage.encode_pairs(encoder, frames, pairs, config.batch_size)}
-    index = pq.read_table(layout.index_path(out, 0)).to_pylist()
+    index = pq.read_table(paths.index_path(out, 0)).to_pylist()
     assert len(index) == len(computed) == len(pairs)
     for row in index:
         image, lang = cache.pair(row)
@@ -80,9 +80,9 @@ def test_resume_after_kill(cached, replayed, prefixes_dir, backbone_dir, tmp_pat
             "--checkpoint", str(backbone_dir), "--batch-size", "8", "--out", str(tmp_path)]
     proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     deadline = time.time() + 300
-    while not layout.done_path(tmp_path, 0).exists() and time.time() < deadline and proc.poll() is None:
+    while not paths.done_path(tmp_path, 0).exists() and time.time() < deadline and proc.poll() is None:
         time.sleep(0.05)
-    assert layout.done_path(tmp_path, 0).exists()
+    assert paths.done_path(tmp_path, 0).exists()
     proc.send_signal(signal.SIGKILL)
     proc.wait()
     again = subprocess.run(args, capture_output=True, text=True, timeout=600)
@@ -90,4 +90,4 @@ def test_resume_after_kill(cached, replayed, prefixes_dir, backbone_dir, tmp_pat
     assert "(1 already done)" in again.stdout
     assert list(tmp_path.rglob("*.tmp")) == []
     for shard in (0, 1):
-        assert sha256_file(layout.tensors_path(tmp_path, shard)) == sha256_file(layout.tensors_path(out, shard))
+        assert sha256_file(paths.tensors_path(tmp_path, shard)) == sha256_file(paths.tensors_path(out, shard))

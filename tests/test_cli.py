@@ -95,7 +95,7 @@ def test_prefixes_cli_equals_api(replayed, prefixes_dir, tmp_path):
 def test_backbone_cache_heads_and_evaluate_cli_equal_api(backbone_dir, replayed, prefixes_dir, cached, tmp_path):
     from premover_data import api
     from premover_data.stages.evaluate import EvaluateConfig
-    from premover_data.stages.heads import TrainConfig
+    from premover_data.stages.train_heads import TrainConfig
 
     cli("backbone", "--out", tmp_path / "backbone")
     same_files(tmp_path / "backbone", backbone_dir, "*.safetensors")
@@ -135,9 +135,9 @@ def test_params_yaml_documents_the_config_defaults():
 
     import yaml
 
-    from premover_data.stages.cache import CacheConfig
+    from premover_data.stages.cache_hidden import CacheConfig
     from premover_data.stages.demos import DemosConfig
-    from premover_data.stages.heads import TrainConfig
+    from premover_data.stages.train_heads import TrainConfig
     from premover_data.stages.prefixes import PrefixesConfig
     from premover_data.stages.replay import ReplayConfig
     from premover_data.stages.rollout import RolloutConfig

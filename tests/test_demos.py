@@ -45,7 +45,7 @@ def test_scripted_policy_approaches_the_manipulated_object(demo_file):
 
 
 def test_rerun_skips_finished_task(demo_file, tmp_path):
-    from premover_data import api, layout
+    from premover_data import api, paths
     from premover_data.manifest import load_manifest
     from tests.factories import synth_config
 
@@ -54,7 +54,7 @@ def test_rerun_skips_finished_task(demo_file, tmp_path):
     second = api.make_demos(synth_config(demos_per_task=1, steps=10), out)
     assert (first.skipped, second.skipped) == (0, 1) and first.rows == second.rows == 10
     made = f"{SUITE}/{TASK}_demo.hdf5"
-    marker = json.loads(layout.done_path(out, 0).read_text())
+    marker = json.loads(paths.done_path(out, 0).read_text())
     assert marker["stats"]["made"]["sha256"] == sha256_file(out / made) and marker["rows"] == 10
     assert marker["outputs"] == {made: (out / made).stat().st_size}
     manifest = load_manifest(out / "manifest.yaml")

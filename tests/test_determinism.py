@@ -16,7 +16,7 @@ import pytest
 
 pytest.importorskip("lerobot")
 
-from premover_data import api, layout  # noqa: E402
+from premover_data import api, paths  # noqa: E402
 from premover_data.executors.threads import usable_cores  # noqa: E402
 from premover_data.io import sha256_file  # noqa: E402
 from premover_data.stages.rollout import RolloutConfig  # noqa: E402
@@ -47,7 +47,7 @@ def digests(out: Path, *patterns: str) -> dict[str, str]:
 
 
 def recorded_threads(out: Path) -> int:
-    return json.loads((out / layout.INFO).read_text())["config"]["threads"]
+    return json.loads((out / paths.INFO).read_text())["config"]["threads"]
 
 
 # (name, local workers, cores): one worker on two cores in the first tier (without the fixed count it ran torch's

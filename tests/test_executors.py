@@ -11,7 +11,7 @@ import time
 
 import pytest
 
-from premover_data import api, layout
+from premover_data import api, paths
 from premover_data.errors import ClusterError, ConfigError
 from premover_data.executors import RayOptions, run
 from premover_data.io import sha256_file
@@ -24,13 +24,13 @@ CONFIG = ReplayConfig(frame_stride=10, fidelity_frames=0, demos_per_shard=1)
 def local_shards(demo_file, tmp_path_factory):
     out = tmp_path_factory.mktemp("local")
     api.replay(out, CONFIG, files=[demo_file], workers=1)
-    return [sha256_file(layout.shard_path(out, s)) for s in (0, 1)]
+    return [sha256_file(paths.shard_path(out, s)) for s in (0, 1)]
 
 
 def test_two_local_workers_write_the_same_bytes(demo_file, tmp_path, local_shards):
     result = api.replay(tmp_path, CONFIG, files=[demo_file], workers=2)
     assert result.shards == 2 and result.problems == ()
-    assert [sha256_file(layout.shard_path(tmp_path, s)) for s in (0, 1)] == local_shards
+    assert [sha256_file(paths.shard_path(tmp_path, s)) for s in (0, 1)] == local_shards
 
 
 ON_RAY = pytest.mark.xdist_group("ray")  # with the other tests that start Ray: one at a time
@@ -59,7 +59,7 @@ def test_ray_executor_on_a_local_cluster(local_ray, demo_file, tmp_path, local_s
     addresses = {node["NodeManagerAddress"] for node in local_ray.nodes()}
     assert addresses == {"127.0.0.1"}  # the local Ray listens on the loopback address, not the network's
     assert result.shards == 2 and result.problems == ()
-    assert [sha256_file(layout.shard_path(tmp_path, s)) for s in (0, 1)] == local_shards
+    assert [sha256_file(paths.shard_path(tmp_path, s)) for s in (0, 1)] == local_shards
 
 
 def test_workers_close_their_gl_contexts_before_exit(demo_file, tmp_path):

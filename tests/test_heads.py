@@ -101,7 +101,7 @@ def split_cache(cached, tmp_path_factory):
 def test_trained_heads_beat_untrained_on_calibration(split_cache, replayed, tmp_path):
     pytest.importorskip("lerobot")
     from premover_data.artifacts.heads import load_heads
-    from premover_data.stages.heads import TrainConfig, train
+    from premover_data.stages.train_heads import TrainConfig, train
 
     out = tmp_path / "heads"
     result = train(split_cache, replayed[1], out, TrainConfig(epochs=4, lr=1e-3, batch_size=16))
@@ -134,7 +134,7 @@ def test_auroc_precision_and_timeline_against_hand_computation():
 def test_evaluate_trained_heads(split_cache, replayed, prefixes_dir, tmp_path):
     pytest.importorskip("lerobot")
     from premover_data.stages.evaluate import EvaluateConfig, evaluate
-    from premover_data.stages.heads import TrainConfig, train
+    from premover_data.stages.train_heads import TrainConfig, train
 
     train(split_cache, replayed[1], tmp_path / "heads", TrainConfig(epochs=2, lr=1e-3, batch_size=16))
     m = evaluate(tmp_path / "heads" / "heads.safetensors", split_cache, replayed[1], prefixes_dir, tmp_path / "eval",
@@ -160,17 +160,17 @@ def test_train_heads_and_evaluate_follow_the_stage_protocol(split_cache, replaye
     """Both record meta/info.json (stage, config, input checksums) and a completion marker; a re-run with the same
     inputs and parameters does nothing, a changed parameter runs again."""
     pytest.importorskip("lerobot")
-    from premover_data import layout
+    from premover_data import paths
     from premover_data.artifacts.base import StageInfo
     from premover_data.stages.base import run_stage
     from premover_data.stages.evaluate import EvaluateConfig, EvaluateStage
-    from premover_data.stages.heads import TrainConfig, TrainStage
+    from premover_data.stages.train_heads import TrainConfig, TrainStage
 
     out, config = tmp_path / "heads", TrainConfig(epochs=1, lr=1e-3, batch_size=16)
     first = run_stage(TrainStage(config, out, split_cache, replayed[1]))
     info = StageInfo.read(out)
     assert (first.shards, first.skipped, info.stage, info.config["epochs"]) == (1, 0, "train-heads", 1)
-    assert sorted(info.inputs) == sorted(str(f / layout.INFO) for f in (split_cache, replayed[1]))
+    assert sorted(info.inputs) == sorted(str(f / paths.INFO) for f in (split_cache, replayed[1]))
     assert sorted(info.shards[0].files) == ["config.json", "heads.safetensors", "metrics.json", "plots/curves.json"]
     weights = (out / "heads.safetensors").read_bytes()
     again = run_stage(TrainStage(config, out, split_cache, replayed[1]))

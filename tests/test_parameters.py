@@ -14,10 +14,10 @@ import yaml
 from premover_data.cli.app import app, main
 from premover_data.cli.derive import options
 from premover_data.executors import Jobs, RayOptions
-from premover_data.stages.cache import CacheConfig
+from premover_data.stages.cache_hidden import CacheConfig
 from premover_data.stages.demos import DemosConfig
 from premover_data.stages.evaluate import EvaluateConfig
-from premover_data.stages.heads import TrainConfig
+from premover_data.stages.train_heads import TrainConfig
 from premover_data.stages.prefixes import PrefixesConfig
 from premover_data.stages.replay import ReplayConfig
 from premover_data.stages.rollout import RolloutConfig

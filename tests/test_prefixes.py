@@ -6,7 +6,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from premover_data import api, layout
+from premover_data import api, paths
 from premover_data.io import sha256_file
 from premover_data.language.prefixes import PREFIXES_PER_FRAME, is_ready, prefix_word_counts
 from premover_data.schema import PREFIXES
@@ -94,7 +94,7 @@ def test_prefixes_stage_keyed_to_frames(replayed, tmp_path):
         assert [r["prefix_id"] for r in group] == [0, 1, 2, 3]
         assert group[-1]["prefix_words"] == 17 and not group[0]["label"]
         assert 11 in [r["prefix_words"] for r in group]  # the turn itself, seen in every frame
-    report = json.loads((tmp_path / layout.REPORT).read_text())
+    report = json.loads((tmp_path / paths.REPORT).read_text())
     task = report["tasks"][f"libero_spatial/{rows[0]['task']}"]
     assert (task["referent"], task["emergence"], task["identified"], task["identified_by"], task["lookalikes"]) == (
         "black bowl", 5, 11, "between the plate and the ramekin", ["akita_black_bowl_2"])
@@ -107,7 +107,7 @@ def test_prefixes_stage_keyed_to_frames(replayed, tmp_path):
     assert again.skipped == 2
     fresh = tmp_path / "fresh"
     api.prefixes(frames_dir, fresh, PrefixesConfig())
-    assert sha256_file(layout.shard_path(fresh, 0)) == sha256_file(layout.shard_path(tmp_path, 0))
+    assert sha256_file(paths.shard_path(fresh, 0)) == sha256_file(paths.shard_path(tmp_path, 0))
 
 
 def test_the_named_rule_gives_the_papers_labels_and_prefixes_as_before(replayed, tmp_path):
@@ -124,7 +124,7 @@ def test_the_named_rule_gives_the_papers_labels_and_prefixes_as_before(replayed,
         assert [r["prefix_words"] for r in group] == prefix_word_counts(17, 5, episode, rank, 0)
         assert [r["label"] for r in group] == [r["prefix_words"] >= 5 for r in group]
         assert {r["readiness"] for r in group} == {"named"} and {r["identified"] for r in group} == {11}
-    info = json.loads((tmp_path / layout.INFO).read_text())
+    info = json.loads((tmp_path / paths.INFO).read_text())
     assert info["config"]["readiness"] == "named"
 
 

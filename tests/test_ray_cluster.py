@@ -30,7 +30,7 @@ pytest.importorskip("lerobot")
 # one worker runs every test that starts Ray: a local `ray.init()` joins a cluster already running on the machine
 pytestmark = [pytest.mark.xdist_group("ray"), pytest.mark.long]
 
-from premover_data import api, layout  # noqa: E402
+from premover_data import api, paths  # noqa: E402
 from premover_data.executors import RayOptions  # noqa: E402
 from premover_data.io import sha256_file  # noqa: E402
 from premover_data.stages.replay import ReplayConfig  # noqa: E402
@@ -179,7 +179,7 @@ def digests(out: Path, *patterns: str) -> dict[str, str]:
 
 
 def run_facts(out: Path) -> dict:
-    return json.loads((out / layout.RUN).read_text())["executor"]
+    return json.loads((out / paths.RUN).read_text())["executor"]
 
 
 @pytest.fixture(scope="module")
@@ -335,12 +335,12 @@ def test_a_killed_driver_resumes_from_its_markers(cluster, demo_file, local_repl
         if driver.poll() is None:
             os.killpg(driver.pid, signal.SIGKILL)
         driver.wait(timeout=30)
-    assert not (tmp_path / layout.INFO).exists()  # an unfinished run, as the readers see it
+    assert not (tmp_path / paths.INFO).exists()  # an unfinished run, as the readers see it
     when(lambda: not actor_processes(cluster, running_only=False), timeout=60, every=0.5)  # Ray ends the dead
     # driver's actors
     done = subprocess.run(command, capture_output=True, text=True, timeout=600)
     assert done.returncode == 0, done.stderr[-2000:]
-    assert json.loads((tmp_path / layout.RUN).read_text())["skipped_shards"] == 1
+    assert json.loads((tmp_path / paths.RUN).read_text())["skipped_shards"] == 1
     assert digests(tmp_path, "data/*.parquet") == local_replay
     assert not list(tmp_path.rglob(".*.tmp"))  # the killed run's temporary file, removed by the rerun
 

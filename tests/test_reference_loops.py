@@ -48,7 +48,7 @@ def our_episode(heads_file, checkpoint, budget: int):
     from premover_data.rollout.episode import Schedule, episode_noise, run_episode
     from premover_data.rollout.policy import load_premover
     from premover_data.sim.remote import RemoteEnv
-    from premover_data.sim.resize import Resize
+    from premover_data.transforms.resize import Resize
 
     task = task0()
     init, env_seed = task.start(EPISODE)
@@ -224,7 +224,7 @@ def our_lerobot_episode(checkpoint, heads_file, budget: int):
     from premover_data.rollout.episode import Schedule, run_episode
     from premover_data.rollout.policy import PremoverPolicy
     from premover_data.sim.libero_env import RolloutEnv
-    from premover_data.sim.resize import Resize
+    from premover_data.transforms.resize import Resize
 
     task = task0()
     init, _ = task.start(0)  # lerobot-eval's first episode: episode_index 0

@@ -16,7 +16,7 @@ import pyarrow.parquet as pq
 import pytest
 from PIL import Image
 
-from premover_data import api, layout
+from premover_data import api, paths
 from premover_data.io import sha256_file
 from premover_data.schema import FRAMES, GRID, PATCHES
 from premover_data.stages.replay import ReplayConfig
@@ -42,10 +42,10 @@ def test_frames_schema_keys_and_split(replayed, demo_file):
     row = table.slice(0, 1).to_pylist()[0]
     assert len(row["agentview_coverage"]) == PATCHES and len(row["agentview_target_coverage"]) == 2
     assert row["agentview_mask"] == [c >= 0.25 for c in row["agentview_coverage"]]
-    info = json.loads((out / layout.INFO).read_text())
+    info = json.loads((out / paths.INFO).read_text())
     assert info["inputs"] == {str(demo_file): sha256_file(demo_file)}
-    assert info["templates"]["shard"] == layout.SHARD and info["rows"] == len(expected)
-    meta = pq.read_schema(layout.shard_path(out, 0)).metadata
+    assert info["templates"]["shard"] == paths.SHARD and info["rows"] == len(expected)
+    meta = pq.read_schema(paths.shard_path(out, 0)).metadata
     assert json.loads(meta[b"premover.config"])["frame_stride"] == 8
     assert json.loads(meta[b"premover.inputs"]) == {str(demo_file): sha256_file(demo_file)}
     assert [meta[b"premover.fingerprint"].decode()] == [s["fingerprint"] for s in info["shards"] if s["shard"] == 0]
@@ -65,7 +65,7 @@ def test_readable_by_hugging_face_datasets(replayed):
 
 def test_fidelity_against_stored_images(replayed):
     _, out = replayed
-    report = json.loads((out / layout.REPORT).read_text())
+    report = json.loads((out / paths.REPORT).read_text())
     for demo in report["per_demo"]:
         assert set(demo["fidelity_mad"]) == {"agentview", "eye_in_hand"}
         assert 0 < demo["fidelity_mad"]["agentview"] < 1.5 and 0 < demo["fidelity_mad"]["eye_in_hand"] < 5, demo
@@ -83,7 +83,7 @@ def test_misplaced_fixture_is_caught_by_fidelity(demo_file, tmp_path):
             x = float(xml[start:xml.index(" ", start)])
             f["data"][key].attrs["model_file"] = xml[:start] + f"{x + 0.3:.6f}" + xml[xml.index(" ", start):]
     result = api.replay(tmp_path / "out", ReplayConfig(frame_stride=40, fidelity_frames=2), files=[bad])
-    report = json.loads((tmp_path / "out" / layout.REPORT).read_text())
+    report = json.loads((tmp_path / "out" / paths.REPORT).read_text())
     assert result.problems == ()
     assert min(d["fidelity_mad"]["agentview"] for d in report["per_demo"]) > 10.0
     assert len(report["flagged_fidelity"]) == 2
@@ -163,14 +163,14 @@ def test_resume_after_kill_and_same_bytes(demo_file, tmp_path):
     args = ["replay", str(demo_file), "--frame-stride", "8", "--fidelity-frames", "0", "--demos-per-shard", "1"]
     killed = tmp_path / "killed"
     proc = run_cli([*args, "--out", str(killed)])
-    first_marker = layout.done_path(killed, 0)
+    first_marker = paths.done_path(killed, 0)
     deadline = time.time() + 120
     while not first_marker.exists() and time.time() < deadline and proc.poll() is None:
         time.sleep(0.05)
     assert first_marker.exists()
     proc.send_signal(signal.SIGKILL)
     proc.wait()
-    assert not layout.done_path(killed, 1).exists()
+    assert not paths.done_path(killed, 1).exists()
     again = run_cli([*args, "--out", str(killed)])
     out, err = again.communicate(timeout=300)
     assert again.returncode == 0, err.decode()
@@ -180,7 +180,7 @@ def test_resume_after_kill_and_same_bytes(demo_file, tmp_path):
     full = run_cli([*args, "--out", str(clean)])
     full.communicate(timeout=300)
     for shard in (0, 1):
-        assert sha256_file(layout.shard_path(killed, shard)) == sha256_file(layout.shard_path(clean, shard))
+        assert sha256_file(paths.shard_path(killed, shard)) == sha256_file(paths.shard_path(clean, shard))
 
 
 def test_manifest_split_rule_and_show_frames(demo_file, tmp_path):
@@ -208,7 +208,7 @@ def test_unresolvable_assets_fall_back_to_libero_bddl_scene(demo_file, tmp_path)
             xml = f["data"][key].attrs["model_file"]
             f["data"][key].attrs["model_file"] = xml.replace("/assets/", "/gone/", 1)
     result = api.replay(tmp_path / "out", ReplayConfig(frame_stride=40, fidelity_frames=2), files=[bad])
-    report = json.loads((tmp_path / "out" / layout.REPORT).read_text())
+    report = json.loads((tmp_path / "out" / paths.REPORT).read_text())
     assert result.problems == ()
     assert all(d["scene_note"].startswith("built from LIBERO's BDDL (1 asset(s) not found locally")
                for d in report["per_demo"][:1])

@@ -4,7 +4,7 @@ LeRobot's pi05 (resize_with_pad_torch)."""
 import numpy as np
 import pytest
 
-from premover_data.sim.resize import Resize, resize
+from premover_data.transforms.resize import Resize, resize
 
 
 @pytest.fixture(scope="module")

@@ -339,7 +339,7 @@ def scripted(premover, monkeypatch, ready_at: int):
 
 def test_premover_holds_then_acts_its_commit_forwards_chunk_and_replans_every_five(premover, monkeypatch):
     from premover_data.rollout.episode import HOLD_ACTION, Schedule, run_episode
-    from premover_data.sim.resize import Resize
+    from premover_data.transforms.resize import Resize
 
     forwards = scripted(premover, monkeypatch, ready_at=7)
     env = ScriptedEnv()
@@ -360,7 +360,7 @@ def test_premover_holds_then_acts_its_commit_forwards_chunk_and_replans_every_fi
 
 def test_full_and_naive_on_the_scripted_clock(premover, monkeypatch):
     from premover_data.rollout.episode import HOLD_ACTION, Schedule, run_episode
-    from premover_data.sim.resize import Resize
+    from premover_data.transforms.resize import Resize
 
     schedule = Schedule(steps_per_token=2, acting_budget=12, replan_steps=5)
     runs = {}
@@ -381,7 +381,7 @@ def test_full_and_naive_on_the_scripted_clock(premover, monkeypatch):
 
 def test_a_gated_protocol_that_never_gets_ready_holds_to_the_horizon(premover, monkeypatch):
     from premover_data.rollout.episode import HOLD_ACTION, Schedule, run_episode
-    from premover_data.sim.resize import Resize
+    from premover_data.transforms.resize import Resize
 
     for fallback, expected_commit in ((False, -1), (True, 8)):
         scripted(premover, monkeypatch, ready_at=10**6)
@@ -415,7 +415,7 @@ def test_observation_is_what_openpis_libero_client_sends():
     from robosuite.utils.transform_utils import quat2axisangle
 
     from premover_data.rollout.episode import observation as our_observation
-    from premover_data.sim.resize import Resize
+    from premover_data.transforms.resize import Resize
 
     obs = ScriptedEnv().obs
     obs["robot0_eef_quat"] = np.array([0.1, 0.7, 0.1, 0.7]) / np.linalg.norm([0.1, 0.7, 0.1, 0.7])

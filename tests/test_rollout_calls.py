@@ -48,7 +48,7 @@ def episode(env, task, loaded, protocol, every_step: bool, monkeypatch):
     """One episode at 12 steps per token and a 10-step acting budget; (record, per-step trace, sha256 of each
     observation the policy read, steps rendered)."""
     from premover_data.rollout.episode import Schedule, episode_noise, run_episode
-    from premover_data.sim.resize import Resize
+    from premover_data.transforms.resize import Resize
 
     premover, postprocess = loaded
     premover.alpha = 0.2 if protocol.injects else 1.0

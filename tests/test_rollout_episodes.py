@@ -178,7 +178,7 @@ def test_every_protocol_starts_from_the_same_observation(heads_file, backbone_di
     from premover_data.rollout.policy import load_premover
     from premover_data.rollout.tasks import suite_tasks
     from premover_data.sim.libero_env import RolloutEnv
-    from premover_data.sim.resize import Resize
+    from premover_data.transforms.resize import Resize
 
     class Settled(Exception):
         """Ends the episode once the settle steps are done: what step 0 sees is all this test reads."""

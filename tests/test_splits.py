@@ -28,7 +28,7 @@ def test_replay_and_cache_keep_only_the_selected_splits(demo_file, backbone_dir,
     from dataclasses import replace
 
     from premover_data import api
-    from premover_data.stages.cache import CacheConfig
+    from premover_data.stages.cache_hidden import CacheConfig
     from premover_data.stages.prefixes import PrefixesConfig
 
     copy_file(demo_file, tmp_path / "files" / demo_file.name)

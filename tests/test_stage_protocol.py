@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from premover_data import api, layout
+from premover_data import api, paths
 from premover_data.errors import ArtifactError
 from premover_data.schema import PREFIXES
 from premover_data.stages.base import remove_stale_shards
@@ -19,15 +19,15 @@ ROOT = Path(__file__).parent.parent
 
 def test_stale_shards_of_every_template_are_removed(tmp_path):
     """After a re-shard from 3 shards to 1, the cache's old tensors, index files and markers all go."""
-    from premover_data.stages.cache import CacheStage
+    from premover_data.stages.cache_hidden import CacheStage
 
     for shard in range(3):
-        for template in (*CacheStage.templates.values(), layout.DONE):
+        for template in (*CacheStage.templates.values(), paths.DONE):
             path = tmp_path / template.format(shard=shard)
             path.parent.mkdir(parents=True, exist_ok=True)
             path.write_text("x")
     (tmp_path / "index" / "notes.txt").write_text("kept")
-    remove_stale_shards(tmp_path, [*CacheStage.templates.values(), layout.DONE], {0})
+    remove_stale_shards(tmp_path, [*CacheStage.templates.values(), paths.DONE], {0})
     assert sorted(str(p.relative_to(tmp_path)) for p in tmp_path.rglob("*") if p.is_file()) == [
         "data/shard-00000.safetensors", "index/notes.txt", "index/shard-00000.parquet", "meta/done/shard-00000.json"]
 
@@ -35,17 +35,17 @@ def test_stale_shards_of_every_template_are_removed(tmp_path):
 def test_rerun_skips_and_clears_a_stale_shard(replayed, tmp_path):
     out = tmp_path / "prefixes"
     first = api.prefixes(replayed[1], out, PrefixesConfig())
-    report, run = (out / layout.REPORT).read_bytes(), json.loads((out / layout.RUN).read_text())
-    shutil.copyfile(layout.shard_path(out, 0), layout.shard_path(out, 7))
-    shutil.copyfile(layout.done_path(out, 0), layout.done_path(out, 7))
+    report, run = (out / paths.REPORT).read_bytes(), json.loads((out / paths.RUN).read_text())
+    shutil.copyfile(paths.shard_path(out, 0), paths.shard_path(out, 7))
+    shutil.copyfile(paths.done_path(out, 0), paths.done_path(out, 7))
     again = api.prefixes(replayed[1], out, PrefixesConfig())
     assert (first.skipped, again.skipped, again.shards) == (0, 2, 2)
-    assert not layout.shard_path(out, 7).exists() and not layout.done_path(out, 7).exists()
-    info = json.loads((out / layout.INFO).read_text())
+    assert not paths.shard_path(out, 7).exists() and not paths.done_path(out, 7).exists()
+    info = json.loads((out / paths.INFO).read_text())
     assert [s["shard"] for s in info["shards"]] == [0, 1] and info["stage"] == "prefixes"
     # what happened is the same bytes; how this run went (skipped, seconds) is in meta/run.json, outside DVC's hashes
-    assert (out / layout.REPORT).read_bytes() == report
-    assert (run["skipped_shards"], json.loads((out / layout.RUN).read_text())["skipped_shards"]) == (0, 2)
+    assert (out / paths.REPORT).read_bytes() == report
+    assert (run["skipped_shards"], json.loads((out / paths.RUN).read_text())["skipped_shards"]) == (0, 2)
     assert "**/meta/run.json" in (ROOT / ".dvcignore").read_text().split()
 
 
@@ -78,42 +78,42 @@ def refused(folder, match):
 
 def test_reader_refuses_a_missing_or_unfinished_folder(prefixes_copy, tmp_path):
     refused(tmp_path / "nowhere", "no such folder; run `premover-data prefixes`")
-    (prefixes_copy / layout.INFO).unlink()
+    (prefixes_copy / paths.INFO).unlink()
     refused(prefixes_copy, "no meta/info.json, so not a finished prefixes output")
 
 
 def test_reader_refuses_another_stage_and_another_schema_version(prefixes_copy, replayed):
     refused(replayed[1], "a replay output, expected a prefixes output")
-    info = json.loads((prefixes_copy / layout.INFO).read_text())
+    info = json.loads((prefixes_copy / paths.INFO).read_text())
     info["schema"]["version"] = 0
-    (prefixes_copy / layout.INFO).write_text(json.dumps(info))
+    (prefixes_copy / paths.INFO).write_text(json.dumps(info))
     refused(prefixes_copy, f"prefixes schema version 0, this version of premover-data reads {PREFIXES.version}")
 
 
 def test_reader_refuses_a_shard_of_another_run_and_a_stale_shard(prefixes_copy, replayed, tmp_path):
     other = tmp_path / "other"
     api.prefixes(replayed[1], other, PrefixesConfig(seed=1))
-    kept = layout.shard_path(prefixes_copy, 1).read_bytes()
-    shutil.copyfile(layout.shard_path(other, 1), layout.shard_path(prefixes_copy, 1))
+    kept = paths.shard_path(prefixes_copy, 1).read_bytes()
+    shutil.copyfile(paths.shard_path(other, 1), paths.shard_path(prefixes_copy, 1))
     refused(prefixes_copy, r"shard-00001.parquet: written by another run")
-    layout.shard_path(prefixes_copy, 1).write_bytes(kept)
-    shutil.copyfile(layout.shard_path(prefixes_copy, 0), layout.shard_path(prefixes_copy, 5))
+    paths.shard_path(prefixes_copy, 1).write_bytes(kept)
+    shutil.copyfile(paths.shard_path(prefixes_copy, 0), paths.shard_path(prefixes_copy, 5))
     refused(prefixes_copy, r"shard-00005.parquet: a shard meta/info.json does not list")
 
 
 def test_a_downstream_stage_refuses_an_unfinished_input(prefixes_copy, replayed, backbone_dir, tmp_path):
-    from premover_data.stages.cache import CacheConfig
+    from premover_data.stages.cache_hidden import CacheConfig
 
-    (prefixes_copy / layout.INFO).unlink()
+    (prefixes_copy / paths.INFO).unlink()
     with pytest.raises(ArtifactError, match="not a finished prefixes output"):
         api.cache_hidden(replayed[1], prefixes_copy, tmp_path / "h", CacheConfig(checkpoint=str(backbone_dir)))
 
 
 def test_every_dvc_stage_depends_on_the_code_it_runs_through():
-    shared = ["api.py", "stages/base.py", "schema.py", "artifacts", "io.py", "layout.py", "errors.py", "executors"]
+    shared = ["api.py", "stages/base.py", "schema.py", "artifacts", "io.py", "paths.py", "errors.py", "executors"]
     own = {"demos": ["stages/demos.py", "sim", "sources"], "replay": ["stages/replay.py", "sim"],
-           "prefixes": ["stages/prefixes.py", "language"], "cache-hidden": ["stages/cache.py", "backbones"],
-           "train-heads": ["stages/heads.py", "heads"], "evaluate": ["stages/evaluate.py", "heads"]}
+           "prefixes": ["stages/prefixes.py", "language"], "cache-hidden": ["stages/cache_hidden.py", "backbones"],
+           "train-heads": ["stages/train_heads.py", "heads"], "evaluate": ["stages/evaluate.py", "heads"]}
     for dvc_file in (ROOT / "dvc.yaml", *sorted(ROOT.glob("pipelines/*/dvc.yaml"))):
         prefix = "" if dvc_file.parent == ROOT else "../../"
         for name, stage in yaml.safe_load(dvc_file.read_text())["stages"].items():

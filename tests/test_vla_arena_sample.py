@@ -50,12 +50,12 @@ def arena_frames(tmp_path_factory):
 def test_vla_arena_files_replay_with_their_cameras_fidelity(arena_frames):
     import json
 
-    from premover_data import layout
+    from premover_data import paths
     from premover_data.artifacts.frames import Frames
 
     report, out = arena_frames
     assert report.problems == () and report.rows == 4 * 5  # 4 demos x ceil(35 / 8) frames
-    per_demo = json.loads((out / layout.REPORT).read_text())["per_demo"]
+    per_demo = json.loads((out / paths.REPORT).read_text())["per_demo"]
     # only agentview is stored; the lemon scene is static (0.36 measured), the banana one has a mocap-driven toy
     # train whose poses are not in `states` (1.3 to 1.9 measured)
     assert all(set(d["fidelity_mad"]) == {"agentview"} and d["fidelity_ok"] for d in per_demo)
@@ -64,7 +64,7 @@ def test_vla_arena_files_replay_with_their_cameras_fidelity(arena_frames):
     targets = dict(zip(table["task"].to_pylist(), table["targets"].to_pylist()))
     assert sorted(targets["pick_up_the_banana_and_put_it_on_the_plate"]) == ["banana_1", "ceramic_plate_1"]
     assert all(all(v) for v in table["agentview_target_visible"].to_pylist())  # every target in view, every frame
-    info = json.loads((out / layout.INFO).read_text())
+    info = json.loads((out / paths.INFO).read_text())
     assert info["config"]["asset_roots"] == [str((SAMPLE / "assets").resolve())]
 
 
@@ -139,7 +139,7 @@ def test_no_noops_file_replays_in_a_borrowed_scene_flagged(tmp_path):
     fidelity with obs[i] at states[i] (as regenerate_dataset.py records): 2.3 measured, 3.7 at states[i+1]."""
     import json
 
-    from premover_data import api, layout
+    from premover_data import api, paths
     from premover_data.artifacts.frames import Frames
     from premover_data.stages.replay import ReplayConfig
 
@@ -149,8 +149,8 @@ def test_no_noops_file_replays_in_a_borrowed_scene_flagged(tmp_path):
     assert result.problems == () and result.rows == 9 and len(result.warnings) == 2
     assert all("borrowed scene" in w and "not this demo's" in w for w in result.warnings)
     assert set(Frames(tmp_path).table(columns=["scene"])["scene"].to_pylist()) == {"borrowed"}
-    report = json.loads((tmp_path / layout.REPORT).read_text())
+    report = json.loads((tmp_path / paths.REPORT).read_text())
     assert report["frames_with_guessed_fixture_poses"] == 9
     assert all(d["fidelity_mad"]["agentview"] < 3.0 for d in report["per_demo"])
-    info = json.loads((tmp_path / layout.INFO).read_text())
+    info = json.loads((tmp_path / paths.INFO).read_text())
     assert str(SAMPLE / LEMON) in info["inputs"]  # the borrowed scene's file is an input, with its checksum

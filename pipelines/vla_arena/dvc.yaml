@@ -35,7 +35,7 @@ stages:
       - ../../premover_data/schema.py
       - ../../premover_data/artifacts
       - ../../premover_data/io.py
-      - ../../premover_data/layout.py
+      - ../../premover_data/paths.py
       - ../../premover_data/errors.py
       - ../../premover_data/executors
       - ../../premover_data/cli
@@ -43,6 +43,7 @@ stages:
       - ../../premover_data/manifest.py
       - ../../premover_data/parameters.py
       - ../../premover_data/benchmarks.py
+      - ../../premover_data/transforms
     params:
       - replay
     outs:
@@ -61,7 +62,7 @@ stages:
       - ../../premover_data/schema.py
       - ../../premover_data/artifacts
       - ../../premover_data/io.py
-      - ../../premover_data/layout.py
+      - ../../premover_data/paths.py
       - ../../premover_data/errors.py
       - ../../premover_data/executors
       - ../../premover_data/cli
@@ -77,14 +78,14 @@ stages:
     deps:
       - data/frames
       - data/prefixes
-      - ../../premover_data/stages/cache.py
+      - ../../premover_data/stages/cache_hidden.py
       - ../../premover_data/backbones
       - ../../premover_data/api.py
       - ../../premover_data/stages/base.py
       - ../../premover_data/schema.py
       - ../../premover_data/artifacts
       - ../../premover_data/io.py
-      - ../../premover_data/layout.py
+      - ../../premover_data/paths.py
       - ../../premover_data/errors.py
       - ../../premover_data/executors
       - ../../premover_data/cli
@@ -104,14 +105,14 @@ stages:
       premover-data train-heads data/hidden data/frames --params params.yaml:heads --out data/heads
     deps:
       - data/hidden
-      - ../../premover_data/stages/heads.py
+      - ../../premover_data/stages/train_heads.py
       - ../../premover_data/heads
       - ../../premover_data/api.py
       - ../../premover_data/stages/base.py
       - ../../premover_data/schema.py
       - ../../premover_data/artifacts
       - ../../premover_data/io.py
-      - ../../premover_data/layout.py
+      - ../../premover_data/paths.py
       - ../../premover_data/errors.py
       - ../../premover_data/executors
       - ../../premover_data/cli
@@ -120,6 +121,7 @@ stages:
       - ../../premover_data/sources
       - ../../premover_data/benchmarks.py
       - ../../premover_data/sim
+      - ../../premover_data/paper.py
     params:
       - heads
     outs:
@@ -141,7 +143,7 @@ stages:
       - data/heads/heads.safetensors
       - data/hidden
       - ../../premover_data/stages/evaluate.py
-      - ../../premover_data/stages/heads.py
+      - ../../premover_data/stages/train_heads.py
       - ../../premover_data/heads
       - ../../premover_data/show.py
       - ../../premover_data/api.py
@@ -149,7 +151,7 @@ stages:
       - ../../premover_data/schema.py
       - ../../premover_data/artifacts
       - ../../premover_data/io.py
-      - ../../premover_data/layout.py
+      - ../../premover_data/paths.py
       - ../../premover_data/errors.py
       - ../../premover_data/executors
       - ../../premover_data/cli
@@ -158,6 +160,7 @@ stages:
       - ../../premover_data/sources
       - ../../premover_data/benchmarks.py
       - ../../premover_data/sim
+      - ../../premover_data/paper.py
     metrics:
       - data/eval/metrics.json:
           cache: false
@@ -191,9 +194,11 @@ stages:
         - ../../premover_data/artifacts
         - ../../premover_data/cli
         - ../../premover_data/errors.py
-        - ../../premover_data/layout.py
+        - ../../premover_data/paths.py
         - ../../premover_data/parameters.py
         - ../../premover_data/benchmarks.py
+        - ../../premover_data/paper.py
+        - ../../premover_data/transforms
       params:
         - rollout
       outs:

@@ -7,7 +7,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
-from premover_data import __version__, layout
+from premover_data import __version__, paths
 from premover_data.errors import ArtifactError
 from premover_data.io import config_hash, write_json_atomic
 
@@ -41,16 +41,16 @@ class StageInfo:
         shards = [ShardEntry(r.shard, r.fingerprint, r.rows, r.files) for r in results]
         return cls(stage.name, __version__,
                    {"name": schema.name, "version": schema.version, "columns": list(schema.names)} if schema else None,
-                   {**stage.templates, "info": layout.INFO, "report": layout.REPORT, "done": layout.DONE},
+                   {**stage.templates, "info": paths.INFO, "report": paths.REPORT, "done": paths.DONE},
                    asdict(stage.config), dict(sorted(inputs.items())), shards, sum(r.rows for r in results),
                    config_hash([s.fingerprint for s in shards]), details)
 
     def write(self, folder: Path) -> None:
-        write_json_atomic(Path(folder) / layout.INFO, asdict(self))
+        write_json_atomic(Path(folder) / paths.INFO, asdict(self))
 
     @classmethod
     def read(cls, folder: Path) -> "StageInfo":
-        path = Path(folder) / layout.INFO
+        path = Path(folder) / paths.INFO
         try:
             doc = json.loads(path.read_text(encoding="utf-8"))
             doc["shards"] = [ShardEntry(**s) for s in doc["shards"]]
@@ -70,7 +70,7 @@ class RowShards:
     def __init__(self, folder: Path):
         self.folder = Path(folder)
         self.info = open_folder(self.folder, self.stage, self.schema)
-        self.files = [layout.shard_path(self.folder, s.shard) for s in self.info.shards]
+        self.files = [paths.shard_path(self.folder, s.shard) for s in self.info.shards]
 
     def nonempty(self, needed_by: str) -> "RowShards":
         """Itself, or one line when it holds no row: a stage that needs rows never runs on none."""
@@ -113,7 +113,7 @@ def check_file(path: Path, fingerprint: str, schema=None) -> None:
     if path.suffix == ".parquet" and schema is not None:
         schema.validate(arrow, where=path)
     if carried != fingerprint:
-        raise ArtifactError(f"{path}: written by another run than {layout.INFO} records (a re-run that did not "
+        raise ArtifactError(f"{path}: written by another run than {paths.INFO} records (a re-run that did not "
                             f"finish?): re-run the stage")
 
 
@@ -125,8 +125,8 @@ def open_folder(folder: Path, stage: str, schema=None) -> StageInfo:
         raise ArtifactError(f"{folder}: no such folder; run `premover-data {stage}` to make it")
     if not folder.is_dir():
         raise ArtifactError(f"{folder}: a file, not a {stage} output folder")
-    if not (folder / layout.INFO).is_file():
-        raise ArtifactError(f"{folder}: no {layout.INFO}, so not a finished {stage} output (an empty folder, "
+    if not (folder / paths.INFO).is_file():
+        raise ArtifactError(f"{folder}: no {paths.INFO}, so not a finished {stage} output (an empty folder, "
                             f"another kind of folder, or a run that did not finish): run `premover-data {stage}`")
     info = StageInfo.read(folder)
     if info.stage != stage:
@@ -140,7 +140,7 @@ def open_folder(folder: Path, stage: str, schema=None) -> StageInfo:
             path = folder / rel
             listed.add(rel)
             if not path.is_file():
-                raise ArtifactError(f"{path}: listed in {layout.INFO} but missing: re-run `premover-data {stage}`")
+                raise ArtifactError(f"{path}: listed in {paths.INFO} but missing: re-run `premover-data {stage}`")
             check_file(path, entry.fingerprint, schema)
     for template in info.templates.values():
         if "{shard" in template and template != info.templates.get("done"):
@@ -148,6 +148,6 @@ def open_folder(folder: Path, stage: str, schema=None) -> StageInfo:
             extra = sorted(str(p.relative_to(folder)) for p in folder.glob(prefix + "*" + suffix))
             extra = [rel for rel in extra if rel not in listed]
             if extra:
-                raise ArtifactError(f"{folder / extra[0]}: a shard {layout.INFO} does not list (a stale run's): "
+                raise ArtifactError(f"{folder / extra[0]}: a shard {paths.INFO} does not list (a stale run's): "
                                     f"re-run `premover-data {stage}`")
     return info

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from premover_data import layout
+from premover_data import paths
 from premover_data.artifacts.base import open_folder
 from premover_data.schema import HIDDEN_INDEX, TENSOR_IMAGE, TENSOR_LANG, VIEWS
 
@@ -24,7 +24,7 @@ class HiddenCache:
         self.folder = Path(folder)
         self.info = open_folder(self.folder, STAGE, HIDDEN_INDEX)
         self.index = [row for s in self.info.shards
-                      for row in pq.read_table(layout.index_path(self.folder, s.shard)).to_pylist()]
+                      for row in pq.read_table(paths.index_path(self.folder, s.shard)).to_pylist()]
         self.width = int(self.info.details["width"])
         # the views whose image tokens the cache holds, in VIEWS order (a one-camera checkpoint: one)
         self.views = tuple(self.info.details.get("views", VIEWS))
@@ -37,7 +37,7 @@ class HiddenCache:
         from safetensors import safe_open
 
         if shard not in self._files:
-            self._files[shard] = safe_open(str(layout.tensors_path(self.folder, shard)), framework="pt")
+            self._files[shard] = safe_open(str(paths.tensors_path(self.folder, shard)), framework="pt")
         return self._files[shard]
 
     def pair(self, row: dict | int):

@@ -16,7 +16,7 @@ class PromptFormat(StrEnum):
 
     @property
     def trained_by(self) -> str:
-        """Whose training pipeline the format is: openpi's or LeRobot's (its image resize, sim/resize.py)."""
+        """Whose training pipeline the format is: openpi's or LeRobot's (its image resize, transforms/resize.py)."""
         return "lerobot" if self == PromptFormat.lerobot else "openpi"
 
 

@@ -16,13 +16,13 @@ from premover_data.errors import EXIT_REJECTED, EXIT_USAGE, PremoverError
 from premover_data.executors import Jobs
 from premover_data.manifest import GOOD
 from premover_data.parameters import SEED_HELP
-from premover_data.stages.cache import CacheConfig
+from premover_data.stages.cache_hidden import CacheConfig
 from premover_data.stages.demos import DemosConfig
 from premover_data.stages.evaluate import EvaluateConfig
-from premover_data.stages.heads import TrainConfig
 from premover_data.stages.prefixes import PrefixesConfig
 from premover_data.stages.replay import ReplayConfig
 from premover_data.stages.rollout import RolloutConfig
+from premover_data.stages.train_heads import TrainConfig
 
 Out = Annotated[Path, typer.Option("--out", help="Folder the stage writes its outputs under.")]
 

@@ -7,7 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from premover_data.schema import POLICY_HZ, STEPS_PER_TOKEN
+from premover_data.paper import POLICY_HZ, STEPS_PER_TOKEN
 
 
 def iou(pred: np.ndarray, truth: np.ndarray) -> float:

@@ -18,7 +18,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from premover_data.schema import PAPER_ALPHA, TOP_K
+from premover_data.paper import PAPER_ALPHA, TOP_K
 
 
 @dataclass(frozen=True)

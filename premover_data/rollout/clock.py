@@ -26,7 +26,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from enum import StrEnum
 
-from premover_data.schema import POLICY_HZ, STEPS_PER_TOKEN
+from premover_data.paper import POLICY_HZ, STEPS_PER_TOKEN
 
 
 class Protocol(StrEnum):

@@ -25,9 +25,9 @@ from premover_data.backbones.prompts import clean
 from premover_data.benchmarks import ENV_SEED
 from premover_data.io import config_hash
 from premover_data.rollout.clock import Gate, Protocol, StreamingClock
-from premover_data.sim.orientation import policy_image_from_robosuite
-from premover_data.sim.resize import Resize, resize
 from premover_data.sim.robot import quat2axisangle
+from premover_data.transforms.orientation import policy_image_from_robosuite
+from premover_data.transforms.resize import Resize, resize
 
 SETTLE_STEPS = 10  # openpi's and VLA-Arena's num_steps_wait: the simulator drops the objects in the first steps
 HOLD_ACTION = [0.0] * 6 + [-1.0]  # LIBERO's (and VLA-Arena's) dummy action

@@ -14,8 +14,8 @@ import json
 from pathlib import Path
 
 from premover_data.errors import ConfigError
+from premover_data.paper import PAPER_ALPHA
 from premover_data.rollout.clock import Protocol
-from premover_data.schema import PAPER_ALPHA
 
 PROTOCOLS = tuple(Protocol)
 

@@ -9,7 +9,8 @@ from pathlib import Path
 
 import numpy as np
 
-from premover_data.schema import GRID, POLICY_HZ
+from premover_data.paper import POLICY_HZ
+from premover_data.schema import GRID
 
 FOCUS_SHOWN = 0.8  # the paper's overlay threshold
 TINT = np.array([255, 64, 32], dtype=np.float32)

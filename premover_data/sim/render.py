@@ -1,4 +1,4 @@
-"""Offscreen RGB and segmentation of a scene's cameras (top-down images; `sim.orientation` turns them into what
+"""Offscreen RGB and segmentation of a scene's cameras (top-down images; `transforms.orientation` turns them into what
 the policy sees)."""
 
 from __future__ import annotations

@@ -27,7 +27,7 @@ from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, ClassVar, ContextManager, Generic, TypeVar
 
-from premover_data import __version__, layout
+from premover_data import __version__, paths
 from premover_data.errors import ConfigError, DemoProblem
 from premover_data.executors.threads import oversubscribed
 from premover_data.io import atomic_path, canonical_json, config_hash, write_json_atomic
@@ -168,7 +168,7 @@ class Stage(ABC, Generic[C]):
         """The job's rows as `data/shard-NNNNN.parquet`, atomically, its metadata carrying the provenance."""
         import pyarrow.parquet as pq
 
-        target = layout.shard_path(self.out, job.shard)
+        target = paths.shard_path(self.out, job.shard)
         with atomic_path(target) as tmp:
             pq.write_table(self.schema.table(rows, self.provenance(job)), tmp, compression="zstd")
         return target
@@ -184,10 +184,10 @@ class Stage(ABC, Generic[C]):
         problems = tuple(dict.fromkeys((*run.plan.problems, *(p for r in results for p in r.problems))))
         rows, rate = sum(r.rows for r in results), run.rate
         details = report or {}
-        write_json_atomic(self.out / layout.REPORT, {
+        write_json_atomic(self.out / paths.REPORT, {
             "stage": self.name, "rows": rows, "shards": len(results), "problems": [p.to_json() for p in problems],
             "warnings": list(warnings), **details})
-        write_json_atomic(self.out / layout.RUN, {
+        write_json_atomic(self.out / paths.RUN, {
             "skipped_shards": sum(r.skipped for r in results), f"{self.unit}s_this_run": run.units_done,
             "seconds_this_run": round(run.seconds, 2), f"{self.unit}s_per_second": round(rate, 3), **(timing or {}),
             "executor": run.executor})
@@ -242,7 +242,7 @@ def finished(marker: Path, fingerprint: str, root: Path) -> dict | None:
 def execute(stage: Stage, state: Any, job: Job) -> ShardResult:
     """The one per-job core every executor runs: skip a job whose marker matches, else run it and write its marker
     last. The marker also records the job's inputs, so `finish` can list every input checksum."""
-    marker = layout.done_path(stage.out, job.shard)
+    marker = paths.done_path(stage.out, job.shard)
     done = finished(marker, job.fingerprint, stage.out)
     if done is not None:
         try:
@@ -298,8 +298,8 @@ def run_stage(stage: Stage, *, executor: str = "local", workers: int = 1, ray: R
         print(f"{stage.name}: {note}", file=sys.stderr)
     stage.out.mkdir(parents=True, exist_ok=True)
     remove_leftovers(stage.out)
-    remove_stale_shards(stage.out, [*stage.templates.values(), layout.DONE], {j.shard for j in plan.jobs})
-    (stage.out / layout.INFO).unlink(missing_ok=True)
+    remove_stale_shards(stage.out, [*stage.templates.values(), paths.DONE], {j.shard for j in plan.jobs})
+    (stage.out / paths.INFO).unlink(missing_ok=True)
     size = {j.shard: j.size for j in plan.jobs}
     started, done, results, facts = time.perf_counter(), 0, [], {}
     # the bar counts this run's work only: a skipped shard leaves its total, so tqdm's rate (averaged over the run,

@@ -17,18 +17,19 @@ from pathlib import Path
 
 import numpy as np
 
-from premover_data import layout, parameters
+from premover_data import parameters, paths
 from premover_data.artifacts.frames import Frames
 from premover_data.artifacts.heads import load_heads
 from premover_data.artifacts.hidden import HiddenCache
 from premover_data.artifacts.prefixes import Prefixes
 from premover_data.errors import ArtifactError
+from premover_data.executors.devices import pick_device
 from premover_data.executors.threads import DEFAULT_THREADS, torch_threads
 from premover_data.heads.metrics import (ReadinessCounts, auroc, iou, mean_or_none, precision_at_k, scored_batches,
                                          seconds_for)
-from premover_data.io import pick_device, sha256_file, write_json_atomic
+from premover_data.io import sha256_file, write_json_atomic
+from premover_data.paper import FOCUS_THRESHOLD, TOP_K
 from premover_data.parameters import param
-from premover_data.schema import FOCUS_THRESHOLD, TOP_K
 from premover_data.stages.base import Job, Plan, Report, Run, ShardResult, Stage, check_threads, run_stage
 
 
@@ -118,7 +119,7 @@ class EvaluateStage(Stage[EvaluateConfig]):
         load_heads(self.heads_file)  # a missing or unreadable checkpoint: one line, before anything is written
         self.samples()
         # the heads' bytes, and the input folders' meta/info.json (each names its shards' fingerprints)
-        infos = [folder / layout.INFO for folder in self.input_folders()]
+        infos = [folder / paths.INFO for folder in self.input_folders()]
         return Plan([self.job(0, {str(f): sha256_file(f) for f in (self.heads_file, *infos)})])
 
     @contextlib.contextmanager

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 from enum import StrEnum
 from pathlib import Path
 
-from premover_data import layout, parameters
+from premover_data import parameters, paths
 from premover_data.io import atomic_path, sha256_file
 from premover_data.language.prefixes import Readiness, is_ready, prefix_text, prefix_word_counts
 from premover_data.language.referents import ReferentWarning, task_referents
@@ -109,7 +109,7 @@ class PrefixesStage(Stage[PrefixesConfig]):
 
     name = "prefixes"
     schema = PREFIXES
-    templates = {"shard": layout.SHARD}
+    templates = {"shard": paths.SHARD}
 
     def __init__(self, config: PrefixesConfig, out: Path, frames_dir: Path):
         super().__init__(config, out)
@@ -152,7 +152,7 @@ class PrefixesStage(Stage[PrefixesConfig]):
         return self.conclude(
             results, run, warnings=notes,
             headline=f"{sum(r.rows for r in results)} prefixes for {frames} frames ({sum(r.skipped for r in results)} "
-                     f"shards already done); ready: {shares}; report: {self.out / layout.REPORT}",
+                     f"shards already done); ready: {shares}; report: {self.out / paths.REPORT}",
             report={"frames": frames, "label_balance_positive_fraction": balance, "labels_neg_pos": labels,
                     "tasks": tasks, "word_counts_missing": {t: m for t, m in uncovered.items() if m}})
 

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from premover_data import layout, parameters
+from premover_data import parameters, paths
 from premover_data.artifacts.frames import encode_png, image_cell
 from premover_data.benchmarks import benchmark
 from premover_data.errors import ConfigError, DemoProblem, SceneError
@@ -27,9 +27,9 @@ from premover_data.manifest import (LIBERO_SPLIT, SPLITS, UNASSIGNED, VLA_ARENA_
                                     rule_text, select, split_of)
 from premover_data.parameters import param
 from premover_data.schema import BYTES_PER_ELEMENT, FRAMES, GRID, PATCHES, VIEWS
-from premover_data.sim.orientation import ORIENTATIONS, Orientation
-from premover_data.sim.resize import DESCRIPTIONS, Resize, resize
 from premover_data.stages.base import Job, Plan, Report, Run, ShardResult, Stage, check_choices
+from premover_data.transforms.orientation import ORIENTATIONS, Orientation
+from premover_data.transforms.resize import DESCRIPTIONS, Resize, resize
 
 
 
@@ -279,7 +279,7 @@ class ReplayStage(Stage[ReplayConfig]):
 
     name = "replay"
     schema = FRAMES
-    templates = {"shard": layout.SHARD}
+    templates = {"shard": paths.SHARD}
     unit = "frame"
 
     def __init__(self, config: ReplayConfig, out: Path, inputs: list[tuple[Path, str]],
@@ -388,7 +388,7 @@ class ReplayStage(Stage[ReplayConfig]):
         never = [d for d in demos if d.get("targets_never_visible")]
         return self.conclude(
             results, run, headline=f"{rows} frames from {len(demos)} demos in {len(results)} shards ({skipped} "
-                                   f"already done), {run.rate:.2f} frames/s; report: {self.out / layout.REPORT}",
+                                   f"already done), {run.rate:.2f} frames/s; report: {self.out / paths.REPORT}",
             info={"split_rule": self.split_rule,
                   "resize": {"method": str(self.config.resize), "how": DESCRIPTIONS[self.config.resize]}},
             warnings=[w for d in demos for w in d["warnings"]],

@@ -28,21 +28,23 @@ from __future__ import annotations
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
-from premover_data import layout, parameters
+from premover_data import parameters, paths
 from premover_data.backbones.checkpoint import resolve
-from premover_data.benchmarks import SIMULATORS
 from premover_data.backbones.options import PromptFormat
+from premover_data.benchmarks import SIMULATORS
 from premover_data.errors import ConfigError
+from premover_data.executors.devices import pick_device
 from premover_data.executors.threads import DEFAULT_THREADS, torch_threads
-from premover_data.io import pick_device, sha256_file, write_json_atomic, write_text_atomic
+from premover_data.io import sha256_file, write_json_atomic, write_text_atomic
+from premover_data.paper import PAPER_ALPHA, STEPS_PER_TOKEN
 from premover_data.parameters import param
 from premover_data.rollout.clock import Protocol, StreamingClock
 from premover_data.rollout.report import (PROTOCOLS, calibrated, calibration, calibration_png, chosen_rows, markdown,
                                           table1, table_png)
 from premover_data.rollout.tasks import Simulator, suite_tasks
-from premover_data.schema import PAPER_ALPHA, ROLLOUT_EPISODES, STEPS_PER_TOKEN
-from premover_data.sim.resize import Resize
+from premover_data.schema import ROLLOUT_EPISODES
 from premover_data.stages.base import Job, Plan, Report, Run, ShardResult, Stage, check_choices, check_threads
+from premover_data.transforms.resize import Resize
 
 TABLE1 = (Protocol.full, Protocol.naive, Protocol.premover)
 
@@ -174,7 +176,7 @@ class RolloutWorker:
 class RolloutStage(Stage[RolloutConfig]):
     name = "rollout"
     schema = ROLLOUT_EPISODES
-    templates = {"episodes": layout.SHARD, "videos": layout.VIDEO}
+    templates = {"episodes": paths.SHARD, "videos": paths.VIDEO}
     unit = "episode"
 
     def __init__(self, config: RolloutConfig, out: Path, heads_file: Path):
@@ -293,7 +295,7 @@ class RolloutStage(Stage[RolloutConfig]):
         if film:
             from premover_data.rollout.video import write_mp4
 
-            files.append(self.out / layout.VIDEO.format(shard=job.shard))
+            files.append(self.out / paths.VIDEO.format(shard=job.shard))
             write_mp4(film, files[-1])
         result = self.result(job, 1, files, problems, success=record.success)
         return replace(result, timing={"seconds_per_forward": record.forward_seconds / max(record.forwards, 1),
@@ -309,7 +311,7 @@ class RolloutStage(Stage[RolloutConfig]):
         import pyarrow.parquet as pq
 
         rows = [r for res in results for r in pq.read_table(self.out / next(iter(res.files))).to_pylist()]
-        (self.out / Path(layout.VIDEO).parent).mkdir(exist_ok=True)  # there when nothing is filmed: a DVC output
+        (self.out / Path(paths.VIDEO).parent).mkdir(exist_ok=True)  # there when nothing is filmed: a DVC output
         sweep = calibration(rows)
         if sweep:
             write_json_atomic(self.out / "calibration.json", sweep)

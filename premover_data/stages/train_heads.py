@@ -12,16 +12,17 @@ from pathlib import Path
 
 import numpy as np
 
-from premover_data import __version__, layout, parameters
+from premover_data import __version__, parameters, paths
 from premover_data.artifacts.frames import Frames
 from premover_data.artifacts.heads import HEADS_FILE, save_heads
 from premover_data.artifacts.hidden import HiddenCache, Samples
 from premover_data.errors import ArtifactError
+from premover_data.executors.devices import pick_device
 from premover_data.executors.threads import DEFAULT_THREADS, torch_threads
 from premover_data.heads.metrics import ReadinessCounts, iou, scored_batches
-from premover_data.io import config_hash, pick_device, sha256_file, write_json_atomic
+from premover_data.io import config_hash, sha256_file, write_json_atomic
+from premover_data.paper import FOCUS_THRESHOLD
 from premover_data.parameters import param
-from premover_data.schema import FOCUS_THRESHOLD
 from premover_data.stages.base import Job, Plan, Report, Run, ShardResult, Stage, check_threads, run_stage
 
 
@@ -118,7 +119,7 @@ class TrainStage(Stage[TrainConfig]):
     def plan(self) -> Plan:
         self.samples()
         # the input folders' meta/info.json: each names every shard's fingerprint, so it stands for their bytes
-        return Plan([self.job(0, {str(folder / layout.INFO): sha256_file(folder / layout.INFO)
+        return Plan([self.job(0, {str(folder / paths.INFO): sha256_file(folder / paths.INFO)
                                   for folder in self.input_folders()})])
 
     def worker(self):

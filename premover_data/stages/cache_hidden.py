@@ -20,13 +20,14 @@ from pathlib import Path
 
 import numpy as np
 
-from premover_data import __version__, layout, parameters
+from premover_data import __version__, parameters, paths
 from premover_data.artifacts.frames import decode_image
 from premover_data.backbones.checkpoint import Checkpoint, resolve
 from premover_data.backbones.options import DEFAULT_LAYER, Attention, PromptFormat
 from premover_data.errors import ArtifactError, ConfigError, PremoverError
+from premover_data.executors.devices import pick_device
 from premover_data.executors.threads import DEFAULT_THREADS, torch_threads
-from premover_data.io import atomic_path, canonical_json, pick_device, sha256_file
+from premover_data.io import atomic_path, canonical_json, sha256_file
 from premover_data.manifest import parse_splits, select
 from premover_data.parameters import param
 from premover_data.schema import BYTES_PER_ELEMENT, HIDDEN_INDEX, PATCHES, TENSOR_IMAGE, TENSOR_LANG, VIEWS
@@ -137,7 +138,7 @@ class CacheStage(Stage[CacheConfig]):
 
     name = "cache-hidden"
     schema = HIDDEN_INDEX
-    templates = {"tensors": layout.TENSORS, "index": layout.INDEX}
+    templates = {"tensors": paths.TENSORS, "index": paths.INDEX}
     unit = "pair"
 
     def __init__(self, config: CacheConfig, out: Path, frames_dir: Path, prefixes_dir: Path):
@@ -242,7 +243,7 @@ class CacheStage(Stage[CacheConfig]):
         width = prefix.width
         tensors = {TENSOR_IMAGE: torch.stack(images).contiguous() if images else torch.zeros((0, 0, width)),
                    TENSOR_LANG: torch.cat(langs).contiguous() if langs else torch.zeros((0, width))}
-        tensors_file, index_file = layout.tensors_path(self.out, job.shard), layout.index_path(self.out, job.shard)
+        tensors_file, index_file = paths.tensors_path(self.out, job.shard), paths.index_path(self.out, job.shard)
         provenance = canonical_json({"config": asdict(self.config), "backbone": backbone, "inputs": job.inputs,
                                      "fingerprint": job.fingerprint, "version": __version__})
         with atomic_path(tensors_file) as tmp:

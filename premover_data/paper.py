@@ -1,0 +1,12 @@
+"""The method's numbers, as the paper (v1, the default) gives them: the heads' thresholds and K, the injection floor,
+the streaming clock. The data contract's numbers (patch grid, views, tensor keys) are in schema.py."""
+
+# Heads and their evaluation.
+FOCUS_THRESHOLD = 0.5  # a patch is in the focus map when p >= this (IoU against the target mask)
+FIGURE_THRESHOLD = 0.8  # the qualitative figure's highlighted patches, as the paper's figure
+TOP_K = 10  # K of readiness's top-K mean and of precision at K
+PAPER_ALPHA = 0.2  # the injection floor the paper calibrated on LIBERO (App. A)
+
+# The streaming clock (paper Appendix D): one tokenizer token every 12 simulator steps, the policy at ~13 Hz.
+STEPS_PER_TOKEN = 12
+POLICY_HZ = 13.0
