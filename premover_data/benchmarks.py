@@ -107,7 +107,8 @@ class Benchmark:
         """(the suite's canonical name, its tasks in the benchmark's order)."""
         raise NotImplementedError
 
-    def init_states(self, suite: str, task: TaskSpec) -> list:
+    def init_states(self, task) -> list:
+        """The packaged initial states of a task (rollout/tasks.RolloutTask: its suite, name and BDDL file)."""
         raise NotImplementedError
 
     def start(self, states: list, episode: int, where: str) -> tuple[Any, int]:
@@ -145,10 +146,10 @@ class Libero(Benchmark):
         return suite, [TaskSpec(name, libero.bddl_path(suite, name), instruction_from_task_name(name),
                                 self.MAX_STEPS[suite]) for name in libero.suite_tasks(suite)]
 
-    def init_states(self, suite: str, task: TaskSpec) -> list:
+    def init_states(self, task) -> list:
         from premover_data.sources import libero
 
-        return list(libero.init_states(suite, task.name))
+        return list(libero.init_states(task.suite, task.name))
 
     def start(self, states: list, episode: int, where: str) -> tuple[Any, int]:
         if not 0 <= episode < len(states):
@@ -192,7 +193,7 @@ class VlaArena(Benchmark):
         return canonical, [TaskSpec(f.stem, f, self.instruction(f.stem, parse_bddl(f.read_text(
             encoding="utf-8")).language), limit) for f in files]
 
-    def init_states(self, suite: str, task: TaskSpec) -> list:
+    def init_states(self, task) -> list:
         from premover_data.sources import vla_arena
 
         return vla_arena.init_states(task.bddl)

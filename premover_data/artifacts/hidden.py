@@ -63,6 +63,16 @@ class HiddenCache:
         rows = self.rows(split)
         return Samples(self, rows, frames.masks({r["frame_key"] for r in rows}, self.views))
 
+    def nonempty_samples(self, split: str, frames, needed_by: str) -> "Samples":
+        """`samples`, or one line when the split holds no pair (`needed_by`: who needs it, "evaluate measures")."""
+        from premover_data.errors import ArtifactError
+
+        samples = self.samples(split, frames)
+        if not len(samples):
+            raise ArtifactError(f"{self.folder}: no cached pairs in split {split!r}, which {needed_by}: give it demos "
+                                f"(replay's manifest, `split.{split}`) and re-run replay")
+        return samples
+
 
 class Samples:
     """The (frame, prefix) pairs of one split with their target masks, batched for the heads."""

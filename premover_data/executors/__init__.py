@@ -38,7 +38,7 @@ class Jobs:
                                    "loaded backbone).", min=1)
     executor: Executor = param(Executor.local, "local (processes) or ray (a pool of Ray actors, each entering the "
                                                "stage's worker state once: see --ray-address).")
-    ray: RayOptions = param(default_factory=RayOptions, help="With --executor ray: where and how big.")
+    ray: RayOptions = param(default_factory=RayOptions)  # its fields are options of their own (--ray-address, ...)
 
     def kwargs(self) -> dict:
         """As `run` and the api functions take them."""

@@ -9,7 +9,7 @@ from enum import StrEnum
 from functools import cached_property
 from pathlib import Path
 
-from premover_data.benchmarks import BENCHMARKS, SIMULATORS, TaskSpec, benchmark_of_suite
+from premover_data.benchmarks import BENCHMARKS, SIMULATORS, benchmark_of_suite
 from premover_data.errors import ConfigError
 
 
@@ -29,14 +29,10 @@ class RolloutTask:
     instruction: str
     max_steps: int  # the acting budget after the typing window (openpi's max_steps)
 
-    @property
-    def spec(self) -> TaskSpec:
-        return TaskSpec(self.name, self.bddl, self.instruction, self.max_steps)
-
     @cached_property
     def states(self) -> list:
         """The task's packaged initial states, read once."""
-        return BENCHMARKS[self.benchmark].init_states(self.suite, self.spec)
+        return BENCHMARKS[self.benchmark].init_states(self)
 
     def start(self, episode: int):
         """(initial state, environment seed) of an episode; an index beyond the task's states is one line."""

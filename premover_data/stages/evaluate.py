@@ -13,6 +13,7 @@ from __future__ import annotations
 import contextlib
 from collections import defaultdict
 from dataclasses import asdict, dataclass
+from functools import cached_property
 from pathlib import Path
 
 import numpy as np
@@ -22,7 +23,6 @@ from premover_data.artifacts.frames import Frames
 from premover_data.artifacts.heads import load_heads
 from premover_data.artifacts.hidden import HiddenCache
 from premover_data.artifacts.prefixes import Prefixes
-from premover_data.errors import ArtifactError
 from premover_data.executors.devices import pick_device
 from premover_data.executors.threads import DEFAULT_THREADS, torch_threads
 from premover_data.heads.metrics import (ReadinessCounts, auroc, iou, mean_or_none, precision_at_k, scored_batches,
@@ -105,19 +105,16 @@ class EvaluateStage(Stage[EvaluateConfig]):
     def input_folders(self) -> list[Path]:
         return [self.hidden_dir, self.frames_dir, self.prefixes_dir]
 
-    def samples(self):
-        """(frames, samples of the split); refuses an empty split in one line."""
-        frames = Frames(self.frames_dir)
-        samples = HiddenCache(self.hidden_dir).samples(self.config.split, frames)
-        if not len(samples):
-            raise ArtifactError(f"{self.hidden_dir}: no cached pairs in split {self.config.split!r}, which evaluate "
-                                f"measures: give it demos (replay's manifest, `split.{self.config.split}`) and "
-                                f"re-run replay")
-        return frames, samples
+    @cached_property
+    def inputs(self):
+        """(heads, frames, samples of the split), read once (plan checks them, run_one measures them); a missing or
+        unreadable heads file, or an empty split, is one line."""
+        heads, frames = load_heads(self.heads_file), Frames(self.frames_dir)
+        return heads, frames, HiddenCache(self.hidden_dir).nonempty_samples(self.config.split, frames,
+                                                                            "evaluate measures")
 
     def plan(self) -> Plan:
-        load_heads(self.heads_file)  # a missing or unreadable checkpoint: one line, before anything is written
-        self.samples()
+        self.inputs  # noqa: B018 - read and checked before anything is written
         # the heads' bytes, and the input folders' meta/info.json (each names its shards' fingerprints)
         infos = [folder / paths.INFO for folder in self.input_folders()]
         return Plan([self.job(0, {str(f): sha256_file(f) for f in (self.heads_file, *infos)})])
@@ -130,7 +127,7 @@ class EvaluateStage(Stage[EvaluateConfig]):
             yield None
 
     def run_one(self, job: Job, state) -> ShardResult:
-        metrics, drew = measure(self.heads_file, *self.samples(), Prefixes(self.prefixes_dir), self.out, self.config)
+        metrics, drew = measure(*self.inputs, Prefixes(self.prefixes_dir), self.out, self.config)
         files = [self.out / "metrics.json", *([self.out / "focus.png"] if drew else [])]
         return self.result(job, metrics.pairs, files, metrics=asdict(metrics))
 
@@ -145,12 +142,12 @@ def evaluate(heads_file: Path, hidden_dir: Path, frames_dir: Path, prefixes_dir:
     return EvalMetrics(**report.details["metrics"])
 
 
-def measure(heads_file: Path, frames: Frames, samples, prefixes: Prefixes, out: Path,
+def measure(heads, frames: Frames, samples, prefixes: Prefixes, out: Path,
             config: EvaluateConfig) -> tuple[EvalMetrics, bool]:
     """The metrics of the heads on `samples`, written to out/metrics.json, and out/focus.png when a prefix named
     its target (whether it was drawn)."""
     device = pick_device(config.device)
-    model = load_heads(heads_file).to(device)
+    model = heads.to(device)
     prefixes = prefixes.table(
         columns=["frame_key", "prefix_id", "prefix_words", "num_words", "emergence", "identified", "readiness",
                  "episode", "frame_index"]).to_pylist()

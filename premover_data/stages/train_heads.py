@@ -8,6 +8,7 @@ in VIEWS order, as its image tokens are). Trains on one split, evaluates on anot
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass
+from functools import cached_property
 from pathlib import Path
 
 import numpy as np
@@ -16,7 +17,6 @@ from premover_data import __version__, parameters, paths
 from premover_data.artifacts.frames import Frames
 from premover_data.artifacts.heads import HEADS_FILE, save_heads
 from premover_data.artifacts.hidden import HiddenCache, Samples
-from premover_data.errors import ArtifactError
 from premover_data.executors.devices import pick_device
 from premover_data.executors.threads import DEFAULT_THREADS, torch_threads
 from premover_data.heads.metrics import ReadinessCounts, iou, scored_batches
@@ -99,25 +99,21 @@ class TrainStage(Stage[TrainConfig]):
 
     def __init__(self, config: TrainConfig, out: Path, hidden_dir: Path, frames_dir: Path, progress=None):
         super().__init__(config, out)
-        self.hidden_dir, self.frames_dir, self.bar = Path(hidden_dir), Path(frames_dir), progress
+        self.hidden_dir, self.frames_dir, self.samples_bar = Path(hidden_dir), Path(frames_dir), progress
 
     def input_folders(self) -> list[Path]:
         return [self.hidden_dir, self.frames_dir]
 
-    def samples(self):
-        """(cache, training samples, evaluation samples); refuses an empty split in one line."""
-        config = self.config
+    @cached_property
+    def samples(self) -> tuple[HiddenCache, Samples, Samples]:
+        """(cache, training samples, evaluation samples), read once (plan checks them, run_one trains on them);
+        refuses an empty split in one line."""
         cache, frames = HiddenCache(self.hidden_dir), Frames(self.frames_dir)
-        train_set, eval_set = cache.samples(config.train_split, frames), cache.samples(config.eval_split, frames)
-        for split, samples, role in ((config.train_split, train_set, "trains on"),
-                                     (config.eval_split, eval_set, "evaluates after every epoch")):
-            if not len(samples):
-                raise ArtifactError(f"{self.hidden_dir}: no cached pairs in split {split!r}, which train-heads "
-                                    f"{role}: give it demos (replay's manifest, `split.{split}`) and re-run replay")
-        return cache, train_set, eval_set
+        return (cache, cache.nonempty_samples(self.config.train_split, frames, "train-heads trains on"),
+                cache.nonempty_samples(self.config.eval_split, frames, "train-heads evaluates after every epoch"))
 
     def plan(self) -> Plan:
-        self.samples()
+        self.samples  # noqa: B018 - read and checked before anything is written
         # the input folders' meta/info.json: each names every shard's fingerprint, so it stands for their bytes
         return Plan([self.job(0, {str(folder / paths.INFO): sha256_file(folder / paths.INFO)
                                   for folder in self.input_folders()})])
@@ -126,8 +122,8 @@ class TrainStage(Stage[TrainConfig]):
         return torch_threads(self.config.threads)
 
     def run_one(self, job: Job, state) -> ShardResult:
-        cache, train_set, eval_set = self.samples()
-        curves = fit(cache, train_set, eval_set, self.out, self.config, self.bar)
+        cache, train_set, eval_set = self.samples
+        curves = fit(cache, train_set, eval_set, self.out, self.config, self.samples_bar)
         files = [self.out / HEADS_FILE, self.out / "config.json", self.out / "metrics.json", self.out / CURVES]
         return self.result(job, len(train_set), files, curves=curves, train_samples=len(train_set),
                            eval_samples=len(eval_set))
