@@ -102,8 +102,13 @@ def _load_params(ctx: typer.Context, value: Optional[str], keys: dict[str, str])
         raise ConfigError(f"--params {value}: expected FILE:SECTION, e.g. params.yaml:replay")
     try:
         document = yaml.safe_load(Path(file).read_text()) or {}
-    except (OSError, yaml.YAMLError) as exc:
+    except OSError as exc:
         raise ConfigError(f"--params {file}: cannot read it ({exc.__class__.__name__}: {exc})") from None
+    except yaml.YAMLError as exc:  # its text spans lines: the problem and where, in one
+        mark = getattr(exc, "problem_mark", None)
+        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark is not None else ""
+        raise ConfigError(f"--params {file}: not YAML ({getattr(exc, 'problem', None) or exc.__class__.__name__}"
+                          f"{where})") from None
     if not isinstance(document.get(section), dict):
         raise ConfigError(f"--params {file}: no section {section!r} (sections: {', '.join(document) or 'none'})")
     known = {p.name: p for p in ctx.command.params if p.name != "params"}
