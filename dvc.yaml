@@ -94,6 +94,7 @@ stages:
       - premover_data/backbones
       - premover_data/cli
       - premover_data/sources
+      - premover_data/transforms
     params:
       - backbone
     outs:
@@ -123,6 +124,7 @@ stages:
       - premover_data/sources
       - premover_data/benchmarks.py
       - premover_data/sim
+      - premover_data/transforms
     params:
       - cache
     outs:

@@ -58,6 +58,20 @@ def test_three_protocols_from_the_same_state(rolled):
 
 
 @ROLLED
+def test_the_rollout_records_its_transforms(rolled, backbone_dir):
+    """meta/info.json: the observation's chain as openpi's client sends it, the action chain with the statistics
+    the checkpoint carries (openpi's norm_stats.json: its prompt format resizes as openpi's client)."""
+    _, out = rolled
+    recorded = json.loads((out / "meta" / "info.json").read_text())["details"]["transforms"]
+    assert [(s["step"], s.get("method")) for s in recorded["image"]] == [
+        ("orient", None), ("resize", "openpi"), ("unit_float", None)]
+    assert [s["step"] for s in recorded["state"]] == ["robot_state"]
+    assert [(s["step"], s["dims"]) for s in recorded["action"]] == [("unnormalize", 7), ("keep_dims", 7)]
+    assert recorded["action"][0]["statistics"].endswith("norm_stats.json")
+    assert recorded["action"][0]["statistics"].startswith(str(backbone_dir))
+
+
+@ROLLED
 def test_rerun_skips_and_bytes_repeat(rolled, heads_file, backbone_dir, tmp_path):
     report, out = rolled
     again = api.rollout(heads_file, out, config(backbone_dir))

@@ -94,6 +94,7 @@ stages:
       - ../../premover_data/sources
       - ../../premover_data/benchmarks.py
       - ../../premover_data/sim
+      - ../../premover_data/transforms
     params:
       - cache
     outs:

@@ -17,16 +17,15 @@ pi05_base layout: `features: {}`), is refused: its actions would reach the simul
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from premover_data.backbones.checkpoint import NORM_STATS, OPENPI_CONFIG, POSTPROCESSOR, Checkpoint, resolve
 from premover_data.errors import ConfigError
+from premover_data.transforms.steps import Chain, KeepDims, LeRobotPostprocessor, QuantileUnnormalize
 
 ROBOT_ACTION_DIMS = 7  # LIBERO's and VLA-Arena's Panda: 6 OSC_POSE deltas and the gripper
-QUANTILE_EPS = 1e-6  # openpi's
 
 
 def read_norm_stats(path: str | Path) -> dict[str, dict[str, np.ndarray]]:
@@ -65,34 +64,7 @@ def norm_stats_from(states: np.ndarray, actions: np.ndarray) -> dict[str, dict[s
     return {"state": summary(states), "actions": summary(actions)}
 
 
-@dataclass(frozen=True)
-class OpenpiUnnormalize:
-    """openpi's quantile `Unnormalize` on the statistics' dimensions, then the robot's 7."""
-
-    q01: np.ndarray
-    q99: np.ndarray
-    source: str
-
-    def __call__(self, actions) -> np.ndarray:
-        x = np.asarray(actions.float().cpu().numpy() if hasattr(actions, "cpu") else actions, dtype=np.float32)
-        dim = self.q01.shape[-1]
-        head = (x[..., :dim] + 1.0) / 2.0 * (self.q99 - self.q01 + QUANTILE_EPS) + self.q01
-        return np.concatenate([head, x[..., dim:]], axis=-1)[..., :ROBOT_ACTION_DIMS]
-
-
-@dataclass(frozen=True)
-class LeRobotPostprocess:
-    """The checkpoint's saved LeRobot postprocessor, then the robot's 7 dims."""
-
-    pipeline: object
-    source: str
-
-    def __call__(self, actions) -> np.ndarray:
-        out = self.pipeline(actions.cpu())
-        return np.asarray(out.float().numpy(), dtype=np.float32)[..., :ROBOT_ACTION_DIMS]
-
-
-def lerobot_postprocessor(checkpoint: Checkpoint | str) -> LeRobotPostprocess:
+def lerobot_postprocessor(checkpoint: Checkpoint | str) -> LeRobotPostprocessor:
     """The saved postprocessor, refused when its unnormaliser holds no action statistics."""
     from lerobot.configs.types import NormalizationMode
     from lerobot.processor import PolicyProcessorPipeline, UnnormalizerProcessorStep
@@ -108,24 +80,25 @@ def lerobot_postprocessor(checkpoint: Checkpoint | str) -> LeRobotPostprocess:
         if feature is not None:
             mode = step.norm_map.get(feature.type, NormalizationMode.IDENTITY)
             if mode == NormalizationMode.IDENTITY or step.stats.get("action"):
-                return LeRobotPostprocess(pipeline, f"{checkpoint}/{POSTPROCESSOR}")
+                return LeRobotPostprocessor(pipeline, f"{checkpoint}/{POSTPROCESSOR}")
     raise ConfigError(f"{checkpoint}/{POSTPROCESSOR}: holds no action statistics (its unnormaliser "
                       f"{'has no action feature' if mode is None else f'has no {mode.value} statistics'}): the "
                       f"policy's actions would reach the simulator normalised; give openpi's statistics with "
                       f"--norm-stats")
 
 
-def action_postprocessor(checkpoint: Checkpoint | str | Path, norm_stats: str | Path | None = None):
-    """The function from the policy's (B, chunk, max_action_dim) output to the robot's (B, chunk, 7) commands:
-    `norm_stats` (openpi's file) when given, else the checkpoint's LeRobot postprocessor, else openpi's statistics
-    beside it; neither is one line."""
+def action_postprocessor(checkpoint: Checkpoint | str | Path, norm_stats: str | Path | None = None) -> Chain:
+    """The chain from the policy's (B, chunk, max_action_dim) output to the robot's (B, chunk, 7) commands: its
+    un-normalisation (`norm_stats`, openpi's file, when given, else the checkpoint's LeRobot postprocessor, else
+    openpi's statistics beside it; neither is one line), then the robot's dims."""
     checkpoint = resolve(checkpoint)
+    keep = KeepDims(ROBOT_ACTION_DIMS)
     if not norm_stats and checkpoint.has_postprocessor:
-        return lerobot_postprocessor(checkpoint)
+        return Chain((lerobot_postprocessor(checkpoint), keep))
     found = norm_stats or checkpoint.norm_stats
     if found is not None:
         stats = read_norm_stats(found)["actions"]
-        return OpenpiUnnormalize(stats["q01"], stats["q99"], str(found))
+        return Chain((QuantileUnnormalize(stats["q01"], stats["q99"], str(found)), keep))
     raise ConfigError(f"{checkpoint}: no {POSTPROCESSOR} (LeRobot) and no {NORM_STATS} (openpi, in assets/<asset_id>/"
                       f"): nothing says how to un-normalise its actions; give openpi's file with --norm-stats")
 

@@ -45,6 +45,7 @@ class CheckpointFacts:
     image_features: tuple[str, ...]  # the image slots, in the policy's order
     chunk_size: int = 50  # actions predicted per forward
     n_action_steps: int = 50  # of them, executed per chunk by LeRobot's own evaluation
+    image_resolution: tuple[int, int] = (224, 224)  # what the model resizes (with padding) its images to
 
     @property
     def slots(self) -> tuple[str | None, ...]:
@@ -112,7 +113,8 @@ class Checkpoint:
             raise ConfigError(f"{config_file}: not a pi05 checkpoint config ({exc.__class__.__name__}: {exc})") \
                 from None
         return CheckpointFacts(int(width), images, int(config.get("chunk_size", 50)),
-                               int(config.get("n_action_steps", 50)))
+                               int(config.get("n_action_steps", 50)),
+                               tuple(int(n) for n in config.get("image_resolution", (224, 224))))
 
     @cached_property
     def prompt_format(self) -> PromptFormat:

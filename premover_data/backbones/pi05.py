@@ -23,6 +23,7 @@ from premover_data.backbones.checkpoint import Checkpoint, resolve
 from premover_data.backbones.options import DEFAULT_LAYER
 from premover_data.backbones.prompts import OpenpiPrompts
 from premover_data.errors import ConfigError
+from premover_data.transforms.steps import ModelInput
 
 PRECISIONS = ("bfloat16", "float32")  # LeRobot's pi05 `dtype`
 
@@ -168,14 +169,13 @@ class Pi05Prefix:
     def width(self) -> int:
         return self.lm.config.hidden_size
 
-    def preprocess(self, images: np.ndarray) -> torch.Tensor:
+    @property
+    def model_input(self) -> ModelInput:
         """(B, H, W, 3) uint8 -> (B, 3, 224, 224) float in [-1, 1], as LeRobot's pi05 `_preprocess_images`."""
-        from lerobot.policies.common.vla_utils import resize_with_pad_torch
+        return ModelInput(tuple(self.config.image_resolution), self.device)
 
-        img = torch.as_tensor(images, device=self.device).to(torch.float32) / 255.0
-        if tuple(img.shape[1:3]) != tuple(self.config.image_resolution):
-            img = resize_with_pad_torch(img, *self.config.image_resolution)
-        return (img * 2.0 - 1.0).permute(0, 3, 1, 2)
+    def preprocess(self, images: np.ndarray) -> torch.Tensor:
+        return self.model_input(images)
 
     def embedding_order(self) -> list[str | None]:
         """The views in the order their embeddings enter the prefix: LeRobot embeds the present slots first, in the

@@ -25,10 +25,11 @@ from pathlib import Path
 
 import numpy as np
 
-from premover_data.backbones.actions import QUANTILE_EPS, read_norm_stats
+from premover_data.backbones.actions import read_norm_stats
 from premover_data.backbones.checkpoint import PREPROCESSOR, Checkpoint, resolve
 from premover_data.backbones.options import PromptFormat
 from premover_data.errors import ConfigError
+from premover_data.transforms.steps import QUANTILE_EPS
 
 STATE_KEY = "observation.state"
 TASK_LEAD = "Task: "  # both state prompts begin with it; the instruction follows at this offset

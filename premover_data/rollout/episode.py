@@ -25,9 +25,8 @@ from premover_data.backbones.prompts import clean
 from premover_data.benchmarks import ENV_SEED
 from premover_data.io import config_hash
 from premover_data.rollout.clock import Gate, Protocol, StreamingClock
-from premover_data.sim.robot import quat2axisangle
-from premover_data.transforms.orientation import policy_image_from_robosuite
-from premover_data.transforms.resize import Resize, resize
+from premover_data.transforms.resize import Resize
+from premover_data.transforms.steps import ROBOT_STATE, UnitFloat, policy_images
 
 SETTLE_STEPS = 10  # openpi's and VLA-Arena's num_steps_wait: the simulator drops the objects in the first steps
 HOLD_ACTION = [0.0] * 6 + [-1.0]  # LIBERO's (and VLA-Arena's) dummy action
@@ -83,7 +82,7 @@ def policy_image(obs: dict, view: str, method: Resize, size: int = 224) -> np.nd
     """A view's picture as the policy sees it: upright as openpi turns it, resized as the prompt format's training
     pipeline resized its frames (uint8, H x W x 3)."""
     raw = obs["agentview_image"] if view == "agentview" else obs["robot0_eye_in_hand_image"]
-    return np.asarray(resize(np.ascontiguousarray(policy_image_from_robosuite(raw)), size, method))
+    return np.asarray(policy_images(size, method)(raw))
 
 
 def policy_batch(images: dict[str, np.ndarray], state: np.ndarray, slots) -> dict:
@@ -92,17 +91,21 @@ def policy_batch(images: dict[str, np.ndarray], state: np.ndarray, slots) -> dic
     batch = {"observation.state": torch.as_tensor(np.asarray(state, dtype=np.float32))[None]}
     for name, view in slots:
         if view is not None:
-            batch[name] = torch.from_numpy(np.array(images[view])).permute(2, 0, 1)[None].float() / 255.0
+            batch[name] = UnitFloat()(images[view])
     return batch
 
 
 def observation(obs: dict, slots, method: Resize, size: int = 224) -> tuple[dict, np.ndarray]:
     """LeRobot's policy batch of a simulator observation and the raw 8-d state (eef position, eef axis-angle,
     gripper qpos)."""
-    state = np.concatenate([obs["robot0_eef_pos"], quat2axisangle(np.asarray(obs["robot0_eef_quat"])),
-                            obs["robot0_gripper_qpos"]]).astype(np.float32)
+    state = ROBOT_STATE(obs)
     images = {view: policy_image(obs, view, method, size) for _, view in slots if view is not None}
     return policy_batch(images, state, slots), state
+
+
+def observation_transforms(method: Resize, size: int = 224) -> dict[str, list]:
+    """What `observation` applies, as the stage's meta/info.json records it."""
+    return {"image": policy_images(size, method).then(UnitFloat()).describe(), "state": ROBOT_STATE.describe()}
 
 
 def episode_noise(seed: int, task: str, episode: int) -> torch.Generator:

@@ -1,13 +1,13 @@
-"""The robot state the pi0.5 LIBERO policies are prompted with, computed from a MuJoCo state as robosuite does."""
+"""The robot state the pi0.5 LIBERO policies are prompted with, from a MuJoCo state: robosuite's proprioception
+observables read as robosuite reads them, then the rollout's own `RobotState` step (transforms/steps.py)."""
 
 from __future__ import annotations
-
-import math
 
 import numpy as np
 
 from premover_data.errors import SceneError
 from premover_data.sim.scene import mujoco
+from premover_data.transforms.steps import RobotState
 
 # The robot's parts by robosuite generation: 1.4 (LIBERO's files) names the gripper `gripper0_*`, 1.5 (VLA-Arena's
 # files) `gripper0_right_*`; the arm's hand is `robot0_right_hand` in both.
@@ -25,15 +25,6 @@ def first_named(model: mujoco.MjModel, kind: mujoco.mjtObj, names) -> str:
     raise SceneError(f"the model has none of {', '.join(names)}: not a robosuite 1.4 or 1.5 Panda scene")
 
 
-def quat2axisangle(quat_xyzw: np.ndarray) -> np.ndarray:
-    """robosuite's transform_utils.quat2axisangle."""
-    w = min(max(float(quat_xyzw[3]), -1.0), 1.0)
-    den = math.sqrt(1.0 - w * w)
-    if math.isclose(den, 0.0):
-        return np.zeros(3)
-    return quat_xyzw[:3] * 2.0 * math.acos(w) / den
-
-
 class PolicyState:
     """Indices resolved once per model; `__call__` reads the 8-d state from data."""
 
@@ -44,8 +35,12 @@ class PolicyState:
         fingers = next(pair for pair in FINGER_JOINTS if pair[0] == first)
         self.fingers = [model.jnt_qposadr[model.joint(name).id] for name in fingers]
 
-    def __call__(self, data: mujoco.MjData) -> np.ndarray:
+    def proprioception(self, data: mujoco.MjData) -> dict[str, np.ndarray]:
+        """robosuite's robot0_eef_pos, robot0_eef_quat (xyzw) and robot0_gripper_qpos of the state in `data`."""
         wxyz = data.xquat[self.body]
-        xyzw = np.array([wxyz[1], wxyz[2], wxyz[3], wxyz[0]])
-        return np.concatenate([data.site_xpos[self.site], quat2axisangle(xyzw),
-                               data.qpos[self.fingers]]).astype(np.float32)
+        return {"robot0_eef_pos": data.site_xpos[self.site],
+                "robot0_eef_quat": np.array([wxyz[1], wxyz[2], wxyz[3], wxyz[0]]),
+                "robot0_gripper_qpos": data.qpos[self.fingers]}
+
+    def __call__(self, data: mujoco.MjData) -> np.ndarray:
+        return RobotState()(self.proprioception(data))

@@ -32,6 +32,7 @@ from premover_data.manifest import parse_splits, select
 from premover_data.parameters import param
 from premover_data.schema import BYTES_PER_ELEMENT, HIDDEN_INDEX, PATCHES, TENSOR_IMAGE, TENSOR_LANG, VIEWS
 from premover_data.stages.base import Job, Plan, Report, Run, ShardResult, Stage, check_choices, check_threads
+from premover_data.transforms.steps import Chain, ModelInput
 
 DTYPES = ("auto", "bfloat16", "float32")
 
@@ -195,7 +196,8 @@ class CacheStage(Stage[CacheConfig]):
                            "prompt_format": str(self.config.prompt_format),
                            "frames_resize": resized, "tokenizer": tokenizer.name, "width": facts.width,
                            "views": list(facts.views), "image_features": list(facts.image_features),
-                           "image_tokens": image_tokens, "projected_bytes": projected})
+                           "image_tokens": image_tokens, "projected_bytes": projected,
+                           "transforms": {"image": Chain((ModelInput(facts.image_resolution),)).describe()}})
 
     def selected(self, prefixes) -> list[tuple[int, dict]]:
         """Per prefixes shard, (pairs cached, job work): with --splits, the episodes kept (`select`'s rule)."""

@@ -28,8 +28,9 @@ from premover_data.manifest import (LIBERO_SPLIT, SPLITS, UNASSIGNED, VLA_ARENA_
 from premover_data.parameters import param
 from premover_data.schema import BYTES_PER_ELEMENT, FRAMES, GRID, PATCHES, VIEWS
 from premover_data.stages.base import Job, Plan, Report, Run, ShardResult, Stage, check_choices
-from premover_data.transforms.orientation import ORIENTATIONS, Orientation
-from premover_data.transforms.resize import DESCRIPTIONS, Resize, resize
+from premover_data.transforms.orientation import Orientation
+from premover_data.transforms.resize import DESCRIPTIONS, Resize
+from premover_data.transforms.steps import ROBOT_STATE, policy_images, policy_masks
 
 
 
@@ -186,38 +187,16 @@ def scene_for(worker: WorkerScene, demo, config: ReplayConfig, report: dict):
     return scene
 
 
-def fidelity(worker: WorkerScene, demo, scene, config: ReplayConfig) -> dict[str, float]:
-    """Mean absolute difference (0-255) between stored observations and re-renders: `states[k + obs_offset]`
-    renders `obs[k]` (offset 1, or 0 in no-noops files).
-
-    Measured on synthesized demos: agentview 0.29 to 1.51 for a correctly rebuilt scene, about 5 with one fixture
-    moved by 5 cm, 17 with it moved by 30 cm. robosuite renders right after `mj_step`, whose body poses are a
-    physics substep older than the stored state, so moving links differ by a pixel or two; the wrist camera moves
-    with the arm (up to about 4.4 on a correct scene), so only the fixed agentview camera is judged."""
-    from premover_data.sim.render import CAMERA_NAMES, CameraRenderer
-
-    last = demo.num_steps - 1 - demo.obs_offset  # the last obs whose state is stored
-    if not demo.images or config.fidelity_frames <= 0 or last < 0:
-        return {}
-    ks = sorted(set(np.linspace(0, last, num=min(config.fidelity_frames, last + 1)).round().astype(int).tolist()))
-    out = {}
-    for view, stored in demo.images.items():
-        shape = stored.shape[1:3]
-        renderer = worker.fidelity.get(shape)
-        if renderer is None:
-            renderer = worker.fidelity[shape] = CameraRenderer(scene.model, *shape)
-        diffs = []
-        for k in ks:
-            scene.set_state(demo.states[k + demo.obs_offset])
-            image = ORIENTATIONS[Orientation.robosuite](renderer.rgb(scene.data, CAMERA_NAMES[view]))
-            diffs.append(np.abs(image.astype(np.int16) - stored[k]).mean())
-        out[view] = round(float(np.mean(diffs)), 4)
-    return out
+def transforms(config: ReplayConfig):
+    """A MuJoCo render's pixels and its per-pixel maps as the policy sees them (transforms/steps.py)."""
+    return (policy_images(config.image_size, config.resize, config.orientation, rendered=True),
+            policy_masks(config.orientation))
 
 
 def replay_demo(worker: WorkerScene, demo, scene, config: ReplayConfig, split_rule,
                 scene_source: str = "recorded") -> tuple[list[dict], dict]:
     """The frame rows of one demo, and its report entry."""
+    from premover_data.sim.fidelity import fidelity
     from premover_data.sim.render import CAMERA_NAMES
     from premover_data.sim.robot import PolicyState
     from premover_data.sim.segmentation import geom_instance_lookup, instance_map, patch_coverage
@@ -230,7 +209,7 @@ def replay_demo(worker: WorkerScene, demo, scene, config: ReplayConfig, split_ru
     found = set(lookup[lookup >= 0].tolist())
     missing = [t for i, t in enumerate(targets) if i not in found]
     state_of = PolicyState(scene.model)
-    orient = ORIENTATIONS[config.orientation]
+    to_policy, mask_frame = transforms(config)
     split = demo_split(demo, split_rule)
     rows, empty = [], {view: 0 for view in VIEWS}
     for k in range(0, demo.num_steps, config.frame_stride):
@@ -244,12 +223,11 @@ def replay_demo(worker: WorkerScene, demo, scene, config: ReplayConfig, split_ru
                "state": state_of(scene.data).tolist()}
         for view in VIEWS:
             rgb, seg = worker.renderer.rgb_and_segmentation(scene.data, CAMERA_NAMES[view])
-            instances = orient(instance_map(seg, lookup))
+            instances = mask_frame(instance_map(seg, lookup))
             per_target = [patch_coverage(instances == i, GRID) for i in range(len(targets))]
             union = patch_coverage(instances >= 0, GRID)
             mask = union >= config.mask_threshold
-            row[f"{view}_image"] = image_cell(encode_png(resize(np.ascontiguousarray(orient(rgb)), config.image_size,
-                                                                  config.resize)))
+            row[f"{view}_image"] = image_cell(encode_png(to_policy(rgb)))
             row[f"{view}_coverage"] = union.astype(np.float16)
             row[f"{view}_mask"] = mask
             row[f"{view}_target_coverage"] = [c.astype(np.float16) for c in per_target]
@@ -267,7 +245,7 @@ def replay_demo(worker: WorkerScene, demo, scene, config: ReplayConfig, split_ru
         report["targets_not_in_scene"] = missing
     if spec.unresolved_targets:
         report["unresolved_targets"] = list(spec.unresolved_targets)
-    mad = fidelity(worker, demo, scene, config)
+    mad = fidelity(worker.fidelity, demo, scene, config.fidelity_frames)
     if mad:
         report["fidelity_mad"] = mad
         report["fidelity_ok"] = mad.get("agentview", 0.0) <= config.fidelity_limit
@@ -383,6 +361,7 @@ class ReplayStage(Stage[ReplayConfig]):
 
     def finish(self, results: list[ShardResult], run: Run) -> Report:
         demos = [d for r in results for d in r.stats["demos"]]
+        images, masks = transforms(self.config)
         rows, skipped = sum(r.rows for r in results), sum(r.skipped for r in results)
         guessed = [d for d in demos if d["scene"] in GUESSED_POSES]
         never = [d for d in demos if d.get("targets_never_visible")]
@@ -390,7 +369,9 @@ class ReplayStage(Stage[ReplayConfig]):
             results, run, headline=f"{rows} frames from {len(demos)} demos in {len(results)} shards ({skipped} "
                                    f"already done), {run.rate:.2f} frames/s; report: {self.out / paths.REPORT}",
             info={"split_rule": self.split_rule,
-                  "resize": {"method": str(self.config.resize), "how": DESCRIPTIONS[self.config.resize]}},
+                  "resize": {"method": str(self.config.resize), "how": DESCRIPTIONS[self.config.resize]},
+                  "transforms": {"image": images.describe(), "mask": masks.describe(),
+                                 "state": ROBOT_STATE.describe()}},
             warnings=[w for d in demos for w in d["warnings"]],
             report={"demos": len(demos), "flagged_fidelity": [d["episode"] for d in demos
                                                               if d.get("fidelity_ok") is False],

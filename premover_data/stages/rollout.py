@@ -193,6 +193,7 @@ class RolloutStage(Stage[RolloutConfig]):
         task's initial states, VLA-Arena without its venv."""
         from premover_data.backbones.actions import action_postprocessor, replan_interval
         from premover_data.backbones.pi05 import check_action_expert, default_precision
+        from premover_data.rollout.episode import observation_transforms
         from premover_data.rollout.policy import heads_identity
 
         config, checkpoint = self.config, self.checkpoint
@@ -241,7 +242,9 @@ class RolloutStage(Stage[RolloutConfig]):
         return Plan(jobs, notes=tuple(notes),
                     facts={"backbone": backbone, "precision": precision, "layer": identity["layer"],
                            "prompt_format": str(prompt_format), "benchmark": tasks[0].benchmark,
-                           "replan_steps": replan, "actions": actions.source})
+                           "replan_steps": replan, "actions": actions.steps[0].source,
+                           "transforms": {**observation_transforms(Resize(prompt_format.trained_by)),
+                                          "action": actions.describe()}})
 
     def load(self):
         from premover_data.rollout.policy import load_premover
