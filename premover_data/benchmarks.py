@@ -221,6 +221,11 @@ def benchmark(name: str) -> Benchmark:
     return BENCHMARKS[name]
 
 
+def policy_instruction(name: str, task: str, bddl_language: str) -> str:
+    """The instruction benchmark `name` prompts its policies with, for a task and its BDDL's `(:language ...)`."""
+    return benchmark(name).instruction(task, bddl_language)
+
+
 def benchmark_of_suite(suite: str) -> Benchmark:
     """The benchmark a suite name belongs to (LIBERO's names first; VLA-Arena refuses a name nobody has)."""
     return next(b for b in BENCHMARKS.values() if b.has_suite(suite))

@@ -118,14 +118,14 @@ def test_every_dvc_stage_depends_on_all_the_code_its_commands_import():
 
 
 def test_no_branch_on_a_benchmarks_name_outside_the_registry():
-    """What differs between benchmarks is asked of their entry (premover_data/benchmarks.py); only the readers,
-    which tell a file's benchmark, and the instruction rule they apply (sources/bddl.py) name one."""
+    """What differs between benchmarks is asked of their entry (premover_data/benchmarks.py); only the LIBERO-layout
+    reader, which tells a file's benchmark from its path, names one."""
     import re
 
     branch = re.compile(r"(benchmark|simulator)\s*[!=]=|Simulator\.(libero|vla_arena)"
                         r"""|[!=]= ["'](libero|vla_arena)["']""")
     found = [f"{p.relative_to(PACKAGE)}:{n}" for p in PACKAGE.rglob("*.py")
-             if p.name != "benchmarks.py" and p.parent.name != "sources"
+             if p.relative_to(PACKAGE).as_posix() not in ("benchmarks.py", "sources/libero.py")
              for n, line in enumerate(p.read_text().splitlines(), 1) if branch.search(line.split("#")[0])]
     assert found == []
     assert branch.search('if demo.benchmark == "libero":') and branch.search("if simulator == Simulator.vla_arena:")

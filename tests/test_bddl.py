@@ -2,7 +2,8 @@
 import pytest
 
 from premover_data.sources import libero as libero_source
-from premover_data.sources.bddl import instruction_from_task_name, parse_bddl, policy_instruction, read_bddl
+from premover_data.benchmarks import policy_instruction
+from premover_data.sources.bddl import instruction_from_task_name, parse_bddl, read_bddl
 from premover_data.sources.vla_arena import default_tasks_root, task_bddl_files
 
 

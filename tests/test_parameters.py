@@ -81,12 +81,14 @@ def test_a_params_section_gives_the_defaults_and_the_command_line_wins(tmp_path,
     ("heads", "--params params.yaml:heads: 'epoch' is not a parameter of `train-heads` (its parameters: "),
     ("nowhere", "--params params.yaml: no section 'nowhere' (sections: heads)"),
     ("broken", "--params broken.yaml: not YAML (expected ',' or ']', but got '<stream end>' at line 2, column 1)"),
+    ("typed", "--params typed.yaml:typed: lr: Invalid value for '--lr': Input should be a valid number"),
 ])
 def test_a_wrong_params_section_is_one_line_before_anything_runs(tmp_path, monkeypatch, capsys, section, message):
     monkeypatch.chdir(tmp_path)
     Path("params.yaml").write_text(yaml.safe_dump({"heads": {"epoch": 3}}))
     Path("broken.yaml").write_text("heads: [1, 2\n")
-    file = "broken.yaml" if section == "broken" else "params.yaml"
+    Path("typed.yaml").write_text(yaml.safe_dump({"typed": {"lr": "fast"}}))
+    file = {"broken": "broken.yaml", "typed": "typed.yaml"}.get(section, "params.yaml")
     with pytest.raises(SystemExit) as exit_:
         main(["train-heads", "--params", f"{file}:{section}", "--out", str(tmp_path / "heads")])
     err = capsys.readouterr().err

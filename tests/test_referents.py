@@ -6,7 +6,8 @@ import yaml
 from premover_data.language.referents import (ALIASES_FILE, DESTINATIONS, VERBS, ReferentWarning, find_referent,
                                               normalize_words, rule_phrases, task_referents)
 from premover_data.sources import libero as libero_source
-from premover_data.sources.bddl import policy_instruction, read_bddl
+from premover_data.benchmarks import policy_instruction
+from premover_data.sources.bddl import read_bddl
 from premover_data.sources.vla_arena import default_tasks_root, task_bddl_files
 
 MAIN_SUITES = ("libero_spatial", "libero_object", "libero_goal", "libero_10", "libero_90")

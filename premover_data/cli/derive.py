@@ -124,6 +124,11 @@ def _load_params(ctx: typer.Context, value: Optional[str], keys: dict[str, str])
             entry = ",".join(map(str, entry))
         elif multiple and not isinstance(entry, list):
             entry = [entry]
+        option = known[names[key]]
+        try:  # coerced here, where the file is known, as typer will (its message would name only the option)
+            option.get_runtime_param().coerce(entry, param=option, ctx=ctx)
+        except typer.BadParameter as exc:
+            raise ConfigError(f"--params {file}:{section}: {key}: {exc.format_message()}") from None
         defaults[names[key]] = entry
     ctx.default_map = {**(ctx.default_map or {}), **defaults}
     return value

@@ -173,8 +173,3 @@ def instruction_from_task_name(task_name: str) -> str:
         name = name[name.find("SCENE") + (8 if "SCENE10" in name else 7):]
     return " ".join(name.split("_")).removesuffix(".bddl")
 
-
-def policy_instruction(benchmark: str, task: str, bddl_language: str) -> str:
-    """The instruction a benchmark prompts its policies with: LIBERO derives it from the task's file name;
-    VLA-Arena's benchmark reads the BDDL's `(:language ...)` (`grab_language_from_bddl_file`)."""
-    return bddl_language if benchmark == "vla_arena" else instruction_from_task_name(task)

@@ -6,13 +6,17 @@ from __future__ import annotations
 import enum
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Iterable
+from typing import Callable, Iterable
 
 import h5py
 import numpy as np
 
 from premover_data.errors import DemoProblem, InputError  # noqa: F401  (DemoProblem: readers return it)
 from premover_data.sources.model_xml import joint_dims
+
+# (benchmark, task, the BDDL's language) -> the instruction its policies are prompted with: the readers are handed
+# the registry's rule (benchmarks.policy_instruction) rather than importing the registry, which imports them
+Instruction = Callable[[str, str, str], str]
 
 
 class Layout(str, enum.Enum):

@@ -13,9 +13,9 @@ import h5py
 import numpy as np
 
 from premover_data.errors import InputError
-from premover_data.sources.bddl import parse_bddl, policy_instruction
-from premover_data.sources.demo import (Demo, DemoProblem, Layout, attr_text, check_arrays, check_task, demo_index,
-                                        json_attr, select_keys, sorted_demo_keys, stored_images)
+from premover_data.sources.bddl import parse_bddl
+from premover_data.sources.demo import (Demo, DemoProblem, Instruction, Layout, attr_text, check_arrays, check_task,
+                                        demo_index, json_attr, select_keys, sorted_demo_keys, stored_images)
 
 BENCHMARK_SUITES = ("libero_spatial", "libero_object", "libero_goal", "libero_10", "libero_90")  # LIBERO's own
 REQUIRED_ATTRS = {Layout.LIBERO: ("problem_info", "bddl_file_content", "env_args"),
@@ -40,7 +40,7 @@ def suite_of_bddl_path(bddl_file_name: str) -> tuple[str, str]:
 
 
 def read_libero(path: Path, f: h5py.File, layout: Layout, *, images: bool = True,
-                tasks_root: Path | None = None, keys=None) -> Iterator[Demo | DemoProblem]:
+                tasks_root: Path | None = None, keys=None, instruction: Instruction) -> Iterator[Demo | DemoProblem]:
     data = f["data"]
     missing = [a for a in REQUIRED_ATTRS[layout] if a not in data.attrs]
     if missing:
@@ -88,7 +88,7 @@ def read_libero(path: Path, f: h5py.File, layout: Layout, *, images: bool = True
             yield DemoProblem(path, key, str(exc).splitlines()[0])
             continue
         yield Demo(path=path, layout=layout, benchmark=benchmark, suite=suite, task=task, demo_key=key,
-                   demo_index=index, instruction=policy_instruction(benchmark, task, spec.language),
+                   demo_index=index, instruction=instruction(benchmark, task, spec.language),
                    bddl_language=str(language), stored_instruction=None,
                    bddl=bddl, states=states, actions=actions, model_xml=model_xml, images=stored,
                    image_convention=convention)

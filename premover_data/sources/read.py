@@ -8,6 +8,7 @@ from typing import Iterable, Iterator
 
 import h5py
 
+from premover_data.benchmarks import policy_instruction
 from premover_data.errors import DemoProblem, InputError
 from premover_data.sources import libero, vla_arena
 from premover_data.sources.demo import Demo, Layout, sorted_demo_keys
@@ -45,7 +46,8 @@ def iter_demos(path: str | Path, *, images: bool = True, tasks_root: Path | None
         try:
             layout = detect_layout(path, f)
             reader = vla_arena.read_noops if layout is Layout.VLA_ARENA_NOOPS else libero.read_libero
-            yield from reader(path, f, layout, images=images, tasks_root=tasks_root, keys=keys)
+            yield from reader(path, f, layout, images=images, tasks_root=tasks_root, keys=keys,
+                              instruction=policy_instruction)
         except InputError as exc:
             yield DemoProblem(exc.path, exc.demo, exc.problem)
         except OSError as exc:  # h5py raises OSError reading past a truncation

@@ -15,9 +15,9 @@ import h5py
 import numpy as np
 
 from premover_data.errors import InputError
-from premover_data.sources.bddl import parse_bddl, policy_instruction
-from premover_data.sources.demo import (Demo, DemoProblem, Layout, attr_text, check_arrays, check_task, demo_index,
-                                        select_keys, sorted_demo_keys, stored_images)
+from premover_data.sources.bddl import parse_bddl
+from premover_data.sources.demo import (Demo, DemoProblem, Instruction, Layout, attr_text, check_arrays, check_task,
+                                        demo_index, select_keys, sorted_demo_keys, stored_images)
 
 TASKS_ENV = "PREMOVER_VLA_ARENA_TASKS"
 
@@ -65,7 +65,7 @@ def find_task_bddl(tasks_root: Path, task: str, level: str | None, suite_hint: s
 
 
 def read_noops(path: Path, f: h5py.File, layout: Layout, *, images: bool = True,
-               tasks_root: Path | None = None, keys=None) -> Iterator[Demo | DemoProblem]:
+               tasks_root: Path | None = None, keys=None, instruction: Instruction) -> Iterator[Demo | DemoProblem]:
     task = path.name.removesuffix(".hdf5").removesuffix("_demo")
     level = path.parent.name if path.parent.name.startswith("level_") else None
     suite_hint = path.parent.parent.name if level else None
@@ -106,7 +106,7 @@ def read_noops(path: Path, f: h5py.File, layout: Layout, *, images: bool = True,
             yield DemoProblem(path, key, str(exc).splitlines()[0])
             continue
         yield Demo(path=path, layout=layout, benchmark="vla_arena", suite=suite, task=task, demo_key=key,
-                   demo_index=index, instruction=policy_instruction("vla_arena", task, spec.language),
+                   demo_index=index, instruction=instruction("vla_arena", task, spec.language),
                    bddl_language=spec.language,
                    stored_instruction=stored_instruction, bddl=bddl, states=states, actions=actions,
                    model_xml=None, images=stored, image_convention="opengl")
