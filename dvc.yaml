@@ -22,6 +22,8 @@ stages:
       - premover_data/manifest.py
       - premover_data/parameters.py
       - premover_data/benchmarks.py
+      - premover_data/paper.py
+      - premover_data/recipes.py
     params:
       - demos
     outs:
@@ -52,6 +54,7 @@ stages:
       - premover_data/benchmarks.py
       - premover_data/paper.py
       - premover_data/transforms
+      - premover_data/recipes.py
     params:
       - replay
     outs:
@@ -74,6 +77,8 @@ stages:
       - premover_data/executors
       - premover_data/cli
       - premover_data/parameters.py
+      - premover_data/paper.py
+      - premover_data/recipes.py
     params:
       - prefixes
     outs:
@@ -125,6 +130,8 @@ stages:
       - premover_data/benchmarks.py
       - premover_data/sim
       - premover_data/transforms
+      - premover_data/paper.py
+      - premover_data/recipes.py
     params:
       - cache
     outs:
@@ -152,6 +159,7 @@ stages:
       - premover_data/benchmarks.py
       - premover_data/sim
       - premover_data/paper.py
+      - premover_data/recipes.py
     params:
       - heads
     outs:
@@ -189,6 +197,7 @@ stages:
       - premover_data/benchmarks.py
       - premover_data/sim
       - premover_data/paper.py
+      - premover_data/recipes.py
     metrics:
       - data/eval/metrics.json:
           cache: false
@@ -221,6 +230,7 @@ stages:
       - premover_data/benchmarks.py
       - premover_data/paper.py
       - premover_data/transforms
+      - premover_data/recipes.py
     params:
       - rollout
     outs:

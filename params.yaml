@@ -15,6 +15,7 @@ replay:
   resize: openpi
   demos_per_shard: 5
   fidelity_frames: 3
+  recipe: v1  # the first paper's; v2: the revision's (premover_data/recipes.py says what it changes)
   workers: 2
 prefixes:
   instruction: policy

@@ -10,3 +10,7 @@ PAPER_ALPHA = 0.2  # the injection floor the paper calibrated on LIBERO (App. A)
 # The streaming clock (paper Appendix D): one tokenizer token every 12 simulator steps, the policy at ~13 Hz.
 STEPS_PER_TOKEN = 12
 POLICY_HZ = 13.0
+
+# The revision (arXiv 2605.12160, Appendix A: recipes.py's v2).
+V2_POSITIVE_COVERAGE = 0.02  # a patch is in an instance's region when its coverage exceeds this (A.2)
+V2_FRAMES_AFTER_GRASP = 3  # the target's region lasts through the first gripper close and this many frames after

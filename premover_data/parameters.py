@@ -9,19 +9,32 @@ text: "0,2,5-7" for integers, "a,b" for names, "0,0.1" for numbers (`parse`)."""
 
 from __future__ import annotations
 
-from dataclasses import MISSING, field
+from dataclasses import MISSING, asdict, field, fields
 from typing import Any
 
 from premover_data.errors import ConfigError
+from premover_data.recipes import Recipe
 
 
 def param(default: Any = MISSING, help: str = "", *, flag: str | None = None, min: float | None = None,
-          repeat: bool = False, cli: bool = True, default_factory: Any = MISSING):
+          repeat: bool = False, cli: bool = True, default_factory: Any = MISSING, added: bool = False):
     """A config field with what its command-line option needs: `help`; `flag`, the option's name where it is not
     the field's (`--protocol` for `protocols`); `min`, the smallest value accepted; `repeat`, a tuple of paths
-    given as a repeatable option; `cli=False`, a field no command offers (set in code only)."""
+    given as a repeatable option; `cli=False`, a field no command offers (set in code only); `added`, a field
+    that came after outputs were made without it: at its default it is left out of the record (`recorded`), so
+    those outputs keep their bytes, and any other value is recorded and fingerprinted."""
     return field(default=default, default_factory=default_factory,
-                 metadata={"help": help, "flag": flag, "min": min, "repeat": repeat, "cli": cli})
+                 metadata={"help": help, "flag": flag, "min": min, "repeat": repeat, "cli": cli, "added": added})
+
+
+def recorded(config) -> dict[str, Any]:
+    """What an output records of its config (meta/info.json, each file's metadata, the fingerprint): every field,
+    but an `added` one at its default."""
+    out = asdict(config)
+    for f in fields(config):
+        if f.metadata.get("added") and getattr(config, f.name) == f.default:
+            del out[f.name]
+    return out
 
 
 # Parameters several stages share, declared here once.
@@ -40,6 +53,11 @@ def threads(default: int):
     return param(default, "torch's CPU threads per worker (a local process, a Ray actor, this process): fixed and "
                           "recorded, because a CPU forward's rounding depends on it; the same value gives the same "
                           "bytes whichever executor, worker count or machine. On a CPU scale with --workers.", min=1)
+
+
+def recipe():
+    return param(Recipe.v1, "The paper's recipe: v1 (the first version's, the default) or v2 (the revision's, arXiv "
+                            "2605.12160: recipes.py says what it changes in this stage).", added=True)
 
 
 def splits():

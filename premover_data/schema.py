@@ -128,6 +128,21 @@ FRAMES = TableSchema("frames", 4, (
     *(f for view in VIEWS for f in _view_fields(view)),
 ))
 
+# Recipe v2's frames (recipes.py): FRAMES and what the revision's regions are built from.
+FRAMES_V2 = TableSchema("frames_v2", 1, (
+    *FRAMES.fields,
+    Field("destination", pa.string(), "where the manipulated object goes: the instance of the BDDL's first "
+                                      "placement goal's second argument; null for a task without one",
+          nullable=True),
+    Field("grasp_step", pa.int32(), "the demo's first step whose recorded gripper command closes; null: never",
+          nullable=True),
+    Field("phase", pa.string(), "whose region this frame supervises: target (the manipulated object) through "
+                                "grasp_step + 3, destination after (recipes.frame_phase)"),
+    *(Field(f"{view}_instance_coverage", pa.list_(pa.list_(pa.float16(), PATCHES)),
+            f"{view}: per scene instance (scene_instances order; objects and fixtures), the fraction of each "
+            f"16x16 patch it covers") for view in VIEWS),
+))
+
 
 PREFIXES = TableSchema("prefixes", 2, (
     Field("frame_key", pa.string(), "the frame this prefix belongs to (frames.frame_key)"),

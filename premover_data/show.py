@@ -6,9 +6,10 @@ from pathlib import Path
 
 import numpy as np
 
-from premover_data.artifacts.frames import Frames, decode_image
+from premover_data.artifacts.frames import Frames, decode_image, phase_region
 from premover_data.errors import ArtifactError
 from premover_data.paper import FIGURE_THRESHOLD
+from premover_data.recipes import DESTINATION, TARGET
 from premover_data.schema import GRID, VIEWS
 
 
@@ -59,22 +60,40 @@ def _figure(rows: list[tuple[str, list[np.ndarray]]], columns: list[str], out_pn
     return Path(out_png)
 
 
+def phase_switch(table) -> list[int]:
+    """Recipe v2: the rows around the first demo's phase switch (its first frame, the last target frame, the
+    first destination frame, its last frame); [] when no demo switches."""
+    episodes, phases = table.column("episode").to_pylist(), table.column("phase").to_pylist()
+    for i in range(1, len(phases)):
+        if episodes[i] == episodes[i - 1] and (phases[i - 1], phases[i]) == (TARGET, DESTINATION):
+            own = [j for j, e in enumerate(episodes) if e == episodes[i]]
+            return sorted({own[0], i - 1, i, own[-1]})
+    return []
+
+
 def frames_grid(frames_dir: Path, out_png: Path, count: int = 4) -> Path:
-    """PNG grid: a row per frame, per view RGB | target coverage | patch mask over RGB; frames spread evenly."""
+    """PNG grid: a row per frame, per view RGB | target coverage | patch mask over RGB; frames spread evenly.
+    Recipe v2's frames: the frames around a demo's phase switch, and per view the region the phase supervises."""
     table = Frames(frames_dir).table()
     if table.num_rows == 0:
         raise ArtifactError(f"{frames_dir}: no frames to show")
-    picks = np.unique(np.linspace(0, table.num_rows - 1, num=min(count, table.num_rows)).round().astype(int))
+    v2 = "phase" in table.column_names
+    picks = phase_switch(table) if v2 else []
+    if not picks:
+        picks = np.unique(np.linspace(0, table.num_rows - 1, num=min(count, table.num_rows)).round().astype(int))
+    kinds = ("RGB", "target coverage", "patch mask", *(("phase region",) if v2 else ()))
     rows = []
-    for i in picks.tolist():
-        row = table.slice(i, 1).to_pylist()[0]
+    for i in list(picks):
+        row = table.slice(int(i), 1).to_pylist()[0]
         tiles = []
         for view in VIEWS:
             rgb = _rgb(row, view)
             tiles += [rgb, _heat(row[f"{view}_coverage"], rgb.shape[0]), _overlay(rgb, row[f"{view}_mask"])]
-        rows.append((f"{row['frame_key']}  [{row['split']}]  targets: {', '.join(row['targets'])}", tiles))
-    return _figure(rows, [f"{v}: {kind}" for v in VIEWS for kind in ("RGB", "target coverage", "patch mask")],
-                   out_png)
+            tiles += [_overlay(rgb, phase_region(row, view))] if v2 else []
+        phase = (f"  phase: {row['phase']} ({row['manipulated'] if row['phase'] == TARGET else row['destination']}"
+                 f"; grasp at step {row['grasp_step']})") if v2 else ""
+        rows.append((f"{row['frame_key']}  [{row['split']}]  targets: {', '.join(row['targets'])}{phase}", tiles))
+    return _figure(rows, [f"{v}: {kind}" for v in VIEWS for kind in kinds], out_png)
 
 
 def focus_grid(frames: Frames, maps: dict[str, np.ndarray], out_png: Path, count: int = 4,

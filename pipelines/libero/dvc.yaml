@@ -44,6 +44,8 @@ stages:
       - ../../premover_data/parameters.py
       - ../../premover_data/benchmarks.py
       - ../../premover_data/transforms
+      - ../../premover_data/paper.py
+      - ../../premover_data/recipes.py
     params:
       - replay
     outs:
@@ -67,6 +69,8 @@ stages:
       - ../../premover_data/executors
       - ../../premover_data/cli
       - ../../premover_data/parameters.py
+      - ../../premover_data/paper.py
+      - ../../premover_data/recipes.py
     params:
       - prefixes
     outs:
@@ -95,6 +99,8 @@ stages:
       - ../../premover_data/benchmarks.py
       - ../../premover_data/sim
       - ../../premover_data/transforms
+      - ../../premover_data/paper.py
+      - ../../premover_data/recipes.py
     params:
       - cache
     outs:
@@ -123,6 +129,7 @@ stages:
       - ../../premover_data/benchmarks.py
       - ../../premover_data/sim
       - ../../premover_data/paper.py
+      - ../../premover_data/recipes.py
     params:
       - heads
     outs:
@@ -162,6 +169,7 @@ stages:
       - ../../premover_data/benchmarks.py
       - ../../premover_data/sim
       - ../../premover_data/paper.py
+      - ../../premover_data/recipes.py
     metrics:
       - data/eval/metrics.json:
           cache: false
@@ -198,6 +206,7 @@ stages:
         - ../../premover_data/benchmarks.py
         - ../../premover_data/paper.py
         - ../../premover_data/transforms
+        - ../../premover_data/recipes.py
       params:
         - calibrate
         - rollout
@@ -251,6 +260,7 @@ stages:
         - ../../premover_data/benchmarks.py
         - ../../premover_data/paper.py
         - ../../premover_data/transforms
+        - ../../premover_data/recipes.py
       params:
         - rollout
       outs:

@@ -6,6 +6,7 @@ replay:
   resize: openpi  # as the checkpoint's prompt format: lerobot for a LeRobot-trained pi05
   splits: train,calibration,evaluation:3  # evaluation demos are rollout initial states; 3 per task for `evaluate`
   frame_stride: 4
+  recipe: v1  # v2, the revision's (premover_data/recipes.py), once every stage it changes has it
   workers: 8
   executor: local  # or ray: a pool of Ray actors; RAY_ADDRESS=HEAD:PORT joins a cluster (README, Ray)
 prefixes:

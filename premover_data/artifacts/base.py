@@ -10,6 +10,7 @@ from typing import Any
 from premover_data import __version__, paths
 from premover_data.errors import ArtifactError
 from premover_data.io import config_hash, write_json_atomic
+from premover_data.parameters import recorded
 
 
 @dataclass(frozen=True)
@@ -42,7 +43,7 @@ class StageInfo:
         return cls(stage.name, __version__,
                    {"name": schema.name, "version": schema.version, "columns": list(schema.names)} if schema else None,
                    {**stage.templates, "info": paths.INFO, "report": paths.REPORT, "done": paths.DONE},
-                   asdict(stage.config), dict(sorted(inputs.items())), shards, sum(r.rows for r in results),
+                   recorded(stage.config), dict(sorted(inputs.items())), shards, sum(r.rows for r in results),
                    config_hash([s.fingerprint for s in shards]), details)
 
     def write(self, folder: Path) -> None:
@@ -66,11 +67,22 @@ class RowShards:
 
     stage: str
     schema = None
+    variants: tuple = ()  # the schemas a recipe writes instead (recipes.py), told apart by name
 
     def __init__(self, folder: Path):
         self.folder = Path(folder)
+        self.schema = self.written_schema()
         self.info = open_folder(self.folder, self.stage, self.schema)
         self.files = [paths.shard_path(self.folder, s.shard) for s in self.info.shards]
+
+    def written_schema(self):
+        """The schema the folder's meta/info.json names, of this reader's; its default otherwise (a folder that
+        is not a finished output is refused by open_folder)."""
+        try:
+            name = json.loads((self.folder / paths.INFO).read_text(encoding="utf-8"))["schema"]["name"]
+        except (OSError, ValueError, KeyError, TypeError):
+            name = None
+        return next((s for s in self.variants if s.name == name), type(self).schema)
 
     def nonempty(self, needed_by: str) -> "RowShards":
         """Itself, or one line when it holds no row: a stage that needs rows never runs on none."""

@@ -1,4 +1,6 @@
-"""The replay stage's output: frames with RGB, target masks and the robot state (schema FRAMES)."""
+"""The replay stage's output: frames with RGB, target masks and the robot state (schema FRAMES; recipe v2: FRAMES_V2,
+with every instance's coverage and the phase of each frame, from which `phase_regions` builds the supervised
+region)."""
 
 from __future__ import annotations
 
@@ -7,7 +9,9 @@ import io
 import numpy as np
 
 from premover_data.artifacts.base import RowShards
-from premover_data.schema import FRAMES, VIEWS
+from premover_data.paper import V2_POSITIVE_COVERAGE
+from premover_data.recipes import TARGET
+from premover_data.schema import FRAMES, FRAMES_V2, PATCHES, VIEWS
 
 STAGE = "replay"
 
@@ -33,11 +37,26 @@ def image_cell(png: bytes) -> dict:
     return {"bytes": png, "path": None}
 
 
+def instance_region(row: dict, view: str, instance: str | None) -> np.ndarray:
+    """Recipe v2: the (PATCHES,) patches of `view` an instance covers more than V2_POSITIVE_COVERAGE of (A.2); none
+    for an instance the scene does not list, or None."""
+    if instance not in row["scene_instances"]:
+        return np.zeros(PATCHES, dtype=bool)
+    coverage = np.asarray(row[f"{view}_instance_coverage"][row["scene_instances"].index(instance)], np.float16)
+    return coverage > np.float16(V2_POSITIVE_COVERAGE)  # as stored: a coverage of 0.02 is not above it
+
+
+def phase_region(row: dict, view: str) -> np.ndarray:
+    """Recipe v2: the region a frame's phase supervises: the manipulated object's, then the destination's."""
+    return instance_region(row, view, row["manipulated"] if row["phase"] == TARGET else row["destination"])
+
+
 class Frames(RowShards):
     """A replay output folder, opened and checked."""
 
     stage = STAGE
     schema = FRAMES
+    variants = (FRAMES_V2,)
 
     def masks(self, keys: set[str] | None = None, views: tuple[str, ...] = VIEWS) -> dict[str, np.ndarray]:
         """Each frame's target patch mask, `views` concatenated in VIEWS order (as the cache's image tokens)."""

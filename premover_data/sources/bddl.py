@@ -67,6 +67,13 @@ class TaskSpec:
         return tuple(n for n in self.obj_of_interest if self._resolve(n) is None)
 
     @property
+    def destination(self) -> str | None:
+        """Where the manipulated object goes: the object or fixture of the first placement goal's second argument
+        (On(a, b): b; In(a, basket_1_contain_region): basket_1); None for a task with no placement (Open, Turnon)."""
+        placements = [g for g in self.goal if g[0] in PLACEMENT_PREDICATES and len(g) > 2]
+        return self._resolve(placements[0][2]) if placements else None
+
+    @property
     def manipulated(self) -> str:
         """The instance the task moves: the first argument of the first placement goal (On, In, ...), else of the
         first goal predicate (Open, Close, Turnon ...). `:obj_of_interest` order is not a reliable guide."""

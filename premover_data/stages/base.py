@@ -23,7 +23,7 @@ import json
 import sys
 import time
 from abc import ABC, abstractmethod
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, ClassVar, ContextManager, Generic, TypeVar
 
@@ -31,6 +31,7 @@ from premover_data import __version__, paths
 from premover_data.errors import ConfigError, DemoProblem
 from premover_data.executors.threads import oversubscribed
 from premover_data.io import atomic_path, canonical_json, config_hash, write_json_atomic
+from premover_data.parameters import recorded
 
 if TYPE_CHECKING:
     from premover_data.executors import RayOptions
@@ -150,7 +151,7 @@ class Stage(ABC, Generic[C]):
 
     def job(self, shard: int, inputs: dict[str, str], work: dict | None = None, size: int = 1) -> Job:
         work = work or {}
-        fingerprint = config_hash({"stage": self.name, "config": asdict(self.config), "inputs": inputs,
+        fingerprint = config_hash({"stage": self.name, "config": recorded(self.config), "inputs": inputs,
                                    "work": work, "schema": self.schema.version if self.schema else None,
                                    "version": __version__})
         return Job(shard, dict(inputs), work, size, fingerprint)
@@ -161,7 +162,7 @@ class Stage(ABC, Generic[C]):
 
     def provenance(self, job: Job) -> dict[str, str]:
         """What each output file's own metadata records: the parameters, the input checksums, the fingerprint."""
-        return {"premover.config": canonical_json(asdict(self.config)), "premover.inputs": canonical_json(job.inputs),
+        return {"premover.config": canonical_json(recorded(self.config)), "premover.inputs": canonical_json(job.inputs),
                 "premover.fingerprint": job.fingerprint, "premover.version": __version__}
 
     def write_rows(self, job: Job, rows: list[dict]) -> Path:

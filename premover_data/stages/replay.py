@@ -26,7 +26,8 @@ from premover_data.language.prefixes import PREFIXES_PER_FRAME
 from premover_data.manifest import (LIBERO_SPLIT, SPLITS, UNASSIGNED, VLA_ARENA_SPLIT, benchmark_split, parse_splits,
                                     rule_text, select, split_of)
 from premover_data.parameters import param
-from premover_data.schema import BYTES_PER_ELEMENT, FRAMES, GRID, PATCHES, VIEWS
+from premover_data.recipes import Recipe, frame_phase, grasp_step
+from premover_data.schema import BYTES_PER_ELEMENT, FRAMES, FRAMES_V2, GRID, PATCHES, VIEWS
 from premover_data.stages.base import Job, Plan, Report, Run, ShardResult, Stage, check_choices
 from premover_data.transforms.orientation import Orientation
 from premover_data.transforms.resize import DESCRIPTIONS, Resize
@@ -58,6 +59,7 @@ class ReplayConfig:
     keep_guessed_poses: bool = param(True, "Keep (flagged in the `scene` column) or drop the frames of scenes "
                                            "whose fixture poses are not the demo's (--scene-from, a LIBERO reset).")
     splits: tuple[str, ...] = parameters.splits()
+    recipe: Recipe = parameters.recipe()
 
     def __post_init__(self):
         check_choices(self)
@@ -212,6 +214,10 @@ def replay_demo(worker: WorkerScene, demo, scene, config: ReplayConfig, split_ru
     to_policy, mask_frame = transforms(config)
     split = demo_split(demo, split_rule)
     rows, empty = [], {view: 0 for view in VIEWS}
+    v2 = config.recipe is Recipe.v2  # recipes.py: every instance's coverage, the phase of each frame
+    if v2:
+        every = geom_instance_lookup(scene.model, list(spec.instances))
+        grasp, destination = grasp_step(demo.actions), spec.destination
     for k in range(0, demo.num_steps, config.frame_stride):
         scene.set_state(demo.states[k])
         row = {"frame_key": f"{demo.episode}/{k:05d}", "episode": demo.episode, "benchmark": demo.benchmark,
@@ -221,6 +227,8 @@ def replay_demo(worker: WorkerScene, demo, scene, config: ReplayConfig, split_ru
                "targets": targets, "manipulated": spec.manipulated, "scene_instances": list(spec.instances),
                "scene_categories": list(spec.instances.values()), "scene": scene_source,
                "state": state_of(scene.data).tolist()}
+        if v2:
+            row.update(destination=destination, grasp_step=grasp, phase=frame_phase(k, grasp, destination))
         for view in VIEWS:
             rgb, seg = worker.renderer.rgb_and_segmentation(scene.data, CAMERA_NAMES[view])
             instances = mask_frame(instance_map(seg, lookup))
@@ -233,6 +241,10 @@ def replay_demo(worker: WorkerScene, demo, scene, config: ReplayConfig, split_ru
             row[f"{view}_target_coverage"] = [c.astype(np.float16) for c in per_target]
             row[f"{view}_target_visible"] = [bool(c.any()) for c in per_target]
             row[f"{view}_empty"] = not mask.any()
+            if v2:
+                ids = mask_frame(instance_map(seg, every))
+                row[f"{view}_instance_coverage"] = [patch_coverage(ids == i, GRID).astype(np.float16)
+                                                    for i in range(len(spec.instances))]
             empty[view] += int(not mask.any())
         rows.append(row)
     report = {"episode": demo.episode, "frames": len(rows), "empty_masks": empty, "split": split}
@@ -243,6 +255,8 @@ def replay_demo(worker: WorkerScene, demo, scene, config: ReplayConfig, split_ru
         report["targets_never_visible"] = never
     if missing:
         report["targets_not_in_scene"] = missing
+    if v2:
+        report.update(grasp_step=grasp, destination=destination)
     if spec.unresolved_targets:
         report["unresolved_targets"] = list(spec.unresolved_targets)
     mad = fidelity(worker.fidelity, demo, scene, config.fidelity_frames)
@@ -256,7 +270,10 @@ class ReplayStage(Stage[ReplayConfig]):
     """Demo files in, frame shards out; a shard is up to `demos_per_shard` consecutive demos of one file."""
 
     name = "replay"
-    schema = FRAMES
+
+    @property
+    def schema(self):
+        return FRAMES_V2 if self.config.recipe is Recipe.v2 else FRAMES
     templates = {"shard": paths.SHARD}
     unit = "frame"
 

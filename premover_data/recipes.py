@@ -1,0 +1,45 @@
+"""The paper's two recipes for the heads' training data, a choice on every stage they differ in (`--recipe`).
+
+`v1`, the default: the first version's (premover-paper.tex), what premover-data made before the choice existed,
+byte for byte (a v1 output records no recipe: `parameters.param(added=True)`). `v2`: the revision's (arXiv
+2605.12160, Appendix A). What v2 changes, stage by stage, as far as it is built:
+
+- replay: every scene instance's patch coverage per view (objects and fixtures, `scene_instances` order, their
+  categories in `scene_categories`), the destination instance of the BDDL goal, the demo's first positive
+  gripper-close step and each frame's phase: the target (the manipulated object) through that step and the
+  `V2_FRAMES_AFTER_GRASP` steps after it, the destination after (schema FRAMES_V2).
+
+The rules live here, once; the regions a loss supervises are built from the stored columns by the readers
+(artifacts/frames.py), never re-derived by a loss.
+"""
+
+from __future__ import annotations
+
+from enum import StrEnum
+
+import numpy as np
+
+from premover_data.paper import V2_FRAMES_AFTER_GRASP
+
+
+class Recipe(StrEnum):
+    v1 = "v1"  # the first paper's: target-union masks at coverage >= 0.25, four prefixes per frame, one layer
+    v2 = "v2"  # the revision's: phase-following regions, every object's coverage, prefixes around the cutoff
+
+
+TARGET, DESTINATION = "target", "destination"  # a frame's phase: whose region is supervised
+
+
+def grasp_step(actions: np.ndarray) -> int | None:
+    """The first step whose recorded gripper command closes (LIBERO's and VLA-Arena's last action dim: -1 opens,
+    +1 closes), None when the gripper never closes."""
+    closing = np.flatnonzero(np.asarray(actions)[:, -1] > 0)
+    return int(closing[0]) if closing.size else None
+
+
+def frame_phase(step: int, grasp: int | None, destination: str | None) -> str:
+    """The phase of the frame showing `states[step]`: the target through the grasp and the frames after it, the
+    destination after; a demo whose gripper never closes, or a task with no destination, stays on the target."""
+    if grasp is None or destination is None or step <= grasp + V2_FRAMES_AFTER_GRASP:
+        return TARGET
+    return DESTINATION

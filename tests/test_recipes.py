@@ -1,0 +1,137 @@
+"""Recipe v2's replay (recipes.py, arXiv 2605.12160 Appendix A): the grasp step and the phase rule on hand-computed
+cases, the destination from the goal, every instance's coverage against robosuite's own segmentation, the 0.02
+threshold, and v1's record unchanged."""
+
+import io
+import json
+
+import h5py
+import numpy as np
+import pyarrow.dataset as ds
+from PIL import Image
+
+from premover_data import api
+from premover_data.recipes import DESTINATION, TARGET, Recipe, frame_phase, grasp_step
+from premover_data.schema import GRID, PATCHES
+from premover_data.stages.replay import ReplayConfig
+from tests.factories import SUITE, TASK, copy_file, fast_replay_config
+
+
+def test_the_grasp_is_the_first_closing_command_and_the_target_lasts_three_frames_after_it():
+    actions = np.zeros((30, 7))
+    actions[:, -1] = -1.0  # LIBERO's open
+    assert grasp_step(actions) is None
+    actions[9:14, -1], actions[20:, -1] = 1.0, 0.5
+    assert grasp_step(actions) == 9
+    assert [frame_phase(k, 9, "plate_1") for k in (0, 9, 12, 13, 29)] == [TARGET] * 3 + [DESTINATION] * 2
+    assert frame_phase(29, None, "plate_1") == TARGET and frame_phase(29, 9, None) == TARGET
+
+
+def test_the_destination_is_the_placement_goals_second_argument():
+    from premover_data.sources import libero
+    from premover_data.sources.bddl import read_bddl
+
+    def destination(suite, task):
+        return read_bddl(libero.bddl_path(suite, task)).destination
+
+    assert destination(SUITE, TASK) == "plate_1"  # (On akita_black_bowl_1 plate_1)
+    assert destination("libero_object", "pick_up_the_alphabet_soup_and_place_it_in_the_basket") == "basket_1"
+    assert destination("libero_goal", "open_the_middle_drawer_of_the_cabinet") is None  # (Open ...): no placement
+
+
+def test_a_region_is_the_patches_an_instance_covers_more_than_two_percent_of():
+    from premover_data.artifacts.frames import instance_region, phase_region
+
+    coverage = np.zeros(PATCHES)
+    coverage[:3] = [5 / 256, 6 / 256, 0.02]  # 0.0195, 0.0234, exactly 0.02: only the middle one exceeds it
+    row = {"scene_instances": ["plate_1", "akita_black_bowl_1"], "manipulated": "akita_black_bowl_1",
+           "destination": "plate_1", "phase": DESTINATION,
+           "agentview_instance_coverage": [coverage.astype(np.float16).tolist(), [1.0] * PATCHES]}
+    assert np.flatnonzero(instance_region(row, "agentview", "plate_1")).tolist() == [1]
+    assert np.array_equal(phase_region(row, "agentview"), instance_region(row, "agentview", "plate_1"))
+    assert phase_region({**row, "phase": TARGET}, "agentview").all()
+    assert not instance_region(row, "agentview", None).any() and not instance_region(row, "agentview", "x").any()
+
+
+def test_every_instances_coverage_matches_robosuites_instance_segmentation(tmp_path):
+    """Same scene, same state as robosuite renders it: each BDDL instance's patch coverage equals the one computed
+    from robosuite's instance segmentation (turned as the policy sees it), objects and fixtures alike."""
+    from premover_data.sim.libero_env import make_env
+    from premover_data.sources import libero as libero_source
+    from premover_data.sources.bddl import read_bddl
+    from premover_data.sources.demo import Demo, Layout
+    from premover_data.stages import replay as stage
+    from premover_data.stages.replay import WorkerScene
+
+    bddl_file = libero_source.bddl_path(SUITE, TASK)
+    spec = read_bddl(bddl_file)
+    env = make_env(bddl_file, camera_size=256, segmentation="instance")
+    try:
+        np.random.seed(3)
+        env.reset()
+        obs = env.set_init_state(libero_source.init_states(SUITE, TASK)[2])
+        xml = env.env.sim.model.get_xml()
+        robosuite_instances = list(env.env.model.instances_to_ids)
+        flat = env.env.sim.get_state().flatten()
+    finally:
+        env.close()
+    demo = Demo(path=tmp_path / "x.hdf5", layout=Layout.LIBERO, benchmark="libero", suite=SUITE, task=TASK,
+                demo_key="demo_0", demo_index=0, instruction="x", bddl_language=None, stored_instruction=None,
+                bddl=bddl_file.read_text(), states=flat[None], actions=np.zeros((1, 7)), model_xml=xml)
+    config = ReplayConfig(image_size=256, fidelity_frames=0, recipe=Recipe.v2)
+    with WorkerScene() as worker:
+        rows, report = stage.replay_demo(worker, demo, stage.scene_for(worker, demo, config, {}), config, None)
+    row = rows[0]
+    assert row["scene_instances"] == list(spec.instances) and report["destination"] == "plate_1"
+    compared = [name for name in spec.instances if name in robosuite_instances]
+    assert {"akita_black_bowl_1", "akita_black_bowl_2", "plate_1", "wooden_cabinet_1"} <= set(compared)
+    for view, key in (("agentview", "agentview"), ("eye_in_hand", "robot0_eye_in_hand")):
+        seg = obs[f"{key}_segmentation_instance"][::-1, ::-1, 0]
+        coverage = np.asarray(row[f"{view}_instance_coverage"], dtype=np.float64)
+        assert coverage.shape == (len(spec.instances), PATCHES)
+        for name in compared:
+            mask = seg == robosuite_instances.index(name) + 1
+            expected = mask.reshape(GRID, 16, GRID, 16).mean(axis=(1, 3)).reshape(-1)
+            got = coverage[list(spec.instances).index(name)]
+            assert np.abs(got - expected).max() < 0.02, (view, name)
+        # the targets' own columns are the same coverage, computed from the targets alone
+        for t, target in enumerate(row["targets"]):
+            assert np.array_equal(row[f"{view}_target_coverage"][t],
+                                  row[f"{view}_instance_coverage"][list(spec.instances).index(target)])
+    assert coverage[list(spec.instances).index("plate_1")].sum() > 0  # the comparison saw real pixels
+
+
+def test_a_demo_switches_to_the_destination_three_frames_after_its_grasp(demo_file, replayed, tmp_path):
+    """demo_0's gripper made to close first at step 9: frames through step 12 supervise the bowl, later ones the
+    plate; demo_1 keeps its own recording's grasp. v2 records its recipe; v1 records none, and v2's frames carry
+    v1's columns unchanged. `show frames` draws the switch."""
+    from premover_data.show import frames_grid, phase_switch
+
+    changed = copy_file(demo_file, tmp_path / "demos" / demo_file.name)
+    with h5py.File(changed, "a") as f:
+        actions = f["data/demo_0/actions"][()]
+        actions[:, -1] = -1.0
+        actions[9:, -1] = 1.0
+        f["data/demo_0/actions"][...] = actions
+        own = grasp_step(f["data/demo_1/actions"][()])
+    api.replay(tmp_path / "v2", ReplayConfig(**{**vars(fast_replay_config()), "recipe": Recipe.v2}), files=[changed])
+    rows = ds.dataset(tmp_path / "v2" / "data", format="parquet").to_table().to_pylist()
+    demo0 = [r for r in rows if r["demo_index"] == 0]
+    assert [(r["frame_index"], r["phase"]) for r in demo0] == [
+        (0, TARGET), (8, TARGET), (16, DESTINATION), (24, DESTINATION), (32, DESTINATION)]
+    assert {(r["grasp_step"], r["destination"]) for r in demo0} == {(9, "plate_1")}
+    assert own is not None and {r["grasp_step"] for r in rows if r["demo_index"] == 1} == {own}
+    info = json.loads((tmp_path / "v2" / "meta" / "info.json").read_text())
+    assert info["config"]["recipe"] == "v2" and info["schema"]["name"] == "frames_v2"
+    v1_info = json.loads((replayed[1] / "meta" / "info.json").read_text())
+    assert "recipe" not in v1_info["config"] and v1_info["schema"]["name"] == "frames"
+    v1 = {r["frame_key"]: r for r in ds.dataset(replayed[1] / "data", format="parquet").to_table().to_pylist()}
+    for row in rows:
+        assert {k: row[k] for k in v1[row["frame_key"]]} == v1[row["frame_key"]], row["frame_key"]
+    picture = frames_grid(tmp_path / "v2", tmp_path / "frames.png")
+    assert Image.open(io.BytesIO(picture.read_bytes())).size[0] == 8 * 224  # two views x four tiles
+    from premover_data.artifacts.frames import Frames
+
+    table = Frames(tmp_path / "v2").table()
+    picked = [(table["frame_index"][i].as_py(), table["phase"][i].as_py()) for i in phase_switch(table)]
+    assert picked == [(0, TARGET), (8, TARGET), (16, DESTINATION), (32, DESTINATION)]
