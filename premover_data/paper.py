@@ -14,3 +14,7 @@ POLICY_HZ = 13.0
 # The revision (arXiv 2605.12160, Appendix A: recipes.py's v2).
 V2_POSITIVE_COVERAGE = 0.02  # a patch is in an instance's region when its coverage exceeds this (A.2)
 V2_FRAMES_AFTER_GRASP = 3  # the target's region lasts through the first gripper close and this many frames after
+V2_FRAMES_PER_DEMO = 16  # sampled frames per demonstration, at most (A.1)
+V2_PREFIXES_PER_FRAME = 8  # prefixes per frame, at most: the complete one, the last not-ready, the first ready (A.1)
+# The region-contrastive loss's weight of a negative region by the prefix's status of its object (A.2).
+V2_NEGATIVE_WEIGHTS = {"excluded": 4.0, "unnamed": 2.0, "named": 1.0}

@@ -170,6 +170,17 @@ PREFIXES = TableSchema("prefixes", 2, (
     Field("referent_end", pa.int32(), "one past its last word (-1 when not found)"),
 ))
 
+# Recipe v2's prefixes (recipes.py): PREFIXES and what the prefix identifies, for the regions (artifacts/regions.py).
+PREFIXES_V2 = TableSchema("prefixes_v2", 1, (
+    *PREFIXES.fields,
+    Field("target_identified", pa.bool_(), "the prefix identifies the primary target (its `identified` words)"),
+    Field("destination", pa.string(), "the frames' destination instance", nullable=True),
+    Field("destination_words", pa.int32(), "words in the first prefix that identifies the destination (-1: none)"),
+    Field("destination_identified", pa.bool_(), "the prefix identifies the destination"),
+    Field("object_status", pa.list_(pa.string()), "per frames.scene_instances: target | destination | excluded (a "
+                                                  "look-alike the prefix rules out) | named | unnamed | surface"),
+))
+
 
 HIDDEN_INDEX = TableSchema("hidden_index", 1, (
     Field("frame_key", pa.string(), "the frame (frames.frame_key)"),

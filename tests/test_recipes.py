@@ -8,9 +8,11 @@ import json
 import h5py
 import numpy as np
 import pyarrow.dataset as ds
+import pytest
 from PIL import Image
 
 from premover_data import api
+from premover_data.errors import ConfigError
 from premover_data.recipes import DESTINATION, TARGET, Recipe, frame_phase, grasp_step
 from premover_data.schema import GRID, PATCHES
 from premover_data.stages.replay import ReplayConfig
@@ -101,12 +103,11 @@ def test_every_instances_coverage_matches_robosuites_instance_segmentation(tmp_p
     assert coverage[list(spec.instances).index("plate_1")].sum() > 0  # the comparison saw real pixels
 
 
-def test_a_demo_switches_to_the_destination_three_frames_after_its_grasp(demo_file, replayed, tmp_path):
-    """demo_0's gripper made to close first at step 9: frames through step 12 supervise the bowl, later ones the
-    plate; demo_1 keeps its own recording's grasp. v2 records its recipe; v1 records none, and v2's frames carry
-    v1's columns unchanged. `show frames` draws the switch."""
-    from premover_data.show import frames_grid, phase_switch
-
+@pytest.fixture(scope="module")
+def v2_replayed(demo_file, tmp_path_factory):
+    """The test demos with demo_0's gripper made to close first at step 9, replayed under v2 (every 8th step):
+    (frames folder, demo_1's own grasp step)."""
+    tmp_path = tmp_path_factory.mktemp("v2")
     changed = copy_file(demo_file, tmp_path / "demos" / demo_file.name)
     with h5py.File(changed, "a") as f:
         actions = f["data/demo_0/actions"][()]
@@ -115,23 +116,143 @@ def test_a_demo_switches_to_the_destination_three_frames_after_its_grasp(demo_fi
         f["data/demo_0/actions"][...] = actions
         own = grasp_step(f["data/demo_1/actions"][()])
     api.replay(tmp_path / "v2", ReplayConfig(**{**vars(fast_replay_config()), "recipe": Recipe.v2}), files=[changed])
-    rows = ds.dataset(tmp_path / "v2" / "data", format="parquet").to_table().to_pylist()
+    return tmp_path / "v2", own
+
+
+def test_a_demo_switches_to_the_destination_three_frames_after_its_grasp(v2_replayed, replayed, tmp_path):
+    """demo_0's gripper closes first at step 9: frames through step 12 supervise the bowl, later ones the plate;
+    demo_1 keeps its own recording's grasp. v2 records its recipe; v1 records none, and v2's frames carry v1's
+    columns unchanged. `show frames` draws the switch."""
+    from premover_data.show import frames_grid, phase_switch
+
+    frames, own = v2_replayed
+    rows = ds.dataset(frames / "data", format="parquet").to_table().to_pylist()
     demo0 = [r for r in rows if r["demo_index"] == 0]
     assert [(r["frame_index"], r["phase"]) for r in demo0] == [
         (0, TARGET), (8, TARGET), (16, DESTINATION), (24, DESTINATION), (32, DESTINATION)]
     assert {(r["grasp_step"], r["destination"]) for r in demo0} == {(9, "plate_1")}
     assert own is not None and {r["grasp_step"] for r in rows if r["demo_index"] == 1} == {own}
-    info = json.loads((tmp_path / "v2" / "meta" / "info.json").read_text())
+    info = json.loads((frames / "meta" / "info.json").read_text())
     assert info["config"]["recipe"] == "v2" and info["schema"]["name"] == "frames_v2"
     v1_info = json.loads((replayed[1] / "meta" / "info.json").read_text())
     assert "recipe" not in v1_info["config"] and v1_info["schema"]["name"] == "frames"
     v1 = {r["frame_key"]: r for r in ds.dataset(replayed[1] / "data", format="parquet").to_table().to_pylist()}
     for row in rows:
         assert {k: row[k] for k in v1[row["frame_key"]]} == v1[row["frame_key"]], row["frame_key"]
-    picture = frames_grid(tmp_path / "v2", tmp_path / "frames.png")
+    picture = frames_grid(frames, tmp_path / "frames.png")
     assert Image.open(io.BytesIO(picture.read_bytes())).size[0] == 8 * 224  # two views x four tiles
     from premover_data.artifacts.frames import Frames
 
-    table = Frames(tmp_path / "v2").table()
+    table = Frames(frames).table()
     picked = [(table["frame_index"][i].as_py(), table["phase"][i].as_py()) for i in phase_switch(table)]
     assert picked == [(0, TARGET), (8, TARGET), (16, DESTINATION), (32, DESTINATION)]
+
+
+INSTRUCTION = "pick up the black bowl between the plate and the ramekin and place it on the plate"  # 17 words
+
+
+def test_v2_prefixes_keep_the_complete_instruction_and_both_sides_of_the_cutoff():
+    from premover_data.language.prefixes import v2_frames, v2_word_counts
+
+    for rank in range(6):
+        counts = v2_word_counts(17, 11, "ep", rank)
+        assert len(counts) == 8 == len(set(counts)) and {10, 11, 17} <= set(counts) and counts == sorted(counts)
+    assert {1, 17} <= set(v2_word_counts(17, 1, "ep", 0)) and 0 not in v2_word_counts(17, 1, "ep", 0)
+    assert v2_word_counts(3, 3, "ep", 0) == [1, 2, 3] and v2_word_counts(1, 1, "ep", 0) == [1]
+    assert v2_frames(list(range(0, 40, 4))) == list(range(0, 40, 4))
+    picked = v2_frames(list(range(100)))
+    assert len(picked) == 16 and picked[0] == 0 and picked[-1] == 99
+
+
+def test_what_a_prefix_identifies_and_the_status_of_every_other_object():
+    """LIBERO-Spatial task 0's scene: the bowl is identified at word 11 ('... and the ramekin'), the plate as the
+    destination only by the last word (its first mention is a landmark); the other bowl is named, then excluded."""
+    from premover_data.language.referents import destination_identified, object_statuses
+    from premover_data.sources import libero
+    from premover_data.sources.bddl import read_bddl
+
+    scene = read_bddl(libero.bddl_path(SUITE, TASK)).instances
+    assert destination_identified(INSTRUCTION, "plate_1", scene, target_end=5) == 17
+    assert destination_identified("put the bowl on the plate", "plate_1", scene, target_end=3) == 6
+    assert destination_identified(INSTRUCTION, "flat_stove_1", scene, target_end=5) is None
+
+    def statuses(count):
+        prefix = " ".join(INSTRUCTION.split()[:count])
+        named = object_statuses(prefix, scene, "akita_black_bowl_1", "plate_1", count >= 11, count >= 17)
+        return dict(zip(scene, named))
+
+    assert list(scene) == ["main_table", "wooden_cabinet_1", "flat_stove_1", "akita_black_bowl_1",
+                           "akita_black_bowl_2", "cookies_1", "glazed_rim_porcelain_ramekin_1", "plate_1"]
+    assert statuses(2) == {"main_table": "surface", "wooden_cabinet_1": "unnamed", "flat_stove_1": "unnamed",
+                           "akita_black_bowl_1": "target", "akita_black_bowl_2": "unnamed", "cookies_1": "unnamed",
+                           "glazed_rim_porcelain_ramekin_1": "unnamed", "plate_1": "destination"}
+    assert statuses(5)["akita_black_bowl_2"] == "named"  # "black bowl": not told apart yet
+    assert statuses(10)["glazed_rim_porcelain_ramekin_1"] == "unnamed"
+    eleven = statuses(11)
+    assert eleven["akita_black_bowl_2"] == "excluded" and eleven["glazed_rim_porcelain_ramekin_1"] == "named"
+
+
+def test_the_regions_a_loss_gets(v2_replayed):
+    """On the v2 prefixes of the v2 frames: the focus mask is the phase's region only once the prefix identifies
+    it; the contrastive regions weight the other bowl 4 once excluded, an unnamed object 2, a landmark 1, and
+    leave out the target, the destination and the table."""
+    from premover_data.artifacts.frames import instance_region
+    from premover_data.artifacts.regions import contrastive_regions, supervision_mask
+    from premover_data.stages.prefixes import PrefixesConfig
+
+    frames, _ = v2_replayed
+    out = frames.parent / "prefixes"
+    api.prefixes(frames, out, PrefixesConfig(recipe=Recipe.v2))
+    info = json.loads((out / "meta" / "info.json").read_text())
+    assert info["schema"]["name"] == "prefixes_v2" and info["config"]["recipe"] == "v2"
+    prefixes = ds.dataset(out / "data", format="parquet").to_table().to_pylist()
+    by_frame = {r["frame_key"]: r for r in ds.dataset(frames / "data", format="parquet").to_table().to_pylist()}
+    assert len(prefixes) == 8 * len(by_frame)
+    for p in prefixes:
+        assert p["target_identified"] == (p["prefix_words"] >= 11) == p["label"]
+        assert p["destination_identified"] == (p["prefix_words"] == 17) and p["destination_words"] == 17
+    demo0 = {(by_frame[p["frame_key"]]["frame_index"], p["prefix_words"]): p for p in prefixes
+             if by_frame[p["frame_key"]]["demo_index"] == 0}
+    first, later = by_frame[next(k for k in by_frame if k.endswith("demo_0/00000"))], \
+        by_frame[next(k for k in by_frame if k.endswith("demo_0/00016"))]
+
+    def region(frame, instance):
+        return np.concatenate([instance_region(frame, v, instance) for v in ("agentview", "eye_in_hand")])
+
+    assert not supervision_mask(first, demo0[(0, 10)]).any()
+    assert np.array_equal(supervision_mask(first, demo0[(0, 11)]), region(first, "akita_black_bowl_1"))
+    assert not supervision_mask(later, demo0[(16, 11)]).any()  # the plate is not yet the destination
+    assert np.array_equal(supervision_mask(later, demo0[(16, 17)]), region(later, "plate_1"))
+    assert region(first, "akita_black_bowl_1").any() and region(later, "plate_1").any()
+    regions = contrastive_regions(first, demo0[(0, 11)])
+    assert np.array_equal(regions.positive, region(first, "akita_black_bowl_1")) and not regions.empty
+    weights = dict(zip(regions.instances, regions.weights))
+    assert weights.get("akita_black_bowl_2") == 4.0 and weights.get("glazed_rim_porcelain_ramekin_1") in (1.0, None)
+    assert "main_table" not in weights and "plate_1" not in weights and "akita_black_bowl_1" not in weights
+    assert set(weights.values()) <= {4.0, 2.0, 1.0} and 2.0 in weights.values()
+    assert contrastive_regions(first, demo0[(0, 10)]).empty  # nothing identified: no positive, zero loss
+
+
+def test_a_negative_region_mostly_inside_the_positive_one_is_dropped():
+    from premover_data.artifacts.regions import contrastive_regions
+
+    def coverage(patches):
+        c = np.zeros(PATCHES)
+        c[patches] = 0.5
+        return c.tolist()
+
+    frame = {"scene_instances": ["bowl", "plate", "cup", "lid"], "manipulated": "bowl", "destination": "plate",
+             "phase": TARGET, "agentview_instance_coverage": [coverage([0, 1, 2, 3]), coverage([]),
+                                                              coverage([2, 3, 4]), coverage([3, 4, 5, 6])]}
+    prefix = {"target_identified": True, "destination_identified": False,
+              "object_status": ["target", "destination", "named", "excluded"]}
+    regions = contrastive_regions(frame, prefix, views=("agentview",))
+    assert np.flatnonzero(regions.positive).tolist() == [0, 1, 2, 3]
+    assert regions.instances == ["lid"] and regions.weights == [4.0]  # cup: 2 of its 3 patches overlap
+
+
+def test_v2_prefixes_refuse_v1_frames(replayed, tmp_path):
+    from premover_data.stages.prefixes import PrefixesConfig
+
+    with pytest.raises(ConfigError, match="frames of recipe v1, .* replay with --recipe v2"):
+        api.prefixes(replayed[1], tmp_path / "p", PrefixesConfig(recipe=Recipe.v2))

@@ -24,6 +24,10 @@ from __future__ import annotations
 import hashlib
 from enum import StrEnum
 
+import numpy as np
+
+from premover_data.paper import V2_FRAMES_PER_DEMO, V2_PREFIXES_PER_FRAME
+
 PREFIXES_PER_FRAME = 4
 
 
@@ -57,6 +61,30 @@ def prefix_word_counts(num_words: int, emergence: int, episode: str, rank: int, 
         if candidate not in counts:
             counts.append(candidate)
     return sorted(counts)
+
+
+def v2_word_counts(num_words: int, turn: int, episode: str, rank: int, seed: int = 0) -> list[int]:
+    """Recipe v2's word counts of a frame's prefixes (A.1), ascending: min(8, n) distinct counts, always the
+    complete instruction, the last not-ready prefix (turn - 1 words, when turn > 1) and the first ready one (turn
+    words); the rest walk 1..n-1 cyclically from 1 + (h + 2r) mod (n - 1) as v1's do."""
+    if not 1 <= turn <= num_words:
+        raise ValueError(f"turn {turn} outside 1..{num_words}")
+    counts = list(dict.fromkeys([num_words, *([turn - 1] if turn > 1 else []), turn]))
+    h, step = episode_offset(seed, episode), 0
+    while len(counts) < min(V2_PREFIXES_PER_FRAME, num_words):
+        candidate = 1 + (h + 2 * rank + step) % (num_words - 1)
+        step += 1
+        if candidate not in counts:
+            counts.append(candidate)
+    return sorted(counts)
+
+
+def v2_frames(frame_indices: list[int]) -> list[int]:
+    """Recipe v2's frames of a demonstration: at most 16, spread evenly over the replayed ones (A.1)."""
+    ordered = sorted(frame_indices)
+    if len(ordered) <= V2_FRAMES_PER_DEMO:
+        return ordered
+    return [ordered[i] for i in np.linspace(0, len(ordered) - 1, V2_FRAMES_PER_DEMO).round().astype(int)]
 
 
 def prefix_text(instruction: str, count: int) -> str:

@@ -222,3 +222,44 @@ def _named_referents(instruction: str, targets: list[str], manipulated: str, tas
     warnings.warn(f"{where}: no words of the instruction name any target ({', '.join(referents)}); the referent "
                   f"is taken to emerge with the full instruction", ReferentWarning, stacklevel=2)
     return TaskReferents(instruction, manipulated, manipulated, referents, n, "fallback")
+
+
+# Recipe v2's region-contrastive statuses (arXiv 2605.12160, A.2) of the scene's other instances, per prefix.
+EXCLUDED, UNNAMED, NAMED, SURFACE = "excluded", "unnamed", "named", "surface"
+# Categories that are where the scene stands, not objects a prefix could point at: never a negative region.
+SURFACE_WORDS = frozenset({"table", "floor"})
+
+
+def destination_identified(instruction: str, destination: str | None, scene: dict[str, str],
+                           target_end: int) -> int | None:
+    """Words in the first prefix that identifies the destination as the destination: its first mention after the
+    target's referent (word `target_end`) and the placement verb that follows it ("pick up the bowl between the
+    plate and the ramekin and place it on the plate": the last "plate", not the landmark), to the end of its
+    referring expression when the scene holds look-alikes of it; None when the instruction never names it there."""
+    words = [w[0] if w else "" for w in instruction_words(instruction)]
+    start = next((i for i in range(target_end, len(words)) if words[i] in PLACEMENT_VERBS), target_end)
+    found = find_referent(" ".join(instruction.split()[start:]), destination) if destination else None
+    if found is None:
+        return None
+    referent = Referent(destination, found.start + start, found.end + start, found.phrase)
+    return expression_end(instruction, referent) if lookalikes(scene, destination) else referent.end
+
+
+def object_statuses(prefix: str, scene: dict[str, str], target: str, destination: str | None,
+                    target_identified: bool, destination_identified: bool) -> list[str]:
+    """Per scene instance (in `scene`'s order): `target` and `destination` themselves; `surface` (a table, the
+    floor); `excluded`, a look-alike of an identified target or destination, which the prefix has ruled out;
+    `named`, one the prefix names (a landmark, a look-alike not yet told apart); `unnamed`, one it does not."""
+    excluded = set(lookalikes(scene, target) if target_identified else ())
+    excluded |= set(lookalikes(scene, destination) if destination and destination_identified else ())
+    out = []
+    for instance, category in scene.items():
+        if instance in (target, destination):
+            out.append("target" if instance == target else "destination")
+        elif SURFACE_WORDS & set(category.split("_")):
+            out.append(SURFACE)
+        elif instance in excluded:
+            out.append(EXCLUDED)
+        else:
+            out.append(NAMED if prefix and find_referent(prefix, instance) else UNNAMED)
+    return out

@@ -14,10 +14,14 @@ from pathlib import Path
 
 from premover_data import parameters, paths
 from premover_data.io import atomic_path, sha256_file
-from premover_data.language.prefixes import Readiness, is_ready, prefix_text, prefix_word_counts
-from premover_data.language.referents import ReferentWarning, task_referents
+from premover_data.errors import ConfigError
+from premover_data.language.prefixes import (Readiness, is_ready, prefix_text, prefix_word_counts, v2_frames,
+                                             v2_word_counts)
+from premover_data.language.referents import (ReferentWarning, destination_identified, object_statuses,
+                                              task_referents)
 from premover_data.parameters import param
-from premover_data.schema import PREFIXES
+from premover_data.recipes import Recipe
+from premover_data.schema import FRAMES_V2, PREFIXES, PREFIXES_V2
 from premover_data.stages.base import Job, Plan, Report, Run, ShardResult, Stage, check_choices
 
 
@@ -42,6 +46,7 @@ class PrefixesConfig:
                                  "of its referring expression, 'the black bowl between the plate and the ramekin'; "
                                  "where it is named when the scene holds no look-alike) or named (once it names the "
                                  "target's category: the paper's literal rule).")
+    recipe: Recipe = parameters.recipe()
 
     def __post_init__(self):
         check_choices(self)
@@ -59,9 +64,13 @@ def choose_instruction(row: dict, source: str) -> tuple[str, str]:
 def prefix_rows(frames: list[dict], config: PrefixesConfig) -> tuple[list[dict], dict]:
     """The prefix rows of one shard's frames, and the shard's stats (referents per task, warnings, label counts,
     word counts seen)."""
+    v2 = config.recipe is Recipe.v2
     ranks: dict[str, list[int]] = defaultdict(list)
     for row in frames:
         ranks[row["episode"]].append(row["frame_index"])
+    if v2:  # at most 16 frames of a demonstration
+        ranks = {ep: v2_frames(ks) for ep, ks in ranks.items()}
+        frames = [r for r in frames if r["frame_index"] in ranks[r["episode"]]]
     rank_of = {(ep, k): r for ep, ks in ranks.items() for r, k in enumerate(sorted(ks))}
     referents, notes, rows = {}, [], []
     counts_seen: dict[str, set[int]] = defaultdict(set)
@@ -78,8 +87,10 @@ def prefix_rows(frames: list[dict], config: PrefixesConfig) -> tuple[list[dict],
         ref = referents[key]
         span = ref.referents[ref.primary] if ref.found else None
         turn = ref.turns(config.readiness)
-        counts = prefix_word_counts(ref.num_words, turn, row["episode"], rank_of[(row["episode"], row["frame_index"])],
-                                    config.seed, include_turn=config.readiness == Readiness.identified)
+        rank = rank_of[(row["episode"], row["frame_index"])]
+        counts = (v2_word_counts(ref.num_words, turn, row["episode"], rank, config.seed) if v2 else
+                  prefix_word_counts(ref.num_words, turn, row["episode"], rank, config.seed,
+                                     include_turn=config.readiness == Readiness.identified))
         counts_seen[f"{row['suite']}/{row['task']}"].update(counts)
         for prefix_id, count in enumerate(counts):
             ready = is_ready(count, turn)
@@ -91,6 +102,8 @@ def prefix_rows(frames: list[dict], config: PrefixesConfig) -> tuple[list[dict],
                 "readiness": str(config.readiness), "emergence": ref.emergence, "identified": ref.identified,
                 "lookalikes": list(ref.lookalikes), "primary": ref.primary, "referent_status": ref.status,
                 "referent_start": span.start if span else -1, "referent_end": span.end if span else -1})
+            if v2:
+                rows[-1].update(v2_columns(rows[-1]["prefix"], count, ref, row, dict(scene)))
     tasks = {k[0]: {"instruction": v.instruction, "emergence": v.emergence, "identified": v.identified,
                     "lookalikes": list(v.lookalikes), "num_words": v.num_words, "primary": v.primary,
                     "status": v.status,
@@ -104,16 +117,29 @@ def prefix_rows(frames: list[dict], config: PrefixesConfig) -> tuple[list[dict],
                   "counts_seen": {k: sorted(v) for k, v in counts_seen.items()}}
 
 
+def v2_columns(prefix: str, count: int, ref, frame: dict, scene: dict[str, str]) -> dict:
+    """Recipe v2's columns of a prefix: what it identifies, and the status of every other scene instance."""
+    destination, span = frame["destination"], ref.referents[ref.primary] if ref.found else None
+    words = destination_identified(ref.instruction, destination, scene, span.end if span else 0)
+    target, reached = count >= ref.identified, words is not None and count >= words
+    return {"target_identified": target, "destination": destination, "destination_words": -1 if words is None
+            else words, "destination_identified": reached,
+            "object_status": object_statuses(prefix, scene, frame["manipulated"], destination, target, reached)}
+
+
 class PrefixesStage(Stage[PrefixesConfig]):
     """Frames in (keys and instructions only), prefix shards out: one per frames shard."""
 
     name = "prefixes"
-    schema = PREFIXES
     templates = {"shard": paths.SHARD}
 
     def __init__(self, config: PrefixesConfig, out: Path, frames_dir: Path):
         super().__init__(config, out)
         self.frames_dir = Path(frames_dir)
+
+    @property
+    def schema(self):
+        return PREFIXES_V2 if self.config.recipe is Recipe.v2 else PREFIXES
 
     def input_folders(self) -> list[Path]:
         return [self.frames_dir]
@@ -121,14 +147,19 @@ class PrefixesStage(Stage[PrefixesConfig]):
     def plan(self) -> Plan:
         from premover_data.artifacts.frames import Frames
 
-        files = Frames(self.frames_dir).nonempty("prefixes").files
+        frames = Frames(self.frames_dir).nonempty("prefixes")
+        if self.config.recipe is Recipe.v2 and frames.schema is not FRAMES_V2:
+            raise ConfigError(f"{self.frames_dir}: frames of recipe v1, without the phases and every instance's "
+                              f"coverage that --recipe v2 needs: replay with --recipe v2")
+        files = frames.files
         return Plan([self.job(i, {str(path): sha256_file(path)}) for i, path in enumerate(files)])
 
     def run_one(self, job: Job, state) -> ShardResult:
         import pyarrow.parquet as pq
 
         (path, _), = job.inputs.items()
-        rows, stats = prefix_rows(pq.read_table(path, columns=FRAME_COLUMNS).to_pylist(), self.config)
+        columns = FRAME_COLUMNS + (["destination"] if self.config.recipe is Recipe.v2 else [])
+        rows, stats = prefix_rows(pq.read_table(path, columns=columns).to_pylist(), self.config)
         return self.result(job, len(rows), [self.write_rows(job, rows)], **stats)
 
     def finish(self, results: list[ShardResult], run: Run) -> Report:
@@ -176,10 +207,10 @@ def emergence_histogram(tasks: dict[str, dict], out_png: Path) -> Path:
     ax.set_yticks(list(y), [n.split("/")[-1][:60] for n in names], fontsize=6)
     ax.invert_yaxis()
     ax.set_xlabel("words of the instruction")
-    ax.legend(loc="lower right", fontsize=7)
+    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=7, frameon=False)  # beside the data, not over it
     ax.set_title(f"Where the primary target is named and where it is identified ({len(names)} tasks)", fontsize=9)
     fig.tight_layout()
     with atomic_path(out_png) as tmp:
-        fig.savefig(tmp, format="png", dpi=110)
+        fig.savefig(tmp, format="png", dpi=110, bbox_inches="tight")  # the task names and the legend whole
     plt.close(fig)
     return out_png
