@@ -17,7 +17,6 @@ import pytest
 pytest.importorskip("lerobot")
 
 from premover_data import api, paths  # noqa: E402
-from premover_data.executors.threads import usable_cores  # noqa: E402
 from premover_data.io import sha256_file  # noqa: E402
 from premover_data.stages.rollout import RolloutConfig  # noqa: E402
 
