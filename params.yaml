@@ -22,6 +22,7 @@ prefixes:
   seed: 0
   readiness: identified  # the label turns where the target is singled out of its look-alikes; named: the paper's
   # literal rule (where its category is named)
+  recipe: v1  # as replay's
 backbone:
   seed: 0
 cache:

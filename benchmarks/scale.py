@@ -38,6 +38,8 @@ PHYSICS_S = 0.023  # M: physics and control per simulator step (rollout_bench.py
 RENDER_S = 0.21  # M: both cameras at 256 px per observation read, llvmpipe (rollout_bench.py --rendering)
 FORWARD_S = 0.10  # P: one full-size pi05 action chunk in bf16 on one GPU
 FRAME_BYTES = 127_000  # M: frames Parquet bytes per frame (two PNGs, masks): the embedded default, 38.2 MB / 300
+LAYERS = 18  # pi05's language model (Gemma 2B); layer 12 is 13 of them
+WIDTH, PROMPT_PAIR_TOKENS = 2048, 12  # a pair's hidden width and its ~12 prefix tokens
 
 
 def split_demos(rule: dict, evaluation_cap: int = 3) -> int:
@@ -51,6 +53,7 @@ def split_demos(rule: dict, evaluation_cap: int = 3) -> int:
 
 def dataset(name: str) -> dict:
     from premover_data.language.prefixes import PREFIXES_PER_FRAME
+    from premover_data.paper import V2_FRAMES_PER_DEMO, V2_PREFIXES_PER_FRAME
     from premover_data.schema import PATCHES
 
     manifest = yaml.safe_load((ROOT / "manifests" / f"{name}.yaml").read_text())
@@ -61,8 +64,10 @@ def dataset(name: str) -> dict:
     steps = [MEAN_STEPS.get(path.split("/")[0], VLA_ARENA_MEAN_STEPS) for path in files]
     frames = sum(per_file * -(-s // stride) for s in steps)
     pairs = frames * PREFIXES_PER_FRAME
-    pair_bytes = (2 * PATCHES + 12) * 2048 * 2  # two views' image tokens and ~12 prefix tokens, bf16, width 2048
+    pair_bytes = (2 * PATCHES + PROMPT_PAIR_TOKENS) * WIDTH * 2  # two views' image tokens and the prefix's, bf16
+    v2_pairs = sum(per_file * min(V2_FRAMES_PER_DEMO, -(-s // stride)) * V2_PREFIXES_PER_FRAME for s in steps)
     return {"files": len(files), "demos": per_file * len(files), "frames": int(frames), "pairs": int(pairs),
+            "v2_pairs": int(v2_pairs), "pair_bytes": pair_bytes,
             "frame_bytes": frames * FRAME_BYTES, "cache_bytes": pairs * pair_bytes, "params": params,
             "train_pairs": pairs * params_train_share(manifest["split"], per_file)}
 
@@ -100,7 +105,7 @@ def hours(seconds: float, gpus: int) -> str:
 
 
 def tables() -> str:
-    rows, cost_rows = [], []
+    rows, cost_rows, v2_rows = [], [], []
     for name, label in (("libero", "LIBERO, 4 suites"), ("vla_arena", "VLA-Arena, level 1")):
         d = dataset(name)
         episodes, rollout_s = rollout_cost(d["params"], name)
@@ -113,10 +118,17 @@ def tables() -> str:
                                       ("train-heads", heads_s, "P, one GPU"), ("rollout", rollout_s, "M + P")):
             gpus = [hours(seconds, n) for n in (1, 8, 64)] if stage != "train-heads" else [hours(seconds, 1)] * 3
             cost_rows.append(f"| {label} | {stage} ({basis}) | " + " | ".join(gpus) + " |")
+        v2, layer = d["v2_pairs"], d["v2_pairs"] * d["pair_bytes"]
+        pooled = v2 * LAYERS * 2 * WIDTH * 2  # per layer, the mean image patch and the mean language token, bf16
+        forward = v2 / (PAIRS_PER_GPU_SECOND * 13 / LAYERS)  # every layer: 18/13 of layer 12's FLOPs
+        v2_rows.append(f"| {label} | {v2:,} | {layer / 1e12:.2f} TB | {LAYERS * layer / 1e12:.2f} TB | "
+                       f"{pooled / 1e9:.1f} GB | {hours(forward, 1)} |")
     head = ("| data | files | demos replayed | frames | (frame, prefix) pairs | frames bytes | full-size cache | "
             "rollout episodes |\n|---|---|---|---|---|---|---|---|")
     cost_head = "| data | stage | hours, 1 GPU | 8 GPUs | 64 GPUs |\n|---|---|---|---|---|"
-    return "\n".join([head, *rows, "", cost_head, *cost_rows])
+    v2_head = ("| data (recipe v2) | (frame, prefix) pairs | cache, one layer | every layer (18) | pooled readiness "
+               "features, every layer | every layer's forward, hours on 1 GPU (P) |\n|---|---|---|---|---|---|")
+    return "\n".join([head, *rows, "", cost_head, *cost_rows, "", v2_head, *v2_rows])
 
 
 if __name__ == "__main__":

@@ -77,6 +77,32 @@ def to_noops_layout(src: Path, root: Path) -> Path:
     return dst
 
 
+def robosuite_observation(tmp_path: Path, state: int = 2, seed: int = 3):
+    """The test task in robosuite's own LIBERO environment at one of its packaged initial states, cameras at 256 px
+    with instance segmentation: (robosuite's observation, its instance names, the state as a one-step `Demo` with
+    the environment's own model XML, the task's BDDL spec)."""
+    from premover_data.sim.libero_env import make_env
+    from premover_data.sources import libero as libero_source
+    from premover_data.sources.bddl import read_bddl
+    from premover_data.sources.demo import Demo, Layout
+
+    bddl_file = libero_source.bddl_path(SUITE, TASK)
+    env = make_env(bddl_file, camera_size=256, segmentation="instance")
+    try:
+        np.random.seed(seed)
+        env.reset()
+        obs = env.set_init_state(libero_source.init_states(SUITE, TASK)[state])
+        xml = env.env.sim.model.get_xml()
+        instance_names = list(env.env.model.instances_to_ids)
+        flat = env.env.sim.get_state().flatten()
+    finally:
+        env.close()
+    demo = Demo(path=tmp_path / "x.hdf5", layout=Layout.LIBERO, benchmark="libero", suite=SUITE, task=TASK,
+                demo_key="demo_0", demo_index=0, instruction="x", bddl_language=None, stored_instruction=None,
+                bddl=bddl_file.read_text(), states=flat[None], actions=np.zeros((1, 7)), model_xml=xml)
+    return obs, instance_names, demo, read_bddl(bddl_file)
+
+
 def fast_replay_config():
     """Every 8th step, 2 fidelity frames, one demo per shard: the tests' replay."""
     from premover_data.stages.replay import ReplayConfig

@@ -170,3 +170,8 @@ def test_the_scale_tables_numbers_follow_from_what_they_rest_on():
                f"{frames * 127_000 / 1e9:.1f} GB | {pairs * (512 + 12) * 2048 * 2 / 1e12:.2f} TB | {episodes:,} |")
         assert row in held.splitlines(), (row, held)
         assert f"| {label} | cache-hidden (P) | {pairs / 200 / 3600:.2g} |" in held
+        # recipe v2: at most 16 frames a demo, 8 prefixes a frame; 18 layers; per layer two pooled bf16 vectors
+        v2 = sum(per_file * min(16, math.ceil(means.get(f.split("/")[0], 150.0) / stride)) * 8 for f in files)
+        layer = v2 * (512 + 12) * 2048 * 2
+        assert (f"| {label} | {v2:,} | {layer / 1e12:.2f} TB | {18 * layer / 1e12:.2f} TB | "
+                f"{v2 * 18 * 2 * 2048 * 2 / 1e9:.1f} GB | {v2 / (200 * 13 / 18) / 3600:.2g} |") in held.splitlines()

@@ -16,7 +16,7 @@ from premover_data.errors import ConfigError
 from premover_data.recipes import DESTINATION, TARGET, Recipe, frame_phase, grasp_step
 from premover_data.schema import GRID, PATCHES
 from premover_data.stages.replay import ReplayConfig
-from tests.factories import SUITE, TASK, copy_file, fast_replay_config
+from tests.factories import SUITE, TASK, copy_file, fast_replay_config, robosuite_observation
 
 
 def test_the_grasp_is_the_first_closing_command_and_the_target_lasts_three_frames_after_it():
@@ -58,28 +58,10 @@ def test_a_region_is_the_patches_an_instance_covers_more_than_two_percent_of():
 def test_every_instances_coverage_matches_robosuites_instance_segmentation(tmp_path):
     """Same scene, same state as robosuite renders it: each BDDL instance's patch coverage equals the one computed
     from robosuite's instance segmentation (turned as the policy sees it), objects and fixtures alike."""
-    from premover_data.sim.libero_env import make_env
-    from premover_data.sources import libero as libero_source
-    from premover_data.sources.bddl import read_bddl
-    from premover_data.sources.demo import Demo, Layout
     from premover_data.stages import replay as stage
     from premover_data.stages.replay import WorkerScene
 
-    bddl_file = libero_source.bddl_path(SUITE, TASK)
-    spec = read_bddl(bddl_file)
-    env = make_env(bddl_file, camera_size=256, segmentation="instance")
-    try:
-        np.random.seed(3)
-        env.reset()
-        obs = env.set_init_state(libero_source.init_states(SUITE, TASK)[2])
-        xml = env.env.sim.model.get_xml()
-        robosuite_instances = list(env.env.model.instances_to_ids)
-        flat = env.env.sim.get_state().flatten()
-    finally:
-        env.close()
-    demo = Demo(path=tmp_path / "x.hdf5", layout=Layout.LIBERO, benchmark="libero", suite=SUITE, task=TASK,
-                demo_key="demo_0", demo_index=0, instruction="x", bddl_language=None, stored_instruction=None,
-                bddl=bddl_file.read_text(), states=flat[None], actions=np.zeros((1, 7)), model_xml=xml)
+    obs, robosuite_instances, demo, spec = robosuite_observation(tmp_path)
     config = ReplayConfig(image_size=256, fidelity_frames=0, recipe=Recipe.v2)
     with WorkerScene() as worker:
         rows, report = stage.replay_demo(worker, demo, stage.scene_for(worker, demo, config, {}), config, None)

@@ -20,7 +20,7 @@ from premover_data import api, paths
 from premover_data.io import sha256_file
 from premover_data.schema import FRAMES, GRID, PATCHES
 from premover_data.stages.replay import ReplayConfig
-from tests.factories import SUITE, TASK, copy_file
+from tests.factories import SUITE, TASK, copy_file, robosuite_observation
 
 
 
@@ -94,29 +94,10 @@ def test_masks_and_orientation_match_robosuites_own_observation(tmp_path):
     coverage equals the coverage computed from robosuite's instance segmentation, target by target."""
     from robosuite.utils.transform_utils import quat2axisangle
 
-    from premover_data.sim.libero_env import make_env
-    from premover_data.sources import libero as libero_source
-    from premover_data.sources.bddl import read_bddl
-    from premover_data.sources.demo import Demo, Layout
     from premover_data.stages import replay as stage
     from premover_data.stages.replay import WorkerScene
 
-    bddl_file = libero_source.bddl_path(SUITE, TASK)
-    spec = read_bddl(bddl_file)
-    env = make_env(bddl_file, camera_size=256, segmentation="instance")
-    try:
-        np.random.seed(3)
-        env.reset()
-        state = libero_source.init_states(SUITE, TASK)[2]
-        obs = env.set_init_state(state)
-        xml = env.env.sim.model.get_xml()
-        instance_names = list(env.env.model.instances_to_ids)
-        flat = env.env.sim.get_state().flatten()
-    finally:
-        env.close()
-    demo = Demo(path=tmp_path / "x.hdf5", layout=Layout.LIBERO, benchmark="libero", suite=SUITE, task=TASK,
-                demo_key="demo_0", demo_index=0, instruction="x", bddl_language=None, stored_instruction=None,
-                bddl=bddl_file.read_text(), states=flat[None], actions=np.zeros((1, 7)), model_xml=xml)
+    obs, instance_names, demo, spec = robosuite_observation(tmp_path)
     config = ReplayConfig(image_size=256, fidelity_frames=0)
     with WorkerScene() as worker:
         scene = stage.scene_for(worker, demo, config, {})

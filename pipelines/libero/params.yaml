@@ -14,6 +14,7 @@ prefixes:
   seed: 0
   readiness: identified  # the label turns where the target is singled out of its look-alikes; named: the paper's
   # literal rule (where its category is named)
+  recipe: v1  # as replay's
 cache:
   checkpoint: data/checkpoints/pi05_libero  # a LIBERO-finetuned pi05 folder (README, "Inputs"), or a hub id
   layer: 12

@@ -17,6 +17,9 @@ target's referent emerges; `identified` (the default) is the word where the targ
 look-alikes (language/referents.py), the same word when the scene holds none. Under `identified` the frame's
 prefixes also include the e-word prefix itself (when e < n), so the turn is seen from both sides; `named` keeps the
 rule above exactly, and so the labels it always gave.
+
+Recipe v2 (recipes.py, the revision's A.1) samples otherwise: `v2_frames` (at most 16 frames a demonstration) and
+`v2_word_counts` (at most 8 prefixes a frame, always the complete one, the last not-ready and the first ready).
 """
 
 from __future__ import annotations
@@ -54,8 +57,14 @@ def prefix_word_counts(num_words: int, emergence: int, episode: str, rank: int, 
         counts.append(1 + (h + rank) % (emergence - 1))
     if include_turn and emergence not in counts and len(counts) < min(PREFIXES_PER_FRAME, num_words):
         counts.append(emergence)
+    return walk(counts, num_words, h, rank, PREFIXES_PER_FRAME)
+
+
+def walk(counts: list[int], num_words: int, h: int, rank: int, limit: int) -> list[int]:
+    """`counts` filled to min(limit, n) distinct counts by walking 1..n-1 cyclically from 1 + (h + 2r) mod (n - 1),
+    ascending."""
     step = 0
-    while len(counts) < min(PREFIXES_PER_FRAME, num_words):
+    while len(counts) < min(limit, num_words):
         candidate = 1 + (h + 2 * rank + step) % (num_words - 1)
         step += 1
         if candidate not in counts:
@@ -70,13 +79,7 @@ def v2_word_counts(num_words: int, turn: int, episode: str, rank: int, seed: int
     if not 1 <= turn <= num_words:
         raise ValueError(f"turn {turn} outside 1..{num_words}")
     counts = list(dict.fromkeys([num_words, *([turn - 1] if turn > 1 else []), turn]))
-    h, step = episode_offset(seed, episode), 0
-    while len(counts) < min(V2_PREFIXES_PER_FRAME, num_words):
-        candidate = 1 + (h + 2 * rank + step) % (num_words - 1)
-        step += 1
-        if candidate not in counts:
-            counts.append(candidate)
-    return sorted(counts)
+    return walk(counts, num_words, episode_offset(seed, episode), rank, V2_PREFIXES_PER_FRAME)
 
 
 def v2_frames(frame_indices: list[int]) -> list[int]:
