@@ -18,6 +18,15 @@ VIEWS = ("agentview", "eye_in_hand")
 # The hidden-state cache's safetensors keys.
 TENSOR_IMAGE = "image"  # (pairs, image tokens, d): image-patch hidden states of each pair
 TENSOR_LANG = "lang"  # (prefix tokens of all pairs, d): each prefix's own tokens, packed
+# Recipe v2's cache: those two per stored layer k (`image.k`, `lang.k`: layer_key), and per pair, for every layer,
+# the readiness head's pooled inputs: the mean of the image patches and of the prompt's language tokens.
+TENSOR_POOLED_IMAGE = "pooled_image"  # (pairs, every layer, d)
+TENSOR_POOLED_LANG = "pooled_lang"  # (pairs, every layer, d): padding excluded
+
+
+def layer_key(tensor: str, layer: int) -> str:
+    return f"{tensor}.{layer}"
+
 BYTES_PER_ELEMENT = {"bfloat16": 2, "float16": 2, "float32": 4}
 
 # Hugging Face `datasets`' Image feature: a struct of the encoded bytes and an optional path, declared in the

@@ -238,3 +238,46 @@ def test_v2_prefixes_refuse_v1_frames(replayed, tmp_path):
 
     with pytest.raises(ConfigError, match="frames of recipe v1, .* replay with --recipe v2"):
         api.prefixes(replayed[1], tmp_path / "p", PrefixesConfig(recipe=Recipe.v2))
+
+
+def test_a_v2_cache_holds_the_chosen_layers_as_single_layer_caches_do_and_every_layers_pooled_inputs(
+        replayed, prefixes_dir, backbone_dir, cached, tmp_path):
+    """Recipe v2 caching layers 3 and 12 in one forward through every layer: each stored layer's image and prefix
+    states equal, bit for bit, a v1 cache of that one layer (the same pairs, the same batches); the pooled image
+    input of a stored layer is the mean of its stored patch states; every one of the 18 layers has both pooled
+    inputs."""
+    import torch
+
+    from premover_data.artifacts.hidden import HiddenCache
+    from premover_data.errors import ArtifactError
+    from premover_data.stages.cache_hidden import CacheConfig
+
+    _, v1_out, v1_config = cached  # layer 12
+    v1_layer3 = tmp_path / "v1_layer3"
+    api.cache_hidden(replayed[1], prefixes_dir, v1_layer3, CacheConfig(**{**vars(v1_config), "layer": 3}))
+    v2_out = tmp_path / "v2"
+    api.cache_hidden(replayed[1], prefixes_dir, v2_out,
+                     CacheConfig(**{**vars(v1_config), "recipe": Recipe.v2, "layers": (12, 3)}))
+    v2, by_layer = HiddenCache(v2_out), {12: HiddenCache(v1_out), 3: HiddenCache(v1_layer3)}
+    info = json.loads((v2_out / "meta" / "info.json").read_text())
+    assert v2.layers == (3, 12) and info["details"]["depth"] == 18
+    assert info["config"]["recipe"] == "v2" and info["config"]["layers"] == [12, 3]
+    assert "recipe" not in json.loads((v1_out / "meta" / "info.json").read_text())["config"]
+    assert len(v2.index) == len(by_layer[12].index) > 0 and {r["layer"] for r in v2.index} == {-1}
+    for i in range(len(v2.index)):
+        for layer, single in by_layer.items():
+            ours, theirs = v2.pair(i, layer), single.pair(i)
+            assert torch.equal(ours[0], theirs[0]) and torch.equal(ours[1], theirs[1]), (i, layer)
+        pooled_image, pooled_lang = v2.pooled(i)
+        assert pooled_image.shape == pooled_lang.shape == (18, v2.width)
+        assert torch.isfinite(pooled_lang).all() and torch.isfinite(pooled_image).all()
+        assert torch.allclose(pooled_image[12], by_layer[12].pair(i)[0].float().mean(0), atol=1e-6)
+    with pytest.raises(ArtifactError, match="a recipe v2 cache of layers \\[3, 12\\]: name one"):
+        v2.pair(0)
+    with pytest.raises(ArtifactError, match="a v1 cache holds no pooled readiness inputs"):
+        by_layer[12].pooled(0)
+    with pytest.raises(ConfigError, match="--layers 18: the backbone has layers 0..17"):
+        api.cache_hidden(replayed[1], prefixes_dir, tmp_path / "x",
+                         CacheConfig(**{**vars(v1_config), "recipe": Recipe.v2, "layers": (18,)}))
+    with pytest.raises(ConfigError, match="--layers is recipe v2's"):
+        CacheConfig(layers=(3,))

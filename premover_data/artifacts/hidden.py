@@ -1,6 +1,7 @@
 """The cache-hidden stage's output, its one reader: per shard `data/shard-NNNNN.safetensors` (TENSOR_IMAGE,
 TENSOR_LANG) and `index/shard-NNNNN.parquet` (HIDDEN_INDEX) pointing each (frame, prefix) pair at its rows. Tensors
-are read through safetensors memory maps, a pair or a batch at a time, never the whole cache."""
+are read through safetensors memory maps, a pair or a batch at a time, never the whole cache. A recipe v2 cache
+holds those per stored layer (`layers`) and every layer's pooled readiness inputs (stages/cache_hidden.py)."""
 
 from __future__ import annotations
 
@@ -10,7 +11,9 @@ import numpy as np
 
 from premover_data import paths
 from premover_data.artifacts.base import open_folder
-from premover_data.schema import HIDDEN_INDEX, TENSOR_IMAGE, TENSOR_LANG, VIEWS
+from premover_data.errors import ArtifactError
+from premover_data.schema import (HIDDEN_INDEX, TENSOR_IMAGE, TENSOR_LANG, TENSOR_POOLED_IMAGE, TENSOR_POOLED_LANG,
+                                  VIEWS, layer_key)
 
 STAGE = "cache-hidden"
 
@@ -28,6 +31,7 @@ class HiddenCache:
         self.width = int(self.info.details["width"])
         # the views whose image tokens the cache holds, in VIEWS order (a one-camera checkpoint: one)
         self.views = tuple(self.info.details.get("views", VIEWS))
+        self.layers = tuple(self.info.details.get("layers", ()))  # recipe v2's stored layers; () for v1's one
         self._files: dict = {}
 
     def rows(self, split: str | None = None) -> list[dict]:
@@ -40,22 +44,38 @@ class HiddenCache:
             self._files[shard] = safe_open(str(paths.tensors_path(self.folder, shard)), framework="pt")
         return self._files[shard]
 
-    def pair(self, row: dict | int):
-        """(image hidden (image tokens, d), prefix-token hidden (lang_len, d)) of one index row, or of the i-th."""
+    def _row(self, row: dict | int) -> dict:
         if isinstance(row, int):
             if not -len(self.index) <= row < len(self.index):
-                from premover_data.errors import ArtifactError
-
                 raise ArtifactError(f"{self.folder}: pair {row} of {len(self.index)}")
             row = self.index[row]
+        return row
+
+    def pair(self, row: dict | int, layer: int | None = None):
+        """(image hidden (image tokens, d), prefix-token hidden (lang_len, d)) of one index row, or of the i-th; of
+        `layer`, one of a recipe v2 cache's `layers`."""
+        row = self._row(row)
+        if (layer is None) != (not self.layers) or (layer is not None and layer not in self.layers):
+            raise ArtifactError(f"{self.folder}: " + (f"a recipe v2 cache of layers {list(self.layers)}: name one"
+                                                      if self.layers else "a v1 cache of one layer")
+                                + (f", not {layer}" if layer is not None else ""))
+        image, lang = ((TENSOR_IMAGE, TENSOR_LANG) if layer is None else
+                       (layer_key(TENSOR_IMAGE, layer), layer_key(TENSOR_LANG, layer)))
         f = self._file(row["shard"])
-        return (f.get_slice(TENSOR_IMAGE)[row["row"]],
-                f.get_slice(TENSOR_LANG)[row["lang_offset"]:row["lang_offset"] + row["lang_len"]])
+        return (f.get_slice(image)[row["row"]],
+                f.get_slice(lang)[row["lang_offset"]:row["lang_offset"] + row["lang_len"]])
+
+    def pooled(self, row: dict | int):
+        """Recipe v2: (mean image patch, mean prompt token) of every layer, each (depth, d), of one index row."""
+        row = self._row(row)
+        if not self.layers:
+            raise ArtifactError(f"{self.folder}: a v1 cache holds no pooled readiness inputs (cache with --recipe v2)")
+        f = self._file(row["shard"])
+        return f.get_slice(TENSOR_POOLED_IMAGE)[row["row"]], f.get_slice(TENSOR_POOLED_LANG)[row["row"]]
 
     def samples(self, split: str, frames) -> "Samples":
         """The pairs of one split with their frames' target masks (`frames`: the artifacts.frames.Frames the cache
         was built from)."""
-        from premover_data.errors import ArtifactError
         from premover_data.manifest import SPLITS
 
         if split not in SPLITS:
@@ -65,8 +85,6 @@ class HiddenCache:
 
     def nonempty_samples(self, split: str, frames, needed_by: str) -> "Samples":
         """`samples`, or one line when the split holds no pair (`needed_by`: who needs it, "evaluate measures")."""
-        from premover_data.errors import ArtifactError
-
         samples = self.samples(split, frames)
         if not len(samples):
             raise ArtifactError(f"{self.folder}: no cached pairs in split {split!r}, which {needed_by}: give it demos "

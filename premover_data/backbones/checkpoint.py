@@ -46,6 +46,7 @@ class CheckpointFacts:
     chunk_size: int = 50  # actions predicted per forward
     n_action_steps: int = 50  # of them, executed per chunk by LeRobot's own evaluation
     image_resolution: tuple[int, int] = (224, 224)  # what the model resizes (with padding) its images to
+    depth: int = 18  # the language model's layers (Gemma 2B's 18)
 
     @property
     def slots(self) -> tuple[str | None, ...]:
@@ -107,14 +108,15 @@ class Checkpoint:
         try:
             config = json.loads(config_file.read_text())
             images = tuple(k for k, f in config["input_features"].items() if f.get("type") == "VISUAL")
-            width = (self.tiny["sizes"]["width"] if self.tiny is not None
-                     else get_gemma_config(config["paligemma_variant"]).width)
+            gemma = get_gemma_config(config["paligemma_variant"]) if self.tiny is None else None
+            width = self.tiny["sizes"]["width"] if gemma is None else gemma.width
+            depth = self.tiny["sizes"].get("depth", 18) if gemma is None else gemma.depth
         except (OSError, json.JSONDecodeError, KeyError, AttributeError) as exc:
             raise ConfigError(f"{config_file}: not a pi05 checkpoint config ({exc.__class__.__name__}: {exc})") \
                 from None
         return CheckpointFacts(int(width), images, int(config.get("chunk_size", 50)),
                                int(config.get("n_action_steps", 50)),
-                               tuple(int(n) for n in config.get("image_resolution", (224, 224))))
+                               tuple(int(n) for n in config.get("image_resolution", (224, 224))), int(depth))
 
     @cached_property
     def prompt_format(self) -> PromptFormat:

@@ -225,10 +225,19 @@ class Pi05Prefix:
             mask[i, :len(row)] = True
         return Tokens(ids.to(self.device), mask.to(self.device), spans)
 
-    @torch.inference_mode()
+    @property
+    def depth(self) -> int:
+        return len(self.lm.layers)
+
     def hidden(self, image_embs: torch.Tensor, image_masks: torch.Tensor, tokens: Tokens) -> torch.Tensor:
         """(B, N_img + T, d) hidden states after layer `layer`, for prefixes whose frames' image embeddings are given
         row by row (repeat a frame's row for each of its prefixes)."""
+        return self.hidden_layers(image_embs, image_masks, tokens, [self.layer])[self.layer]
+
+    @torch.inference_mode()
+    def hidden_layers(self, image_embs: torch.Tensor, image_masks: torch.Tensor, tokens: Tokens,
+                      layers) -> dict[int, torch.Tensor]:
+        """`hidden` after each of `layers`, from one forward run to the last of them."""
         from lerobot.policies.common.vla_utils import make_att_2d_masks, prepare_attention_masks_4d
 
         lang = self.model.paligemma_with_expert.embed_language_tokens(tokens.ids)
@@ -240,19 +249,22 @@ class Pi05Prefix:
         self.lm.config._attn_implementation = self.attention  # noqa: SLF001
         captured = {}
 
-        def grab(_module, _inputs, output):
-            captured["h"] = output[0] if isinstance(output, tuple) else output
+        def grab(layer):
+            def hook(_module, _inputs, output):
+                captured[layer] = output[0] if isinstance(output, tuple) else output
+            return hook
 
-        layers = self.lm.layers
-        handle = layers[self.layer].register_forward_hook(grab)
-        self.lm.layers = layers[: self.layer + 1]  # the later layers are not computed
+        every = self.lm.layers
+        handles = [every[k].register_forward_hook(grab(k)) for k in layers]
+        self.lm.layers = every[: max(layers) + 1]  # the later layers are not computed
         try:
             with torch.inference_mode():
                 self.lm.forward(inputs_embeds=embs, attention_mask=att_4d, position_ids=positions, use_cache=False)
         finally:
-            self.lm.layers = layers
-            handle.remove()
-        return captured["h"]
+            self.lm.layers = every
+            for handle in handles:
+                handle.remove()
+        return captured
 
 
 def open_prefix(checkpoint: Checkpoint | str, layer: int, prompt_format: str, device: str, precision: str,

@@ -9,13 +9,18 @@ its (frame, prefix) pairs, padded to the batch's longest prompt. Stored per shar
 - `lang`: (sum of prefix token counts, d), the hidden states of each prefix's own tokens, packed;
 
 and a Parquet index (`HIDDEN_INDEX`) pointing each (frame_key, prefix_id) at its rows.
+
+Recipe v2 (recipes.py; the revision mixes every layer): one forward through every layer per batch, `image.k` and
+`lang.k` for each layer k of `--layers` (all by default), and for every layer the readiness head's pooled inputs
+(`pooled_image`, `pooled_lang`: the mean image patch and the mean prompt token, padding excluded); the index's
+`layer` is -1 and meta/info.json lists the layers. The Scale tables give what this costs at full size.
 """
 
 from __future__ import annotations
 
 import shutil
 from collections import defaultdict
-from dataclasses import asdict, dataclass, replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -29,8 +34,10 @@ from premover_data.executors.devices import pick_device
 from premover_data.executors.threads import DEFAULT_THREADS, torch_threads
 from premover_data.io import atomic_path, canonical_json, sha256_file
 from premover_data.manifest import parse_splits, select
-from premover_data.parameters import param
-from premover_data.schema import BYTES_PER_ELEMENT, HIDDEN_INDEX, PATCHES, TENSOR_IMAGE, TENSOR_LANG, VIEWS
+from premover_data.parameters import param, recorded
+from premover_data.recipes import Recipe
+from premover_data.schema import (BYTES_PER_ELEMENT, HIDDEN_INDEX, PATCHES, TENSOR_IMAGE, TENSOR_LANG,
+                                  TENSOR_POOLED_IMAGE, TENSOR_POOLED_LANG, VIEWS, layer_key)
 from premover_data.stages.base import Job, Plan, Report, Run, ShardResult, Stage, check_choices, check_threads
 from premover_data.transforms.steps import Chain, ModelInput
 
@@ -57,10 +64,16 @@ class CacheConfig:
                                                   "(faster; equal to float tolerance).")
     splits: tuple[str, ...] = parameters.splits()
     threads: int = parameters.threads(DEFAULT_THREADS)
+    recipe: Recipe = parameters.recipe()
+    layers: tuple[int, ...] = param((), "Recipe v2: the layers whose patch and prefix-token states are stored, e.g. "
+                                        "0-17 (empty: every layer); the pooled readiness inputs are stored for every "
+                                        "layer. --layer is v1's.", added=True)
 
     def __post_init__(self):
         check_choices(self)
         check_threads(self.threads)
+        if self.layers and self.recipe is not Recipe.v2:
+            raise ConfigError("--layers is recipe v2's (every layer mixed): v1 caches --layer")
         parse_splits(self.splits)
         if self.dtype not in DTYPES:
             raise ConfigError(f"dtype must be one of {', '.join(DTYPES)}, not {self.dtype!r}")
@@ -106,10 +119,11 @@ class Encoder:
         self.threads.__exit__(None, None, None)
 
 
-def encode_pairs(encoder, frames: list[dict], pairs: list[dict], batch_size: int):
+def encode_pairs(encoder, frames: list[dict], pairs: list[dict], batch_size: int, layers=None):
     """Yield (pair, image hidden (image tokens, d), prefix-token hidden (L, d), token span) for every pair, frames in
     groups whose pairs fill about one batch, SigLIP once per frame. The image tokens are those of the views the
-    checkpoint takes, in VIEWS order."""
+    checkpoint takes, in VIEWS order. With `layers` (recipe v2) the forward runs through every layer and the two
+    hidden states are dicts by layer, followed by the pooled inputs of every layer, each (depth, d)."""
     import torch
 
     by_frame = defaultdict(list)
@@ -127,11 +141,34 @@ def encode_pairs(encoder, frames: list[dict], pairs: list[dict], batch_size: int
             rows = torch.tensor([i for i, _ in chunk], device=embs.device)
             states = [np.asarray(group[i]["state"], dtype=np.float32) for i, _ in chunk]
             tokens = encoder.tokenize([p["prefix"] for _, p in chunk], states)
-            hidden = encoder.hidden(embs[rows], masks[rows], tokens)
             n_img = embs.shape[1]
+            if layers is None:
+                hidden = encoder.hidden(embs[rows], masks[rows], tokens)
+                for j, (_, pair) in enumerate(chunk):
+                    a, e = tokens.spans[j]
+                    yield pair, hidden[j, stored], hidden[j, n_img + a:n_img + e], (a, e)
+                continue
+            every = encoder.hidden_layers(embs[rows], masks[rows], tokens, range(encoder.depth))
             for j, (_, pair) in enumerate(chunk):
                 a, e = tokens.spans[j]
-                yield pair, hidden[j, stored], hidden[j, n_img + a:n_img + e], (a, e)
+                visible = tokens.mask[j]
+                pooled = [torch.stack([h[j, stored].float().mean(0) for h in every.values()]),
+                          torch.stack([h[j, n_img:][visible].float().mean(0) for h in every.values()])]
+                yield (pair, {k: every[k][j, stored] for k in layers},
+                       {k: every[k][j, n_img + a:n_img + e] for k in layers}, (a, e),
+                       *(p.to(every[0].dtype) for p in pooled))
+
+
+def stored_tensors(images: list, langs: list, width: int, layer: int | None = None) -> dict:
+    """A shard's image states stacked (pairs, image tokens, d) and prefix-token states packed (tokens, d), on the CPU;
+    keyed by layer (`image.k`) where `layer` is given."""
+    import torch
+
+    image = torch.stack(images).contiguous() if images else torch.zeros((0, 0, width))
+    lang = torch.cat(langs).contiguous() if langs else torch.zeros((0, width))
+    if layer is None:
+        return {TENSOR_IMAGE: image, TENSOR_LANG: lang}
+    return {layer_key(TENSOR_IMAGE, layer): image, layer_key(TENSOR_LANG, layer): lang}
 
 
 class CacheStage(Stage[CacheConfig]):
@@ -178,7 +215,9 @@ class CacheStage(Stage[CacheConfig]):
         itemsize = BYTES_PER_ELEMENT[self.precision]
         image_tokens = PATCHES * len(facts.views)
         pairs = sum(j.size for j in jobs)
-        projected = int(pairs * (image_tokens + mean_tokens) * facts.width * itemsize)
+        layers = self.stored_layers()
+        per_pair = (image_tokens + mean_tokens) * (len(layers) if layers else 1) + (2 * facts.depth if layers else 0)
+        projected = int(pairs * per_pair * facts.width * itemsize)
         self.out.mkdir(parents=True, exist_ok=True)
         free = shutil.disk_usage(self.out).free
         if projected > free:
@@ -189,15 +228,27 @@ class CacheStage(Stage[CacheConfig]):
         mismatch = (f"warning: the frames were resized as {resized}, the checkpoint's prompt format is "
                     f"{self.config.prompt_format}: replay with --resize {self.config.prompt_format.trained_by}",
                     ) if resized and resized != self.config.prompt_format.trained_by else ()
-        size = (f"{pairs} (frame, prefix) pairs x ({image_tokens} + ~{mean_tokens:.1f}) tokens x {facts.width} x "
-                f"{itemsize} B = {projected / 2**30:.2f} GiB projected, {free / 2**30:.1f} GiB free")
+        size = (f"{pairs} (frame, prefix) pairs x ({image_tokens} + ~{mean_tokens:.1f}) tokens"
+                + (f" x {len(layers)} layers + 2 pooled x {facts.depth} layers" if layers else "") +
+                f" x {facts.width} x {itemsize} B = {projected / 2**30:.2f} GiB projected, {free / 2**30:.1f} GiB free")
         return Plan(jobs, notes=(*mismatch, size),
                     facts={"backbone": backbone, "precision": self.precision,
                            "prompt_format": str(self.config.prompt_format),
                            "frames_resize": resized, "tokenizer": tokenizer.name, "width": facts.width,
                            "views": list(facts.views), "image_features": list(facts.image_features),
                            "image_tokens": image_tokens, "projected_bytes": projected,
-                           "transforms": {"image": Chain((ModelInput(facts.image_resolution),)).describe()}})
+                           "transforms": {"image": Chain((ModelInput(facts.image_resolution),)).describe()},
+                           **({"layers": list(layers), "depth": facts.depth} if layers else {})})
+
+    def stored_layers(self) -> tuple[int, ...]:
+        """Recipe v2's stored layers (every one unless --layers names some); () under v1, which stores --layer."""
+        if self.config.recipe is not Recipe.v2:
+            return ()
+        depth = self.checkpoint.facts.depth
+        outside = [k for k in self.config.layers if not 0 <= k < depth]
+        if outside:
+            raise ConfigError(f"--layers {','.join(map(str, outside))}: the backbone has layers 0..{depth - 1}")
+        return tuple(sorted(set(self.config.layers))) or tuple(range(depth))
 
     def selected(self, prefixes) -> list[tuple[int, dict]]:
         """Per prefixes shard, (pairs cached, job work): with --splits, the episodes kept (`select`'s rule)."""
@@ -232,21 +283,26 @@ class CacheStage(Stage[CacheConfig]):
             pairs = [p for p in pairs if p["frame_key"].rsplit("/", 1)[0] in kept]
         split_of = {f["frame_key"]: f["split"] for f in frames}
         backbone = job.work["backbone"]
-        images, langs, index, offset = [], [], [], 0
-        for pair, h_img, h_lang, (a, e) in encode_pairs(prefix, frames, pairs, self.config.batch_size):
+        layers = self.stored_layers() or None
+        images, langs, pooled, index, offset = [], [], [], [], 0
+        for pair, h_img, h_lang, (a, e), *pools in encode_pairs(prefix, frames, pairs, self.config.batch_size, layers):
             index.append({"frame_key": pair["frame_key"], "prefix_id": pair["prefix_id"],
                           "split": split_of[pair["frame_key"]], "label": pair["label"], "shard": job.shard,
                           "row": len(images), "lang_offset": offset, "lang_len": e - a, "token_start": a,
-                          "token_end": e, "layer": self.config.layer, "backbone": backbone,
+                          "token_end": e, "layer": -1 if layers else self.config.layer, "backbone": backbone,
                           "prompt_format": str(self.config.prompt_format)})
-            images.append(h_img.cpu())
-            langs.append(h_lang.cpu())
+            images.append(h_img.cpu() if layers is None else {k: h.cpu() for k, h in h_img.items()})
+            langs.append(h_lang.cpu() if layers is None else {k: h.cpu() for k, h in h_lang.items()})
+            pooled.append([p.cpu() for p in pools])
             offset += e - a
-        width = prefix.width
-        tensors = {TENSOR_IMAGE: torch.stack(images).contiguous() if images else torch.zeros((0, 0, width)),
-                   TENSOR_LANG: torch.cat(langs).contiguous() if langs else torch.zeros((0, width))}
+        tensors = (stored_tensors(images, langs, prefix.width) if layers is None else
+                   {**{key: t for k in layers for key, t in stored_tensors([h[k] for h in images], [h[k] for h in langs],
+                                                                          prefix.width, k).items()},
+                    **{key: torch.stack([p[i] for p in pooled]).contiguous() if pooled else
+                       torch.zeros((0, prefix.depth, prefix.width))
+                       for i, key in enumerate((TENSOR_POOLED_IMAGE, TENSOR_POOLED_LANG))}})
         tensors_file, index_file = paths.tensors_path(self.out, job.shard), paths.index_path(self.out, job.shard)
-        provenance = canonical_json({"config": asdict(self.config), "backbone": backbone, "inputs": job.inputs,
+        provenance = canonical_json({"config": recorded(self.config), "backbone": backbone, "inputs": job.inputs,
                                      "fingerprint": job.fingerprint, "version": __version__})
         with atomic_path(tensors_file) as tmp:
             # one metadata key: safetensors writes its metadata map in a per-process random order
@@ -254,7 +310,8 @@ class CacheStage(Stage[CacheConfig]):
         with atomic_path(index_file) as tmp:
             pq.write_table(HIDDEN_INDEX.table(index, self.provenance(job)), tmp, compression="zstd")
         return self.result(job, len(index), [tensors_file, index_file], lang_tokens=offset,
-                           bytes=tensors_file.stat().st_size, width=width, dtype=str(tensors[TENSOR_IMAGE].dtype))
+                           bytes=tensors_file.stat().st_size, width=prefix.width,
+                           dtype=str(next(iter(tensors.values())).dtype))
 
     def finish(self, results: list[ShardResult], run: Run) -> Report:
         pairs = sum(r.rows for r in results)
