@@ -295,12 +295,15 @@ class CacheStage(Stage[CacheConfig]):
             langs.append(h_lang.cpu() if layers is None else {k: h.cpu() for k, h in h_lang.items()})
             pooled.append([p.cpu() for p in pools])
             offset += e - a
-        tensors = (stored_tensors(images, langs, prefix.width) if layers is None else
-                   {**{key: t for k in layers for key, t in stored_tensors([h[k] for h in images], [h[k] for h in langs],
-                                                                          prefix.width, k).items()},
-                    **{key: torch.stack([p[i] for p in pooled]).contiguous() if pooled else
-                       torch.zeros((0, prefix.depth, prefix.width))
-                       for i, key in enumerate((TENSOR_POOLED_IMAGE, TENSOR_POOLED_LANG))}})
+        if layers is None:
+            tensors = stored_tensors(images, langs, prefix.width)
+        else:
+            tensors = {}
+            for k in layers:
+                tensors.update(stored_tensors([h[k] for h in images], [h[k] for h in langs], prefix.width, k))
+            for i, key in enumerate((TENSOR_POOLED_IMAGE, TENSOR_POOLED_LANG)):
+                tensors[key] = (torch.stack([p[i] for p in pooled]).contiguous() if pooled
+                                else torch.zeros((0, prefix.depth, prefix.width)))
         tensors_file, index_file = paths.tensors_path(self.out, job.shard), paths.index_path(self.out, job.shard)
         provenance = canonical_json({"config": recorded(self.config), "backbone": backbone, "inputs": job.inputs,
                                      "fingerprint": job.fingerprint, "version": __version__})
