@@ -114,7 +114,8 @@ def test_every_dvc_stage_depends_on_all_the_code_its_commands_import():
     """A stage's code dependencies cover the import closure of what its commands run (the command line's cli/ and
     api.py included): a change anywhere in that code re-runs it."""
     for dvc_file, name, commands, deps in dvc_stages():
-        assert set(code_dependencies(commands)) <= set(deps), (dvc_file, name, commands)
+        missing = sorted(set(code_dependencies(commands)) - set(deps))
+        assert missing == [], (dvc_file, name, "scripts/dvc_deps.py adds them")
 
 
 def test_no_branch_on_a_benchmarks_name_outside_the_registry():
