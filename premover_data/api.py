@@ -134,14 +134,15 @@ def make_backbone(out: Path, seed: int = 0, demos: Path | None = None) -> Path:
     return make_tiny_checkpoint(Path(out), seed=seed, norm_stats=stats)
 
 
-def train_heads(hidden_dir: Path, frames_dir: Path, out: Path, config):
-    """Train Premover's heads on the cache; heads.safetensors, config.json, metrics.json, plots/curves.json."""
+def train_heads(hidden_dir: Path, frames_dir: Path, out: Path, config, prefixes_dir: Path | None = None):
+    """Train Premover's heads on the cache; heads.safetensors, config.json, metrics.json, plots/curves.json. A recipe
+    v2 cache needs the prefixes it was built from."""
     from tqdm import tqdm
 
     from premover_data.stages.train_heads import train
 
     return train(hidden_dir, frames_dir, out, config,
-                 progress=lambda total: tqdm(total=total, desc="train-heads", unit="sample"))
+                 progress=lambda total: tqdm(total=total, desc="train-heads", unit="sample"), prefixes_dir=prefixes_dir)
 
 
 def evaluate(heads_file: Path, hidden_dir: Path, frames_dir: Path, prefixes_dir: Path, out: Path, config):

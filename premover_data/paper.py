@@ -18,3 +18,9 @@ V2_FRAMES_PER_DEMO = 16  # sampled frames per demonstration, at most (A.1)
 V2_PREFIXES_PER_FRAME = 8  # prefixes per frame, at most: the complete one, the last not-ready, the first ready (A.1)
 # The region-contrastive loss's weight of a negative region by the prefix's status of its object (A.2).
 V2_NEGATIVE_WEIGHTS = {"excluded": 4.0, "unnamed": 2.0, "named": 1.0}
+# The revision's heads (Sections 3.1-3.2, A.1, A.3): heads/mixed.py.
+V2_READY_HIDDEN = 256  # the readiness MLP's hidden width
+V2_TAU_INIT = 0.1  # the learned threshold's start
+V2_READY_FRACTION_CLIP = 0.05  # the ready fraction rho of the class weights is clipped to [this, 1 - this] (ours)
+V2_FOCUS_GAP_TOP = 16  # Figure 5's focus gap: the mean of the top-16 patches minus the map's mean
+V2_START_UPDATES = 2  # execution starts at this many consecutive ready updates with distinct word counts

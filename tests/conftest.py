@@ -121,6 +121,48 @@ def replayed(demo_file, tmp_path_factory):
 
 
 @pytest.fixture(scope="session")
+def v2_replayed(demo_file, tmp_path_factory):
+    """The test demos with demo_0's gripper made to close first at step 9, replayed under v2 (every 8th step):
+    (frames folder, demo_1's own grasp step). Read-only."""
+    import h5py
+
+    from premover_data import api
+    from premover_data.recipes import Recipe, grasp_step
+    from premover_data.stages.replay import ReplayConfig
+    from tests.factories import copy_file
+
+    def build(out):
+        changed = copy_file(demo_file, out / "demos" / demo_file.name)
+        with h5py.File(changed, "a") as f:
+            actions = f["data/demo_0/actions"][()]
+            actions[:, -1] = -1.0
+            actions[9:, -1] = 1.0
+            f["data/demo_0/actions"][...] = actions
+            own = grasp_step(f["data/demo_1/actions"][()])
+        api.replay(out / "v2", ReplayConfig(**{**vars(fast_replay_config()), "recipe": Recipe.v2}), files=[changed])
+        return out / "v2", own
+
+    return built_once(tmp_path_factory, "v2_frames", build)
+
+
+@pytest.fixture(scope="session")
+def v2_cached(v2_replayed, backbone_dir, tmp_path_factory):
+    """(v2 prefixes folder, v2 cache folder of layers 3 and 12) of the v2 test frames on the tiny backbone."""
+    from premover_data import api
+    from premover_data.recipes import Recipe
+    from premover_data.stages.cache_hidden import CacheConfig
+    from premover_data.stages.prefixes import PrefixesConfig
+
+    def build(out):
+        api.prefixes(v2_replayed[0], out / "prefixes", PrefixesConfig(recipe=Recipe.v2))
+        api.cache_hidden(v2_replayed[0], out / "prefixes", out / "hidden",
+                         CacheConfig(checkpoint=str(backbone_dir), batch_size=8, recipe=Recipe.v2, layers=(3, 12)))
+        return out / "prefixes", out / "hidden"
+
+    return built_once(tmp_path_factory, "v2_hidden", build)
+
+
+@pytest.fixture(scope="session")
 def backbone_dir(demo_file, tmp_path_factory):
     """The tiny random-init pi05 checkpoint (seed 0), with openpi's action statistics of the test demos, as the
     embedded default's backbone carries its demos'."""

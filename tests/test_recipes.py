@@ -5,7 +5,6 @@ threshold, and v1's record unchanged."""
 import io
 import json
 
-import h5py
 import numpy as np
 import pyarrow.dataset as ds
 import pytest
@@ -16,7 +15,7 @@ from premover_data.errors import ConfigError
 from premover_data.recipes import DESTINATION, TARGET, Recipe, frame_phase, grasp_step
 from premover_data.schema import GRID, PATCHES
 from premover_data.stages.replay import ReplayConfig
-from tests.factories import SUITE, TASK, copy_file, fast_replay_config, robosuite_observation
+from tests.factories import SUITE, TASK, robosuite_observation
 
 
 def test_the_grasp_is_the_first_closing_command_and_the_target_lasts_three_frames_after_it():
@@ -83,22 +82,6 @@ def test_every_instances_coverage_matches_robosuites_instance_segmentation(tmp_p
             assert np.array_equal(row[f"{view}_target_coverage"][t],
                                   row[f"{view}_instance_coverage"][list(spec.instances).index(target)])
     assert coverage[list(spec.instances).index("plate_1")].sum() > 0  # the comparison saw real pixels
-
-
-@pytest.fixture(scope="module")
-def v2_replayed(demo_file, tmp_path_factory):
-    """The test demos with demo_0's gripper made to close first at step 9, replayed under v2 (every 8th step):
-    (frames folder, demo_1's own grasp step)."""
-    tmp_path = tmp_path_factory.mktemp("v2")
-    changed = copy_file(demo_file, tmp_path / "demos" / demo_file.name)
-    with h5py.File(changed, "a") as f:
-        actions = f["data/demo_0/actions"][()]
-        actions[:, -1] = -1.0
-        actions[9:, -1] = 1.0
-        f["data/demo_0/actions"][...] = actions
-        own = grasp_step(f["data/demo_1/actions"][()])
-    api.replay(tmp_path / "v2", ReplayConfig(**{**vars(fast_replay_config()), "recipe": Recipe.v2}), files=[changed])
-    return tmp_path / "v2", own
 
 
 def test_a_demo_switches_to_the_destination_three_frames_after_its_grasp(v2_replayed, replayed, tmp_path):

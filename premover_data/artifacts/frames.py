@@ -64,6 +64,26 @@ class Frames(RowShards):
         return {row["frame_key"]: np.concatenate([row[f"{v}_mask"] for v in views]) for row in table.to_pylist()
                 if keys is None or row["frame_key"] in keys}
 
+    def region_rows(self, keys: set[str], views: tuple[str, ...] = VIEWS) -> dict[str, dict]:
+        """Recipe v2: per frame of `keys` the columns its regions are built from (artifacts/regions.py), each
+        view's instance coverage as an (instances, PATCHES) float16 array; one line for a v1 folder."""
+        from premover_data.errors import ArtifactError
+
+        if self.schema is not FRAMES_V2:
+            raise ArtifactError(f"{self.folder}: v1 frames hold no instance coverage or phase; replay with --recipe v2")
+        import pyarrow.compute as pc
+
+        columns = ["frame_key", "phase", "manipulated", "destination", "scene_instances",
+                   *[f"{v}_instance_coverage" for v in views]]
+        out = {}
+        for batch in self.table(columns=columns, filter=pc.field("frame_key").isin(sorted(keys))).to_batches(256):
+            for row in batch.to_pylist():  # a batch at a time: the coverage lists become arrays at once
+                for v in views:
+                    row[f"{v}_instance_coverage"] = np.asarray(row[f"{v}_instance_coverage"], np.float16).reshape(
+                        len(row["scene_instances"]), PATCHES)
+                out[row["frame_key"]] = row
+        return out
+
     def rows_by_key(self, keys) -> list[dict]:
         import pyarrow.compute as pc
 

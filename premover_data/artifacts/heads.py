@@ -1,5 +1,6 @@
-"""The train-heads stage's checkpoint: `heads.safetensors`, the heads' weights with their HeadsConfig in the
-header, read back into a PremoverHeads in eval mode."""
+"""The train-heads stage's checkpoint: `heads.safetensors`, the heads' weights with their config in the header,
+read back in eval mode: a PremoverHeads (recipe v1, whose header names no recipe) or a heads.mixed.MixedHeads
+(`"recipe": "v2"`)."""
 
 from __future__ import annotations
 
@@ -18,7 +19,8 @@ def save_heads(model, path: Path) -> Path:
 
     with atomic_path(path) as tmp:
         save_file({k: v.contiguous() for k, v in model.state_dict().items()}, str(tmp),
-                  metadata={"premover": canonical_json({"heads": asdict(model.config)})})
+                  metadata={"premover": canonical_json({"heads": asdict(model.config),
+                                                        **({} if model.recipe == "v1" else {"recipe": model.recipe})})})
     return Path(path)
 
 
@@ -26,6 +28,7 @@ def load_heads(path: Path):
     from safetensors import SafetensorError, safe_open
     from safetensors.torch import load_file
 
+    from premover_data.heads.mixed import MixedHeads, MixedHeadsConfig
     from premover_data.heads.model import HeadsConfig, PremoverHeads
 
     path = Path(path)
@@ -35,8 +38,10 @@ def load_heads(path: Path):
         raise ArtifactError(f"{path}: no such heads checkpoint; run `premover-data train-heads` to make it")
     try:
         with safe_open(str(path), framework="pt") as f:
-            config = HeadsConfig(**json.loads((f.metadata() or {})["premover"])["heads"])
-        model = PremoverHeads(config)
+            header = json.loads((f.metadata() or {})["premover"])
+        heads, config = {"v1": (PremoverHeads, HeadsConfig), "v2": (MixedHeads, MixedHeadsConfig)}[
+            header.get("recipe", "v1")]
+        model = heads(config(**header["heads"]))
         model.load_state_dict(load_file(str(path)))
     except (SafetensorError, KeyError, TypeError, RuntimeError, json.JSONDecodeError) as exc:
         raise ArtifactError(f"{path}: not a heads checkpoint this version reads ({str(exc).splitlines()[0]}); "

@@ -12,8 +12,8 @@ import numpy as np
 from premover_data import paths
 from premover_data.artifacts.base import open_folder
 from premover_data.errors import ArtifactError
-from premover_data.schema import (HIDDEN_INDEX, TENSOR_IMAGE, TENSOR_LANG, TENSOR_POOLED_IMAGE, TENSOR_POOLED_LANG,
-                                  VIEWS, layer_key)
+from premover_data.schema import (HIDDEN_INDEX, PREFIXES_V2, TENSOR_IMAGE, TENSOR_LANG, TENSOR_POOLED_IMAGE,
+                                  TENSOR_POOLED_LANG, VIEWS, layer_key)
 
 STAGE = "cache-hidden"
 
@@ -73,23 +73,49 @@ class HiddenCache:
         f = self._file(row["shard"])
         return f.get_slice(TENSOR_POOLED_IMAGE)[row["row"]], f.get_slice(TENSOR_POOLED_LANG)[row["row"]]
 
-    def samples(self, split: str, frames) -> "Samples":
-        """The pairs of one split with their frames' target masks (`frames`: the artifacts.frames.Frames the cache
-        was built from)."""
+    def samples(self, split: str, frames, prefixes=None) -> "Samples":
+        """The pairs of one split with what their focus maps are trained towards (`frames`: the artifacts.frames.Frames
+        the cache was built from): a v1 cache's target masks; a v2 cache's supervision masks and contrastive regions,
+        which need the `prefixes` (artifacts.prefixes.Prefixes) it was built from."""
         from premover_data.manifest import SPLITS
 
         if split not in SPLITS:
             raise ArtifactError(f"split {split!r} is not one of {', '.join(SPLITS)}")
         rows = self.rows(split)
-        return Samples(self, rows, frames.masks({r["frame_key"] for r in rows}, self.views))
+        if not self.layers:
+            return Samples(self, rows, frames.masks({r["frame_key"] for r in rows}, self.views))
+        if prefixes is None or prefixes.schema.name != PREFIXES_V2.name:
+            raise ArtifactError(f"{self.folder}: a recipe v2 cache's heads learn the regions each prefix identifies: "
+                                f"give the v2 prefixes folder it was built from"
+                                + (f", not {prefixes.folder} ({prefixes.schema.name})" if prefixes else ""))
+        keys = {r["frame_key"] for r in rows}
+        table = prefixes.table(columns=["frame_key", "prefix_id", "target_identified", "destination_identified",
+                                        "object_status"])
+        wanted = {(r["frame_key"], r["prefix_id"]) for r in rows}
+        by_pair = {(p["frame_key"], p["prefix_id"]): p for p in table.to_pylist()
+                   if (p["frame_key"], p["prefix_id"]) in wanted}
+        return RegionSamples(self, rows, frames.region_rows(keys, self.views), by_pair)
 
-    def nonempty_samples(self, split: str, frames, needed_by: str) -> "Samples":
+    def nonempty_samples(self, split: str, frames, needed_by: str, prefixes=None) -> "Samples":
         """`samples`, or one line when the split holds no pair (`needed_by`: who needs it, "evaluate measures")."""
-        samples = self.samples(split, frames)
+        samples = self.samples(split, frames, prefixes)
         if not len(samples):
             raise ArtifactError(f"{self.folder}: no cached pairs in split {split!r}, which {needed_by}: give it demos "
                                 f"(replay's manifest, `split.{split}`) and re-run replay")
         return samples
+
+
+def padded(sequences, width: int, dtype):
+    """(B, L, d) of token sequences (each (L_i, d)) right-padded to the longest, and the (B, L) mask of real ones."""
+    import torch
+
+    longest = max(1, max(len(x) for x in sequences))
+    out = torch.zeros((len(sequences), longest, width), dtype=dtype)
+    mask = torch.zeros((len(sequences), longest), dtype=torch.bool)
+    for i, x in enumerate(sequences):
+        out[i, :len(x)] = x
+        mask[i, :len(x)] = True
+    return out, mask
 
 
 class Samples:
@@ -107,12 +133,7 @@ class Samples:
 
         rows = [self.rows[i] for i in picks]
         images, langs = zip(*(self.cache.pair(r) for r in rows))
-        longest = max(1, max(len(x) for x in langs))
-        lang = torch.zeros((len(rows), longest, self.width), dtype=images[0].dtype)
-        lang_mask = torch.zeros((len(rows), longest), dtype=torch.bool)
-        for i, x in enumerate(langs):
-            lang[i, :len(x)] = x
-            lang_mask[i, :len(x)] = True
+        lang, lang_mask = padded(langs, self.width, images[0].dtype)
         return {"h_img": torch.stack(images), "h_lang": lang, "lang_mask": lang_mask,
                 "masks": torch.as_tensor(np.stack([self.masks[r["frame_key"]] for r in rows])),
                 "labels": torch.tensor([r["label"] for r in rows])}
@@ -133,3 +154,41 @@ class Samples:
         picks = (order[start:start + batch_size] for start in range(0, len(order), batch_size))
         for batch in ahead(map(read, picks), read_ahead):
             yield {k: v.to(device, non_blocking=True) for k, v in batch.items()} if cuda else batch
+
+
+class RegionSamples(Samples):
+    """A recipe v2 cache's pairs, batched for heads.mixed.MixedHeads: every stored layer's states, every layer's
+    pooled inputs, and the regions artifacts/regions.py builds from the frame's and the prefix's columns."""
+
+    def __init__(self, cache: HiddenCache, rows: list[dict], frames: dict[str, dict], prefixes: dict[tuple, dict]):
+        super().__init__(cache, rows, {})
+        self.frames, self.prefixes = frames, prefixes
+
+    def batch(self, picks) -> dict:
+        """h_img (B, layers, image tokens, d), h_lang (B, layers, L, d) with lang_mask (B, L), pooled_img and
+        pooled_lang (B, depth, d), masks (B, patches) the supervision masks, positive (B, patches), negatives
+        (B, N, patches) with negative_weights (B, N) (0: padding), labels."""
+        import torch
+
+        from premover_data.artifacts.regions import contrastive_regions, supervision_mask
+
+        rows = [self.rows[i] for i in picks]
+        states = [[self.cache.pair(r, k) for k in self.cache.layers] for r in rows]
+        dtype = states[0][0][0].dtype
+        langs = [padded([s[k][1] for s in states], self.width, dtype) for k in range(len(self.cache.layers))]
+        pooled = [self.cache.pooled(r) for r in rows]
+        pairs = [(self.frames[r["frame_key"]], self.prefixes[(r["frame_key"], r["prefix_id"])]) for r in rows]
+        regions = [contrastive_regions(frame, prefix, self.views) for frame, prefix in pairs]
+        most = max(1, max(len(g.negatives) for g in regions))
+        negatives = np.zeros((len(rows), most, regions[0].positive.size), dtype=bool)
+        weights = np.zeros((len(rows), most), dtype=np.float32)
+        for i, g in enumerate(regions):
+            negatives[i, :len(g.negatives)] = g.negatives
+            weights[i, :len(g.weights)] = g.weights
+        return {"h_img": torch.stack([torch.stack([s[0] for s in per]) for per in states]),
+                "h_lang": torch.stack([lang for lang, _ in langs], dim=1), "lang_mask": langs[0][1],
+                "pooled_img": torch.stack([p[0] for p in pooled]), "pooled_lang": torch.stack([p[1] for p in pooled]),
+                "masks": torch.as_tensor(np.stack([supervision_mask(f, p, self.views) for f, p in pairs])),
+                "positive": torch.as_tensor(np.stack([g.positive for g in regions])),
+                "negatives": torch.as_tensor(negatives), "negative_weights": torch.as_tensor(weights),
+                "labels": torch.tensor([r["label"] for r in rows])}

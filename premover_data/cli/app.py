@@ -155,16 +155,20 @@ def train_heads(
     frames: Annotated[Path, typer.Argument(help="The replay output the cache was built from (target masks).")] = Path(
         "data/frames"),
     out: Out = Path("data/heads"),
+    prefixes: Annotated[Path | None, typer.Option(
+        help="Recipe v2: the prefixes folder the cache was built from (what each prefix identifies).")] = None,
     *, config: TrainConfig,
 ) -> None:
     """Train f_img, f_lang and tau on the cache (read through memory maps, a batch ahead of the compute; a bfloat16
     cache feeds float32 heads): OUT/heads.safetensors,
     OUT/config.json (every hyperparameter, the cache's identity, the package source's sha256), OUT/metrics.json
     (dvc metrics)
-    and OUT/plots/curves.json (dvc plots)."""
+    and OUT/plots/curves.json (dvc plots). A recipe v2 cache trains the revision's heads (a learned layer mix, a
+    readiness MLP, focus, region-contrastive and readiness losses) on the regions of --prefixes; the paper makes
+    one pass (--epochs 1)."""
     from premover_data import api
 
-    typer.echo(api.train_heads(hidden, frames, out, config).headline)
+    typer.echo(api.train_heads(hidden, frames, out, config, prefixes).headline)
 
 
 @app.command()

@@ -80,19 +80,22 @@ class Scored:
 
     start: int  # the batch's first pair, an index into `samples.rows`
     p: np.ndarray  # (B, patches) focus map
+    r: np.ndarray  # (B,) readiness score
     ready: np.ndarray  # (B,) r >= tau
-    masks: np.ndarray  # (B, patches) target masks, as the cache reads them
+    masks: np.ndarray  # (B, patches) the focus map's targets, as the samples read them
+    applies: np.ndarray  # (B,) the pairs whose focus map is measured (the heads' rule)
     labels: np.ndarray  # (B,) readiness labels
     loss: float  # the batch's summed loss (mean loss x B)
 
 
 def scored_batches(model, samples, batch_size: int, device: str = "cpu"):
     """The one evaluation loop (train-heads after every epoch, evaluate on its split): every batch of `samples`
-    through `model`, in order. Call under torch.no_grad()."""
+    through `model` (either recipe's heads), in order. Call under torch.no_grad()."""
     start = 0
     for batch in samples.batches(batch_size, device=device):
-        p, r = model(batch["h_img"], batch["h_lang"], batch["lang_mask"], views=len(samples.views))
-        loss = float(model.loss(p, r, batch["masks"], batch["labels"])["loss"]) * len(r)
-        yield Scored(start, p.cpu().numpy(), model.ready(r).cpu().numpy(), batch["masks"].cpu().numpy(),
+        p, r = model.score(batch, views=len(samples.views))
+        loss = float(model.objective(batch, p, r)["loss"]) * len(r)
+        yield Scored(start, p.cpu().numpy(), r.cpu().numpy(), model.ready(r).cpu().numpy(),
+                     batch["masks"].cpu().numpy(), model.focus_applies(batch).cpu().numpy(),
                      batch["labels"].cpu().numpy(), loss)
         start += len(r)

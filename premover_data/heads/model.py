@@ -43,6 +43,8 @@ def projection(width: int, hidden: int, embedding: int) -> nn.Sequential:
 
 
 class PremoverHeads(nn.Module):
+    recipe = "v1"
+
     def __init__(self, config: HeadsConfig):
         super().__init__()
         self.config = config
@@ -66,6 +68,19 @@ class PremoverHeads(nn.Module):
     def forward(self, h_img, h_lang, lang_mask, views: int = 2, top_k: int | None = None):
         p = self.focus(h_img, h_lang, lang_mask)
         return p, self.readiness(p, views, top_k)
+
+    # --- the interface the training and evaluation loops share with heads.mixed.MixedHeads ------------------------
+
+    def score(self, batch: dict, views: int = 2) -> tuple[torch.Tensor, torch.Tensor]:
+        """(p, r) of a batch as artifacts.hidden.Samples makes it."""
+        return self(batch["h_img"], batch["h_lang"], batch["lang_mask"], views=views)
+
+    def focus_applies(self, batch: dict) -> torch.Tensor:
+        """The pairs whose focus map is supervised and measured: those whose prefix names the target."""
+        return batch["labels"].bool()
+
+    def objective(self, batch: dict, p: torch.Tensor, r: torch.Tensor) -> dict:
+        return self.loss(p, r, batch["masks"], batch["labels"])
 
     def loss(self, p: torch.Tensor, r: torch.Tensor, masks: torch.Tensor, labels: torch.Tensor) -> dict:
         """The objective: lambda_focus * L_focus (prefixes that name the target only) + lambda_ready * L_ready."""

@@ -6,6 +6,11 @@ mask. Readiness (all prefixes): accuracy and F1 of r >= tau. Commit point: per f
 each episode alone (the idle initial scene, what the gate sees at deployment). Streaming timeline (paper Appendix D):
 one token every 12 simulator steps at about 13 Hz, so a prefix of n tokens arrives n * 12 / 13 s after typing
 starts; the gate saves the time between its commit prefix and the full instruction.
+
+Recipe v2's heads (heads/mixed.py) are measured the same way against their supervision masks (where nonempty), and
+by the revision's Figure 5 (`cutoff.json`, `plots/cutoff.png`): the mean readiness score, the ready fraction and
+the focus gap (the mean of the map's top 16 patches minus its mean) by the prefix's word position relative to the
+readiness cutoff (its word count minus the cutoff's).
 """
 
 from __future__ import annotations
@@ -28,7 +33,7 @@ from premover_data.executors.threads import DEFAULT_THREADS, torch_threads
 from premover_data.heads.metrics import (ReadinessCounts, auroc, iou, mean_or_none, precision_at_k, scored_batches,
                                          seconds_for)
 from premover_data.io import sha256_file, write_json_atomic
-from premover_data.paper import FOCUS_THRESHOLD, TOP_K
+from premover_data.paper import FOCUS_THRESHOLD, TOP_K, V2_FOCUS_GAP_TOP
 from premover_data.parameters import param
 from premover_data.stages.base import Job, Plan, Report, Run, ShardResult, Stage, check_threads, run_stage
 
@@ -111,7 +116,8 @@ class EvaluateStage(Stage[EvaluateConfig]):
         unreadable heads file, or an empty split, is one line."""
         heads, frames = load_heads(self.heads_file), Frames(self.frames_dir)
         return heads, frames, HiddenCache(self.hidden_dir).nonempty_samples(self.config.split, frames,
-                                                                            "evaluate measures")
+                                                                            "evaluate measures",
+                                                                            Prefixes(self.prefixes_dir))
 
     def plan(self) -> Plan:
         self.inputs  # noqa: B018 - read and checked before anything is written
@@ -127,8 +133,10 @@ class EvaluateStage(Stage[EvaluateConfig]):
             yield None
 
     def run_one(self, job: Job, state) -> ShardResult:
+        heads = self.inputs[0]
         metrics, drew = measure(*self.inputs, Prefixes(self.prefixes_dir), self.out, self.config)
-        files = [self.out / "metrics.json", *([self.out / "focus.png"] if drew else [])]
+        files = [self.out / "metrics.json", *([self.out / "focus.png"] if drew else []),
+                 *([self.out / CUTOFF, self.out / CUTOFF_PLOT] if heads.recipe == "v2" else [])]
         return self.result(job, metrics.pairs, files, metrics=asdict(metrics))
 
     def finish(self, results: list[ShardResult], run: Run) -> Report:
@@ -152,7 +160,7 @@ def measure(heads, frames: Frames, samples, prefixes: Prefixes, out: Path,
         columns=["frame_key", "prefix_id", "prefix_words", "num_words", "emergence", "identified", "readiness",
                  "episode", "frame_index"]).to_pylist()
     words = {(p["frame_key"], p["prefix_id"]): p for p in prefixes}
-    ious, aurocs, precisions, per_frame = [], [], [], defaultdict(list)
+    ious, aurocs, precisions, per_frame, by_position = [], [], [], defaultdict(list), defaultdict(list)
     counts, maps = ReadinessCounts(), {}
     for scored in scored_batches(model, samples, config.batch_size, device):
         p, decision, y, masks = scored.p, scored.ready, scored.labels, scored.masks.astype(bool)
@@ -160,13 +168,15 @@ def measure(heads, frames: Frames, samples, prefixes: Prefixes, out: Path,
         rows = samples.rows[scored.start:scored.start + len(y)]
         for i, row in enumerate(rows):
             pi, mi = p[i], masks[i]
-            if y[i]:
+            info = words[(row["frame_key"], row["prefix_id"])]
+            by_position[info["prefix_words"] - cutoff_words(info)].append(
+                (float(scored.r[i]), bool(decision[i]), focus_gap(pi, len(samples.views))))
+            if scored.applies[i]:
                 ious.append(iou(pi >= FOCUS_THRESHOLD, mi))
                 precisions.append(precision_at_k(pi, mi, config.top_k))
                 if (score := auroc(pi, mi)) is not None:
                     aurocs.append(score)
                 maps.setdefault(row["frame_key"], pi)
-            info = words[(row["frame_key"], row["prefix_id"])]
             per_frame[row["frame_key"]].append((info["prefix_words"], bool(decision[i]), row["token_end"] -
                                                 row["token_start"], info["emergence"], info["identified"]))
     commit, commit_identified, saved = {}, {}, {}
@@ -206,8 +216,59 @@ def measure(heads, frames: Frames, samples, prefixes: Prefixes, out: Path,
         first_frame_seconds_saved=mean_or_none([saved[k] for k in firsts]),
         seconds_per_token=round(seconds_for(1), 4), config=asdict(config))
     write_json_atomic(out / "metrics.json", asdict(metrics))
+    if model.recipe == "v2":
+        curve = cutoff_curve(by_position)
+        write_json_atomic(out / CUTOFF, curve)
+        cutoff_plot(curve, out / CUTOFF_PLOT)
     if maps:
         from premover_data.show import focus_grid
 
         focus_grid(frames, maps, out / "focus.png", config.figures, views=samples.views)
     return metrics, bool(maps)
+
+
+CUTOFF, CUTOFF_PLOT = "cutoff.json", "plots/cutoff.png"
+
+
+def cutoff_words(prefix: dict) -> int:
+    """The readiness cutoff in words: where the prefixes' rule turns the label."""
+    return prefix["identified"] if prefix["readiness"] == "identified" else prefix["emergence"]
+
+
+def focus_gap(p: np.ndarray, views: int) -> float:
+    """Figure 5's focus gap of one map: the views' maps averaged, the mean of the top V2_FOCUS_GAP_TOP patches minus
+    the mean."""
+    mean = np.asarray(p, np.float64).reshape(views, -1).mean(axis=0)
+    return float(np.sort(mean)[-V2_FOCUS_GAP_TOP:].mean() - mean.mean())
+
+
+def cutoff_curve(by_position: dict[int, list[tuple[float, bool, float]]]) -> list[dict]:
+    """Per word position relative to the cutoff (0: the cutoff word): the pairs, their mean readiness score, the
+    fraction the gate calls ready and the mean focus gap."""
+    return [{"position": k, "pairs": len(v), "readiness": float(np.mean([r for r, _, _ in v])),
+             "ready_fraction": float(np.mean([d for _, d, _ in v])), "focus_gap": float(np.mean([g for _, _, g in v]))}
+            for k, v in sorted(by_position.items())]
+
+
+def cutoff_plot(curve: list[dict], path: Path) -> None:
+    """Figure 5 as the revision draws it: readiness and the focus gap against the word position, the cutoff marked
+    (deterministic bytes: no timestamp in the PNG)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from premover_data.io import atomic_path
+
+    x = [c["position"] for c in curve]
+    fig, axes = plt.subplots(1, 2, figsize=(9, 3.2))
+    for ax, key, label in ((axes[0], "readiness", "mean readiness score r"),
+                           (axes[1], "focus_gap", f"focus gap (top-{V2_FOCUS_GAP_TOP} mean - mean)")):
+        ax.plot(x, [c[key] for c in curve], marker="o")
+        ax.axvline(0, color="grey", linestyle="--", linewidth=1)
+        ax.set_xlabel("word position relative to the readiness cutoff")
+        ax.set_ylabel(label)
+    fig.tight_layout()
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, format="png", dpi=110, metadata={"Software": None})
+    plt.close(fig)

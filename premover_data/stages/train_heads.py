@@ -3,6 +3,10 @@
 Samples are (frame, prefix) pairs of the cache index, their tensors read through safetensors memory maps one batch
 at a time (never the whole cache in RAM), the target masks from the frames' `<view>_mask` columns (the cache's views,
 in VIEWS order, as its image tokens are). Trains on one split, evaluates on another after every epoch.
+
+The cache decides the heads: a v1 cache (one layer) trains model.py's PremoverHeads; a recipe v2 cache (every
+layer's pooled inputs) trains heads/mixed.py's MixedHeads on the regions artifacts/regions.py builds from the frames
+and the prefixes (`--prefixes`), one pass as the paper's (`--epochs 1`).
 """
 
 from __future__ import annotations
@@ -17,6 +21,7 @@ from premover_data import __version__, parameters, paths
 from premover_data.artifacts.frames import Frames
 from premover_data.artifacts.heads import HEADS_FILE, save_heads
 from premover_data.artifacts.hidden import HiddenCache, Samples
+from premover_data.artifacts.prefixes import Prefixes
 from premover_data.executors.devices import pick_device
 from premover_data.executors.threads import DEFAULT_THREADS, torch_threads
 from premover_data.heads.metrics import ReadinessCounts, iou, scored_batches
@@ -61,8 +66,8 @@ class TrainResult:
 
 
 def evaluate_split(model, samples: Samples, batch_size: int, device: str = "cpu") -> dict:
-    """Loss, focus IoU (p >= FOCUS_THRESHOLD against the mask, prefixes that name the target), readiness accuracy
-    and F1."""
+    """Loss, focus IoU (p >= FOCUS_THRESHOLD against the mask, where the heads' rule measures the focus map),
+    readiness accuracy and F1."""
     import torch
 
     model.eval()
@@ -71,7 +76,7 @@ def evaluate_split(model, samples: Samples, batch_size: int, device: str = "cpu"
         for scored in scored_batches(model, samples, batch_size, device):
             losses.append(scored.loss)
             counts.add(scored.ready, scored.labels)
-            ious += [iou(pi >= FOCUS_THRESHOLD, mi) for pi, mi, yi in zip(scored.p, scored.masks, scored.labels) if yi]
+            ious += [iou(pi >= FOCUS_THRESHOLD, mi) for pi, mi, yi in zip(scored.p, scored.masks, scored.applies) if yi]
     return {"loss": sum(losses) / max(counts.n, 1), "focus_iou": float(np.mean(ious)) if ious else None,
             "ready_accuracy": counts.accuracy, "ready_f1": counts.f1, "samples": counts.n}
 
@@ -97,20 +102,24 @@ class TrainStage(Stage[TrainConfig]):
     unit = "run"
     bar = False  # one job: its own bar counts the training samples
 
-    def __init__(self, config: TrainConfig, out: Path, hidden_dir: Path, frames_dir: Path, progress=None):
+    def __init__(self, config: TrainConfig, out: Path, hidden_dir: Path, frames_dir: Path, progress=None,
+                 prefixes_dir: Path | None = None):
         super().__init__(config, out)
         self.hidden_dir, self.frames_dir, self.samples_bar = Path(hidden_dir), Path(frames_dir), progress
+        self.prefixes_dir = None if prefixes_dir is None else Path(prefixes_dir)
 
     def input_folders(self) -> list[Path]:
-        return [self.hidden_dir, self.frames_dir]
+        return [self.hidden_dir, self.frames_dir, *([self.prefixes_dir] if self.prefixes_dir else [])]
 
     @cached_property
     def samples(self) -> tuple[HiddenCache, Samples, Samples]:
         """(cache, training samples, evaluation samples), read once (plan checks them, run_one trains on them);
         refuses an empty split in one line."""
         cache, frames = HiddenCache(self.hidden_dir), Frames(self.frames_dir)
-        return (cache, cache.nonempty_samples(self.config.train_split, frames, "train-heads trains on"),
-                cache.nonempty_samples(self.config.eval_split, frames, "train-heads evaluates after every epoch"))
+        prefixes = None if self.prefixes_dir is None else Prefixes(self.prefixes_dir)
+        return (cache, cache.nonempty_samples(self.config.train_split, frames, "train-heads trains on", prefixes),
+                cache.nonempty_samples(self.config.eval_split, frames, "train-heads evaluates after every epoch",
+                                       prefixes))
 
     def plan(self) -> Plan:
         self.samples  # noqa: B018 - read and checked before anything is written
@@ -138,25 +147,43 @@ class TrainStage(Stage[TrainConfig]):
 CURVES = "plots/curves.json"
 
 
-def train(hidden_dir: Path, frames_dir: Path, out: Path, config: TrainConfig, progress=None) -> TrainResult:
+def train(hidden_dir: Path, frames_dir: Path, out: Path, config: TrainConfig, progress=None,
+          prefixes_dir: Path | None = None) -> TrainResult:
     """Train the heads; write heads.safetensors, config.json, metrics.json and plots/curves.json under `out`.
     `progress(total)` makes the progress bar (a tqdm, or anything with `update(n)` and `close()`), counted in
-    samples; it is called once the inputs are checked."""
-    report = run_stage(TrainStage(config, out, hidden_dir, frames_dir, progress))
+    samples; it is called once the inputs are checked. A recipe v2 cache needs `prefixes_dir`, the prefixes it was
+    built from."""
+    report = run_stage(TrainStage(config, out, hidden_dir, frames_dir, progress, prefixes_dir))
     details = report.details
     return TrainResult(Path(out), details["train_samples"], details["eval_samples"], details["curves"])
+
+
+def new_heads(cache: HiddenCache, train_set: Samples, config: TrainConfig):
+    """(config, untrained heads) for the cache: PremoverHeads on a v1 cache, MixedHeads on a recipe v2 cache (its
+    readiness class weights from the training split's ready fraction)."""
+    if not cache.layers:
+        from premover_data.heads.model import HeadsConfig, PremoverHeads
+
+        heads_config = HeadsConfig(width=cache.width, hidden=config.hidden, embedding=config.embedding)
+        return heads_config, PremoverHeads(heads_config)
+    from premover_data.heads.mixed import MixedHeads, MixedHeadsConfig, clipped_ready_fraction
+
+    heads_config = MixedHeadsConfig(width=cache.width, depth=int(cache.info.details["depth"]), layers=cache.layers,
+                                    ready_fraction=clipped_ready_fraction([r["label"] for r in train_set.rows]),
+                                    hidden=config.hidden, embedding=config.embedding)
+    return heads_config, MixedHeads(heads_config)
 
 
 def fit(cache, train_set: Samples, eval_set: Samples, out: Path, config: TrainConfig, progress) -> list[dict]:
     """The training run: heads.safetensors, config.json, metrics.json and the curves under `out`; the curves."""
     import torch
 
-    from premover_data.heads.model import HeadsConfig, PremoverHeads, parameter_count
+    from premover_data.heads.model import parameter_count
 
     torch.manual_seed(config.seed)
-    heads_config = HeadsConfig(width=cache.width, hidden=config.hidden, embedding=config.embedding)
+    heads_config, model = new_heads(cache, train_set, config)
     device = pick_device(config.device)
-    model = PremoverHeads(heads_config).to(device)
+    model = model.to(device)
     optimizer = torch.optim.AdamW(model.parameters(), lr=config.lr, weight_decay=config.weight_decay)
     rng = np.random.default_rng(config.seed)
     bar = progress(len(train_set) * config.epochs) if progress is not None else None
@@ -166,8 +193,8 @@ def fit(cache, train_set: Samples, eval_set: Samples, out: Path, config: TrainCo
         model.train()
         total, seen = 0.0, 0
         for batch in train_set.batches(config.batch_size, rng.permutation(len(train_set)), device=device):
-            p, r = model(batch["h_img"], batch["h_lang"], batch["lang_mask"], views=len(train_set.views))
-            loss = model.loss(p, r, batch["masks"], batch["labels"])["loss"]
+            p, r = model.score(batch, views=len(train_set.views))
+            loss = model.objective(batch, p, r)["loss"]
             optimizer.zero_grad()
             loss.backward()
             torch.nn.utils.clip_grad_norm_(model.parameters(), config.clip)
@@ -181,7 +208,7 @@ def fit(cache, train_set: Samples, eval_set: Samples, out: Path, config: TrainCo
         bar.close()
     save_heads(model.cpu(), out / HEADS_FILE)
     identity = {"backbone": cache.info.details.get("backbone"), "precision": cache.info.details.get("precision"),
-                "layer": cache.info.config["layer"],
+                "layer": cache.info.config["layer"], **({"layers": list(cache.layers)} if cache.layers else {}),
                 "prompt_format": cache.info.config["prompt_format"], "cache_inputs": config_hash(cache.info.inputs)}
     write_json_atomic(out / "config.json", {"heads": asdict(heads_config), "train": asdict(config),
                                             "cache": identity, "code_sha256": code_sha256(),
