@@ -22,5 +22,5 @@ V2_NEGATIVE_WEIGHTS = {"excluded": 4.0, "unnamed": 2.0, "named": 1.0}
 V2_READY_HIDDEN = 256  # the readiness MLP's hidden width
 V2_TAU_INIT = 0.1  # the learned threshold's start
 V2_READY_FRACTION_CLIP = 0.05  # the ready fraction rho of the class weights is clipped to [this, 1 - this] (ours)
-V2_FOCUS_GAP_TOP = 16  # Figure 5's focus gap: the mean of the top-16 patches minus the map's mean
+V2_FOCUS_GAP_TOP = 16  # Figure 5's focus gap: the mean of the top-16 patches minus the mean of the rest
 V2_START_UPDATES = 2  # execution starts at this many consecutive ready updates with distinct word counts

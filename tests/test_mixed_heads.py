@@ -149,7 +149,8 @@ def test_a_region_batch_carries_every_stored_layer_and_the_regions_of_each_pair(
 def test_v2_heads_train_on_a_v2_cache_round_trip_and_evaluate_draws_figure_5(v2_replayed, v2_cached, tmp_path):
     """One pass on the v2 cache: the loss falls from the untrained heads', the checkpoint loads back as MixedHeads
     giving the same scores, config.json names the stored layers; evaluate's cutoff.json holds, per word position
-    relative to the cutoff, the mean readiness, ready fraction and top-16 focus gap recomputed here from the heads."""
+    relative to the cutoff, the mean readiness, ready fraction and focus gap (top 16 patches against the rest)
+    recomputed here from the heads."""
     pytest.importorskip("lerobot")
     from PIL import Image
 
@@ -187,7 +188,8 @@ def test_v2_heads_train_on_a_v2_cache_round_trip_and_evaluate_draws_figure_5(v2_
     for i, row in enumerate(samples.rows):
         prefix = words[(row["frame_key"], row["prefix_id"])]
         view_mean = p[i].reshape(2, -1).mean(0).numpy().astype(np.float64)
-        gap = np.sort(view_mean)[-16:].mean() - view_mean.mean()
+        top = np.argsort(-view_mean, kind="stable")[:16]
+        gap = view_mean[top].mean() - np.delete(view_mean, top).mean()
         expected.setdefault(prefix["prefix_words"] - prefix["identified"], []).append(
             (float(r[i]), float(r[i] >= heads.tau), gap))
     assert [c["position"] for c in curve] == sorted(expected) and min(expected) < 0 <= max(expected)

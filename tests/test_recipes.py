@@ -264,3 +264,14 @@ def test_a_v2_cache_holds_the_chosen_layers_as_single_layer_caches_do_and_every_
                          CacheConfig(**{**vars(v1_config), "recipe": Recipe.v2, "layers": (18,)}))
     with pytest.raises(ConfigError, match="--layers is recipe v2's"):
         CacheConfig(layers=(3,))
+
+
+def test_replays_projection_counts_the_frames_and_pairs_recipe_v2_keeps():
+    from premover_data.stages.replay import projection
+
+    assert projection(2, "", 50) == ("2 demos: 50 frames, 200 (frame, prefix) pairs; a full-size pi05 bf16 cache of "
+                                     "them: 0.4 GiB")
+    # 32 frames kept (at most 16 a demo) x 8 prefixes; 256 x (512 + 12) tokens x 2048 x 2 bytes = 0.51 GiB
+    assert projection(2, "", 50, 32) == ("2 demos: 50 frames, of which recipe v2's prefixes keep 32: at most 256 "
+                                         "(frame, prefix) pairs; a full-size pi05 bf16 cache of them: 0.5 GiB per "
+                                         "stored layer")

@@ -38,6 +38,24 @@ def test_premover_gate_holds_while_not_ready_and_commits_at_the_first_ready_step
     assert [p for p in Protocol if p.injects] == [Protocol.premover, Protocol.inject]
 
 
+def test_the_revisions_gate_starts_at_two_consecutive_ready_updates_with_distinct_counts():
+    """start_updates 2: re-evaluating an unchanged prefix does not count, ready or not; a not-ready update resets
+    the streak; the commit is at the second ready update in a row. The first paper's rule (1) ignores the counts."""
+    gate = Gate(Protocol.premover, StreamingClock(tokens=9), start_updates=2)
+    #          (ready, visible count) per forward
+    forwards = [(True, 1), (True, 1), (False, 2), (True, 3), (True, 3), (False, 3), (True, 4), (True, 5)]
+    acted = [gate.acts(t, ready, visible) for t, (ready, visible) in enumerate(forwards)]
+    assert acted == [False] * 6 + [True] * 2 and gate.committed_at == 6
+    reset = Gate(Protocol.premover, StreamingClock(tokens=9), start_updates=2)
+    assert [reset.acts(t, r, v) for t, (r, v) in enumerate([(True, 1), (False, 2), (True, 3), (True, 4)])] == [
+        False, False, False, True]
+    early = Gate(Protocol.premover, StreamingClock(tokens=9), start_updates=2)
+    assert [early.acts(t, True, t + 1) for t in range(3)] == [False, True, True] and early.committed_at == 1
+    first = Gate(Protocol.premover, StreamingClock(tokens=9))
+    assert [first.acts(t, r, v) for t, (r, v) in enumerate(forwards)][:2] == [True, True] and first.committed_at == 0
+    assert Gate(Protocol.full, StreamingClock(tokens=3), start_updates=2).acts(24)
+
+
 @pytest.fixture(scope="module")
 def premover(backbone_dir):
     pytest.importorskip("lerobot")
@@ -96,6 +114,36 @@ def test_the_heads_see_the_caches_features(premover):
         p, r = premover.heads(h_img, h_lang, torch.ones((1, e - a), dtype=torch.bool))
     torch.testing.assert_close(step.focus, p, rtol=1e-5, atol=1e-5)
     torch.testing.assert_close(step.readiness, r, rtol=1e-5, atol=1e-5)
+
+
+def test_recipe_v2_heads_see_what_a_v2_cache_stores(premover):
+    """Recipe v2's heads inside the action forward: the focus map and readiness are the heads' on what cache-hidden's
+    encode_pairs stores for the same frame and prefix (the stored layers' states, every layer's pooled inputs)."""
+    from premover_data.artifacts.frames import encode_png, image_cell
+    from premover_data.heads.mixed import MixedHeads, MixedHeadsConfig
+    from premover_data.rollout.policy import PremoverPolicy
+    from premover_data.stages.cache_hidden import encode_pairs
+
+    torch.manual_seed(3)
+    heads = MixedHeads(MixedHeadsConfig(width=64, depth=18, layers=(3, 12), hidden=32, embedding=16)).eval()
+    with torch.no_grad():
+        heads.ready_mlp[-1].weight.normal_()  # not the zero start: r depends on the features
+        heads.gamma.normal_()
+    v2 = PremoverPolicy(premover.policy, heads, premover.prefix, alpha=0.2)
+    images, batch = observation(4)
+    tokens = v2.prefix.tokenize(["put the bowl on"], [None])
+    step = v2.step(batch, tokens, noise=noise_for(v2.policy, 4))
+    frame = {"frame_key": "f", "state": np.zeros(8, np.float32),
+             **{f"{view}_image": image_cell(encode_png(image[0])) for view, image in images.items()}}
+    (_, h_img, h_lang, _, pooled_img, pooled_lang), = encode_pairs(
+        v2.prefix, [frame], [{"frame_key": "f", "prefix": "put the bowl on"}], 8, (3, 12))
+    with torch.inference_mode():
+        p = heads.focus(torch.stack([h_img[3], h_img[12]])[None], torch.stack([h_lang[3], h_lang[12]])[None],
+                        torch.ones((1, len(h_lang[3])), dtype=torch.bool))
+        r = heads.readiness(pooled_img[None], pooled_lang[None])
+    torch.testing.assert_close(step.focus, p, rtol=1e-5, atol=1e-5)
+    torch.testing.assert_close(step.readiness, r, rtol=1e-5, atol=1e-5)
+    assert v2.top_k == 0 and heads.start_updates == 2
 
 
 def test_injection_changes_only_the_image_token_embeddings_by_exactly_w(premover, monkeypatch):

@@ -109,9 +109,11 @@ stages:
           cache: false
   train-heads:
     cmd: >-
-      premover-data train-heads data/hidden data/frames --params params.yaml:heads --out data/heads
+      premover-data train-heads data/hidden data/frames --prefixes data/prefixes --params params.yaml:heads
+      --out data/heads
     deps:
       - data/hidden
+      - data/prefixes
       - ../../premover_data/stages/train_heads.py
       - ../../premover_data/heads
       - ../../premover_data/api.py
@@ -175,6 +177,12 @@ stages:
           cache: false
     outs:
       - data/eval/focus.png
+      - data/eval/plots/cutoff.png  # recipe v2's heads only (the revision's Figure 5): drop both for v1's
+    plots:
+      - data/eval/cutoff.json:
+          cache: false
+          x: position
+          y: readiness
   calibrate:  # App. A: alpha swept on the calibration episodes 10-14, the highest mean success chosen
     foreach: ${rollout.suites}  # suite -> its tasks and acting budget
     do:

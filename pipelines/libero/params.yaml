@@ -6,7 +6,7 @@ replay:
   resize: openpi  # as the checkpoint's prompt format: lerobot for a LeRobot-trained pi05
   splits: train,calibration,evaluation:3  # evaluation demos are rollout initial states; 3 per task for `evaluate`
   frame_stride: 4
-  recipe: v1  # v2, the revision's (premover_data/recipes.py), once every stage it changes has it
+  recipe: v2  # the revision's (premover_data/recipes.py; README, Recipes); v1: the first paper's
   workers: 8
   executor: local  # or ray: a pool of Ray actors; RAY_ADDRESS=HEAD:PORT joins a cluster (README, Ray)
 prefixes:
@@ -14,15 +14,18 @@ prefixes:
   seed: 0
   readiness: identified  # the label turns where the target is singled out of its look-alikes; named: the paper's
   # literal rule (where its category is named)
-  recipe: v1  # as replay's
+  recipe: v2  # as replay's
 cache:
   checkpoint: data/checkpoints/pi05_libero  # a LIBERO-finetuned pi05 folder (README, "Inputs"), or a hub id
-  layer: 12
+  layer: 12  # v1's one layer
+  recipe: v2  # as replay's
+  layers: 6,9,12,15  # v2: the layers whose patch and token states are stored (every layer's pooled readiness
+  # inputs are): four, about 0.9 TB at full size, where all 18 are 3.6-4.4 TB (README, Scale); our choice
   prompt_format: auto
   batch_size: 64
   executor: local
-heads:  # the paper's recipe (Appendix A)
-  epochs: 10
+heads:  # the revision's recipe (Appendix A.3): one pass; v1's heads trained 10 epochs
+  epochs: 1
   batch_size: 64
   lr: 0.0001
   seed: 0

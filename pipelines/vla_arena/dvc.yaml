@@ -109,9 +109,11 @@ stages:
           cache: false
   train-heads:
     cmd: >-
-      premover-data train-heads data/hidden data/frames --params params.yaml:heads --out data/heads
+      premover-data train-heads data/hidden data/frames --prefixes data/prefixes --params params.yaml:heads
+      --out data/heads
     deps:
       - data/hidden
+      - data/prefixes
       - ../../premover_data/stages/train_heads.py
       - ../../premover_data/heads
       - ../../premover_data/api.py
@@ -175,6 +177,12 @@ stages:
           cache: false
     outs:
       - data/eval/focus.png
+      - data/eval/plots/cutoff.png  # recipe v2's heads only (the revision's Figure 5): drop both for v1's
+    plots:
+      - data/eval/cutoff.json:
+          cache: false
+          x: position
+          y: readiness
   rollout:  # the paper's VLA-Arena table: level 1, 5 tasks per suite, evaluation episodes 15-49, three protocols,
     # in VLA-Arena's own simulator (.venv-arena: link the asset tree into it with
     # VLA_ARENA_ASSETS=pipelines/vla_arena/data/assets bash scripts/setup-vla-arena.sh, from the repository root)

@@ -26,7 +26,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from premover_data.heads.model import focus_loss, projection
-from premover_data.paper import PAPER_ALPHA, V2_READY_FRACTION_CLIP, V2_READY_HIDDEN, V2_TAU_INIT
+from premover_data.paper import PAPER_ALPHA, V2_READY_FRACTION_CLIP, V2_READY_HIDDEN, V2_START_UPDATES, V2_TAU_INIT
 
 
 @dataclass(frozen=True)
@@ -42,6 +42,7 @@ class MixedHeadsConfig:
     temperature: float = 0.10
     tau_init: float = V2_TAU_INIT
     alpha: float = PAPER_ALPHA  # injection floor
+    top_k: int = 0  # none: readiness is the MLP's, not a top-K score (what the rollout records as K)
 
     def __post_init__(self):
         object.__setattr__(self, "layers", tuple(int(k) for k in self.layers))
@@ -58,6 +59,7 @@ def clipped_ready_fraction(labels) -> float:
 
 class MixedHeads(nn.Module):
     recipe = "v2"
+    start_updates = V2_START_UPDATES  # the revision's start: ready at two consecutive prefix updates
 
     def __init__(self, config: MixedHeadsConfig):
         super().__init__()

@@ -44,6 +44,7 @@ def projection(width: int, hidden: int, embedding: int) -> nn.Sequential:
 
 class PremoverHeads(nn.Module):
     recipe = "v1"
+    start_updates = 1  # the first paper's start: the first ready step
 
     def __init__(self, config: HeadsConfig):
         super().__init__()

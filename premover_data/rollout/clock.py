@@ -1,4 +1,5 @@
-"""The streaming clock of the paper's Appendix D and the three action-start rules of its Table 1.
+"""The streaming clock of the paper's Appendix D and the three action-start rules of its Table 1 (and the revision's
+start rule for its heads: `Gate.start_updates`).
 
 Appendix D: the first token is revealed at simulator step 0 (after the settle steps) and each next one
 `steps_per_token` steps later (12: 52.24 WPM at ~4 characters per token and ~13 Hz; 0: the whole prompt from step 0,
@@ -73,23 +74,36 @@ class StreamingClock:
 
 @dataclass
 class Gate:
-    """Whether a protocol acts at a step; a gated one commits once, at the first readiness >= tau, and stays
-    committed."""
+    """Whether a protocol acts at a step; a gated one commits once and stays committed: at the first readiness >=
+    tau (the first paper's rule, `start_updates` 1), or when the gate is ready at `start_updates` consecutive prefix
+    updates with distinct visible counts (the revision's, 2): re-evaluating an unchanged prefix does not count."""
 
     protocol: Protocol
     clock: StreamingClock
     commit_on_full_prompt: bool = False
     committed_at: int | None = None
+    start_updates: int = 1
+    streak: int = 0  # consecutive ready updates so far
+    updated_at: int | None = None  # the visible count of the last update counted
 
-    def would_act(self, step: int, ready: bool | None = None) -> bool:
+    def streak_after(self, ready: bool | None, visible: int | None) -> int:
+        """The streak once the readiness of the prefix of `visible` words or tokens is counted."""
+        if ready is None or visible is None or visible == self.updated_at:
+            return self.streak
+        return self.streak + 1 if ready else 0
+
+    def would_act(self, step: int, ready: bool | None = None, visible: int | None = None) -> bool:
         """Whether the protocol acts at `step`, without committing: what `acts` would answer."""
         if self.committed_at is not None or self.protocol in (Protocol.naive, Protocol.inject):
             return True
         if self.protocol == Protocol.full:
             return step >= self.clock.complete_at
-        return bool(ready) or (self.commit_on_full_prompt and step >= self.clock.complete_at)
+        fires = bool(ready) if self.start_updates == 1 else self.streak_after(ready, visible) >= self.start_updates
+        return fires or (self.commit_on_full_prompt and step >= self.clock.complete_at)
 
-    def acts(self, step: int, ready: bool | None = None) -> bool:
-        if self.committed_at is None and self.would_act(step, ready):
+    def acts(self, step: int, ready: bool | None = None, visible: int | None = None) -> bool:
+        if self.committed_at is None and self.would_act(step, ready, visible):
             self.committed_at = step
+        if ready is not None and visible is not None and visible != self.updated_at:
+            self.streak, self.updated_at = self.streak_after(ready, visible), visible
         return self.committed_at is not None

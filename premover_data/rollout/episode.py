@@ -148,7 +148,7 @@ def run_episode(env, init_state, instruction: str, premover, protocol: Protocol,
     prefix = premover.prefix
     prefixes = prompt_prefixes(instruction, prefix.tokenizer)
     clock = schedule.clock(len(prefixes) - 1)
-    gate = Gate(protocol, clock, schedule.commit_on_full_prompt)
+    gate = Gate(protocol, clock, schedule.commit_on_full_prompt, start_updates=premover.heads.start_updates)
     record = EpisodeRecord(prompt_tokens=clock.tokens, horizon=clock.horizon(schedule.acting_budget))
     slots = list(zip(prefix.config.image_features, prefix.slots))
     premover.reset()
@@ -187,7 +187,7 @@ def run_episode(env, init_state, instruction: str, premover, protocol: Protocol,
                 record.forwards += 1
                 record.readiness.append(float(out.readiness[0]))
                 record.readiness_steps.append(step)
-                if gate.acts(step, bool(out.ready[0])) and not plan:
+                if gate.acts(step, bool(out.ready[0]), clock.visible(step)) and not plan:
                     plan = list(postprocess(out.actions)[0, :schedule.replan_steps])
             acting = gate.committed_at is not None and bool(plan)
             if acting and record.commit_step < 0:

@@ -8,6 +8,10 @@ backbone pass:
 - the focus map of one forward reweights the image token embeddings of the next: `embed_prefix`'s output, per
   patch and view, times w = alpha + (1 - alpha) p (Eq. 5-6); alpha = 1 leaves LeRobot's forward untouched. The
   paper's readiness averages the two views' maps (App. B); the injection uses each view's own map.
+
+Recipe v2's heads (heads/mixed.py) read every layer: a hook on each keeps its states, the stored layers' image and
+prefix-token states feed the mixed focus map and every layer's mean image patch and mean visible prompt token (in the
+backbone's dtype, as cache-hidden stores them) the readiness MLP.
 """
 
 from __future__ import annotations
@@ -39,7 +43,7 @@ class PremoverPolicy:
 
     def __init__(self, policy, heads, prefix: Pi05Prefix, alpha: float = 0.2, top_k: int | None = None):
         self.policy, self.heads, self.prefix, self.alpha = policy, heads, prefix, float(alpha)
-        self.top_k = top_k or heads.config.top_k
+        self.top_k = top_k or heads.config.top_k  # recipe v2's heads have no K (0)
         self.previous: torch.Tensor | None = None  # p of the last forward, reweighting the next
         self.named: torch.Tensor | None = None  # (B,) whether that forward's prefix had any instruction token
 
@@ -62,12 +66,15 @@ class PremoverPolicy:
 
     @contextlib.contextmanager
     def hooks(self, captured: dict):
+        """`captured["hidden"]`: the heads' layer's states (v1), or by layer every layer's (v2)."""
         model = self.policy.model
-        layer = self.prefix.lm.layers[self.prefix.layer]
+        layers = (range(len(self.prefix.lm.layers)) if self.heads.recipe == "v2" else [self.prefix.layer])
         w = self.weights()
 
-        def grab(_module, _inputs, output):
-            captured.setdefault("hidden", output[0] if isinstance(output, tuple) else output)
+        def grab(layer):
+            def hook(_module, _inputs, output):
+                captured.setdefault("hidden", {}).setdefault(layer, output[0] if isinstance(output, tuple) else output)
+            return hook
 
         original = model.embed_prefix
 
@@ -79,12 +86,13 @@ class PremoverPolicy:
                 embs = torch.cat([embs[:, :n] * w[..., None].to(embs.dtype), embs[:, n:]], dim=1)
             return embs, pad, att
 
-        handle = layer.register_forward_hook(grab)
+        handles = [self.prefix.lm.layers[k].register_forward_hook(grab(k)) for k in layers]
         model.embed_prefix = embed_prefix
         try:
             yield
         finally:
-            handle.remove()
+            for handle in handles:
+                handle.remove()
             del model.embed_prefix  # the class's method again
 
     @torch.inference_mode()
@@ -96,16 +104,32 @@ class PremoverPolicy:
         captured: dict = {}
         with self.hooks(captured):
             actions = self.policy.predict_action_chunk(batch, noise=noise)
-        hidden = captured["hidden"]
+        every = captured["hidden"]
         n_img = len(self.prefix.embedding_order()) * PATCHES
-        h_img = hidden[:, self.prefix.view_tokens(PATCHES)]
+        image_tokens = self.prefix.view_tokens(PATCHES)
+
+        def states(hidden):
+            h_lang = torch.zeros((hidden.shape[0], longest, hidden.shape[-1]), dtype=hidden.dtype,
+                                 device=hidden.device)
+            for i, (a, e) in enumerate(tokens.spans):
+                h_lang[i, :e - a] = hidden[i, n_img + a:n_img + e]
+            return hidden[:, image_tokens], h_lang
+
         longest = max(1, max(e - a for a, e in tokens.spans))
-        h_lang = torch.zeros((hidden.shape[0], longest, hidden.shape[-1]), dtype=hidden.dtype, device=hidden.device)
-        lang_mask = torch.zeros((hidden.shape[0], longest), dtype=torch.bool, device=hidden.device)
+        lang_mask = torch.zeros((len(tokens.spans), longest), dtype=torch.bool, device=tokens.ids.device)
         for i, (a, e) in enumerate(tokens.spans):
-            h_lang[i, :e - a] = hidden[i, n_img + a:n_img + e]
             lang_mask[i, :e - a] = True
-        p, r = self.heads(h_img, h_lang, lang_mask, views=len(self.prefix.views), top_k=self.top_k)
+        if self.heads.recipe == "v2":
+            stored = [states(every[k]) for k in self.heads.config.layers]
+            h_img, h_lang = torch.stack([s[0] for s in stored], 1), torch.stack([s[1] for s in stored], 1)
+            layers = [every[k] for k in range(len(every))]
+            pooled_img = torch.stack([h[:, image_tokens].float().mean(1).to(h.dtype) for h in layers], 1)
+            pooled_lang = torch.stack([torch.stack([h[i, n_img:][tokens.mask[i]].float().mean(0) for i in
+                                                    range(len(h))]).to(h.dtype) for h in layers], 1)
+            p, r = self.heads.focus(h_img, h_lang, lang_mask), self.heads.readiness(pooled_img, pooled_lang)
+        else:
+            h_img, h_lang = states(every[self.prefix.layer])
+            p, r = self.heads(h_img, h_lang, lang_mask, views=len(self.prefix.views), top_k=self.top_k)
         # a prefix with no instruction token yet names nothing: no focus, not ready
         empty = ~lang_mask.any(dim=1)
         p, r = p.masked_fill(empty[:, None], 0.0), r.masked_fill(empty, float("-inf"))

@@ -9,8 +9,8 @@ starts; the gate saves the time between its commit prefix and the full instructi
 
 Recipe v2's heads (heads/mixed.py) are measured the same way against their supervision masks (where nonempty), and
 by the revision's Figure 5 (`cutoff.json`, `plots/cutoff.png`): the mean readiness score, the ready fraction and
-the focus gap (the mean of the map's top 16 patches minus its mean) by the prefix's word position relative to the
-readiness cutoff (its word count minus the cutoff's).
+the focus gap (the mean of the map's top 16 patches minus the mean of the rest) by the prefix's word position
+relative to the readiness cutoff (its word count minus the cutoff's).
 """
 
 from __future__ import annotations
@@ -236,10 +236,10 @@ def cutoff_words(prefix: dict) -> int:
 
 
 def focus_gap(p: np.ndarray, views: int) -> float:
-    """Figure 5's focus gap of one map: the views' maps averaged, the mean of the top V2_FOCUS_GAP_TOP patches minus
-    the mean."""
-    mean = np.asarray(p, np.float64).reshape(views, -1).mean(axis=0)
-    return float(np.sort(mean)[-V2_FOCUS_GAP_TOP:].mean() - mean.mean())
+    """Figure 5's focus gap of one map: the views' maps averaged, the mean of its top V2_FOCUS_GAP_TOP patches minus
+    the mean of the rest."""
+    ordered = np.sort(np.asarray(p, np.float64).reshape(views, -1).mean(axis=0))
+    return float(ordered[-V2_FOCUS_GAP_TOP:].mean() - ordered[:-V2_FOCUS_GAP_TOP].mean())
 
 
 def cutoff_curve(by_position: dict[int, list[tuple[float, bool, float]]]) -> list[dict]:
@@ -263,7 +263,7 @@ def cutoff_plot(curve: list[dict], path: Path) -> None:
     x = [c["position"] for c in curve]
     fig, axes = plt.subplots(1, 2, figsize=(9, 3.2))
     for ax, key, label in ((axes[0], "readiness", "mean readiness score r"),
-                           (axes[1], "focus_gap", f"focus gap (top-{V2_FOCUS_GAP_TOP} mean - mean)")):
+                           (axes[1], "focus_gap", f"focus gap (top-{V2_FOCUS_GAP_TOP} mean - the rest's)")):
         ax.plot(x, [c[key] for c in curve], marker="o")
         ax.axvline(0, color="grey", linestyle="--", linewidth=1)
         ax.set_xlabel("word position relative to the readiness cutoff")

@@ -23,6 +23,7 @@ from premover_data.benchmarks import benchmark
 from premover_data.errors import ConfigError, DemoProblem, SceneError
 from premover_data.io import portable, sha256_file
 from premover_data.language.prefixes import PREFIXES_PER_FRAME
+from premover_data.paper import V2_FRAMES_PER_DEMO, V2_PREFIXES_PER_FRAME
 from premover_data.manifest import (LIBERO_SPLIT, SPLITS, UNASSIGNED, VLA_ARENA_SPLIT, benchmark_split, parse_splits,
                                     rule_text, select, split_of)
 from premover_data.parameters import param
@@ -96,13 +97,15 @@ def demo_split(demo, split_rule) -> str:
     return split_of(demo.demo_index, split_rule or benchmark_split(demo.benchmark))
 
 
-def projection(demos: int, kept: str, frames: int) -> str:
+def projection(demos: int, kept: str, frames: int, sampled: int | None = None) -> str:
     """What the replay will make, and what the cache of it would take at pi05's full size (width 2048, bfloat16,
-    two views' 512 image tokens plus ~12 prefix tokens per pair)."""
-    pairs = frames * PREFIXES_PER_FRAME
-    full_size = pairs * (2 * PATCHES + 12) * 2048 * BYTES_PER_ELEMENT["bfloat16"]
-    return (f"{demos} demos{kept}: {frames} frames, {pairs} (frame, prefix) pairs; a full-size pi05 bf16 cache of "
-            f"them: {full_size / 2**30:.1f} GiB")
+    two views' 512 image tokens plus ~12 prefix tokens per pair). `sampled`: the frames v2's prefixes keep (<= 16 a
+    demo, <= 8 prefixes each), whose cache is that per stored layer."""
+    pairs = frames * PREFIXES_PER_FRAME if sampled is None else sampled * V2_PREFIXES_PER_FRAME
+    full_size, v2 = pairs * (2 * PATCHES + 12) * 2048 * BYTES_PER_ELEMENT["bfloat16"], sampled is not None
+    return (f"{demos} demos{kept}: {frames} frames, " + (f"of which recipe v2's prefixes keep {sampled}: at most "
+            if v2 else "") + f"{pairs} (frame, prefix) pairs; a full-size pi05 bf16 cache of them: "
+            f"{full_size / 2**30:.1f} GiB" + (" per stored layer" if v2 else ""))
 
 
 GUESSED_POSES = ("borrowed", "bddl")  # scene sources whose fixture poses are not the demo's own
@@ -296,7 +299,7 @@ class ReplayStage(Stage[ReplayConfig]):
         if source not in (None, "bddl") and not Path(source).is_file():
             raise ConfigError(f"--scene-from {source}: no such file (a LIBERO-layout demo file of the task, or bddl)")
         scene_input = {portable(source): sha256_file(source)} if source not in (None, "bddl") else {}
-        jobs, problems, seen, found, per_split = [], list(self.refused), {}, 0, Counter()
+        jobs, problems, seen, found, per_split, sampled = [], list(self.refused), {}, 0, Counter(), 0
         splits = parse_splits(self.config.splits)
         for path, digest in self.inputs:
             demos = []
@@ -315,14 +318,15 @@ class ReplayStage(Stage[ReplayConfig]):
             step = self.config.demos_per_shard
             for start in range(0, len(demos), step):
                 chunk = demos[start:start + step]
-                frames = sum(-(-d.num_steps // self.config.frame_stride) for d in chunk)
+                per_demo = [-(-d.num_steps // self.config.frame_stride) for d in chunk]
+                sampled += sum(min(n, V2_FRAMES_PER_DEMO) for n in per_demo)  # what v2's prefixes keep
                 jobs.append(self.job(len(jobs), {portable(path): digest, **scene_input},
                                      {"file": portable(path), "keys": [d.demo_key for d in chunk],
-                                      "split": self.split_rule},
-                                     size=frames))
+                                      "split": self.split_rule}, size=sum(per_demo)))
         demos, frames = sum(len(j.work["keys"]) for j in jobs), sum(j.size for j in jobs)
         kept = f" of {found} (--splits {','.join(self.config.splits)})" if splits else ""
-        return Plan(jobs, tuple(problems), notes=(projection(demos, kept, frames),
+        return Plan(jobs, tuple(problems), notes=(projection(demos, kept, frames,
+                                                             sampled if self.config.recipe is Recipe.v2 else None),
                                                   self.split_note(per_split, splits, found)))
 
     def split_note(self, per_split: dict[str, int], splits: dict, found: int) -> str:

@@ -36,7 +36,7 @@ from premover_data.errors import ConfigError
 from premover_data.executors.devices import pick_device
 from premover_data.executors.threads import DEFAULT_THREADS, torch_threads
 from premover_data.io import sha256_file, write_json_atomic, write_text_atomic
-from premover_data.paper import PAPER_ALPHA, STEPS_PER_TOKEN
+from premover_data.paper import PAPER_ALPHA, STEPS_PER_TOKEN, V2_START_UPDATES
 from premover_data.parameters import param
 from premover_data.rollout.clock import Protocol, StreamingClock
 from premover_data.rollout.report import (PROTOCOLS, calibrated, calibration, calibration_png, chosen_rows, markdown,
@@ -105,7 +105,7 @@ class RolloutConfig:
         if self.calibration:
             chosen = calibrated(Path(self.calibration))
             object.__setattr__(self, "alpha", (chosen["alpha"],))
-            object.__setattr__(self, "top_k", (chosen["top_k"],))
+            object.__setattr__(self, "top_k", (chosen["top_k"],) if chosen["top_k"] else ())  # 0: v2's, no K
         for p in self.protocols:
             if p not in PROTOCOLS:
                 raise ConfigError(f"protocol {p!r} is not one of {', '.join(PROTOCOLS)}")
@@ -214,6 +214,10 @@ class RolloutStage(Stage[RolloutConfig]):
         if identity.get("prompt_format") != prompt_format:
             raise ConfigError(f"{self.heads_file}: trained with the {identity.get('prompt_format')} prompt, but "
                               f"{config.checkpoint} is prompted with {prompt_format}")
+        v2 = "layers" in identity  # recipe v2's heads (heads/mixed.py): a readiness MLP, no K
+        if v2 and config.top_k:
+            raise ConfigError(f"--top-k: {self.heads_file} are recipe v2's heads, whose readiness is an MLP's score "
+                              f"with no K")
         actions = action_postprocessor(checkpoint, config.norm_stats or None)
         replan, notes = replan_interval(checkpoint, checkpoint.trained_by)
         replan = config.replan_steps or replan
@@ -244,7 +248,10 @@ class RolloutStage(Stage[RolloutConfig]):
                            "prompt_format": str(prompt_format), "benchmark": tasks[0].benchmark,
                            "replan_steps": replan, "actions": actions.steps[0].source,
                            "transforms": {**observation_transforms(Resize(prompt_format.trained_by)),
-                                          "action": actions.describe()}})
+                                          "action": actions.describe()},
+                           **({"heads": {"recipe": "v2", "layers": identity["layers"],
+                                         "start": f"ready at {V2_START_UPDATES} consecutive prefix updates with "
+                                                  f"distinct visible token counts"}} if v2 else {})})
 
     def load(self):
         from premover_data.rollout.policy import load_premover
