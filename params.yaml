@@ -42,6 +42,7 @@ rollout:  # the closed loop on the tiny policy: one task, two episodes, three pr
   protocols: full,naive,premover
   alpha: 0.2
   steps_per_token: 2
+  delivery: tokens  # the first paper's token clock; typing:50, speaking:150 or schedule:FILE: the revision's
   max_steps: 40
   seed: 0
   videos: 1  # episode 15 filmed under each protocol

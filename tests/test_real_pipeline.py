@@ -5,6 +5,7 @@ The pipeline runs in a copy of the repository's layout (the package, the tracked
 the test neither needs nor touches the checkout's own data; only params.yaml is made small (README: "A few
 files")."""
 
+import json
 import os
 import shutil
 import subprocess
@@ -56,6 +57,8 @@ def small_params(folder: Path, backbone: Path) -> None:
     params["calibrate"].update(episodes="10", alpha="0.2,1")
     params["rollout"].update(suites={"libero_spatial": {"tasks": "0", "max_steps": 4}}, steps_per_token=1,
                              episodes="15", videos=0, workers=1)
+    # the revision's word delivery (fast: a 17-word instruction in 22 steps) and its baselines, through the stages
+    params["rollout"].update(delivery="speaking:600", protocols="full,naive,noun,fixed:50,premover")
     path.write_text(yaml.safe_dump(params, sort_keys=False))
 
 
@@ -85,7 +88,10 @@ def test_the_real_libero_pipeline_runs_on_two_files_to_the_rollout(subset, backb
     done = dvc(folder, "repro")
     assert done.returncode == 0, (done.stdout + done.stderr)[-3000:]
     data = folder / "data"
-    assert (data / "rollout" / "libero_spatial" / "table.md").is_file()
+    table = (data / "rollout" / "libero_spatial" / "table.md").read_text()
+    assert all(f"| {p} |" in table for p in ("full", "noun", "fixed:50", "premover")), table
+    info = json.loads((data / "rollout" / "libero_spatial" / "meta" / "info.json").read_text())
+    assert info["details"]["delivery"]["kind"] == "speaking" and info["details"]["heads"]["recipe"] == "v2"
     assert (data / "calibrate" / "libero_spatial" / "plots" / "calibration.json").is_file()
     metrics = dvc(folder, "metrics", "show", "--json")
     assert metrics.returncode == 0 and "protocols" in metrics.stdout and "focus_iou" in metrics.stdout

@@ -490,3 +490,29 @@ def test_prompt_prefixes_end_at_token_boundaries_of_openpis_cleaned_prompt(premo
     assert len(prefixes) == len(ids) + 1
     for n, prefix in enumerate(prefixes[1:], start=1):
         assert premover.prefix.tokenizer.encode(prefix, add_bos=False).ids == ids[:n]
+
+
+def test_word_delivery_and_the_revisions_baselines_on_the_scripted_clock(premover, monkeypatch):
+    """speaking:150 on "pick up the black bowl": word i at 0.4 i s, the last at step ceil(1.6 x 13) = 21, so the
+    horizon is 21 + 12. full acts at 21; noun (the target named by word 5 here) at 21 too, and with the noun at word
+    2 at step ceil(0.4 x 13) = 6; fixed:50 at 3 words (ceil(2.5)), step ceil(0.8 x 13) = 11; fixed:0 at step 0.
+    The visible prompt is the first k words; the record counts words."""
+    from premover_data.rollout import episode
+    from premover_data.rollout.delivery import Delivery
+    from premover_data.rollout.episode import Schedule, run_episode
+    from premover_data.transforms.resize import Resize
+
+    schedule = Schedule(steps_per_token=2, acting_budget=12, replan_steps=5, delivery=Delivery.parse("speaking:150"))
+    forward = episode.policy_forward
+    for protocol, named_at, commit in ((Protocol.full, None, 21), (Protocol.noun, 5, 21), (Protocol.noun, 2, 6),
+                                       (Protocol.fixed_50, None, 11), (Protocol.fixed_0, None, 0)):
+        scripted(premover, monkeypatch, ready_at=10**6)
+        prompts = {}
+        monkeypatch.setattr(episode, "policy_forward", lambda p, batch, visible, state, g: (
+            prompts.setdefault(len(prompts), visible), forward(p, batch, visible, state, g))[1])
+        record = run_episode(ScriptedEnv(), None, "pick up the black bowl", premover, protocol, schedule,
+                             Resize.openpi, lambda a: a.numpy()[..., :7], torch.Generator().manual_seed(0),
+                             named_at=named_at)
+        assert (record.commit_step, record.horizon, record.prompt_tokens) == (commit, 33, 5), protocol
+        words = min(5, commit * 150 // (60 * 13) + 1)  # visible at the commit step
+        assert record.commit_tokens == words and prompts[0] == " ".join("pick up the black bowl".split()[:words])

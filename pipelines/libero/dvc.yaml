@@ -189,7 +189,7 @@ stages:
       cmd: >-
         premover-data rollout data/heads/heads.safetensors --checkpoint ${cache.checkpoint}
         --out data/calibrate/${key} --suite ${key} --tasks ${item.tasks} --max-steps ${item.max_steps}
-        --steps-per-token ${rollout.steps_per_token}
+        --steps-per-token ${rollout.steps_per_token} --delivery ${rollout.delivery}
         --episodes ${calibrate.episodes} --protocol premover --alpha ${calibrate.alpha}
         --workers ${rollout.workers} --executor ${rollout.executor}
       deps:
@@ -242,9 +242,10 @@ stages:
       cmd: >-
         premover-data rollout data/heads/heads.safetensors --checkpoint ${cache.checkpoint}
         --out data/rollout/${key} --suite ${key} --tasks ${item.tasks} --max-steps ${item.max_steps}
-        --steps-per-token ${rollout.steps_per_token} --episodes ${rollout.episodes}
-        --protocol ${rollout.protocols} --calibration data/calibrate/${key}/calibration.json
-        --videos ${rollout.videos} --workers ${rollout.workers} --executor ${rollout.executor}
+        --steps-per-token ${rollout.steps_per_token} --delivery ${rollout.delivery}
+        --episodes ${rollout.episodes} --protocol ${rollout.protocols}
+        --calibration data/calibrate/${key}/calibration.json --videos ${rollout.videos} --workers ${rollout.workers}
+        --executor ${rollout.executor}
       deps:
         - data/calibrate/${key}/calibration.json
         - data/heads/heads.safetensors

@@ -41,6 +41,8 @@ rollout:  # the paper's Table 1 (Section 4, Appendix A): tasks 0-9, evaluation e
     libero_goal: {tasks: 0-9, max_steps: 0}
     libero_10: {tasks: 0-9, max_steps: 0}
   steps_per_token: 12  # the paper's streaming clock; 0: the whole prompt from step 0
+  delivery: tokens  # the first paper's token clock; the revision's: typing:50, speaking:150 (words a
+  # minute, rollout/delivery.py), or schedule:FILE (recorded word arrival times)
   episodes: 15-49
   protocols: full,naive,premover
   videos: 2  # episodes 15 and 16 of each task filmed under every protocol

@@ -191,7 +191,7 @@ stages:
       cmd: >-
         premover-data rollout data/heads/heads.safetensors --checkpoint ${cache.checkpoint}
         --out data/rollout/${key} --suite ${key}/level_${item.level} --tasks ${item.tasks} --max-steps ${item.max_steps}
-        --steps-per-token ${rollout.steps_per_token}
+        --steps-per-token ${rollout.steps_per_token} --delivery ${rollout.delivery}
         --episodes ${rollout.episodes} --protocol ${rollout.protocols} --alpha ${rollout.alpha}
         --videos ${rollout.videos} --workers ${rollout.workers} --executor ${rollout.executor}
       deps:

@@ -47,6 +47,8 @@ rollout:  # the paper's VLA-Arena table (Section 4): the 11 suites at level 1, 5
     extrapolation_unseen_objects: {level: 1, tasks: 0-4, max_steps: 0}
     long_horizon: {level: 1, tasks: 0-4, max_steps: 0}
   steps_per_token: 12
+  delivery: tokens  # the first paper's token clock; the revision's: typing:50, speaking:150 (words a
+  # minute, rollout/delivery.py), or schedule:FILE (recorded word arrival times)
   episodes: 15-49
   protocols: full,naive,premover
   alpha: 0.2  # the paper reuses LIBERO's calibrated alpha on VLA-Arena (App. A): put LIBERO's choice here

@@ -36,6 +36,18 @@ class Protocol(StrEnum):
     premover = "premover"
     gate = "gate"  # ablation: the readiness gate alone
     inject = "inject"  # ablation: the injection alone
+    # the revision's baselines (arXiv 2605.12160, Section 4, Table 5): naive is its Right-away
+    noun = "noun"  # Noun-triggered: acts once the words naming the target (the referent rules') are visible
+    fixed_0 = "fixed:0"  # fixed fractions: act once this percentage of the instruction is visible
+    fixed_25 = "fixed:25"
+    fixed_50 = "fixed:50"
+    fixed_75 = "fixed:75"
+    fixed_100 = "fixed:100"
+
+    @property
+    def fraction(self) -> int | None:
+        """A fixed-fraction protocol's percentage."""
+        return int(self.value.split(":")[1]) if self.value.startswith("fixed:") else None
 
     @property
     def gated(self) -> bool:
@@ -51,6 +63,11 @@ class Protocol(StrEnum):
 class StreamingClock:
     tokens: int  # the prompt's instruction tokens
     steps_per_token: int = STEPS_PER_TOKEN
+
+    @property
+    def units(self) -> int:
+        """What the clock reveals, counted (rollout/delivery.py's WordClock counts words)."""
+        return self.tokens
 
     def visible(self, step: int) -> int:
         """Tokens visible at `step`: the first at step 0 (all of them with steps_per_token 0: no streaming)."""
@@ -83,6 +100,7 @@ class Gate:
     commit_on_full_prompt: bool = False
     committed_at: int | None = None
     start_updates: int = 1
+    start_units: int | None = None  # noun, fixed:N: the visible units (tokens or words) at which they act
     streak: int = 0  # consecutive ready updates so far
     updated_at: int | None = None  # the visible count of the last update counted
 
@@ -98,6 +116,8 @@ class Gate:
             return True
         if self.protocol == Protocol.full:
             return step >= self.clock.complete_at
+        if self.start_units is not None:
+            return self.clock.visible(step) >= self.start_units
         fires = bool(ready) if self.start_updates == 1 else self.streak_after(ready, visible) >= self.start_updates
         return fires or (self.commit_on_full_prompt and step >= self.clock.complete_at)
 

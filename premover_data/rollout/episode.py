@@ -15,6 +15,7 @@ every step, as openpi's client and VLA-Arena's evaluator render; and every reset
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, field
 
@@ -24,7 +25,8 @@ import torch
 from premover_data.backbones.prompts import clean
 from premover_data.benchmarks import ENV_SEED
 from premover_data.io import config_hash
-from premover_data.rollout.clock import Gate, Protocol, StreamingClock
+from premover_data.rollout.clock import Gate, Protocol
+from premover_data.rollout.delivery import Delivery, instruction_words
 from premover_data.transforms.resize import Resize
 from premover_data.transforms.steps import ROBOT_STATE, UnitFloat, policy_images
 
@@ -44,13 +46,18 @@ class Schedule:
     commit_on_full_prompt: bool = False
     settle_steps: int = SETTLE_STEPS
     render_every_step: bool = False  # the benchmarks' own loops' way: the same episode, slower
+    delivery: Delivery = Delivery()  # how the instruction arrives (rollout/delivery.py): tokens, or words
 
-    def clock(self, tokens: int) -> StreamingClock:
-        return StreamingClock(tokens, self.steps_per_token)
+    def prefixes(self, instruction: str, tokenizer) -> list[str]:
+        """The visible text after 0, 1, ..., n units of the delivery."""
+        return prompt_prefixes(instruction, tokenizer, self.delivery.unit)
 
-    def simulator_steps(self, tokens: int) -> int:
-        """Every env.step an episode of an n-token prompt can take: robosuite's horizon must exceed it."""
-        return self.settle_steps + self.clock(tokens).horizon(self.acting_budget)
+    def clock(self, instruction: str, prefixes: list[str]):
+        return self.delivery.clock(instruction, len(prefixes) - 1, self.steps_per_token)
+
+    def simulator_steps(self, clock) -> int:
+        """Every env.step an episode on `clock` can take: robosuite's horizon must exceed it."""
+        return self.settle_steps + clock.horizon(self.acting_budget)
 
 
 @dataclass
@@ -71,11 +78,30 @@ class EpisodeRecord:
     error: str | None = None
 
 
-def prompt_prefixes(instruction: str, tokenizer) -> list[str]:
-    """The visible text after 0, 1, ..., n tokens: the instruction cut at each token's end."""
+def prompt_prefixes(instruction: str, tokenizer, unit: str = "tokens") -> list[str]:
+    """The visible text after 0, 1, ..., n tokens: the instruction cut at each token's end; or after 0, 1, ..., n
+    words (`unit` "words")."""
     text = clean(instruction)
+    if unit == "words":
+        words = instruction_words(instruction)
+        return ["", *(" ".join(words[:k]) for k in range(1, len(words) + 1))]
     spans = tokenizer.encode(text, add_bos=False).spans
     return ["", *(text[:end].strip() for _, end in spans)]
+
+
+def start_units(protocol: Protocol, prefixes: list[str], named_at: int | None) -> int | None:
+    """Where a protocol that starts at a point of the instruction starts, in visible units: fixed:N at N% of them
+    (rounded up), noun at the first prefix that holds the instruction's first `named_at` words whole (the words
+    naming the target)."""
+    units = len(prefixes) - 1
+    if protocol.fraction is not None:
+        return math.ceil(protocol.fraction * units / 100)
+    if protocol != Protocol.noun:
+        return None
+    if named_at is None:
+        raise ValueError("the noun-triggered protocol needs the word count naming the target")
+    named = " ".join(prefixes[-1].split()[:named_at])
+    return next(k for k, text in enumerate(prefixes) if text == named or text.startswith(named + " "))
 
 
 def policy_image(obs: dict, view: str, method: Resize, size: int = 224) -> np.ndarray:
@@ -141,15 +167,17 @@ def film_frame(obs: dict, premover, method: Resize, visible: str, status: str) -
 
 def run_episode(env, init_state, instruction: str, premover, protocol: Protocol, schedule: Schedule,
                 method: Resize, postprocess, generator: torch.Generator, film: list | None = None,
-                env_seed: int = ENV_SEED) -> EpisodeRecord:
+                env_seed: int = ENV_SEED, named_at: int | None = None) -> EpisodeRecord:
     """Run one episode; an exception inside the simulator or the policy ends it as a failure with its error.
     `postprocess`: the policy's action chunk to the robot's commands (backbones/actions.py). `film`: a list to
-    append each step's video frame to (rollout/video.py)."""
+    append each step's video frame to (rollout/video.py). `named_at`: the words of the shortest prefix naming the
+    target (the noun-triggered protocol's start)."""
     prefix = premover.prefix
-    prefixes = prompt_prefixes(instruction, prefix.tokenizer)
-    clock = schedule.clock(len(prefixes) - 1)
-    gate = Gate(protocol, clock, schedule.commit_on_full_prompt, start_updates=premover.heads.start_updates)
-    record = EpisodeRecord(prompt_tokens=clock.tokens, horizon=clock.horizon(schedule.acting_budget))
+    prefixes = schedule.prefixes(instruction, prefix.tokenizer)
+    clock = schedule.clock(instruction, prefixes)
+    gate = Gate(protocol, clock, schedule.commit_on_full_prompt, start_updates=premover.heads.start_updates,
+                start_units=start_units(protocol, prefixes, named_at))
+    record = EpisodeRecord(prompt_tokens=clock.units, horizon=clock.horizon(schedule.acting_budget))
     slots = list(zip(prefix.config.image_features, prefix.slots))
     premover.reset()
     plan: list = []
@@ -194,7 +222,7 @@ def run_episode(env, init_state, instruction: str, premover, protocol: Protocol,
                 record.commit_step, record.commit_tokens = step, clock.visible(step)
             if film is not None:
                 film.append(film_frame(obs, premover, method, visible,
-                                       status(protocol, step, record, premover, acting)))
+                                       status(protocol, step, record, premover, acting, schedule.delivery.unit)))
             if acting:
                 action = plan.pop(0).tolist()
             else:
@@ -216,11 +244,11 @@ def one_line(exc: BaseException) -> str:
     return f"{exc.__class__.__name__}: {text.splitlines()[0] if text else ''}"
 
 
-def status(protocol: Protocol, step: int, record: EpisodeRecord, premover, acting: bool) -> str:
+def status(protocol: Protocol, step: int, record: EpisodeRecord, premover, acting: bool, unit: str = "tokens") -> str:
     """The caption's second line: what the robot does at this step and why."""
     head = f"{protocol} | step {step}"
     if acting:
-        return f"{head} | acting (since step {record.commit_step}, {record.commit_tokens} tokens typed)"
+        return f"{head} | acting (since step {record.commit_step}, {record.commit_tokens} {unit} typed)"
     if protocol.gated and record.readiness:
         return f"{head} | holding: r = {record.readiness[-1]:.3f} < tau = {float(premover.heads.tau.detach()):.3f}"
     return f"{head} | holding: the prompt is not complete"

@@ -38,6 +38,17 @@ class RolloutTask:
         """(initial state, environment seed) of an episode; an index beyond the task's states is one line."""
         return BENCHMARKS[self.benchmark].start(self.states, episode, f"task {self.index} of {self.suite}")
 
+    @cached_property
+    def named_at(self) -> int:
+        """Words of the shortest prefix of the instruction that names the manipulated object (the referent rules'
+        emergence, language/referents.py): where the noun-triggered protocol starts."""
+        from premover_data.language.referents import task_referents
+        from premover_data.sources.bddl import read_bddl
+
+        spec = read_bddl(self.bddl)
+        return task_referents(self.instruction, list(spec.targets), spec.manipulated, self.name,
+                              spec.instances).emergence
+
     def simulator(self, asked: Simulator) -> Simulator:
         if asked == Simulator.auto:
             return Simulator(BENCHMARKS[self.benchmark].simulator)

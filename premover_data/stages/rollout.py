@@ -39,6 +39,7 @@ from premover_data.io import sha256_file, write_json_atomic, write_text_atomic
 from premover_data.paper import PAPER_ALPHA, STEPS_PER_TOKEN, V2_START_UPDATES
 from premover_data.parameters import param
 from premover_data.rollout.clock import Protocol, StreamingClock
+from premover_data.rollout.delivery import Delivery
 from premover_data.rollout.report import (PROTOCOLS, calibrated, calibration, calibration_png, chosen_rows, markdown,
                                           table1, table_png)
 from premover_data.rollout.tasks import Simulator, suite_tasks
@@ -59,9 +60,11 @@ class RolloutConfig:
                                       "10-14 its calibration): LIBERO's i-th initial state, VLA-Arena's one state "
                                       "seeded 7 + i.")
     protocols: tuple[str, ...] = param(TABLE1, "full (idle until the whole prompt is visible), naive (act on "
-                                       "whatever has arrived), premover (the readiness gate and the focus-map "
-                                       "injection), and the ablations gate (the gate alone) and inject (the "
-                                       "injection alone).", flag="--protocol")
+                                       "whatever has arrived: the revision's Right-away), premover (the readiness "
+                                       "gate and the focus-map injection), the ablations gate (the gate alone) and "
+                                       "inject (the injection alone), and the revision's baselines noun (act once "
+                                       "the target is named) and fixed:0, fixed:25, fixed:50, fixed:75, fixed:100 "
+                                       "(act once that % of the instruction is visible).", flag="--protocol")
     alpha: tuple[float, ...] = param((PAPER_ALPHA,), "Injection floor: w = alpha + (1 - alpha) p; 1 turns it off. "
                                      "Several (0,0.1,...,1) sweep it: OUT/calibration.json holds each value's "
                                      "success and the chosen one (highest success), calibration.png the curve, and "
@@ -76,6 +79,11 @@ class RolloutConfig:
     steps_per_token: int = param(STEPS_PER_TOKEN, "Simulator steps per revealed token (the paper: 12, 52.24 WPM at "
                                  "~13 Hz); the first token is revealed at step 0; 0: the whole prompt from step 0, "
                                  "as the benchmarks' own evaluations give it.", min=0)
+    delivery: str = param("tokens", "How the instruction arrives: tokens (one every --steps-per-token steps, the "
+                                    "first paper's), typing:WPM or speaking:WPM (a uniform word stream: the "
+                                    "revision's typing:50 and speaking:150), schedule:FILE (recorded per-word "
+                                    "arrival times: rollout/delivery.py). Simulated time at the control rate.",
+                          added=True)
     replan_steps: int = param(0, "Actions executed per predicted chunk; 0: the checkpoint's own evaluation's "
                                  "(openpi's client: 5; LeRobot: the config's n_action_steps).", min=0)
     max_steps: int = param(0, "The acting budget: every protocol's horizon is the prompt's typing window plus "
@@ -120,6 +128,12 @@ class RolloutConfig:
         for name in ("steps_per_token", "replan_steps", "max_steps"):
             if getattr(self, name) < 0:
                 raise ConfigError(f"--{name.replace('_', '-')} {getattr(self, name)}: must not be negative")
+        self.instruction_delivery  # noqa: B018 - a bad --delivery (or schedule file) is one line here
+
+    @property
+    def instruction_delivery(self) -> Delivery:
+        """`delivery`, parsed (a schedule file read)."""
+        return Delivery.parse(self.delivery)
 
     def settings(self, protocol: Protocol) -> list[tuple[float, int | None]]:
         """The (alpha, K) pairs a protocol runs: alpha matters only where it injects, K only where it gates
@@ -160,6 +174,7 @@ class RolloutWorker:
 
     def __post_init__(self):
         self.threads = torch_threads(self.stage.config.threads)
+        self.delivery = self.stage.config.instruction_delivery
 
     def __enter__(self):
         self.threads.__enter__()
@@ -222,6 +237,7 @@ class RolloutStage(Stage[RolloutConfig]):
         replan, notes = replan_interval(checkpoint, checkpoint.trained_by)
         replan = config.replan_steps or replan
         tasks = suite_tasks(config.suite)
+        delivery = config.instruction_delivery
         jobs = []
         inputs = {str(self.heads_file): sha256_file(self.heads_file), f"{config.checkpoint}#backbone": backbone}
         if config.norm_stats:
@@ -232,6 +248,7 @@ class RolloutStage(Stage[RolloutConfig]):
             if not 0 <= index < len(tasks):
                 raise ConfigError(f"--tasks {index}: {config.suite} has tasks 0-{len(tasks) - 1}")
             task = tasks[index]
+            delivery.clock(task.instruction, 1, config.steps_per_token)  # a schedule without it: one line now
             simulator = task.simulator(config.simulator)
             SIMULATORS[simulator].ready()  # set up, or one line now rather than a failure per episode
             for number, episode in enumerate(config.episodes):
@@ -242,13 +259,15 @@ class RolloutStage(Stage[RolloutConfig]):
                             "task_index": index, "task": task.name, "simulator": str(simulator), "episode": episode,
                             "protocol": str(protocol), "alpha": alpha, "top_k": top_k, "film": number < config.videos,
                             "layer": identity["layer"], "prompt_format": str(prompt_format),
-                            "replan_steps": replan}))
+                            "replan_steps": replan, **({"named_at": task.named_at} if protocol == Protocol.noun
+                                                       else {})}))
         return Plan(jobs, notes=tuple(notes),
                     facts={"backbone": backbone, "precision": precision, "layer": identity["layer"],
                            "prompt_format": str(prompt_format), "benchmark": tasks[0].benchmark,
                            "replan_steps": replan, "actions": actions.steps[0].source,
                            "transforms": {**observation_transforms(Resize(prompt_format.trained_by)),
                                           "action": actions.describe()},
+                           **({"delivery": delivery.describe()} if delivery.kind != "tokens" else {}),
                            **({"heads": {"recipe": "v2", "layers": identity["layers"],
                                          "start": f"ready at {V2_START_UPDATES} consecutive prefix updates with "
                                                   f"distinct visible token counts"}} if v2 else {})})
@@ -263,8 +282,7 @@ class RolloutStage(Stage[RolloutConfig]):
         return RolloutWorker(self)
 
     def run_one(self, job: Job, worker: RolloutWorker) -> ShardResult:
-        from premover_data.rollout.episode import (EpisodeRecord, Schedule, episode_noise, one_line, prompt_prefixes,
-                                                   run_episode)
+        from premover_data.rollout.episode import EpisodeRecord, Schedule, episode_noise, one_line, run_episode
 
         config, work = self.config, job.work
         premover, postprocess = worker.policy()
@@ -276,16 +294,17 @@ class RolloutStage(Stage[RolloutConfig]):
         generator = episode_noise(config.seed, work["task"], work["episode"])
         film = [] if work["film"] else None
         schedule = Schedule(config.steps_per_token, config.max_steps or task.max_steps, work["replan_steps"],
-                            config.commit_on_full_prompt, render_every_step=config.render_every_step)
-        tokens = len(prompt_prefixes(instruction, premover.prefix.tokenizer)) - 1
+                            config.commit_on_full_prompt, render_every_step=config.render_every_step,
+                            delivery=worker.delivery)
+        clock = schedule.clock(instruction, schedule.prefixes(instruction, premover.prefix.tokenizer))
         try:
-            env = worker.env(str(task.bddl), work["simulator"], schedule.simulator_steps(tokens))
+            env = worker.env(str(task.bddl), work["simulator"], schedule.simulator_steps(clock))
         except Exception as exc:  # noqa: BLE001 - a scene that cannot be built fails its episodes, one line each
-            env, record = None, EpisodeRecord(prompt_tokens=tokens, error=one_line(exc))
+            env, record = None, EpisodeRecord(prompt_tokens=clock.units, error=one_line(exc))
         if env is not None:
             record = run_episode(env, init, instruction, premover, protocol, schedule,
                                  Resize(PromptFormat(work["prompt_format"]).trained_by), postprocess, generator,
-                                 film=film, env_seed=env_seed)
+                                 film=film, env_seed=env_seed, named_at=work.get("named_at"))
         row = {"suite": task.suite, "task_index": work["task_index"], "task": work["task"],
                "episode": work["episode"], "protocol": str(protocol), "alpha": premover.alpha,
                "top_k": premover.top_k, "instruction": instruction,
