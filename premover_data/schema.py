@@ -234,3 +234,10 @@ ROLLOUT_EPISODES = TableSchema("rollout_episodes", 2, (
     Field("readiness_steps", pa.list_(pa.int32()), "the step of each r_t"),
     Field("error", pa.string(), "why the episode failed inside the simulator or policy", nullable=True),
 ))
+
+# The rollout's episodes under a list of evaluation seeds (`--seeds`, the revision's three): ROLLOUT_EPISODES and
+# the seed each episode ran under.
+ROLLOUT_EPISODES_SEEDED = TableSchema("rollout_episodes_seeded", 1, (
+    *ROLLOUT_EPISODES.fields,
+    Field("seed", pa.int32(), "the evaluation seed: the episode's policy noise and simulator seed (rollout/tasks.py)"),
+))

@@ -251,3 +251,38 @@ def test_heads_from_a_cache_of_another_precision_are_refused(heads_file, backbon
     # un-normalise its actions with
     with pytest.raises(ConfigError, match=r"trained on backbone .* \(its weights, config or statistics differ\)"):
         api.rollout(heads_file, tmp_path / "out", config(plain))
+
+
+@ROLLED
+@pytest.mark.slow(seconds=60)
+def test_seeds_match_the_methods_episodes_and_table1_gives_the_seeds_spread(rolled, heads_file, backbone_dir,
+                                                                             tmp_path):
+    """--seeds 0,1: every protocol's episode once per seed. Seed 0 is the unseeded run at --seed 0, row for row
+    (the benchmark's own simulator seed, the same policy noise); seed 1 draws another simulator seed and other
+    policy noise, the same for every protocol. Table 1 is the mean over the seeds with their standard deviation,
+    each seed's table kept."""
+    import numpy as np
+
+    _, unseeded = rolled
+    report = api.rollout(heads_file, tmp_path, config(backbone_dir, protocols=("full", "naive"), seeds=(0, 1)))
+    rows = ds.dataset(tmp_path / "data", format="parquet").to_table().to_pylist()
+    assert sorted((r["seed"], r["protocol"]) for r in rows) == [(0, "full"), (0, "naive"), (1, "full"), (1, "naive")]
+    before = {r["protocol"]: r for r in ds.dataset(unseeded / "data", format="parquet").to_table().to_pylist()}
+    for row in rows:
+        if row["seed"] == 0:
+            assert {k: v for k, v in row.items() if k != "seed"} == before[row["protocol"]]
+    by = {(r["seed"], r["protocol"]): r for r in rows}
+    assert by[(1, "naive")]["readiness"] != by[(0, "naive")]["readiness"]
+    info = json.loads((tmp_path / "meta" / "info.json").read_text())
+    assert info["config"]["seeds"] == [0, 1] and info["schema"]["name"] == "rollout_episodes_seeded"
+    assert "seeds" not in json.loads((unseeded / "meta" / "info.json").read_text())["config"]
+    metrics = json.loads((tmp_path / "metrics.json").read_text())
+    for protocol in ("full", "naive"):
+        walls = [by[(s, protocol)]["wall_clock_s"] for s in (0, 1)]
+        m = metrics["protocols"][protocol]
+        assert m["wall_clock_all_s"] == pytest.approx(np.mean(walls))
+        assert m["wall_clock_all_s_std"] == pytest.approx(np.std(walls)) and m["success_std"] == 0.0
+        assert metrics["seeds"]["1"][protocol]["wall_clock_all_s"] == pytest.approx(walls[1])
+    assert "± 0.0%" in (tmp_path / "table.md").read_text()
+    with pytest.raises(ConfigError, match="--seeds 1,1: distinct seeds, none negative"):
+        config(backbone_dir, seeds=(1, 1))

@@ -48,6 +48,26 @@ def table1(rows: list[dict]) -> dict:
     return {"protocols": out, "suites": sorted({r["suite"] for r in rows})}
 
 
+SEEDED = ("success", "wall_clock_all_s", "wall_clock_succ_s")  # what a seeded table gives the seeds' spread of
+
+
+def seeded_table1(rows: list[dict]) -> dict:
+    """Table 1 under several evaluation seeds (the revision's layout): `table1` over every episode (with equal
+    episodes per seed, its means are the means of the seeds' means), each of SEEDED's seed-level standard deviation
+    (numpy's, ddof 0) as `<key>_std`, and every seed's own table under `seeds`."""
+    import numpy as np
+
+    seeds = sorted({r["seed"] for r in rows})
+    per_seed = {s: table1([r for r in rows if r["seed"] == s])["protocols"] for s in seeds}
+    out = table1(rows)
+    for protocol, m in out["protocols"].items():
+        for key in SEEDED:
+            values = [per_seed[s][protocol][key] for s in seeds if per_seed[s].get(protocol, {}).get(key) is not None]
+            m[f"{key}_std"] = float(np.std(values)) if values else None
+    out["seeds"] = {str(s): per_seed[s] for s in seeds}
+    return out
+
+
 def calibration(rows: list[dict]) -> dict:
     """Per protocol run at more than one (alpha, K): each setting's success and wall-clock over its episodes, and
     the chosen one, the paper's rule (App. A): the highest mean success; ties go to the shorter mean wall-clock,
@@ -136,13 +156,17 @@ def calibration_png(sweep: dict, path: Path) -> None:
 
 
 def table_rows(metrics: dict) -> list[list[str]]:
-    def fmt(value, unit=""):
-        return "n/a" if value is None else f"{value:.1f}{unit}"
+    """Table 1's cells; a seeded table's success and wall-clock as mean +/- the seeds' standard deviation."""
+    def fmt(value, unit="", std=None, scale=1.0):
+        if value is None:
+            return "n/a"
+        return f"{scale * value:.1f}" + ("" if std is None else f" ± {scale * std:.1f}") + unit
 
-    return [[p, str(m["episodes"]), fmt(None if m["success"] is None else 100 * m["success"], "%"),
-             fmt(m["wall_clock_all_s"], " s"), fmt(m["wall_clock_all_pct_of_full"], "%"),
-             fmt(m["wall_clock_succ_s"], " s"), fmt(m["wall_clock_succ_pct_of_full"], "%"),
-             str(m["never_committed"]), str(m["errors"])] for p, m in metrics["protocols"].items()]
+    return [[p, str(m["episodes"]), fmt(m["success"], "%", m.get("success_std"), 100.0),
+             fmt(m["wall_clock_all_s"], " s", m.get("wall_clock_all_s_std")), fmt(m["wall_clock_all_pct_of_full"], "%"),
+             fmt(m["wall_clock_succ_s"], " s", m.get("wall_clock_succ_s_std")),
+             fmt(m["wall_clock_succ_pct_of_full"], "%"), str(m["never_committed"]), str(m["errors"])]
+            for p, m in metrics["protocols"].items()]
 
 
 HEADER = ["Protocol", "Episodes", "Success", "Wall-Clock (All)", "% of full", "Wall-Clock (Succ.)", "% of full",

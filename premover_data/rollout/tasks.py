@@ -57,6 +57,15 @@ class RolloutTask:
         return asked
 
 
+SEED_STRIDE = 1000  # an evaluation seed's simulator seeds lie this far from the last's (past any episode's offset)
+
+
+def evaluation_env_seed(env_seed: int, seed: int) -> int:
+    """The simulator seed of an episode under evaluation seed `seed` (`--seeds`): the benchmark's own (`start`) at
+    seed 0, SEED_STRIDE further per seed."""
+    return env_seed + SEED_STRIDE * seed
+
+
 def suite_tasks(suite: str) -> list[RolloutTask]:
     """A suite's tasks in the benchmark's order: a LIBERO suite, or a VLA-Arena `<suite>/level_<n>`."""
     entry = benchmark_of_suite(suite)

@@ -26,6 +26,7 @@ the chosen setting.
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
+from itertools import product
 from pathlib import Path
 
 from premover_data import parameters, paths
@@ -41,9 +42,9 @@ from premover_data.parameters import param
 from premover_data.rollout.clock import Protocol, StreamingClock
 from premover_data.rollout.delivery import Delivery
 from premover_data.rollout.report import (PROTOCOLS, calibrated, calibration, calibration_png, chosen_rows, markdown,
-                                          table1, table_png)
-from premover_data.rollout.tasks import Simulator, suite_tasks
-from premover_data.schema import ROLLOUT_EPISODES
+                                          seeded_table1, table1, table_png)
+from premover_data.rollout.tasks import Simulator, evaluation_env_seed, suite_tasks
+from premover_data.schema import ROLLOUT_EPISODES, ROLLOUT_EPISODES_SEEDED
 from premover_data.stages.base import Job, Plan, Report, Run, ShardResult, Stage, check_choices, check_threads
 from premover_data.transforms.resize import Resize
 
@@ -101,6 +102,11 @@ class RolloutConfig:
                                     "policy forward, a filmed frame): the same episodes, bit for bit, 2.3-3.5x the "
                                     "episodes/s on a CPU.")
     seed: int = parameters.seed()
+    seeds: tuple[int, ...] = param((), "Evaluation seeds, e.g. 0,1,2 (the revision's): every episode of every "
+                                       "protocol once per seed, its policy noise and simulator seed drawn from "
+                                       "(seed, task, episode), so the methods' episodes match; Table 1 gives the "
+                                       "mean +/- the seeds' standard deviation. Empty: one run, at --seed.",
+                                   added=True)
     device: str = parameters.device()
     simulator: Simulator = param(Simulator.auto, "auto: the benchmark's own (VLA-Arena's in its own process and "
                                                  "venv: premover-data setup-arena); vla_arena also runs LIBERO's "
@@ -129,6 +135,8 @@ class RolloutConfig:
             if getattr(self, name) < 0:
                 raise ConfigError(f"--{name.replace('_', '-')} {getattr(self, name)}: must not be negative")
         self.instruction_delivery  # noqa: B018 - a bad --delivery (or schedule file) is one line here
+        if self.seeds and len(set(self.seeds)) != len(self.seeds) or any(s < 0 for s in self.seeds):
+            raise ConfigError(f"--seeds {','.join(map(str, self.seeds))}: distinct seeds, none negative")
 
     @property
     def instruction_delivery(self) -> Delivery:
@@ -190,9 +198,12 @@ class RolloutWorker:
 
 class RolloutStage(Stage[RolloutConfig]):
     name = "rollout"
-    schema = ROLLOUT_EPISODES
     templates = {"episodes": paths.SHARD, "videos": paths.VIDEO}
     unit = "episode"
+
+    @property
+    def schema(self):
+        return ROLLOUT_EPISODES_SEEDED if self.config.seeds else ROLLOUT_EPISODES
 
     def __init__(self, config: RolloutConfig, out: Path, heads_file: Path):
         super().__init__(config, out)
@@ -254,13 +265,14 @@ class RolloutStage(Stage[RolloutConfig]):
             for number, episode in enumerate(config.episodes):
                 task.start(episode)  # refuses an episode beyond the task's initial states
                 for protocol in map(Protocol, config.protocols):
-                    for alpha, top_k in config.settings(protocol):
+                    for (alpha, top_k), seed in product(config.settings(protocol), config.seeds or (None,)):
                         jobs.append(self.job(len(jobs), inputs, {
                             "task_index": index, "task": task.name, "simulator": str(simulator), "episode": episode,
-                            "protocol": str(protocol), "alpha": alpha, "top_k": top_k, "film": number < config.videos,
-                            "layer": identity["layer"], "prompt_format": str(prompt_format),
-                            "replan_steps": replan, **({"named_at": task.named_at} if protocol == Protocol.noun
-                                                       else {})}))
+                            "protocol": str(protocol), "alpha": alpha, "top_k": top_k,
+                            "film": number < config.videos and seed in (None, config.seeds[0]),
+                            "layer": identity["layer"], "prompt_format": str(prompt_format), "replan_steps": replan,
+                            **({"named_at": task.named_at} if protocol == Protocol.noun else {}),
+                            **({"seed": seed} if seed is not None else {})}))
         return Plan(jobs, notes=tuple(notes),
                     facts={"backbone": backbone, "precision": precision, "layer": identity["layer"],
                            "prompt_format": str(prompt_format), "benchmark": tasks[0].benchmark,
@@ -291,7 +303,9 @@ class RolloutStage(Stage[RolloutConfig]):
         task = worker.task(config.suite, work["task_index"])
         instruction = task.instruction
         init, env_seed = task.start(work["episode"])
-        generator = episode_noise(config.seed, work["task"], work["episode"])
+        seed = work.get("seed", config.seed)
+        env_seed = evaluation_env_seed(env_seed, work["seed"]) if "seed" in work else env_seed
+        generator = episode_noise(seed, work["task"], work["episode"])
         film = [] if work["film"] else None
         schedule = Schedule(config.steps_per_token, config.max_steps or task.max_steps, work["replan_steps"],
                             config.commit_on_full_prompt, render_every_step=config.render_every_step,
@@ -313,7 +327,8 @@ class RolloutStage(Stage[RolloutConfig]):
                "acting_steps": record.steps - record.held_steps, "replan_steps": work["replan_steps"],
                "commit_step": record.commit_step, "commit_tokens": record.commit_tokens,
                "wall_clock_s": StreamingClock.seconds(record.steps), "forwards": record.forwards,
-               "readiness": record.readiness, "readiness_steps": record.readiness_steps, "error": record.error}
+               "readiness": record.readiness, "readiness_steps": record.readiness_steps, "error": record.error,
+               **({"seed": work["seed"]} if "seed" in work else {})}
         problems = ()
         if record.error:
             from premover_data.errors import DemoProblem
@@ -347,7 +362,7 @@ class RolloutStage(Stage[RolloutConfig]):
             write_json_atomic(self.out / "plots" / "calibration.json",  # the curve as DVC plots reads it
                               [{"protocol": p, **m} for p, c in sweep.items() for m in c["settings"]])
             calibration_png(sweep, self.out / "calibration.png")
-        metrics = table1(chosen_rows(rows, sweep))
+        metrics = (seeded_table1 if self.config.seeds else table1)(chosen_rows(rows, sweep))
         metrics["calibration"] = {p: c["chosen"] for p, c in sweep.items()}
         write_json_atomic(self.out / "metrics.json", metrics)
         write_text_atomic(self.out / "table.md", markdown(metrics))
