@@ -69,7 +69,8 @@ def dataset(name: str) -> dict:
     return {"files": len(files), "demos": per_file * len(files), "frames": int(frames), "pairs": int(pairs),
             "v2_pairs": int(v2_pairs), "pair_bytes": pair_bytes,
             "frame_bytes": frames * FRAME_BYTES, "cache_bytes": pairs * pair_bytes, "params": params,
-            "train_pairs": pairs * params_train_share(manifest["split"], per_file)}
+            "train_pairs": pairs * params_train_share(manifest["split"], per_file),
+            "v2_train_pairs": v2_pairs * params_train_share(manifest["split"], per_file)}
 
 
 def params_train_share(rule: dict, per_file: int) -> float:
@@ -100,6 +101,12 @@ def rollout_cost(params: dict, name: str) -> tuple[int, float]:
     return episodes, seconds
 
 
+def stored_layers(cache: dict) -> int:
+    """How many layers' states a pipeline's v2 cache stores (`cache.layers`: "6,9,12,15"; empty: every one)."""
+    layers = str(cache.get("layers") or "").replace(" ", "")
+    return len(layers.split(",")) if layers else LAYERS
+
+
 def hours(seconds: float, gpus: int) -> str:
     return f"{seconds / gpus / 3600:.2g}"
 
@@ -114,6 +121,11 @@ def tables() -> str:
         replay_s = d["frames"] / (REPLAY_FRAMES_PER_CORE * CORES_PER_GPU)
         cache_s = d["pairs"] / PAIRS_PER_GPU_SECOND
         heads_s = d["params"]["heads"]["epochs"] * d["train_pairs"] / HEADS_PAIRS_PER_SECOND
+        stored = stored_layers(d["params"]["cache"])
+        if d["params"]["cache"].get("recipe") == "v2":  # the pipeline's recipe: every layer's forward, and the
+            # heads read the stored layers' states of each of v2's pairs (bound by the disk, as one layer's)
+            cache_s = d["v2_pairs"] / (PAIRS_PER_GPU_SECOND * 13 / LAYERS)
+            heads_s = d["params"]["heads"]["epochs"] * d["v2_train_pairs"] * stored / HEADS_PAIRS_PER_SECOND
         for stage, seconds, basis in (("replay", replay_s, "M, per 16 cores"), ("cache-hidden", cache_s, "P"),
                                       ("train-heads", heads_s, "P, one GPU"), ("rollout", rollout_s, "M + P")):
             gpus = [hours(seconds, n) for n in (1, 8, 64)] if stage != "train-heads" else [hours(seconds, 1)] * 3
@@ -122,12 +134,13 @@ def tables() -> str:
         pooled = v2 * LAYERS * 2 * WIDTH * 2  # per layer, the mean image patch and the mean language token, bf16
         forward = v2 / (PAIRS_PER_GPU_SECOND * 13 / LAYERS)  # every layer: 18/13 of layer 12's FLOPs
         v2_rows.append(f"| {label} | {v2:,} | {layer / 1e12:.2f} TB | {LAYERS * layer / 1e12:.2f} TB | "
-                       f"{pooled / 1e9:.1f} GB | {hours(forward, 1)} |")
+                       f"{stored * layer / 1e12:.2f} TB | {pooled / 1e9:.1f} GB | {hours(forward, 1)} |")
     head = ("| data | files | demos replayed | frames | (frame, prefix) pairs | frames bytes | full-size cache | "
             "rollout episodes |\n|---|---|---|---|---|---|---|---|")
     cost_head = "| data | stage | hours, 1 GPU | 8 GPUs | 64 GPUs |\n|---|---|---|---|---|"
-    v2_head = ("| data (recipe v2) | (frame, prefix) pairs | cache, one layer | every layer (18) | pooled readiness "
-               "features, every layer | every layer's forward, hours on 1 GPU (P) |\n|---|---|---|---|---|---|")
+    v2_head = ("| data (recipe v2) | (frame, prefix) pairs | cache, one layer | every layer (18) | the pipelines' "
+               "stored layers | pooled readiness features, every layer | every layer's forward, hours on 1 GPU (P) "
+               "|\n|---|---|---|---|---|---|---|")
     return "\n".join([head, *rows, "", cost_head, *cost_rows, "", v2_head, *v2_rows])
 
 

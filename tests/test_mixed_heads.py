@@ -25,8 +25,8 @@ def test_the_heads_have_the_papers_sizes_and_start_at_a_uniform_mix_and_a_half_r
     torch.manual_seed(0)
     r = small.readiness(torch.randn(5, 4, 8), torch.randn(5, 4, 8))
     assert torch.equal(r, torch.full((5,), 0.5)) and small.tau.item() == pytest.approx(0.1)
-    assert torch.allclose(small.mix(), torch.full((4,), 0.25)) and torch.allclose(small.stored_mix(), torch.full((2,),
-                                                                                                                0.5))
+    assert torch.allclose(small.mix(), torch.full((4,), 0.25))
+    assert torch.allclose(small.stored_mix(), torch.full((2,), 0.5))
 
 
 def test_the_focus_map_mixes_the_stored_layers_by_the_renormalised_softmax():
@@ -130,7 +130,8 @@ def test_a_region_batch_carries_every_stored_layer_and_the_regions_of_each_pair(
         for s, layer in enumerate((3, 12)):
             image, lang = cache.pair(row, layer)
             assert torch.equal(batch["h_img"][b, s], image)
-            assert torch.equal(batch["h_lang"][b, s, :len(lang)], lang) and int(batch["lang_mask"][b].sum()) == len(lang)
+            assert torch.equal(batch["h_lang"][b, s, :len(lang)], lang)
+            assert int(batch["lang_mask"][b].sum()) == len(lang)
         assert torch.equal(batch["pooled_lang"][b], cache.pooled(row)[1])
         frame, prefix = frame_rows[row["frame_key"]], full[(row["frame_key"], row["prefix_id"])]
         mask = supervision_mask(frame, prefix, cache.views)
@@ -138,7 +139,8 @@ def test_a_region_batch_carries_every_stored_layer_and_the_regions_of_each_pair(
         regions = contrastive_regions(frame, prefix, cache.views)
         n = len(regions.negatives)
         assert np.array_equal(batch["positive"][b].numpy(), regions.positive)
-        assert batch["negative_weights"][b, :n].tolist() == regions.weights and not batch["negative_weights"][b, n:].any()
+        assert batch["negative_weights"][b, :n].tolist() == regions.weights
+        assert not batch["negative_weights"][b, n:].any()
         assert all(np.array_equal(batch["negatives"][b, j].numpy(), regions.negatives[j]) for j in range(n))
         supervised, contrasted = supervised + mask.any(), contrasted + (not regions.empty)
     assert supervised and contrasted  # the picks exercised both

@@ -169,9 +169,16 @@ def test_the_scale_tables_numbers_follow_from_what_they_rest_on():
         row = (f"| {label} | {len(files)} | {len(files) * per_file:,} | {frames:,} | {pairs:,} | "
                f"{frames * 127_000 / 1e9:.1f} GB | {pairs * (512 + 12) * 2048 * 2 / 1e12:.2f} TB | {episodes:,} |")
         assert row in held.splitlines(), (row, held)
-        assert f"| {label} | cache-hidden (P) | {pairs / 200 / 3600:.2g} |" in held
         # recipe v2: at most 16 frames a demo, 8 prefixes a frame; 18 layers; per layer two pooled bf16 vectors
         v2 = sum(per_file * min(16, math.ceil(means.get(f.split("/")[0], 150.0) / stride)) * 8 for f in files)
         layer = v2 * (512 + 12) * 2048 * 2
+        stored = len(str(params["cache"]["layers"]).split(","))
+        assert params["cache"]["recipe"] == "v2" and stored == 4  # the pipelines' choice: layers 6, 9, 12, 15
         assert (f"| {label} | {v2:,} | {layer / 1e12:.2f} TB | {18 * layer / 1e12:.2f} TB | "
-                f"{v2 * 18 * 2 * 2048 * 2 / 1e9:.1f} GB | {v2 / (200 * 13 / 18) / 3600:.2g} |") in held.splitlines()
+                f"{stored * layer / 1e12:.2f} TB | {v2 * 18 * 2 * 2048 * 2 / 1e9:.1f} GB | "
+                f"{v2 / (200 * 13 / 18) / 3600:.2g} |") in held.splitlines()
+        # the costs at the pipelines' recipe: every layer's forward over v2's pairs; one pass of the heads over the
+        # training split's pairs (LIBERO: demos 0-9 of 18 a file), four layers each at 950 pairs/s (the disk's bound)
+        assert f"| {label} | cache-hidden (P) | {v2 / (200 * 13 / 18) / 3600:.2g} |" in held
+        heads = params["heads"]["epochs"] * v2 * (split["train"][1] - split["train"][0] + 1) / per_file * stored / 950
+        assert f"| {label} | train-heads (P, one GPU) | {heads / 3600:.2g} |" in held
