@@ -155,7 +155,7 @@ class Traced:
 
 
 def rendering(args) -> None:
-    from premover_data.rollout.clock import Protocol
+    from premover_data.rollout.clock import Protocol, StreamingClock
     from premover_data.rollout.episode import Schedule, episode_noise, prompt_prefixes, run_episode
     from premover_data.rollout.policy import load_premover
     from premover_data.rollout.tasks import suite_tasks
@@ -168,7 +168,8 @@ def rendering(args) -> None:
     tokens = len(prompt_prefixes(task.instruction, premover.prefix.tokenizer)) - 1
     schedules = {every: Schedule(steps_per_token=12, acting_budget=task.max_steps, render_every_step=every)
                  for every in (False, True)}
-    env = RolloutEnv(task.bddl, camera_size=256, horizon=schedules[True].simulator_steps(tokens) + 1)
+    clock = StreamingClock(tokens, 12)
+    env = RolloutEnv(task.bddl, camera_size=256, horizon=schedules[True].simulator_steps(clock) + 1)
     print(f"{task.suite} task {task.index} episode 15 ({tokens} tokens, 12 steps per token, budget "
           f"{task.max_steps}), {args.checkpoint}, both cameras at 256 px, CPU ({os.cpu_count()} cores)")
     print(f"{'protocol':9} {'steps':>5} {'rendered':>8} {'on demand':>10} {'every step':>10} {'ratio':>6} "

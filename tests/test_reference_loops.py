@@ -26,7 +26,7 @@ import pytest
 
 pytest.importorskip("lerobot")
 
-from premover_data.rollout.clock import Protocol  # noqa: E402
+from premover_data.rollout.clock import Protocol, StreamingClock  # noqa: E402
 from premover_data.sim.arena_setup import arena_python  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -55,7 +55,7 @@ def our_episode(heads_file, checkpoint, budget: int):
     premover, postprocess = load_premover(heads_file, str(checkpoint), "cpu")
     premover.alpha = 1.0  # full: the plain policy
     schedule = Schedule(steps_per_token=0, acting_budget=budget)
-    env = Recorded(RemoteEnv(task.bddl, camera_size=256, horizon=schedule.simulator_steps(40)))
+    env = Recorded(RemoteEnv(task.bddl, camera_size=256, horizon=schedule.simulator_steps(StreamingClock(40, 0))))
     try:
         record = run_episode(env, init, task.instruction, premover, Protocol.full, schedule, Resize.openpi,
                              postprocess, episode_noise(SEED, task.name, EPISODE), env_seed=env_seed)
@@ -232,7 +232,7 @@ def our_lerobot_episode(checkpoint, heads_file, budget: int):
     premover = PremoverPolicy(prefix.policy, load_heads(heads_file), prefix, alpha=1.0)
     replan, _ = replan_interval(checkpoint, "lerobot")
     schedule = Schedule(steps_per_token=0, acting_budget=budget, replan_steps=replan)
-    env = Recorded(RolloutEnv(task.bddl, camera_size=224, horizon=schedule.simulator_steps(40)))
+    env = Recorded(RolloutEnv(task.bddl, camera_size=224, horizon=schedule.simulator_steps(StreamingClock(40, 0))))
     try:
         record = run_episode(env, init, task.instruction, premover, Protocol.full, schedule, Resize.lerobot,
                              action_postprocessor(checkpoint), torch.Generator().manual_seed(NOISE_SEED),

@@ -187,7 +187,7 @@ def test_every_protocol_starts_from_the_same_observation(heads_file, backbone_di
     bit: the action-start rule is the only difference."""
     import numpy as np
 
-    from premover_data.rollout.clock import Protocol
+    from premover_data.rollout.clock import Protocol, StreamingClock
     from premover_data.rollout.episode import Schedule, episode_noise, run_episode
     from premover_data.rollout.policy import load_premover
     from premover_data.rollout.tasks import suite_tasks
@@ -216,7 +216,7 @@ def test_every_protocol_starts_from_the_same_observation(heads_file, backbone_di
     premover, postprocess = load_premover(heads_file, str(backbone_dir), "cpu")
     # every step rendered: full reads no observation at step 0 (tests/test_rollout_rendering.py: the same episode)
     schedule = Schedule(steps_per_token=1, acting_budget=2, render_every_step=True)
-    env = RolloutEnv(task.bddl, camera_size=256, horizon=schedule.simulator_steps(18))
+    env = RolloutEnv(task.bddl, camera_size=256, horizon=schedule.simulator_steps(StreamingClock(18, 1)))
     first = {}
     try:
         for protocol in (Protocol.full, Protocol.naive, Protocol.premover):
@@ -264,7 +264,7 @@ def test_seeds_match_the_methods_episodes_and_table1_gives_the_seeds_spread(roll
     import numpy as np
 
     _, unseeded = rolled
-    report = api.rollout(heads_file, tmp_path, config(backbone_dir, protocols=("full", "naive"), seeds=(0, 1)))
+    api.rollout(heads_file, tmp_path, config(backbone_dir, protocols=("full", "naive"), seeds=(0, 1)))
     rows = ds.dataset(tmp_path / "data", format="parquet").to_table().to_pylist()
     assert sorted((r["seed"], r["protocol"]) for r in rows) == [(0, "full"), (0, "naive"), (1, "full"), (1, "naive")]
     before = {r["protocol"]: r for r in ds.dataset(unseeded / "data", format="parquet").to_table().to_pylist()}

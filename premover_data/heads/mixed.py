@@ -25,7 +25,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from premover_data.heads.model import focus_loss, projection
+from premover_data.heads.model import RunTimeAPI, focus_loss, projection
 from premover_data.paper import PAPER_ALPHA, V2_READY_FRACTION_CLIP, V2_READY_HIDDEN, V2_START_UPDATES, V2_TAU_INIT
 
 
@@ -57,7 +57,7 @@ def clipped_ready_fraction(labels) -> float:
     return min(max(rho, V2_READY_FRACTION_CLIP), 1.0 - V2_READY_FRACTION_CLIP)
 
 
-class MixedHeads(nn.Module):
+class MixedHeads(RunTimeAPI, nn.Module):
     recipe = "v2"
     start_updates = V2_START_UPDATES  # the revision's start: ready at two consecutive prefix updates
 
@@ -115,14 +115,6 @@ class MixedHeads(nn.Module):
         focus = focus_loss(p, batch["masks"])
         contrast = contrastive_loss(p, batch["positive"], batch["negatives"], batch["negative_weights"], cfg.scale)
         return {"loss": focus + contrast + ready, "focus": focus, "contrast": contrast, "ready": ready}
-
-    @torch.no_grad()
-    def injection_weights(self, p: torch.Tensor) -> torch.Tensor:
-        return self.config.alpha + (1.0 - self.config.alpha) * p
-
-    @torch.no_grad()
-    def ready(self, r: torch.Tensor) -> torch.Tensor:
-        return r >= self.tau
 
 
 def region_means(p: torch.Tensor, regions: torch.Tensor) -> torch.Tensor:

@@ -42,7 +42,21 @@ def projection(width: int, hidden: int, embedding: int) -> nn.Sequential:
     return nn.Sequential(nn.Linear(width, hidden), nn.GELU(), nn.Linear(hidden, embedding))
 
 
-class PremoverHeads(nn.Module):
+class RunTimeAPI:
+    """The inference API both recipes' heads (this one and heads/mixed.py's) give a pi05 policy at run time."""
+
+    @torch.no_grad()
+    def injection_weights(self, p: torch.Tensor) -> torch.Tensor:
+        """w = alpha + (1 - alpha) p: the weights for the next step's image-token embeddings."""
+        return self.config.alpha + (1.0 - self.config.alpha) * p
+
+    @torch.no_grad()
+    def ready(self, r: torch.Tensor) -> torch.Tensor:
+        """The readiness decision: act iff r >= tau."""
+        return r >= self.tau
+
+
+class PremoverHeads(RunTimeAPI, nn.Module):
     recipe = "v1"
     start_updates = 1  # the first paper's start: the first ready step
 
@@ -91,18 +105,6 @@ class PremoverHeads(nn.Module):
         applies = labels.bool()
         focus = focus_loss(p[applies], masks[applies]) if applies.any() else p.sum() * 0.0
         return {"loss": cfg.lambda_focus * focus + cfg.lambda_ready * ready, "focus": focus, "ready": ready}
-
-    # --- inference API for a pi05 policy at run time ------------------------------------------------------------
-
-    @torch.no_grad()
-    def injection_weights(self, p: torch.Tensor) -> torch.Tensor:
-        """w = alpha + (1 - alpha) p: the weights for the next step's image-token embeddings."""
-        return self.config.alpha + (1.0 - self.config.alpha) * p
-
-    @torch.no_grad()
-    def ready(self, r: torch.Tensor) -> torch.Tensor:
-        """The readiness decision: act iff r >= tau."""
-        return r >= self.tau
 
 
 def readiness_score(p: torch.Tensor, top_k: int) -> torch.Tensor:

@@ -20,6 +20,10 @@ acts all of its `max_steps`; a gated or naive protocol that commits earlier simp
   counted apart in Table 1. `commit_on_full_prompt` instead commits there, as `full` would.
 - the paper's Table 3 ablations: `gate` (premover's gate, no injection) and `inject` (naive's timing, with the
   injection).
+- the revision's baselines (arXiv 2605.12160): `naive` is its Right-away; `noun` acts once the words naming the
+  target are visible, `fixed:N` once N% of the instruction is (`Gate.start_units`, rollout/episode.py); with its
+  heads, premover starts at two consecutive ready updates (`Gate.start_updates`). Words instead of tokens, and
+  their clock: rollout/delivery.py.
 """
 
 from __future__ import annotations

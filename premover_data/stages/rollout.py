@@ -269,7 +269,7 @@ class RolloutStage(Stage[RolloutConfig]):
                         jobs.append(self.job(len(jobs), inputs, {
                             "task_index": index, "task": task.name, "simulator": str(simulator), "episode": episode,
                             "protocol": str(protocol), "alpha": alpha, "top_k": top_k,
-                            "film": number < config.videos and seed in (None, config.seeds[0]),
+                            "film": number < config.videos and seed in (None, *config.seeds[:1]),
                             "layer": identity["layer"], "prompt_format": str(prompt_format), "replan_steps": replan,
                             **({"named_at": task.named_at} if protocol == Protocol.noun else {}),
                             **({"seed": seed} if seed is not None else {})}))
