@@ -215,6 +215,7 @@ stages:
         - ../../premover_data/paper.py
         - ../../premover_data/transforms
         - ../../premover_data/recipes.py
+        - ../../premover_data/language
       params:
         - calibrate
         - rollout
@@ -270,6 +271,7 @@ stages:
         - ../../premover_data/paper.py
         - ../../premover_data/transforms
         - ../../premover_data/recipes.py
+        - ../../premover_data/language
       params:
         - rollout
       outs:

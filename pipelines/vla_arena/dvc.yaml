@@ -217,6 +217,7 @@ stages:
         - ../../premover_data/paper.py
         - ../../premover_data/transforms
         - ../../premover_data/recipes.py
+        - ../../premover_data/language
       params:
         - rollout
       outs:
