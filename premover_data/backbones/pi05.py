@@ -267,6 +267,17 @@ class Pi05Prefix:
         return captured
 
 
+def pooled_inputs(every: dict[int, torch.Tensor], row: int, image_tokens: torch.Tensor, n_img: int,
+                  visible: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Recipe v2's readiness inputs of one batch row, each (layers, d), in `every`'s layer order and dtype: per
+    layer, the mean of its image-token states and the mean of its visible prompt-token states (`visible`: the
+    prompt's mask, padding excluded), averaged in float32. What cache-hidden stores and the rollout computes."""
+    hidden = list(every.values())
+    dtype = hidden[0].dtype
+    return (torch.stack([h[row, image_tokens].float().mean(0) for h in hidden]).to(dtype),
+            torch.stack([h[row, n_img:][visible].float().mean(0) for h in hidden]).to(dtype))
+
+
 def open_prefix(checkpoint: Checkpoint | str, layer: int, prompt_format: str, device: str, precision: str,
                 attention: str = "eager", norm_stats: str | None = None) -> Pi05Prefix:
     """The checkpoint loaded and wrapped as a Pi05Prefix with its tokenizer and prompt format (cache-hidden's and

@@ -24,7 +24,7 @@ from pathlib import Path
 import torch
 
 from premover_data.backbones.checkpoint import Checkpoint, resolve
-from premover_data.backbones.pi05 import Pi05Prefix, Tokens
+from premover_data.backbones.pi05 import Pi05Prefix, Tokens, pooled_inputs
 from premover_data.errors import ArtifactError
 from premover_data.schema import PATCHES
 
@@ -122,11 +122,10 @@ class PremoverPolicy:
         if self.heads.recipe == "v2":
             stored = [states(every[k]) for k in self.heads.config.layers]
             h_img, h_lang = torch.stack([s[0] for s in stored], 1), torch.stack([s[1] for s in stored], 1)
-            layers = [every[k] for k in range(len(every))]
-            pooled_img = torch.stack([h[:, image_tokens].float().mean(1).to(h.dtype) for h in layers], 1)
-            pooled_lang = torch.stack([torch.stack([h[i, n_img:][tokens.mask[i]].float().mean(0) for i in
-                                                    range(len(h))]).to(h.dtype) for h in layers], 1)
-            p, r = self.heads.focus(h_img, h_lang, lang_mask), self.heads.readiness(pooled_img, pooled_lang)
+            layers = {k: every[k] for k in range(len(every))}  # in layer order, as the cache pools them
+            pooled = [pooled_inputs(layers, i, image_tokens, n_img, tokens.mask[i]) for i in range(len(tokens.spans))]
+            p = self.heads.focus(h_img, h_lang, lang_mask)
+            r = self.heads.readiness(torch.stack([x[0] for x in pooled]), torch.stack([x[1] for x in pooled]))
         else:
             h_img, h_lang = states(every[self.prefix.layer])
             p, r = self.heads(h_img, h_lang, lang_mask, views=len(self.prefix.views), top_k=self.top_k)

@@ -126,6 +126,8 @@ def encode_pairs(encoder, frames: list[dict], pairs: list[dict], batch_size: int
     hidden states are dicts by layer, followed by the pooled inputs of every layer, each (depth, d)."""
     import torch
 
+    from premover_data.backbones.pi05 import pooled_inputs
+
     by_frame = defaultdict(list)
     for pair in pairs:
         by_frame[pair["frame_key"]].append(pair)
@@ -151,12 +153,9 @@ def encode_pairs(encoder, frames: list[dict], pairs: list[dict], batch_size: int
             every = encoder.hidden_layers(embs[rows], masks[rows], tokens, range(encoder.depth))
             for j, (_, pair) in enumerate(chunk):
                 a, e = tokens.spans[j]
-                visible = tokens.mask[j]
-                pooled = [torch.stack([h[j, stored].float().mean(0) for h in every.values()]),
-                          torch.stack([h[j, n_img:][visible].float().mean(0) for h in every.values()])]
                 yield (pair, {k: every[k][j, stored] for k in layers},
                        {k: every[k][j, n_img + a:n_img + e] for k in layers}, (a, e),
-                       *(p.to(every[0].dtype) for p in pooled))
+                       *pooled_inputs(every, j, stored, n_img, tokens.mask[j]))
 
 
 def stored_tensors(images: list, langs: list, width: int, layer: int | None = None) -> dict:

@@ -169,8 +169,9 @@ def measure(heads, frames: Frames, samples, prefixes: Prefixes, out: Path,
         for i, row in enumerate(rows):
             pi, mi = p[i], masks[i]
             info = words[(row["frame_key"], row["prefix_id"])]
-            by_position[info["prefix_words"] - cutoff_words(info)].append(
-                (float(scored.r[i]), bool(decision[i]), focus_gap(pi, len(samples.views))))
+            if model.recipe == "v2":  # Figure 5's inputs: only v2's heads draw it
+                by_position[info["prefix_words"] - cutoff_words(info)].append(
+                    (float(scored.r[i]), bool(decision[i]), focus_gap(pi, len(samples.views))))
             if scored.applies[i]:
                 ious.append(iou(pi >= FOCUS_THRESHOLD, mi))
                 precisions.append(precision_at_k(pi, mi, config.top_k))
