@@ -203,7 +203,7 @@ stages:
           cache: false
     outs:
       - data/eval/focus.png
-  rollout:  # short: 2 steps per token, 40 steps, episodes 15-16 (the paper: 12, the suite's limit, 15-49)
+  rollout:  # a scripted policy (rollout/scripted.py) at the paper's 12 steps per token: 160 acting steps, episodes 15-16
     cmd: >-
       premover-data rollout data/heads/heads.safetensors --params params.yaml:rollout --checkpoint data/backbone
       --out data/rollout
@@ -243,6 +243,7 @@ stages:
           persist: true
       - data/rollout/table.md
       - data/rollout/table.png
+      - data/rollout/split.png
     metrics:  # Table 1: success and wall-clock per protocol
       - data/rollout/metrics.json:
           cache: false

@@ -35,15 +35,17 @@ heads:
   batch_size: 32
   lr: 0.001
   seed: 0
-rollout:  # the closed loop on the tiny policy: one task, two episodes, three protocols, short step limits
+rollout:  # the closed loop, acted by a scripted pick and place (pi05's tiny random policy never succeeds): one task,
+  # two episodes, four protocols at the paper's 12 steps per token, so the table shows the trade-off
   suite: libero_spatial
   tasks: "0"
   episodes: "15,16"
-  protocols: full,naive,premover
+  protocols: full,naive,noun,premover
+  policy: scripted  # rollout/scripted.py; the tiny pi05 and the heads still time premover's start. pi05: it acts
   alpha: 0.2
-  steps_per_token: 2
+  steps_per_token: 12
   delivery: tokens  # the first paper's token clock; typing:50, speaking:150 or schedule:FILE: the revision's
-  max_steps: 40
+  max_steps: 160
   seed: 0
   videos: 1  # episode 15 filmed under each protocol
   workers: 2

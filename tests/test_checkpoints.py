@@ -292,7 +292,11 @@ def test_the_replan_interval_is_the_checkpoints_own(lerobot_checkpoint, backbone
     converted = tmp_path / "converted"
     shutil.copytree(backbone_dir, converted)
     (converted / "openpi_config.json").write_text(json.dumps({"action_horizon": 10}))
-    steps, warned = replan_interval(converted, "openpi")
+    with pytest.raises(ConfigError, match=r"chunk_size 50 disagrees with the action_horizon 10 openpi trained it "
+                                          r"with \(openpi_config.json\): set chunk_size to 10, or pass "
+                                          r"--chunk-mismatch"):
+        replan_interval(converted, "openpi")
+    steps, warned = replan_interval(converted, "openpi", allow_mismatch=True)
     assert steps == 5 and len(warned) == 1
     assert warned[0].startswith("warning: ") and "chunk_size 50 disagrees with the action_horizon 10" in warned[0]
 

@@ -59,6 +59,9 @@ def small_params(folder: Path, backbone: Path) -> None:
                              episodes="15", videos=0, workers=1)
     # the revision's word delivery (fast: a 17-word instruction in 22 steps) and its baselines, through the stages
     params["rollout"].update(delivery="speaking:600", protocols="full,naive,noun,fixed:50,premover")
+    # the revision's Table 2 layout (a DVC matrix: suite x condition), at one condition, two seeds, two methods
+    params["table2"].update(suites=["libero_spatial"], conditions=[{"name": "speaking", "delivery": "speaking:600"}],
+                            tasks="0", max_steps=4, episodes="15", protocols="full,premover", seeds="0,1")
     path.write_text(yaml.safe_dump(params, sort_keys=False))
 
 
@@ -93,6 +96,8 @@ def test_the_real_libero_pipeline_runs_on_two_files_to_the_rollout(subset, backb
     info = json.loads((data / "rollout" / "libero_spatial" / "meta" / "info.json").read_text())
     assert info["details"]["delivery"]["kind"] == "speaking" and info["details"]["heads"]["recipe"] == "v2"
     assert (data / "calibrate" / "libero_spatial" / "plots" / "calibration.json").is_file()
+    table2 = json.loads((data / "table2" / "libero_spatial" / "speaking" / "metrics.json").read_text())
+    assert sorted(table2["seeds"]) == ["0", "1"] and "success_std" in table2["protocols"]["premover"]
     metrics = dvc(folder, "metrics", "show", "--json")
     assert metrics.returncode == 0 and "protocols" in metrics.stdout and "focus_iou" in metrics.stdout
     assert dvc(folder, "status").stdout.strip().endswith("Data and pipelines are up to date.")

@@ -226,6 +226,7 @@ stages:
             persist: true
         - data/calibrate/${key}/table.md
         - data/calibrate/${key}/table.png
+        - data/calibrate/${key}/split.png
         - data/calibrate/${key}/calibration.json
         - data/calibrate/${key}/calibration.png
       metrics:  # Table 1: success and wall-clock per protocol
@@ -283,6 +284,61 @@ stages:
             persist: true
         - data/rollout/${key}/table.md
         - data/rollout/${key}/table.png
+        - data/rollout/${key}/split.png
       metrics:  # Table 1: success and wall-clock per protocol
         - data/rollout/${key}/metrics.json:
             cache: false
+  table2:  # the revision's Table 2 (arXiv 2605.12160, Section 4): typing and speaking, its four methods, three
+    # evaluation seeds, the episodes matched by (seed, task, initial state); premover at its suite's calibrated alpha
+    matrix:
+      suite: ${table2.suites}
+      condition: ${table2.conditions}  # {name, delivery}: data/table2/<suite>/<name>
+    cmd: >-
+      premover-data rollout data/heads/heads.safetensors --checkpoint ${cache.checkpoint}
+      --out data/table2/${item.suite}/${item.condition.name} --suite ${item.suite} --tasks ${table2.tasks}
+      --max-steps ${table2.max_steps} --delivery ${item.condition.delivery} --seeds ${table2.seeds}
+      --episodes ${table2.episodes} --protocol ${table2.protocols}
+      --calibration data/calibrate/${item.suite}/calibration.json --videos 0 --workers ${rollout.workers}
+      --executor ${rollout.executor}
+    deps:
+      - data/calibrate/${item.suite}/calibration.json
+      - data/heads/heads.safetensors
+      - data/heads/config.json
+      - ../../premover_data/rollout
+      - ../../premover_data/stages/rollout.py
+      - ../../premover_data/backbones
+      - ../../premover_data/heads
+      - ../../premover_data/sim
+      - ../../premover_data/sources
+      - ../../premover_data/api.py
+      - ../../premover_data/stages/base.py
+      - ../../premover_data/schema.py
+      - ../../premover_data/io.py
+      - ../../premover_data/executors
+      - ../../premover_data/artifacts
+      - ../../premover_data/cli
+      - ../../premover_data/errors.py
+      - ../../premover_data/paths.py
+      - ../../premover_data/parameters.py
+      - ../../premover_data/benchmarks.py
+      - ../../premover_data/paper.py
+      - ../../premover_data/transforms
+      - ../../premover_data/recipes.py
+      - ../../premover_data/language
+    params:
+      - table2
+      - rollout.workers
+      - rollout.executor
+    outs:
+      - data/table2/${item.suite}/${item.condition.name}/data:
+          persist: true
+      - data/table2/${item.suite}/${item.condition.name}/meta:
+          persist: true
+      - data/table2/${item.suite}/${item.condition.name}/videos:
+          persist: true
+      - data/table2/${item.suite}/${item.condition.name}/table.md
+      - data/table2/${item.suite}/${item.condition.name}/table.png
+      - data/table2/${item.suite}/${item.condition.name}/split.png
+    metrics:  # mean +/- the seeds' standard deviation of success and wall-clock, and each seed's table
+      - data/table2/${item.suite}/${item.condition.name}/metrics.json:
+          cache: false

@@ -48,3 +48,13 @@ rollout:  # the paper's Table 1 (Section 4, Appendix A): tasks 0-9, evaluation e
   videos: 2  # episodes 15 and 16 of each task filmed under every protocol
   workers: 4  # each worker holds its own pi05 (about 7 GB in bf16); --executor ray: one GPU per actor
   executor: local
+table2:  # the revision's Table 2 (arXiv 2605.12160): both deliveries, four methods, three seeds x 35 episodes per task
+  suites: [libero_spatial, libero_object, libero_goal, libero_10]
+  conditions:
+    - {name: typing, delivery: "typing:50"}  # Dhakal et al.'s participant median
+    - {name: speaking, delivery: "speaking:150"}  # Fair-Speech's active-speech median; schedule:FILE for ASR times
+  tasks: 0-9
+  max_steps: 0  # openpi's limit for each suite
+  episodes: 15-49
+  protocols: full,naive,noun,premover  # Full-prompt, Right-away, Noun-triggered, Premover
+  seeds: 0,1,2

@@ -229,6 +229,7 @@ stages:
             persist: true
         - data/rollout/${key}/table.md
         - data/rollout/${key}/table.png
+        - data/rollout/${key}/split.png
       metrics:  # Table 1: success and wall-clock per protocol
         - data/rollout/${key}/metrics.json:
             cache: false

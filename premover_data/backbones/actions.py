@@ -106,18 +106,23 @@ def action_postprocessor(checkpoint: Checkpoint | str | Path, norm_stats: str | 
 OPENPI_REPLAN_STEPS = 5  # openpi's LIBERO client (examples/libero/main.py) and VLA-Arena's openpi evaluator
 
 
-def replan_interval(checkpoint: Checkpoint | str | Path, trained_by: str) -> tuple[int, list[str]]:
+def replan_interval(checkpoint: Checkpoint | str | Path, trained_by: str,
+                    allow_mismatch: bool = False) -> tuple[int, list[str]]:
     """How many actions of each predicted chunk the checkpoint's own evaluation executes before the next forward:
     LeRobot's `n_action_steps` (config.json) for a LeRobot-trained checkpoint, openpi's client's 5 for one converted
-    from openpi; and a warning where the config's chunk disagrees with the horizon openpi trained it with
-    (`action_horizon` in openpi's conversion config, kept as openpi_config.json)."""
+    from openpi. A config whose chunk disagrees with the horizon openpi trained it with (`action_horizon` in
+    openpi's conversion config, kept as openpi_config.json) is refused in one line, or with `allow_mismatch` run as
+    it is, with a warning: LeRobot users report 15-23 points of success lost that way (huggingface/lerobot issues
+    2156, 4614)."""
     checkpoint = resolve(checkpoint)
     facts = checkpoint.facts
     warnings = []
     horizon = checkpoint.openpi_horizon if trained_by == "openpi" else None
     if horizon is not None and horizon != facts.chunk_size:
-        warnings.append(f"warning: {checkpoint}: config.json's chunk_size {facts.chunk_size} disagrees with the "
-                        f"action_horizon {horizon} openpi trained it with ({OPENPI_CONFIG}): set chunk_size to "
-                        f"{horizon}")
+        problem = (f"{checkpoint}: config.json's chunk_size {facts.chunk_size} disagrees with the action_horizon "
+                   f"{horizon} openpi trained it with ({OPENPI_CONFIG})")
+        if not allow_mismatch:
+            raise ConfigError(f"{problem}: set chunk_size to {horizon}, or pass --chunk-mismatch to run it as it is")
+        warnings.append(f"warning: {problem}: set chunk_size to {horizon}")
     steps = facts.n_action_steps if trained_by == "lerobot" else OPENPI_REPLAN_STEPS
     return min(steps, facts.chunk_size), warnings

@@ -167,11 +167,13 @@ def film_frame(obs: dict, premover, method: Resize, visible: str, status: str) -
 
 def run_episode(env, init_state, instruction: str, premover, protocol: Protocol, schedule: Schedule,
                 method: Resize, postprocess, generator: torch.Generator, film: list | None = None,
-                env_seed: int = ENV_SEED, named_at: int | None = None) -> EpisodeRecord:
+                env_seed: int = ENV_SEED, named_at: int | None = None, actor=None) -> EpisodeRecord:
     """Run one episode; an exception inside the simulator or the policy ends it as a failure with its error.
     `postprocess`: the policy's action chunk to the robot's commands (backbones/actions.py). `film`: a list to
     append each step's video frame to (rollout/video.py). `named_at`: the words of the shortest prefix naming the
-    target (the noun-triggered protocol's start)."""
+    target (the noun-triggered protocol's start). `actor`: a policy whose `act(obs, visible)` gives each acting step's
+    robot command in place of pi05's chunks (rollout/scripted.py); pi05 then runs only for a gated protocol's
+    readiness while it holds."""
     prefix = premover.prefix
     prefixes = schedule.prefixes(instruction, prefix.tokenizer)
     clock = schedule.clock(instruction, prefixes)
@@ -185,7 +187,7 @@ def run_episode(env, init_state, instruction: str, premover, protocol: Protocol,
     def forwards(acts: bool) -> bool:
         """Whether the policy runs a forward at a step where the gate `acts` or not: every step while a gated
         protocol holds, else once acting and the plan is spent."""
-        return (protocol.gated and gate.committed_at is None) or (acts and not plan)
+        return (protocol.gated and gate.committed_at is None) or (actor is None and acts and not plan)
 
     def reads(step: int) -> bool:
         """Whether the loop reads the observation it has at the start of `step` (what the step before returns)."""
@@ -215,8 +217,10 @@ def run_episode(env, init_state, instruction: str, premover, protocol: Protocol,
                 record.forwards += 1
                 record.readiness.append(float(out.readiness[0]))
                 record.readiness_steps.append(step)
-                if gate.acts(step, bool(out.ready[0]), clock.visible(step)) and not plan:
+                if gate.acts(step, bool(out.ready[0]), clock.visible(step)) and not plan and actor is None:
                     plan = list(postprocess(out.actions)[0, :schedule.replan_steps])
+            if actor is not None and gate.acts(step) and not plan:
+                plan = [np.asarray(actor.act(obs, visible))]
             acting = gate.committed_at is not None and bool(plan)
             if acting and record.commit_step < 0:
                 record.commit_step, record.commit_tokens = step, clock.visible(step)

@@ -14,7 +14,7 @@ import json
 from pathlib import Path
 
 from premover_data.errors import ConfigError
-from premover_data.paper import PAPER_ALPHA
+from premover_data.paper import PAPER_ALPHA, POLICY_HZ
 from premover_data.rollout.clock import Protocol
 
 PROTOCOLS = tuple(Protocol)
@@ -36,7 +36,10 @@ def table1(rows: list[dict]) -> dict:
                          "success": float(np.mean([r["success"] for r in ran])) if ran else None,
                          "wall_clock_all_s": float(np.mean([r["wall_clock_s"] for r in ran])) if ran else None,
                          "wall_clock_succ_s": float(np.mean(succ)) if succ else None,
-                         "acting_steps_mean": float(np.mean([r["acting_steps"] for r in ran])) if ran else None}
+                         "acting_steps_mean": float(np.mean([r["acting_steps"] for r in ran])) if ran else None,
+                         # the revision's Figure 1: wall-clock split into waiting (held steps) and acting
+                         "waiting_s": float(np.mean([r["held_steps"] for r in ran])) / POLICY_HZ if ran else None,
+                         "acting_s": float(np.mean([r["acting_steps"] for r in ran])) / POLICY_HZ if ran else None}
     full = out.get(Protocol.full, {})
 
     def pct(m, key):
@@ -176,7 +179,16 @@ HEADER = ["Protocol", "Episodes", "Success", "Wall-Clock (All)", "% of full", "W
 def markdown(metrics: dict) -> str:
     lines = ["| " + " | ".join(HEADER) + " |", "|" + "---|" * len(HEADER)]
     lines += ["| " + " | ".join(row) + " |" for row in table_rows(metrics)]
-    return "\n".join(lines) + "\n"
+    caption = [f"{line}." for line in captions(metrics)]
+    return "\n".join(caption + [""] * bool(caption) + lines) + "\n"
+
+
+def captions(metrics: dict) -> list[str]:
+    """What the stage adds above its table: the policy when it is not pi05, the replan interval."""
+    out = [f"Policy: {metrics['policy']}"] if "policy" in metrics else []
+    if metrics.get("replan_steps"):
+        out.append(f"Replan interval: {', '.join(map(str, metrics['replan_steps']))} actions per chunk")
+    return out
 
 
 def table_png(metrics: dict, path: Path) -> None:
@@ -192,6 +204,56 @@ def table_png(metrics: dict, path: Path) -> None:
     fig, ax = plt.subplots(figsize=(10, 0.5 + 0.35 * (len(rows) + 1)))
     ax.axis("off")
     ax.table(cellText=rows, colLabels=HEADER, loc="center", cellLoc="center")
+    if captions(metrics):
+        ax.set_title("\n".join(captions(metrics)), fontsize=9)
     with atomic_path(path) as tmp:
         fig.savefig(tmp, format="png", dpi=120, bbox_inches="tight", metadata={"Software": None})
     plt.close(fig)
+
+
+def split_png(metrics: dict, path: Path) -> None:
+    """The revision's Figure 1 for this run: each protocol's mean wall-clock split into waiting for the instruction
+    (held steps) and acting, stacked."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from premover_data.io import atomic_path
+
+    ran = {p: m for p, m in metrics["protocols"].items() if m["episodes"]}
+    fig, ax = plt.subplots(figsize=(7, 0.8 + 0.45 * len(ran)))
+    names = list(ran)[::-1]
+    waiting = [ran[p]["waiting_s"] for p in names]
+    ax.barh(names, waiting, color="0.7", label="waiting for the instruction")
+    ax.barh(names, [ran[p]["acting_s"] for p in names], left=waiting, color="tab:blue", label="acting")
+    ax.set_xlabel("mean wall-clock per episode (s)")
+    ax.set_title("\n".join(["Wall-clock: waiting and acting", *captions(metrics)]), fontsize=9)
+    ax.legend(loc="lower right", fontsize=8)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, format="png", dpi=120, bbox_inches="tight", metadata={"Software": None})
+    plt.close(fig)
+
+
+def write_report(out: Path, rows: list[dict], seeded: bool, policy: str | None) -> tuple[dict, dict]:
+    """The stage's report files from its episodes' rows: a calibration sweep's (calibration.json, its DVC plot and
+    picture) where one ran, metrics.json, table.md, table.png and split.png; (metrics, sweep). `policy`: who acted
+    when it was not pi05, said above the table."""
+    from premover_data.io import write_json_atomic, write_text_atomic
+
+    sweep = calibration(rows)
+    if sweep:
+        write_json_atomic(out / "calibration.json", sweep)
+        write_json_atomic(out / "plots" / "calibration.json",  # the curve as DVC plots reads it
+                          [{"protocol": p, **m} for p, c in sweep.items() for m in c["settings"]])
+        calibration_png(sweep, out / "calibration.png")
+    metrics = (seeded_table1 if seeded else table1)(chosen_rows(rows, sweep))
+    metrics["calibration"] = {p: c["chosen"] for p, c in sweep.items()}
+    metrics["replan_steps"] = sorted({r["replan_steps"] for r in rows})  # actions per chunk, in the table too
+    if policy:
+        metrics["policy"] = policy
+    write_json_atomic(out / "metrics.json", metrics)
+    write_text_atomic(out / "table.md", markdown(metrics))
+    table_png(metrics, out / "table.png")
+    split_png(metrics, out / "split.png")
+    return metrics, sweep

@@ -9,7 +9,8 @@ travel as (dtype, shape, bytes)), so the two sides' numpy versions need not agre
 Requests: {"op": "make", "bddl": path, "camera_size": n, "env_kwargs": {...}}, {"op": "seed", "seed": n},
 {"op": "reset"}, {"op": "set_init_state", "state": array}, {"op": "step", "action": [7 floats], "render": bool},
 {"op": "close"}.
-Replies: {"obs": {key: array}, "reward": float, "done": bool} or {"error": "Type: message"}. As in LIBERO's process
+Replies: {"obs": {key: array}, "reward": float, "done": bool} or {"error": "Type: message"}; `obs` holds the cameras,
+the robot's state and each object's position (a scripted policy's: rollout/scripted.py). As in LIBERO's process
 (sim/rollout_calls.py): every reset draws as the first one does, and a step with `render` false renders no camera
 and its `obs` has no picture.
 
@@ -28,6 +29,11 @@ import sys
 
 OBS_KEYS = ("agentview_image", "robot0_eye_in_hand_image", "robot0_eef_pos", "robot0_eef_quat",
             "robot0_gripper_qpos")
+
+
+def object_position(key: str) -> bool:
+    """An object's position observable (`<instance>_pos`): what a scripted policy reads (rollout/scripted.py)."""
+    return key.endswith("_pos") and not key.startswith("robot0_") and "_to_" not in key
 
 
 def pack(value):
@@ -99,8 +105,8 @@ def serve(requests, replies) -> None:
                     obs, reward, done, _ = step(env, request["action"], request.get("render", True))
                 else:
                     raise ValueError(f"unknown request {op!r}")
-                send(replies, {"obs": {k: np.asarray(obs[k]) for k in OBS_KEYS if k in obs}, "reward": float(reward),
-                               "done": bool(done)})
+                kept = {k: np.asarray(obs[k]) for k in obs if k in OBS_KEYS or object_position(k)}
+                send(replies, {"obs": kept, "reward": float(reward), "done": bool(done)})
         except Exception as exc:  # noqa: BLE001 - the client records it as the episode's error
             text = str(exc).splitlines()[0] if str(exc) else ""
             send(replies, {"error": f"{exc.__class__.__name__}: {text}"})

@@ -36,19 +36,20 @@ from premover_data.benchmarks import SIMULATORS
 from premover_data.errors import ConfigError
 from premover_data.executors.devices import pick_device
 from premover_data.executors.threads import DEFAULT_THREADS, torch_threads
-from premover_data.io import sha256_file, write_json_atomic, write_text_atomic
+from premover_data.io import sha256_file
 from premover_data.paper import PAPER_ALPHA, STEPS_PER_TOKEN, V2_START_UPDATES
 from premover_data.parameters import param
 from premover_data.rollout.clock import Protocol, StreamingClock
 from premover_data.rollout.delivery import Delivery
-from premover_data.rollout.report import (PROTOCOLS, calibrated, calibration, calibration_png, chosen_rows, markdown,
-                                          seeded_table1, table1, table_png)
+from premover_data.rollout.report import PROTOCOLS, calibrated, write_report
+from premover_data.rollout.scripted import Actor, Grounding, ScriptedPolicy
 from premover_data.rollout.tasks import Simulator, evaluation_env_seed, suite_tasks
 from premover_data.schema import ROLLOUT_EPISODES, ROLLOUT_EPISODES_SEEDED
 from premover_data.stages.base import Job, Plan, Report, Run, ShardResult, Stage, check_choices, check_threads
 from premover_data.transforms.resize import Resize
 
 TABLE1 = (Protocol.full, Protocol.naive, Protocol.premover)
+SCRIPTED = "scripted pick and place (rollout/scripted.py), not pi05: pi05 and the heads time the gated start only"
 
 
 @dataclass(frozen=True)
@@ -85,8 +86,15 @@ class RolloutConfig:
                                     "revision's typing:50 and speaking:150), schedule:FILE (recorded per-word "
                                     "arrival times: rollout/delivery.py). Simulated time at the control rate.",
                           added=True)
+    policy: Actor = param(Actor.pi05, "Who acts: pi05 (the checkpoint), or scripted: a pick-and-place script "
+                                      "that grounds the visible prefix with the referent rules (rollout/scripted.py)"
+                                      ", so that episodes succeed; pi05 and the heads still time premover's and "
+                                      "gate's start. Its tables say so: not pi05.", added=True)
     replan_steps: int = param(0, "Actions executed per predicted chunk; 0: the checkpoint's own evaluation's "
                                  "(openpi's client: 5; LeRobot: the config's n_action_steps).", min=0)
+    chunk_mismatch: bool = param(False, "Run a checkpoint whose config.json chunk_size disagrees with the "
+                                        "action_horizon openpi trained it with (openpi_config.json), with a warning; "
+                                        "refused otherwise.", added=True)
     max_steps: int = param(0, "The acting budget: every protocol's horizon is the prompt's typing window plus "
                               "this; 0: the suite's (LIBERO: openpi's 220, 280, 300, 520, 400; VLA-Arena: its "
                               "evaluator's 300, 600 for long_horizon above level 0).", min=0)
@@ -245,8 +253,8 @@ class RolloutStage(Stage[RolloutConfig]):
             raise ConfigError(f"--top-k: {self.heads_file} are recipe v2's heads, whose readiness is an MLP's score "
                               f"with no K")
         actions = action_postprocessor(checkpoint, config.norm_stats or None)
-        replan, notes = replan_interval(checkpoint, checkpoint.trained_by)
-        replan = config.replan_steps or replan
+        replan, notes = replan_interval(checkpoint, checkpoint.trained_by, config.chunk_mismatch)
+        replan = 1 if config.policy == Actor.scripted else config.replan_steps or replan  # a script acts per step
         tasks = suite_tasks(config.suite)
         delivery = config.instruction_delivery
         jobs = []
@@ -280,6 +288,7 @@ class RolloutStage(Stage[RolloutConfig]):
                            "transforms": {**observation_transforms(Resize(prompt_format.trained_by)),
                                           "action": actions.describe()},
                            **({"delivery": delivery.describe()} if delivery.kind != "tokens" else {}),
+                           **({"policy": SCRIPTED} if config.policy == Actor.scripted else {}),
                            **({"heads": {"recipe": "v2", "layers": identity["layers"],
                                          "start": f"ready at {V2_START_UPDATES} consecutive prefix updates with "
                                                   f"distinct visible token counts"}} if v2 else {})})
@@ -307,6 +316,8 @@ class RolloutStage(Stage[RolloutConfig]):
         env_seed = evaluation_env_seed(env_seed, work["seed"]) if "seed" in work else env_seed
         generator = episode_noise(seed, work["task"], work["episode"])
         film = [] if work["film"] else None
+        actor = (ScriptedPolicy(Grounding.of(task, (seed, work["task"], work["episode"])), instruction)
+                 if config.policy == Actor.scripted else None)
         schedule = Schedule(config.steps_per_token, config.max_steps or task.max_steps, work["replan_steps"],
                             config.commit_on_full_prompt, render_every_step=config.render_every_step,
                             delivery=worker.delivery)
@@ -318,7 +329,7 @@ class RolloutStage(Stage[RolloutConfig]):
         if env is not None:
             record = run_episode(env, init, instruction, premover, protocol, schedule,
                                  Resize(PromptFormat(work["prompt_format"]).trained_by), postprocess, generator,
-                                 film=film, env_seed=env_seed, named_at=work.get("named_at"))
+                                 film=film, env_seed=env_seed, named_at=work.get("named_at"), actor=actor)
         row = {"suite": task.suite, "task_index": work["task_index"], "task": work["task"],
                "episode": work["episode"], "protocol": str(protocol), "alpha": premover.alpha,
                "top_k": premover.top_k, "instruction": instruction,
@@ -356,17 +367,8 @@ class RolloutStage(Stage[RolloutConfig]):
 
         rows = [r for res in results for r in pq.read_table(self.out / next(iter(res.files))).to_pylist()]
         (self.out / Path(paths.VIDEO).parent).mkdir(exist_ok=True)  # there when nothing is filmed: a DVC output
-        sweep = calibration(rows)
-        if sweep:
-            write_json_atomic(self.out / "calibration.json", sweep)
-            write_json_atomic(self.out / "plots" / "calibration.json",  # the curve as DVC plots reads it
-                              [{"protocol": p, **m} for p, c in sweep.items() for m in c["settings"]])
-            calibration_png(sweep, self.out / "calibration.png")
-        metrics = (seeded_table1 if self.config.seeds else table1)(chosen_rows(rows, sweep))
-        metrics["calibration"] = {p: c["chosen"] for p, c in sweep.items()}
-        write_json_atomic(self.out / "metrics.json", metrics)
-        write_text_atomic(self.out / "table.md", markdown(metrics))
-        table_png(metrics, self.out / "table.png")
+        metrics, sweep = write_report(self.out, rows, bool(self.config.seeds),
+                                      SCRIPTED if self.config.policy == Actor.scripted else None)
         measured = [r.timing["seconds_per_forward"] for r in results if "seconds_per_forward" in r.timing]
         simulated = {key: sum(r.timing.get(key, 0) for r in results)
                      for key in ("simulator_seconds", "simulator_steps", "rendered_steps")}
