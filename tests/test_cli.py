@@ -147,8 +147,9 @@ def test_params_yaml_documents_the_config_defaults():
     configs = {"demos": DemosConfig(), "replay": ReplayConfig(), "prefixes": PrefixesConfig(),
                "cache": CacheConfig(), "heads": TrainConfig(), "rollout": RolloutConfig()}
     overrides = {("heads", "lr"): 1e-3, ("demos", "workers"): 2, ("replay", "workers"): 2, ("cache", "workers"): 2,
-                 ("rollout", "episodes"): "15,16", ("rollout", "steps_per_token"): 2, ("rollout", "max_steps"): 40,
-                 ("rollout", "workers"): 2, ("rollout", "videos"): 1}
+                 ("rollout", "episodes"): "15,16", ("rollout", "max_steps"): 160, ("rollout", "policy"): "scripted",
+                 ("rollout", "protocols"): "full,naive,noun,premover", ("rollout", "workers"): 2,
+                 ("rollout", "videos"): 1}
     for section, values in params.items():
         if section == "backbone":
             assert values == {"seed": 0}

@@ -290,7 +290,8 @@ def test_table1_counts_errored_episodes_apart_and_never_committed_ones_in_their_
 
     def row(protocol, success, steps, commit=0, error=None):
         return {"protocol": protocol, "suite": "libero_spatial", "success": success, "wall_clock_s": steps / 13.0,
-                "commit_step": commit, "acting_steps": steps - max(commit, 0), "error": error}
+                "commit_step": commit, "acting_steps": steps - max(commit, 0), "held_steps": max(commit, 0),
+                "error": error}
 
     rows = [row("full", True, 260, 72), row("full", False, 292, 72),
             row("premover", True, 130, 20), row("premover", False, 292, -1),
@@ -302,6 +303,9 @@ def test_table1_counts_errored_episodes_apart_and_never_committed_ones_in_their_
     assert premover["wall_clock_all_pct_of_full"] == pytest.approx(100 * (130 + 292) / (260 + 292))
     assert premover["wall_clock_succ_pct_of_full"] == pytest.approx(100 * 130 / 260)
     assert (full["errors"], full["never_committed"], full["acting_steps_mean"]) == (0, 0, (188 + 220) / 2)
+    # Figure 1's split: waiting (held) and acting seconds, which add up to the wall-clock
+    assert (full["waiting_s"], full["acting_s"]) == (pytest.approx(72 / 13), pytest.approx((188 + 220) / 2 / 13))
+    assert full["waiting_s"] + full["acting_s"] == pytest.approx(full["wall_clock_all_s"])
     assert markdown(table1(rows)).splitlines()[3].endswith("| 1 | 1 |")
     only_errors = table1([row("naive", False, 0, error="X: y")])["protocols"]["naive"]
     assert only_errors["success"] is None and only_errors["errors"] == 1
