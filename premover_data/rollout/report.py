@@ -187,7 +187,7 @@ def captions(metrics: dict) -> list[str]:
     """What the stage adds above its table: the policy when it is not pi05, the replan interval."""
     out = [f"Policy: {metrics['policy']}"] if "policy" in metrics else []
     if metrics.get("replan_steps"):
-        out.append(f"Replan interval: {', '.join(map(str, metrics['replan_steps']))} actions per chunk")
+        out.append(f"Replan interval (actions executed per chunk): {', '.join(map(str, metrics['replan_steps']))}")
     return out
 
 
