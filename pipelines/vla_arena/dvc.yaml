@@ -233,3 +233,56 @@ stages:
       metrics:  # Table 1: success and wall-clock per protocol
         - data/rollout/${key}/metrics.json:
             cache: false
+  table2:  # the revision's VLA-Arena row of Table 2 (arXiv 2605.12160, Section 4): speaking, its four methods,
+    # three evaluation seeds, the episodes matched by (seed, task, episode)
+    foreach: ${rollout.suites}
+    do:
+      cmd: >-
+        premover-data rollout data/heads/heads.safetensors --checkpoint ${cache.checkpoint}
+        --out data/table2/${key} --suite ${key}/level_${item.level} --tasks ${item.tasks} --max-steps ${item.max_steps}
+        --delivery ${table2.delivery} --seeds ${table2.seeds} --episodes ${rollout.episodes}
+        --protocol ${table2.protocols} --alpha ${rollout.alpha} --videos 0 --workers ${rollout.workers}
+        --executor ${rollout.executor}
+      deps:
+        - data/heads/heads.safetensors
+        - data/heads/config.json
+        - ../../premover_data/rollout
+        - ../../premover_data/stages/rollout.py
+        - ../../premover_data/backbones
+        - ../../premover_data/heads
+        - ../../premover_data/sim
+        - ../../premover_data/sources
+        - ../../premover_data/api.py
+        - ../../premover_data/stages/base.py
+        - ../../premover_data/schema.py
+        - ../../premover_data/io.py
+        - ../../premover_data/executors
+        - ../../premover_data/artifacts
+        - ../../premover_data/cli
+        - ../../premover_data/errors.py
+        - ../../premover_data/paths.py
+        - ../../premover_data/parameters.py
+        - ../../premover_data/benchmarks.py
+        - ../../premover_data/paper.py
+        - ../../premover_data/transforms
+        - ../../premover_data/recipes.py
+        - ../../premover_data/language
+      params:
+        - table2
+        - rollout.episodes
+        - rollout.alpha
+        - rollout.workers
+        - rollout.executor
+      outs:
+        - data/table2/${key}/data:
+            persist: true
+        - data/table2/${key}/meta:
+            persist: true
+        - data/table2/${key}/videos:
+            persist: true
+        - data/table2/${key}/table.md
+        - data/table2/${key}/table.png
+        - data/table2/${key}/split.png
+      metrics:  # mean +/- the seeds' standard deviation of success and wall-clock, and each seed's table
+        - data/table2/${key}/metrics.json:
+            cache: false

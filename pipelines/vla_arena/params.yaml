@@ -55,3 +55,7 @@ rollout:  # the paper's VLA-Arena table (Section 4): the 11 suites at level 1, 5
   videos: 2
   workers: 4
   executor: local
+table2:  # the revision's VLA-Arena row of Table 2 (arXiv 2605.12160): the suites and tasks above, speaking only
+  delivery: speaking:150  # Fair-Speech's active-speech median; schedule:FILE for a recogniser's word times
+  protocols: full,naive,noun,premover  # Full-prompt, Right-away, Noun-triggered, Premover
+  seeds: 0,1,2
