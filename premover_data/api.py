@@ -152,6 +152,13 @@ def evaluate(heads_file: Path, hidden_dir: Path, frames_dir: Path, prefixes_dir:
     return run(Path(heads_file), Path(hidden_dir), Path(frames_dir), Path(prefixes_dir), Path(out), config)
 
 
+def show_rates(sweep_dir: Path, out: Path) -> tuple[Path, Path]:
+    """The rate sweep's rates.json and rates.png from rollouts at several word rates (show.py)."""
+    from premover_data.show import rate_sweep_files
+
+    return rate_sweep_files(Path(sweep_dir), Path(out))
+
+
 def show_frames(frames_dir: Path, out: Path, count: int = 4) -> Path:
     """A PNG grid of a few frames: RGB, target coverage, the patch mask over the RGB, per view."""
     from premover_data.show import frames_grid

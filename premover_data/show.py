@@ -112,3 +112,64 @@ def focus_grid(frames: Frames, maps: dict[str, np.ndarray], out_png: Path, count
         rows.append((f"{row['frame_key']}  targets: {', '.join(row['targets'])}", tiles))
     return _figure(rows, [f"{v}: {kind}" for v in views for kind in ("RGB", "focus map", f"p >= {threshold}",
                                                                        "target mask")], out_png)
+
+
+def rate_sweep(sweep_dir: Path) -> list[dict]:
+    """The revision's rate sweep (Figure 6) from rollouts at several word rates, one folder each under `sweep_dir`
+    (`--delivery typing:WPM` or `speaking:WPM`): a row per rate, with each protocol's success and mean wall-clock
+    (`<protocol>_success`, `<protocol>_wall_s`, and their seed-level spread where the rollout ran several seeds),
+    ordered by rate. A folder without a finished rollout at a word rate is one line."""
+    import json
+
+    rows = []
+    for run in sorted(p for p in Path(sweep_dir).iterdir() if p.is_dir()):
+        try:
+            delivery = json.loads((run / "meta" / "info.json").read_text())["details"]["delivery"]
+            metrics = json.loads((run / "metrics.json").read_text())["protocols"]
+            wpm = float(delivery["wpm"])
+        except (OSError, ValueError, KeyError) as exc:
+            raise ArtifactError(f"{run}: not a finished rollout at a word rate (--delivery typing:WPM or "
+                                f"speaking:WPM): {exc.__class__.__name__} {exc}") from None
+        row = {"wpm": wpm, "delivery": delivery["kind"]}
+        for protocol, m in metrics.items():
+            row[f"{protocol}_success"], row[f"{protocol}_wall_s"] = m["success"], m["wall_clock_all_s"]
+            if "success_std" in m:
+                row[f"{protocol}_success_std"], row[f"{protocol}_wall_s_std"] = m["success_std"], m[
+                    "wall_clock_all_s_std"]
+        rows.append(row)
+    if not rows:
+        raise ArtifactError(f"{sweep_dir}: no rollout folders to sweep")
+    return sorted(rows, key=lambda r: r["wpm"])
+
+
+def rate_sweep_files(sweep_dir: Path, out: Path) -> tuple[Path, Path]:
+    """`rates.json` (`rate_sweep`'s rows, the file DVC plots) and `rates.png` (success and wall-clock against
+    words a minute, a line per protocol) under `out`."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from premover_data.io import atomic_path, write_json_atomic
+
+    rows = rate_sweep(sweep_dir)
+    protocols = [k.removesuffix("_success") for k in rows[0] if k.endswith("_success")]
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.6))
+    wpm = [r["wpm"] for r in rows]
+    for protocol in protocols:
+        for ax, key, scale in ((axes[0], "success", 100), (axes[1], "wall_s", 1)):
+            values = [r.get(f"{protocol}_{key}") for r in rows]
+            values = [np.nan if v is None else v * scale for v in values]
+            ax.plot(wpm, values, marker="o", label=protocol)
+            if f"{protocol}_{key}_std" in rows[0]:
+                std = np.array([r[f"{protocol}_{key}_std"] or 0.0 for r in rows]) * scale
+                ax.fill_between(wpm, np.array(values) - std, np.array(values) + std, alpha=0.2)
+    axes[0].set(xlabel="words a minute", ylabel="success (%)", title="success against rate")
+    axes[1].set(xlabel="words a minute", ylabel="mean wall-clock (s)", title="wall-clock against rate")
+    axes[0].legend(fontsize=8)
+    out = Path(out)
+    write_json_atomic(out / "rates.json", rows)
+    with atomic_path(out / "rates.png") as tmp:
+        fig.savefig(tmp, format="png", dpi=120, bbox_inches="tight", metadata={"Software": None})
+    plt.close(fig)
+    return out / "rates.json", out / "rates.png"

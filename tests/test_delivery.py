@@ -96,3 +96,47 @@ def test_where_the_fixed_fractions_and_the_noun_triggered_protocol_start():
     # word 9 (1-based) arrives at 9.6 s: the check at step ceil(124.8) = 125
     assert [gate.acts(s) for s in (124, 125, 126)] == [False, True, True] and gate.committed_at == 125
     assert Protocol.fixed_25.fraction == 25 and Protocol.noun.fraction is None and not Protocol.noun.gated
+
+
+def test_noun_triggered_starts_where_the_growing_prefix_first_names_the_target_on_every_task():
+    """On LIBERO's 130 tasks and VLA-Arena's 55 level-1 ones: the noun-triggered protocol starts at the referent
+    rules' named word (`RolloutTask.named_at`, from the whole instruction), in words, and in tokens at the first
+    token prefix holding those words whole; run on the growing prefix alone, the rules name the target there too,
+    except on three tasks, where a shorter phrase names it earlier."""
+    import warnings
+
+    from premover_data.backbones.tokenizer import SplintrGemma
+    from premover_data.language.referents import ReferentWarning, find_referent
+    from premover_data.rollout.tasks import suite_tasks
+    from premover_data.sources.bddl import read_bddl
+    from premover_data.sources.vla_arena import default_tasks_root, task_bddl_files
+
+    arena = sorted({f"{f.parent.parent.name}/{f.parent.name}" for f in task_bddl_files(default_tasks_root())
+                    if f.parent.name == "level_1"})
+    tasks = [t for s in ("libero_spatial", "libero_object", "libero_goal", "libero_10", "libero_90", *arena)
+             for t in suite_tasks(s)]
+    assert len(tasks) == 130 + 55
+    tokenizer = SplintrGemma()
+    earlier = {}  # a shorter phrase names the target on the prefix before the instruction's own phrase is complete
+    for task in tasks:
+        manipulated = read_bddl(task.bddl).manipulated
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", ReferentWarning)
+            named_at = task.named_at
+        words = prompt_prefixes(task.instruction, None, "words")
+        online = next(k for k, text in enumerate(words) if text and find_referent(text, manipulated))
+        assert start_units(Protocol.noun, words, named_at) == named_at >= online, task.name
+        if online < named_at:
+            earlier[task.name] = " ".join(words[named_at].split()[online:])
+        tokens = prompt_prefixes(task.instruction, tokenizer)
+        k = start_units(Protocol.noun, tokens, named_at)
+        named = words[named_at].split()
+        assert tokens[k].split()[:named_at] == named, task.name
+        assert tokens[k - 1].split()[:named_at] != named, task.name  # the token before leaves the name unfinished
+    # the rules take the instruction's most specific phrase for the target ("cream cheese box", "top drawer"), so
+    # on three tasks a shorter one ("cream cheese", the first "drawer") names it on a prefix before: noun waits for it
+    assert earlier == {
+        "LIVING_ROOM_SCENE2_put_both_the_cream_cheese_box_and_the_butter_in_the_basket": "box",
+        "LIVING_ROOM_SCENE1_pick_up_the_cream_cheese_box_and_put_it_in_the_basket": "box",
+        "KITCHEN_SCENE4_close_the_bottom_drawer_of_the_cabinet_and_open_the_top_drawer":
+            "of the cabinet and open the top drawer"}

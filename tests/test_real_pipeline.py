@@ -62,6 +62,8 @@ def small_params(folder: Path, backbone: Path) -> None:
     # the revision's Table 2 layout (a DVC matrix: suite x condition), at one condition, two seeds, two methods
     params["table2"].update(suites=["libero_spatial"], conditions=[{"name": "speaking", "delivery": "speaking:600"}],
                             tasks="0", max_steps=4, episodes="15", protocols="full,premover", seeds="0,1")
+    # the rate sweep (Figure 6) at two rates, and its plot
+    params["sweep"].update(tasks="0", max_steps=4, rates=[300, 600], seeds="0")
     path.write_text(yaml.safe_dump(params, sort_keys=False))
 
 
@@ -98,6 +100,8 @@ def test_the_real_libero_pipeline_runs_on_two_files_to_the_rollout(subset, backb
     assert (data / "calibrate" / "libero_spatial" / "plots" / "calibration.json").is_file()
     table2 = json.loads((data / "table2" / "libero_spatial" / "speaking" / "metrics.json").read_text())
     assert sorted(table2["seeds"]) == ["0", "1"] and "success_std" in table2["protocols"]["premover"]
+    rates = json.loads((data / "sweep" / "rates.json").read_text())
+    assert [r["wpm"] for r in rates] == [300.0, 600.0] and {"full_success", "premover_wall_s"} <= set(rates[0])
     metrics = dvc(folder, "metrics", "show", "--json")
     assert metrics.returncode == 0 and "protocols" in metrics.stdout and "focus_iou" in metrics.stdout
     assert dvc(folder, "status").stdout.strip().endswith("Data and pipelines are up to date.")

@@ -64,16 +64,19 @@ def our_episode(heads_file, checkpoint, budget: int):
     return record, env
 
 
-def reference_episode(heads_file, checkpoint, tmp_path, max_requests: int, timeout: float) -> dict:
-    """VLA-Arena's evaluator against our server, each in its own process; both stopped whatever happens."""
-    task = task0()
+def reference_episode(heads_file, checkpoint, tmp_path, max_requests: int, timeout: float, task=None,
+                      actions: Path | None = None) -> dict:
+    """VLA-Arena's evaluator against our server, each in its own process; both stopped whatever happens. The
+    server serves the policy, or the recorded `actions`."""
+    task = task or task0()
     init, _ = task.start(EPISODE)
     np.save(tmp_path / "init.npy", np.asarray(init))
+    policy = (["--actions", str(actions)] if actions is not None else
+              [str(heads_file), "--checkpoint", str(checkpoint), "--seed", str(SEED), "--task", task.name,
+               "--episode", str(EPISODE)])
     server = subprocess.Popen(
-        [sys.executable, "-m", "premover_data.rollout.openpi_server", str(heads_file), "--checkpoint",
-         str(checkpoint), "--seed", str(SEED), "--task", task.name, "--episode", str(EPISODE), "--max-requests",
-         str(max_requests), "--timeout", str(timeout)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-        cwd=ROOT)
+        [sys.executable, "-m", "premover_data.rollout.openpi_server", *policy, "--max-requests", str(max_requests),
+         "--timeout", str(timeout)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)
     try:
         line: list = []
         reader = threading.Thread(target=lambda: line.append(server.stdout.readline()), daemon=True)
@@ -84,7 +87,7 @@ def reference_episode(heads_file, checkpoint, tmp_path, max_requests: int, timeo
         out = tmp_path / "reference.json"
         driver = subprocess.run(
             [str(arena_python()), str(DRIVER), "--port", str(port), "--bddl", str(task.bddl), "--init",
-             str(tmp_path / "init.npy"), "--prompt", task.instruction, "--out", str(out)],
+             str(tmp_path / "init.npy"), "--prompt", task.instruction, "--out", str(out), "--suite", task.suite],
             capture_output=True, text=True, timeout=timeout, cwd=ROOT)
         assert driver.returncode == 0, driver.stderr[-3000:]
         return {**json.loads(out.read_text()), "log": driver.stderr}
@@ -138,6 +141,40 @@ def test_a_whole_episode_matches_vla_arenas_openpi_evaluator(heads_file, backbon
     assert len(reference["actions"]) == 10 + 300 and not reference["success"]
     compare(ours, env, reference, acting=300)
     assert not ours.success and ours.steps == ours.horizon == 300 and ours.forwards == 60
+
+
+def test_an_episode_that_succeeds_succeeds_in_vla_arenas_openpi_evaluator_at_the_same_step(heads_file, backbone_dir,
+                                                                                            tmp_path):
+    """The scripted policy's episode (rollout/scripted.py: whole prompt, libero_object task 0, initial state 15) in
+    VLA-Arena's simulator through our loop succeeds; its actions, served as a recording through our openpi server,
+    drive VLA-Arena's evaluator (its loop, its simulator, its success check) to the same robot at every step and
+    to its success at the same step, where its loop stops."""
+    from premover_data.rollout.episode import Schedule, episode_noise, run_episode
+    from premover_data.rollout.policy import load_premover
+    from premover_data.rollout.scripted import Grounding, ScriptedPolicy
+    from premover_data.rollout.tasks import suite_tasks
+    from premover_data.sim.remote import RemoteEnv
+    from premover_data.transforms.resize import Resize
+
+    arena_or_skip()
+    task = suite_tasks("libero_object")[0]
+    init, env_seed = task.start(EPISODE)
+    premover, postprocess = load_premover(heads_file, str(backbone_dir), "cpu")
+    schedule = Schedule(steps_per_token=0, acting_budget=280)  # openpi's libero_object limit, the evaluator's
+    env = Recorded(RemoteEnv(task.bddl, camera_size=256, horizon=schedule.simulator_steps(StreamingClock(40, 0))))
+    try:
+        ours = run_episode(env, init, task.instruction, premover, Protocol.full, schedule, Resize.openpi, postprocess,
+                           episode_noise(SEED, task.name, EPISODE), env_seed=env_seed,
+                           actor=ScriptedPolicy(Grounding.of(task, (SEED, task.name, EPISODE)), task.instruction))
+    finally:
+        env.close()
+    assert ours.success and ours.steps < ours.horizon and env.done.index(True) == len(env.done) - 1
+    np.save(tmp_path / "actions.npy", np.asarray(env.actions[10:]))  # after the 10 settle steps
+    reference = reference_episode(None, None, tmp_path, max_requests=1 << 30, timeout=600, task=task,
+                                  actions=tmp_path / "actions.npy")
+    assert reference["success"] and reference["wait_steps"] == 10
+    assert reference["actions"] == env.actions and reference["eef_pos"] == env.eef_pos
+    assert reference["done"] == env.done  # true first at our last step, where both loops stop
 
 
 # --- LeRobot 0.6.1's own LIBERO evaluation ------------------------------------------------------------------------

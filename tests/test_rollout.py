@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 import torch
 
-from premover_data.errors import ConfigError
+from premover_data.errors import ArtifactError, ConfigError
 from premover_data.rollout.clock import Gate, Protocol, StreamingClock
 
 
@@ -520,3 +520,41 @@ def test_word_delivery_and_the_revisions_baselines_on_the_scripted_clock(premove
         assert (record.commit_step, record.horizon, record.prompt_tokens) == (commit, 33, 5), protocol
         words = min(5, commit * 150 // (60 * 13) + 1)  # visible at the commit step
         assert record.commit_tokens == words and prompts[0] == " ".join("pick up the black bowl".split()[:words])
+
+
+def test_the_rate_sweep_joins_rollouts_at_several_rates_in_rate_order(tmp_path):
+    """`premover-data show rates`: a row per rollout folder, ordered by words a minute (not by folder name), each
+    protocol's success and wall-clock and, from a seeded rollout, their spread; a folder that is not a finished
+    rollout at a word rate is one line."""
+    import json
+
+    from typer.testing import CliRunner
+
+    from premover_data.cli.app import app
+
+    def rollout(name, wpm, full, premover, std=None):
+        run = tmp_path / "sweep" / name
+        (run / "meta").mkdir(parents=True)
+        (run / "meta" / "info.json").write_text(json.dumps({"details": {"delivery": {"kind": "typing", "wpm": wpm}}}))
+        protocols = {p: {"success": s, "wall_clock_all_s": w,
+                         **({"success_std": std, "wall_clock_all_s_std": std} if std is not None else {})}
+                     for p, (s, w) in (("full", full), ("premover", premover))}
+        (run / "metrics.json").write_text(json.dumps({"protocols": protocols}))
+
+    rollout("150", 150.0, (1.0, 12.0), (0.5, 9.0), std=0.25)
+    rollout("50", 50.0, (1.0, 20.0), (0.75, 15.0), std=0.0)
+    done = CliRunner().invoke(app, ["show", "rates", str(tmp_path / "sweep"), "--out", str(tmp_path / "out")])
+    assert done.exit_code == 0, done.output
+    rows = json.loads((tmp_path / "out" / "rates.json").read_text())
+    assert rows == [
+        {"wpm": 50.0, "delivery": "typing", "full_success": 1.0, "full_wall_s": 20.0, "full_success_std": 0.0,
+         "full_wall_s_std": 0.0, "premover_success": 0.75, "premover_wall_s": 15.0, "premover_success_std": 0.0,
+         "premover_wall_s_std": 0.0},
+        {"wpm": 150.0, "delivery": "typing", "full_success": 1.0, "full_wall_s": 12.0, "full_success_std": 0.25,
+         "full_wall_s_std": 0.25, "premover_success": 0.5, "premover_wall_s": 9.0, "premover_success_std": 0.25,
+         "premover_wall_s_std": 0.25}]
+    assert (tmp_path / "out" / "rates.png").stat().st_size > 10_000
+    (tmp_path / "sweep" / "tokens").mkdir()
+    bad = CliRunner().invoke(app, ["show", "rates", str(tmp_path / "sweep")])
+    assert isinstance(bad.exception, ArtifactError) and "\n" not in str(bad.exception)
+    assert str(bad.exception).startswith(f"{tmp_path / 'sweep' / 'tokens'}: not a finished rollout at a word rate")

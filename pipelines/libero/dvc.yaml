@@ -342,3 +342,85 @@ stages:
     metrics:  # mean +/- the seeds' standard deviation of success and wall-clock, and each seed's table
       - data/table2/${item.suite}/${item.condition.name}/metrics.json:
           cache: false
+  sweep:  # the revision's rate sweep (Figure 6): Full-prompt and Premover under uniform text at 25..200 words a
+    # minute on one suite, three seeds; `sweep-plot` joins them
+    foreach: ${sweep.rates}
+    do:
+      cmd: >-
+        premover-data rollout data/heads/heads.safetensors --checkpoint ${cache.checkpoint}
+        --out data/sweep/runs/${item} --suite ${sweep.suite} --tasks ${sweep.tasks} --max-steps ${sweep.max_steps}
+        --delivery ${sweep.delivery}:${item} --seeds ${sweep.seeds} --episodes ${rollout.episodes}
+        --protocol ${sweep.protocols} --calibration data/calibrate/${sweep.suite}/calibration.json --videos 0
+        --workers ${rollout.workers} --executor ${rollout.executor}
+      deps:
+        - data/calibrate/${sweep.suite}/calibration.json
+        - data/heads/heads.safetensors
+        - data/heads/config.json
+        - ../../premover_data/rollout
+        - ../../premover_data/stages/rollout.py
+        - ../../premover_data/api.py
+        - ../../premover_data/artifacts
+        - ../../premover_data/backbones
+        - ../../premover_data/benchmarks.py
+        - ../../premover_data/cli
+        - ../../premover_data/errors.py
+        - ../../premover_data/executors
+        - ../../premover_data/heads
+        - ../../premover_data/io.py
+        - ../../premover_data/language
+        - ../../premover_data/paper.py
+        - ../../premover_data/parameters.py
+        - ../../premover_data/paths.py
+        - ../../premover_data/recipes.py
+        - ../../premover_data/schema.py
+        - ../../premover_data/sim
+        - ../../premover_data/sources
+        - ../../premover_data/stages/base.py
+        - ../../premover_data/transforms
+      params:
+        - sweep
+        - rollout.episodes
+        - rollout.workers
+        - rollout.executor
+      outs:
+        - data/sweep/runs/${item}/data:
+            persist: true
+        - data/sweep/runs/${item}/meta:
+            persist: true
+        - data/sweep/runs/${item}/videos:
+            persist: true
+        - data/sweep/runs/${item}/table.md
+        - data/sweep/runs/${item}/table.png
+        - data/sweep/runs/${item}/split.png
+      metrics:
+        - data/sweep/runs/${item}/metrics.json:
+            cache: false
+  sweep-plot:  # Figure 6: success and wall-clock against words a minute, a line per method
+    cmd: premover-data show rates data/sweep/runs --out data/sweep
+    deps:
+      - data/sweep/runs
+      - ../../premover_data/show.py
+      - ../../premover_data/api.py
+      - ../../premover_data/artifacts
+      - ../../premover_data/cli
+      - ../../premover_data/errors.py
+      - ../../premover_data/io.py
+      - ../../premover_data/paper.py
+      - ../../premover_data/parameters.py
+      - ../../premover_data/paths.py
+      - ../../premover_data/recipes.py
+      - ../../premover_data/schema.py
+    outs:
+      - data/sweep/rates.png
+      - data/sweep/rates.json:
+          cache: false
+plots:
+  - data/sweep/rates.json:
+      x: wpm
+      y: [full_success, premover_success]
+      title: "Rate sweep: success against words a minute"
+  - rate sweep wall-clock:
+      x: wpm
+      y:
+        data/sweep/rates.json: [full_wall_s, premover_wall_s]
+      title: "Rate sweep: mean wall-clock (s) against words a minute"

@@ -58,3 +58,11 @@ table2:  # the revision's Table 2 (arXiv 2605.12160): both deliveries, four meth
   episodes: 15-49
   protocols: full,naive,noun,premover  # Full-prompt, Right-away, Noun-triggered, Premover
   seeds: 0,1,2
+sweep:  # the revision's rate sweep (Figure 6): uniform text at each rate, Full-prompt and Premover, three seeds
+  suite: libero_spatial
+  tasks: 0-9
+  max_steps: 0  # openpi's limit for the suite
+  delivery: typing  # typing:<rate> for each rate below
+  rates: [25, 50, 75, 100, 125, 150, 175, 200]
+  protocols: full,premover
+  seeds: 0,1,2

@@ -312,6 +312,20 @@ def show_frames(
     typer.echo(str(api.show_frames(frames, out or frames / "meta" / "frames.png", count)))
 
 
+@show_app.command("rates")
+def show_rates(
+    sweep: Annotated[Path, typer.Argument(help="A folder of rollouts, one a word rate (--delivery typing:WPM).")],
+    out: Annotated[Optional[Path], typer.Option("--out", help="Where rates.json and rates.png go (default: SWEEP).")
+                   ] = None,
+) -> None:
+    """The rate sweep (the revision's Figure 6): success and wall-clock against words a minute, a line per
+    protocol, from rollouts at several rates: rates.json (a DVC plot) and rates.png."""
+    from premover_data import api
+
+    for path in api.show_rates(sweep, out or sweep):
+        typer.echo(str(path))
+
+
 def main(argv: list[str] | None = None) -> None:
     """The entry point: `--debug` anywhere on the line (before or after the command) shows the traceback of an error
     the user would see as one line; either way such an error exits 2."""
