@@ -30,14 +30,14 @@ def test_the_grounding_follows_the_referent_rules():
     assert (g.named_at, g.identified_at, g.destination_named_at, g.destination_at) == (5, 11, 17, 17)
     assert set(g.movable) == {"akita_black_bowl_1", "akita_black_bowl_2", "cookies_1",
                               "glazed_rim_porcelain_ramekin_1", "plate_1"}
-    assert all(g.target_at(w) in g.movable for w in range(5))
-    assert {g.target_at(w) for w in range(5, 11)} <= {"akita_black_bowl_1", "akita_black_bowl_2"}
-    assert len({g.target_at(w) for w in range(5, 11)}) == 1  # the same candidates, the same guess
-    assert all(g.target_at(w) == "akita_black_bowl_1" for w in range(11, 18))
-    assert [g.destination_at_words(w) for w in (0, 16, 17)] == [None, None, "plate_1"]
-    guesses = {Grounding.of(spatial, (0, spatial.name, e)).target_at(6) for e in range(15, 50)}
+    assert all(g.target_for(w) in g.movable for w in range(5))
+    assert {g.target_for(w) for w in range(5, 11)} <= {"akita_black_bowl_1", "akita_black_bowl_2"}
+    assert len({g.target_for(w) for w in range(5, 11)}) == 1  # the same candidates, the same guess
+    assert all(g.target_for(w) == "akita_black_bowl_1" for w in range(11, 18))
+    assert [g.destination_for(w) for w in (0, 16, 17)] == [None, None, "plate_1"]
+    guesses = {Grounding.of(spatial, (0, spatial.name, e)).target_for(6) for e in range(15, 50)}
     assert guesses == {"akita_black_bowl_1", "akita_black_bowl_2"}  # the episodes draw both
-    assert Grounding.of(spatial, (0, spatial.name, 15)).target_at(2) == g.target_at(2)
+    assert Grounding.of(spatial, (0, spatial.name, 15)).target_for(2) == g.target_for(2)
 
 
 def test_whole_words_of_a_token_clocks_prefix():

@@ -23,7 +23,10 @@ from enum import StrEnum
 
 import numpy as np
 
+from premover_data.backbones.prompts import clean
 from premover_data.io import config_hash
+from premover_data.language.referents import lookalikes
+
 
 class Actor(StrEnum):
     """Who sends the robot's commands in a rollout (`--policy`)."""
@@ -47,9 +50,8 @@ HOLD = [0.0] * 6 + [-1.0]  # LIBERO's dummy action
 
 def whole_words(instruction: str, visible: str) -> int:
     """The instruction's words the visible text holds whole (a token clock can stop inside a word)."""
-    words = instruction.split()
-    n = len(visible.split())
-    return n if n == 0 or " ".join(words[:n]) == visible.strip() else n - 1
+    seen = visible.split()
+    return len(seen) if seen == clean(instruction).split()[:len(seen)] else len(seen) - 1
 
 
 def grasp_offset(category: str) -> np.ndarray:
@@ -80,6 +82,7 @@ class Grounding:
         ref = task_referents(task.instruction, list(spec.targets), spec.manipulated, task.name, spec.instances)
         named = ref.status == "manipulated"  # else only the whole instruction tells
         found = ref.referents[spec.manipulated] if named else None
+
         def destination(scene):  # with no look-alikes in the scene: where its category is named
             return (destination_identified(task.instruction, spec.destination, scene, found.end)
                     if found is not None else None) or n
@@ -92,21 +95,20 @@ class Grounding:
         candidates = sorted(candidates)
         return candidates[int(config_hash([*self.key, role, candidates])[:8], 16) % len(candidates)]
 
-    def lookalikes(self, instance: str) -> list[str]:
-        return [instance, *(i for i, c in self.scene.items() if c == self.scene[instance] and i != instance)]
+    def alike(self, instance: str) -> list[str]:
+        return [instance, *lookalikes(self.scene, instance)]
 
-    def target_at(self, words: int) -> str:
+    def target_for(self, words: int) -> str:
         """What the arm goes for: moving at once, it guesses among every movable object until one is named."""
         if words >= self.identified_at:
             return self.target
-        return self.guess("target", self.lookalikes(self.target) if words >= self.named_at else list(self.movable))
+        return self.guess("target", self.alike(self.target) if words >= self.named_at else list(self.movable))
 
-    def destination_at_words(self, words: int) -> str | None:
+    def destination_for(self, words: int) -> str | None:
         """Where the arm carries it: None (it waits, the object lifted) until a destination is named."""
         if self.destination is None or words >= self.destination_at:
             return self.destination
-        return self.guess("destination", self.lookalikes(self.destination)) if words >= self.destination_named_at \
-            else None
+        return self.guess("destination", self.alike(self.destination)) if words >= self.destination_named_at else None
 
 
 @dataclass
@@ -144,9 +146,9 @@ class ScriptedPolicy:
     def act(self, obs: dict, visible: str) -> list[float]:
         words = whole_words(self.instruction, visible)
         if self.phase == APPROACH:
-            self.target = self.grounding.target_at(words)
+            self.target = self.grounding.target_for(words)
         if self.phase <= CARRY:
-            self.destination = self.grounding.destination_at_words(words)
+            self.destination = self.grounding.destination_for(words)
         self.trace.append((self.phase, self.target, self.destination))
         eef = np.asarray(obs["robot0_eef_pos"])
         if self.phase == CARRY and self.destination is None:  # nowhere to go yet: wait, the object lifted
