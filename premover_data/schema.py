@@ -241,3 +241,19 @@ ROLLOUT_EPISODES_SEEDED = TableSchema("rollout_episodes_seeded", 1, (
     *ROLLOUT_EPISODES.fields,
     Field("seed", pa.int32(), "the evaluation seed: the episode's policy noise and simulator seed (rollout/tasks.py)"),
 ))
+
+# The rollout's episodes on the measured clock (`--clock host`, rollout/hostclock.py): ROLLOUT_EPISODES_SEEDED (the
+# seed: --seed without --seeds) and the measured times, in seconds; `wall_clock_s` stays steps / POLICY_HZ.
+ROLLOUT_EPISODES_MEASURED = TableSchema("rollout_episodes_measured", 1, (
+    *ROLLOUT_EPISODES_SEEDED.fields,
+    Field("period_s", pa.float64(), "the calibrated idle control period: held and settle ticks last at least this"),
+    *(Field(name, pa.float64(), doc, nullable=True) for name, doc in (  # null: the episode's scene was not built
+        ("measured_wall_s", "the revision's Wall: episode_s - reset_s - settle_s (= waiting_s + acting_s)"),
+        ("episode_s", "host time from before the resets to the end of the loop"),
+        ("reset_s", "host time of the policy-noise and environment resets"),
+        ("settle_s", "host time of the settle steps (paced: each at least period_s)"),
+        ("waiting_s", "host time of the held steps (paced: each at least period_s)"),
+        ("acting_s", "host time of the steps that sent a policy action"))),
+    Field("check_s", pa.list_(pa.float64()), "each step's prefix check, s after the clock started (the first settle "
+                                             "step's tick): the visible prefix is what had arrived by then"),
+))

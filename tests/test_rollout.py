@@ -286,6 +286,7 @@ def test_a_calibration_sweep_that_cannot_separate_its_settings_keeps_the_papers_
 
 
 def test_table1_counts_errored_episodes_apart_and_never_committed_ones_in_their_own_column():
+    from premover_data.rollout.hostclock import SIMULATED_WALL
     from premover_data.rollout.report import markdown, table1
 
     def row(protocol, success, steps, commit=0, error=None):
@@ -306,7 +307,9 @@ def test_table1_counts_errored_episodes_apart_and_never_committed_ones_in_their_
     # Figure 1's split: waiting (held) and acting seconds, which add up to the wall-clock
     assert (full["waiting_s"], full["acting_s"]) == (pytest.approx(72 / 13), pytest.approx((188 + 220) / 2 / 13))
     assert full["waiting_s"] + full["acting_s"] == pytest.approx(full["wall_clock_all_s"])
-    assert markdown(table1(rows)).splitlines()[3].endswith("| 1 | 1 |")
+    table = markdown(table1(rows)).splitlines()
+    assert table[0] == f"Wall-clock: {SIMULATED_WALL}."  # the table says which wall-clock it gives
+    assert table[5].startswith("| premover |") and table[5].endswith("| 1 | 1 |")
     only_errors = table1([row("naive", False, 0, error="X: y")])["protocols"]["naive"]
     assert only_errors["success"] is None and only_errors["errors"] == 1
 

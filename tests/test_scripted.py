@@ -62,8 +62,9 @@ def test_a_task_it_cannot_do_holds_rather_than_raises():
 
 
 def episode(heads_file, backbone_dir, suite, protocol, delivery="tokens", steps_per_token=0, budget=280,
-            simulator="libero", episode_index=15):
-    """One episode of the scripted policy as the rollout stage runs it; (record, actor, final observation)."""
+            simulator="libero", episode_index=15, period_s=None):
+    """One episode of the scripted policy as the rollout stage runs it; (record, actor, every step's return).
+    `period_s`: on the measured clock of that idle period (rollout/hostclock.py)."""
     from premover_data.backbones.checkpoint import resolve
     from premover_data.benchmarks import SIMULATORS
     from premover_data.rollout.delivery import Delivery
@@ -74,7 +75,7 @@ def episode(heads_file, backbone_dir, suite, protocol, delivery="tokens", steps_
     t = task(suite)
     init, env_seed = t.start(episode_index)
     premover, postprocess = load_premover(heads_file, resolve(str(backbone_dir)), "cpu")
-    schedule = Schedule(steps_per_token, budget, delivery=Delivery.parse(delivery))
+    schedule = Schedule(steps_per_token, budget, delivery=Delivery.parse(delivery), period_s=period_s)
     clock = schedule.clock(t.instruction, schedule.prefixes(t.instruction, premover.prefix.tokenizer))
     env = SIMULATORS[simulator].make(str(t.bddl), camera_size=256, horizon=schedule.simulator_steps(clock) + 1)
     seen = []

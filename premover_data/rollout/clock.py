@@ -28,8 +28,10 @@ acts all of its `max_steps`; a gated or naive protocol that commits earlier simp
 
 from __future__ import annotations
 
+import bisect
 from dataclasses import dataclass
 from enum import StrEnum
+from fractions import Fraction
 
 from premover_data.paper import POLICY_HZ, STEPS_PER_TOKEN
 
@@ -63,8 +65,31 @@ class Protocol(StrEnum):
         return self in (Protocol.premover, Protocol.inject)
 
 
+class SimulatedTime:
+    """The deterministic clock's timing: a step lasts 1 / POLICY_HZ s by definition, so nothing is measured and no
+    tick is paced (rollout/hostclock.py's PacedClock measures and paces them)."""
+
+    measured = False
+
+    def begin(self) -> None:
+        """Before the resets."""
+
+    def tick(self) -> None:
+        """A control tick (a settle step or a step) starts."""
+
+    def tock(self, held: bool) -> None:
+        """The tick ends; `held`: it sent no policy action."""
+
+    def end(self) -> None:
+        """The loop ends."""
+
+    def visible_at(self, seconds: float) -> int:
+        """Units arrived by `seconds` after the clock starts."""
+        return bisect.bisect_right([float(t) for t in self.arrival_s], seconds)
+
+
 @dataclass(frozen=True)
-class StreamingClock:
+class StreamingClock(SimulatedTime):
     tokens: int  # the prompt's instruction tokens
     steps_per_token: int = STEPS_PER_TOKEN
 
@@ -72,6 +97,11 @@ class StreamingClock:
     def units(self) -> int:
         """What the clock reveals, counted (rollout/delivery.py's WordClock counts words)."""
         return self.tokens
+
+    @property
+    def arrival_s(self) -> tuple[Fraction, ...]:
+        """Each token's arrival in seconds: token j (0-based) at step j * steps_per_token."""
+        return tuple(Fraction(j * self.steps_per_token) / Fraction(POLICY_HZ) for j in range(self.tokens))
 
     def visible(self, step: int) -> int:
         """Tokens visible at `step`: the first at step 0 (all of them with steps_per_token 0: no streaming)."""
@@ -119,11 +149,11 @@ class Gate:
         if self.committed_at is not None or self.protocol in (Protocol.naive, Protocol.inject):
             return True
         if self.protocol == Protocol.full:
-            return step >= self.clock.complete_at
+            return self.clock.visible(step) >= self.clock.units  # the whole prompt: from `complete_at` on
         if self.start_units is not None:
             return self.clock.visible(step) >= self.start_units
         fires = bool(ready) if self.start_updates == 1 else self.streak_after(ready, visible) >= self.start_updates
-        return fires or (self.commit_on_full_prompt and step >= self.clock.complete_at)
+        return fires or (self.commit_on_full_prompt and self.clock.visible(step) >= self.clock.units)
 
     def acts(self, step: int, ready: bool | None = None, visible: int | None = None) -> bool:
         if self.committed_at is None and self.would_act(step, ready, visible):

@@ -25,6 +25,7 @@ from pathlib import Path
 from premover_data.backbones.prompts import clean
 from premover_data.errors import ConfigError
 from premover_data.paper import POLICY_HZ
+from premover_data.rollout.clock import SimulatedTime, StreamingClock
 
 KINDS = ("tokens", "typing", "speaking", "schedule")
 
@@ -96,8 +97,6 @@ class Delivery:
 
     def clock(self, instruction: str, tokens: int, steps_per_token: int):
         """The episode's clock: the token clock over `tokens`, or a WordClock over the instruction's words."""
-        from premover_data.rollout.clock import StreamingClock
-
         return (StreamingClock(tokens, steps_per_token) if self.kind == "tokens"
                 else WordClock(self.arrivals(instruction)))
 
@@ -132,7 +131,7 @@ def read_schedule(path: Path) -> dict[str, tuple[Fraction, ...]]:
 
 
 @dataclass(frozen=True)
-class WordClock:
+class WordClock(SimulatedTime):
     """Words arriving at given times, checked at every control step (POLICY_HZ): the interface of
     rollout/clock.py's StreamingClock, counted in words."""
 

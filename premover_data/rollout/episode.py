@@ -27,6 +27,7 @@ from premover_data.benchmarks import ENV_SEED
 from premover_data.io import config_hash
 from premover_data.rollout.clock import Gate, Protocol
 from premover_data.rollout.delivery import Delivery, instruction_words
+from premover_data.rollout.hostclock import PacedClock
 from premover_data.transforms.resize import Resize
 from premover_data.transforms.steps import ROBOT_STATE, UnitFloat, policy_images
 
@@ -47,13 +48,16 @@ class Schedule:
     settle_steps: int = SETTLE_STEPS
     render_every_step: bool = False  # the benchmarks' own loops' way: the same episode, slower
     delivery: Delivery = Delivery()  # how the instruction arrives (rollout/delivery.py): tokens, or words
+    period_s: float | None = None  # the measured clock's idle control period (rollout/hostclock.py); None: simulated
 
     def prefixes(self, instruction: str, tokenizer) -> list[str]:
         """The visible text after 0, 1, ..., n units of the delivery."""
         return prompt_prefixes(instruction, tokenizer, self.delivery.unit)
 
     def clock(self, instruction: str, prefixes: list[str]):
-        return self.delivery.clock(instruction, len(prefixes) - 1, self.steps_per_token)
+        """The episode's clock: simulated, or on measured host time (a fresh one per episode: it records)."""
+        clock = self.delivery.clock(instruction, len(prefixes) - 1, self.steps_per_token)
+        return clock if self.period_s is None else PacedClock(clock, self.period_s, self.settle_steps)
 
     def simulator_steps(self, clock) -> int:
         """Every env.step an episode on `clock` can take: robosuite's horizon must exceed it."""
@@ -76,6 +80,7 @@ class EpisodeRecord:
     readiness: list = field(default_factory=list)
     readiness_steps: list = field(default_factory=list)
     error: str | None = None
+    measured: dict = field(default_factory=dict)  # a measured clock's times (rollout/hostclock.py)
 
 
 def prompt_prefixes(instruction: str, tokenizer, unit: str = "tokens") -> list[str]:
@@ -177,6 +182,8 @@ def run_episode(env, init_state, instruction: str, premover, protocol: Protocol,
     prefix = premover.prefix
     prefixes = schedule.prefixes(instruction, prefix.tokenizer)
     clock = schedule.clock(instruction, prefixes)
+    # a measured clock renders every step, as the benchmarks' loops do: the next tick's prefix is not known before it
+    every_step = schedule.render_every_step or clock.measured
     gate = Gate(protocol, clock, schedule.commit_on_full_prompt, start_updates=premover.heads.start_updates,
                 start_units=start_units(protocol, prefixes, named_at))
     record = EpisodeRecord(prompt_tokens=clock.units, horizon=clock.horizon(schedule.acting_budget))
@@ -191,8 +198,7 @@ def run_episode(env, init_state, instruction: str, premover, protocol: Protocol,
 
     def reads(step: int) -> bool:
         """Whether the loop reads the observation it has at the start of `step` (what the step before returns)."""
-        return schedule.render_every_step or (step < record.horizon and (
-            film is not None or forwards(gate.would_act(step))))
+        return every_step or (step < record.horizon and (film is not None or forwards(gate.would_act(step))))
 
     def advance(action, render: bool):
         start = time.perf_counter()
@@ -202,13 +208,16 @@ def run_episode(env, init_state, instruction: str, premover, protocol: Protocol,
         return out
 
     try:
+        clock.begin()
         env.seed(env_seed)  # numpy's global seed, in the simulator's process: per episode, so none depends on the last
         env.reset()
         obs = env.set_init_state(init_state)
         for i in range(schedule.settle_steps):
-            obs, _, _, _ = advance(HOLD_ACTION, schedule.render_every_step
-                                   or (i == schedule.settle_steps - 1 and reads(0)))
+            clock.tick()
+            obs, _, _, _ = advance(HOLD_ACTION, every_step or (i == schedule.settle_steps - 1 and reads(0)))
+            clock.tock(held=True)
         for step in range(record.horizon):
+            clock.tick()
             visible = prefixes[clock.visible(step)]
             if forwards(gate.acts(step)):
                 batch, state = observation(obs, slots, method)
@@ -234,11 +243,15 @@ def run_episode(env, init_state, instruction: str, premover, protocol: Protocol,
                 action = HOLD_ACTION
             obs, _, done, _ = advance(action, reads(step + 1))
             record.steps = step + 1
+            clock.tock(held=not acting)
             if done:
                 record.success = True
                 break
     except Exception as exc:  # noqa: BLE001 - recorded; the other episodes go on
         record.error = one_line(exc)
+    clock.end()
+    if clock.measured:
+        record.measured = clock.measures()
     return record
 
 

@@ -16,6 +16,7 @@ from pathlib import Path
 from premover_data.errors import ConfigError
 from premover_data.paper import PAPER_ALPHA, POLICY_HZ
 from premover_data.rollout.clock import Protocol
+from premover_data.rollout.hostclock import MEASURED_WALL, SIMULATED_WALL
 
 PROTOCOLS = tuple(Protocol)
 
@@ -26,20 +27,25 @@ def table1(rows: list[dict]) -> dict:
     never-committed episodes counted."""
     import numpy as np
 
+    measured = any("measured_wall_s" in r for r in rows)  # the host clock's (rollout/hostclock.py)
+
+    def mean(values):
+        return float(np.mean(values)) if values else None
+
     out = {}
     for protocol in [p for p in PROTOCOLS if any(r["protocol"] == p for r in rows)]:
         mine = [r for r in rows if r["protocol"] == protocol]
         ran = [r for r in mine if r["error"] is None]
-        succ = [r["wall_clock_s"] for r in ran if r["success"]]
+        wall = [r["measured_wall_s" if measured else "wall_clock_s"] for r in ran]
         out[protocol] = {"episodes": len(ran), "errors": len(mine) - len(ran),
                          "never_committed": sum(r["commit_step"] < 0 for r in ran),
-                         "success": float(np.mean([r["success"] for r in ran])) if ran else None,
-                         "wall_clock_all_s": float(np.mean([r["wall_clock_s"] for r in ran])) if ran else None,
-                         "wall_clock_succ_s": float(np.mean(succ)) if succ else None,
-                         "acting_steps_mean": float(np.mean([r["acting_steps"] for r in ran])) if ran else None,
+                         "success": mean([r["success"] for r in ran]),
+                         "wall_clock_all_s": mean(wall),
+                         "wall_clock_succ_s": mean([w for w, r in zip(wall, ran) if r["success"]]),
+                         "acting_steps_mean": mean([r["acting_steps"] for r in ran]),
                          # the revision's Figure 1: wall-clock split into waiting (held steps) and acting
-                         "waiting_s": float(np.mean([r["held_steps"] for r in ran])) / POLICY_HZ if ran else None,
-                         "acting_s": float(np.mean([r["acting_steps"] for r in ran])) / POLICY_HZ if ran else None}
+                         "waiting_s": mean([r["waiting_s"] if measured else r["held_steps"] / POLICY_HZ for r in ran]),
+                         "acting_s": mean([r["acting_s"] if measured else r["acting_steps"] / POLICY_HZ for r in ran])}
     full = out.get(Protocol.full, {})
 
     def pct(m, key):
@@ -48,7 +54,8 @@ def table1(rows: list[dict]) -> dict:
     for m in out.values():
         m["wall_clock_all_pct_of_full"] = pct(m, "wall_clock_all_s")
         m["wall_clock_succ_pct_of_full"] = pct(m, "wall_clock_succ_s")
-    return {"protocols": out, "suites": sorted({r["suite"] for r in rows})}
+    return {"protocols": out, "suites": sorted({r["suite"] for r in rows}),
+            "wall_clock": MEASURED_WALL if measured else SIMULATED_WALL}
 
 
 SEEDED = ("success", "wall_clock_all_s", "wall_clock_succ_s")  # what a seeded table gives the seeds' spread of
@@ -188,6 +195,9 @@ def captions(metrics: dict) -> list[str]:
     out = [f"Policy: {metrics['policy']}"] if "policy" in metrics else []
     if metrics.get("replan_steps"):
         out.append(f"Replan interval (actions executed per chunk): {', '.join(map(str, metrics['replan_steps']))}")
+    if metrics.get("wall_clock"):
+        period = ", ".join(f"{p * 1000:.1f} ms" for p in metrics.get("period_s", []))
+        out.append(f"Wall-clock: {metrics['wall_clock']}" + (f"; idle control period {period}" if period else ""))
     return out
 
 
@@ -250,6 +260,8 @@ def write_report(out: Path, rows: list[dict], seeded: bool, policy: str | None) 
     metrics = (seeded_table1 if seeded else table1)(chosen_rows(rows, sweep))
     metrics["calibration"] = {p: c["chosen"] for p, c in sweep.items()}
     metrics["replan_steps"] = sorted({r["replan_steps"] for r in rows})  # actions per chunk, in the table too
+    if any("period_s" in r for r in rows):
+        metrics["period_s"] = sorted({r["period_s"] for r in rows})  # the measured clock's calibrated period
     if policy:
         metrics["policy"] = policy
     write_json_atomic(out / "metrics.json", metrics)

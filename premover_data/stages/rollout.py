@@ -25,26 +25,27 @@ the chosen setting.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 from itertools import product
 from pathlib import Path
 
 from premover_data import parameters, paths
 from premover_data.backbones.checkpoint import resolve
-from premover_data.backbones.options import PromptFormat
 from premover_data.benchmarks import SIMULATORS
 from premover_data.errors import ConfigError
 from premover_data.executors.devices import pick_device
-from premover_data.executors.threads import DEFAULT_THREADS, torch_threads
+from premover_data.executors.threads import DEFAULT_THREADS
 from premover_data.io import sha256_file
 from premover_data.paper import PAPER_ALPHA, STEPS_PER_TOKEN, V2_START_UPDATES
 from premover_data.parameters import param
 from premover_data.rollout.clock import Protocol, StreamingClock
 from premover_data.rollout.delivery import Delivery
+from premover_data.rollout.hostclock import CALIBRATION_STATES, MEASURED_WALL, WARM_UP_STATE, ClockKind, calibrate
 from premover_data.rollout.report import PROTOCOLS, calibrated, write_report
-from premover_data.rollout.scripted import Actor, Grounding, ScriptedPolicy
-from premover_data.rollout.tasks import Simulator, evaluation_env_seed, suite_tasks
-from premover_data.schema import ROLLOUT_EPISODES, ROLLOUT_EPISODES_SEEDED
+from premover_data.rollout.scripted import Actor
+from premover_data.rollout.tasks import Simulator, suite_tasks
+from premover_data.rollout.worker import RolloutWorker
+from premover_data.schema import ROLLOUT_EPISODES, ROLLOUT_EPISODES_MEASURED, ROLLOUT_EPISODES_SEEDED
 from premover_data.stages.base import Job, Plan, Report, Run, ShardResult, Stage, check_choices, check_threads
 from premover_data.transforms.resize import Resize
 
@@ -86,6 +87,12 @@ class RolloutConfig:
                                     "revision's typing:50 and speaking:150), schedule:FILE (recorded per-word "
                                     "arrival times: rollout/delivery.py). Simulated time at the control rate.",
                           added=True)
+    clock: ClockKind = param(ClockKind.simulated, "simulated: steps at the control rate (13 Hz), deterministic; "
+                             "host: measured host time, the revision's (rollout/hostclock.py): calibration episodes "
+                             "on initial states 10 and 11 set the idle control period (OUT/clock.json), held ticks "
+                             "last at least it, a warm-up on state 10 precedes timing, every step renders, Wall is "
+                             "measured. Not reproducible byte for byte; run it with one worker per device.",
+                             added=True)
     policy: Actor = param(Actor.pi05, "Who acts: pi05 (the checkpoint), or scripted: a pick-and-place script "
                                       "that grounds the visible prefix with the referent rules (rollout/scripted.py)"
                                       ", so that episodes succeed; pi05 and the heads still time premover's and "
@@ -159,51 +166,6 @@ class RolloutConfig:
         return [(a, k) for a in alphas for k in ks]
 
 
-@dataclass
-class RolloutWorker:
-    """A worker's policy with heads (loaded on its first episode) and its environments, one per task (VLA-Arena's
-    each in its own simulator process)."""
-
-    stage: "RolloutStage"
-    loaded: tuple | None = None
-    envs: dict = field(default_factory=dict)
-    tasks: dict = field(default_factory=dict)
-
-    def task(self, suite: str, index: int):
-        if suite not in self.tasks:
-            self.tasks[suite] = suite_tasks(suite)
-        return self.tasks[suite][index]
-
-    def policy(self):
-        if self.loaded is None:
-            self.loaded = self.stage.load()
-        return self.loaded
-
-    def env(self, bddl: str, simulator: str, steps: int):
-        """The task's environment, its robosuite horizon past the `steps` an episode can take (robosuite ends an
-        episode at its horizon, LIBERO's default 1000, shorter than a long VLA-Arena prompt's typing window plus
-        600 steps)."""
-        key = (bddl, simulator, steps)
-        if key not in self.envs:
-            self.envs[key] = SIMULATORS[simulator].make(bddl, camera_size=256, horizon=steps + 1)
-        return self.envs[key]
-
-    def __post_init__(self):
-        self.threads = torch_threads(self.stage.config.threads)
-        self.delivery = self.stage.config.instruction_delivery
-
-    def __enter__(self):
-        self.threads.__enter__()
-        return self
-
-    def __exit__(self, *exc):
-        for env in self.envs.values():
-            env.close()
-        self.envs.clear()
-        self.loaded = None
-        self.threads.__exit__(None, None, None)
-
-
 class RolloutStage(Stage[RolloutConfig]):
     name = "rollout"
     templates = {"episodes": paths.SHARD, "videos": paths.VIDEO}
@@ -211,6 +173,8 @@ class RolloutStage(Stage[RolloutConfig]):
 
     @property
     def schema(self):
+        if self.config.clock == ClockKind.host:
+            return ROLLOUT_EPISODES_MEASURED
         return ROLLOUT_EPISODES_SEEDED if self.config.seeds else ROLLOUT_EPISODES
 
     def __init__(self, config: RolloutConfig, out: Path, heads_file: Path):
@@ -257,7 +221,7 @@ class RolloutStage(Stage[RolloutConfig]):
         replan = 1 if config.policy == Actor.scripted else config.replan_steps or replan  # a script acts per step
         tasks = suite_tasks(config.suite)
         delivery = config.instruction_delivery
-        jobs = []
+        works = []
         inputs = {str(self.heads_file): sha256_file(self.heads_file), f"{config.checkpoint}#backbone": backbone}
         if config.norm_stats:
             inputs[config.norm_stats] = sha256_file(Path(config.norm_stats))
@@ -274,13 +238,18 @@ class RolloutStage(Stage[RolloutConfig]):
                 task.start(episode)  # refuses an episode beyond the task's initial states
                 for protocol in map(Protocol, config.protocols):
                     for (alpha, top_k), seed in product(config.settings(protocol), config.seeds or (None,)):
-                        jobs.append(self.job(len(jobs), inputs, {
+                        works.append({
                             "task_index": index, "task": task.name, "simulator": str(simulator), "episode": episode,
                             "protocol": str(protocol), "alpha": alpha, "top_k": top_k,
                             "film": number < config.videos and seed in (None, *config.seeds[:1]),
                             "layer": identity["layer"], "prompt_format": str(prompt_format), "replan_steps": replan,
                             **({"named_at": task.named_at} if protocol == Protocol.noun else {}),
-                            **({"seed": seed} if seed is not None else {})}))
+                            **({"seed": seed} if seed is not None else {})})
+        timing = self.calibrate_clock(works, inputs) if config.clock == ClockKind.host else None
+        jobs = [self.job(i, inputs, {**work, **({"period_s": timing["period_s"]} if timing else {})})
+                for i, work in enumerate(works)]
+        if timing:
+            delivery_facts = {**delivery.describe(), "clock": "measured host time (rollout/hostclock.py)"}
         return Plan(jobs, notes=tuple(notes),
                     facts={"backbone": backbone, "precision": precision, "layer": identity["layer"],
                            "prompt_format": str(prompt_format), "benchmark": tasks[0].benchmark,
@@ -288,6 +257,8 @@ class RolloutStage(Stage[RolloutConfig]):
                            "transforms": {**observation_transforms(Resize(prompt_format.trained_by)),
                                           "action": actions.describe()},
                            **({"delivery": delivery.describe()} if delivery.kind != "tokens" else {}),
+                           **({"delivery": delivery_facts, "clock": {**timing, "wall": MEASURED_WALL,
+                                                                     "reproducible": False}} if timing else {}),
                            **({"policy": SCRIPTED} if config.policy == Actor.scripted else {}),
                            **({"heads": {"recipe": "v2", "layers": identity["layers"],
                                          "start": f"ready at {V2_START_UPDATES} consecutive prefix updates with "
@@ -302,34 +273,43 @@ class RolloutStage(Stage[RolloutConfig]):
     def worker(self) -> RolloutWorker:
         return RolloutWorker(self)
 
+    def calibrate_clock(self, works: list[dict], inputs: dict) -> dict:
+        """The measured clock's idle control period: OUT/clock.json where a run with these parameters and inputs
+        made it (a resumed run keeps its jobs), else from calibration episodes on states 10 and 11 of every task."""
+        import json
+
+        from tqdm import tqdm
+
+        from premover_data.io import config_hash, write_json_atomic
+        from premover_data.parameters import recorded
+
+        path, key = self.out / "clock.json", config_hash({"config": recorded(self.config), "inputs": inputs})
+        if path.is_file() and json.loads(path.read_text()).get("key") == key:
+            return json.loads(path.read_text())
+        first = {w["task_index"]: w for w in reversed(works)}  # each task's first job
+        episodes = [(t, s) for t in sorted(first) for s in CALIBRATION_STATES]
+        with self.worker() as worker:
+            measured = [worker.unpaced_episode(first[t], s)
+                        for t, s in tqdm(episodes, desc="rollout: calibrating the clock", disable=not self.bar)]
+        timing = {"key": key, **calibrate(measured, episodes)}
+        write_json_atomic(path, timing)
+        return timing
+
     def run_one(self, job: Job, worker: RolloutWorker) -> ShardResult:
-        from premover_data.rollout.episode import EpisodeRecord, Schedule, episode_noise, one_line, run_episode
+        from premover_data.rollout.episode import Schedule
 
         config, work = self.config, job.work
-        premover, postprocess = worker.policy()
-        protocol = Protocol(work["protocol"])
-        premover.alpha, premover.top_k = work["alpha"], work["top_k"] or premover.heads.config.top_k
+        if "period_s" in work and work["task_index"] not in worker.warmed:  # untimed: before the first timed one
+            worker.unpaced_episode(work, WARM_UP_STATE)
+            worker.warmed.add(work["task_index"])
         task = worker.task(config.suite, work["task_index"])
-        instruction = task.instruction
-        init, env_seed = task.start(work["episode"])
-        seed = work.get("seed", config.seed)
-        env_seed = evaluation_env_seed(env_seed, work["seed"]) if "seed" in work else env_seed
-        generator = episode_noise(seed, work["task"], work["episode"])
-        film = [] if work["film"] else None
-        actor = (ScriptedPolicy(Grounding.of(task, (seed, work["task"], work["episode"])), instruction)
-                 if config.policy == Actor.scripted else None)
         schedule = Schedule(config.steps_per_token, config.max_steps or task.max_steps, work["replan_steps"],
                             config.commit_on_full_prompt, render_every_step=config.render_every_step,
-                            delivery=worker.delivery)
-        clock = schedule.clock(instruction, schedule.prefixes(instruction, premover.prefix.tokenizer))
-        try:
-            env = worker.env(str(task.bddl), work["simulator"], schedule.simulator_steps(clock))
-        except Exception as exc:  # noqa: BLE001 - a scene that cannot be built fails its episodes, one line each
-            env, record = None, EpisodeRecord(prompt_tokens=clock.units, error=one_line(exc))
-        if env is not None:
-            record = run_episode(env, init, instruction, premover, protocol, schedule,
-                                 Resize(PromptFormat(work["prompt_format"]).trained_by), postprocess, generator,
-                                 film=film, env_seed=env_seed, named_at=work.get("named_at"), actor=actor)
+                            delivery=worker.delivery, period_s=work.get("period_s"))
+        film = [] if work["film"] else None
+        record, task = worker.play(work, schedule, film)
+        protocol, instruction = Protocol(work["protocol"]), task.instruction
+        premover = worker.policy()[0]
         row = {"suite": task.suite, "task_index": work["task_index"], "task": work["task"],
                "episode": work["episode"], "protocol": str(protocol), "alpha": premover.alpha,
                "top_k": premover.top_k, "instruction": instruction,
@@ -340,12 +320,18 @@ class RolloutStage(Stage[RolloutConfig]):
                "wall_clock_s": StreamingClock.seconds(record.steps), "forwards": record.forwards,
                "readiness": record.readiness, "readiness_steps": record.readiness_steps, "error": record.error,
                **({"seed": work["seed"]} if "seed" in work else {})}
+        if "period_s" in work:  # the measured clock's times (rollout/hostclock.py)
+            m = record.measured
+            row.update(seed=work.get("seed", config.seed), period_s=work["period_s"], measured_wall_s=m.get("wall_s"),
+                       check_s=m.get("check_s", []), **{k: m.get(k) for k in ("episode_s", "reset_s", "settle_s",
+                                                                             "waiting_s", "acting_s")})
         problems = ()
         if record.error:
             from premover_data.errors import DemoProblem
 
             problems = (DemoProblem(Path(work["task"]), f"episode {work['episode']} ({protocol})", record.error),)
-        # a measured time is not a function of the inputs: it goes to the report, not into the episodes' bytes
+        # a measured time is not a function of the inputs: the forwards' and the simulator's go to the report, not
+        # into the episodes' bytes (only the host clock's, which decides what its episode saw, is a column)
         files = [self.write_rows(job, [row])]
         if film:
             from premover_data.rollout.video import write_mp4

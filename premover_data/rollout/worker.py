@@ -1,0 +1,98 @@
+"""The rollout stage's worker (stages/rollout.py): its policy with heads, loaded on its first episode, its
+environments, one per task (VLA-Arena's each in its own simulator process), and its episodes."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from premover_data.backbones.options import PromptFormat
+from premover_data.benchmarks import SIMULATORS
+from premover_data.executors.threads import torch_threads
+from premover_data.rollout.clock import Protocol
+from premover_data.rollout.hostclock import ENV_STEPS
+from premover_data.rollout.scripted import Actor, Grounding, ScriptedPolicy
+from premover_data.rollout.tasks import evaluation_env_seed, suite_tasks
+from premover_data.stages.base import Stage
+from premover_data.transforms.resize import Resize
+
+
+@dataclass
+class RolloutWorker:
+    """A worker's policy with heads (loaded on its first episode) and its environments, one per task (VLA-Arena's
+    each in its own simulator process)."""
+
+    stage: Stage  # the rollout stage (stages/rollout.py)
+    loaded: tuple | None = None
+    envs: dict = field(default_factory=dict)
+    tasks: dict = field(default_factory=dict)
+    warmed: set = field(default_factory=set)  # the tasks a measured clock's warm-up episode ran for
+
+    def task(self, suite: str, index: int):
+        if suite not in self.tasks:
+            self.tasks[suite] = suite_tasks(suite)
+        return self.tasks[suite][index]
+
+    def policy(self):
+        if self.loaded is None:
+            self.loaded = self.stage.load()
+        return self.loaded
+
+    def env(self, bddl: str, simulator: str, steps: int):
+        """The task's environment, its robosuite horizon past the `steps` an episode can take (robosuite ends an
+        episode at its horizon, LIBERO's default 1000, shorter than a long VLA-Arena prompt's typing window plus
+        600 steps)."""
+        key = (bddl, simulator, steps)
+        if key not in self.envs:
+            self.envs[key] = SIMULATORS[simulator].make(bddl, camera_size=256, horizon=steps + 1)
+        return self.envs[key]
+
+    def __post_init__(self):
+        self.threads = torch_threads(self.stage.config.threads)
+        self.delivery = self.stage.config.instruction_delivery
+
+    def __enter__(self):
+        self.threads.__enter__()
+        return self
+
+    def __exit__(self, *exc):
+        for env in self.envs.values():
+            env.close()
+        self.envs.clear()
+        self.loaded = None
+        self.threads.__exit__(None, None, None)
+
+    def play(self, work: dict, schedule, film: list | None = None):
+        """One episode of a job's `work` on `schedule`: (its EpisodeRecord, the task)."""
+        from premover_data.rollout.episode import EpisodeRecord, episode_noise, one_line, run_episode
+
+        config = self.stage.config
+        premover, postprocess = self.policy()
+        premover.alpha, premover.top_k = work["alpha"], work["top_k"] or premover.heads.config.top_k
+        task = self.task(config.suite, work["task_index"])
+        init, env_seed = task.start(work["episode"])
+        seed = work.get("seed", config.seed)
+        env_seed = evaluation_env_seed(env_seed, work["seed"]) if "seed" in work else env_seed
+        actor = (ScriptedPolicy(Grounding.of(task, (seed, work["task"], work["episode"])), task.instruction)
+                 if config.policy == Actor.scripted else None)
+        clock = schedule.clock(task.instruction, schedule.prefixes(task.instruction, premover.prefix.tokenizer))
+        # the measured clock's calibration, warm-up and timed episodes share one environment per task
+        steps = ENV_STEPS if schedule.period_s is not None else schedule.simulator_steps(clock)
+        try:
+            env = self.env(str(task.bddl), work["simulator"], steps)
+        except Exception as exc:  # noqa: BLE001 - a scene that cannot be built fails its episodes, one line each
+            return EpisodeRecord(prompt_tokens=clock.units, error=one_line(exc)), task
+        return run_episode(env, init, task.instruction, premover, Protocol(work["protocol"]), schedule,
+                           Resize(PromptFormat(work["prompt_format"]).trained_by), postprocess,
+                           episode_noise(seed, work["task"], work["episode"]), film=film, env_seed=env_seed,
+                           named_at=work.get("named_at"), actor=actor), task
+
+    def unpaced_episode(self, work: dict, state: int) -> dict:
+        """A full-prompt episode of the full protocol on `work`'s task from initial state `state`, timed on the host
+        clock unpaced: the clock's calibration and warm-up episodes (rollout/hostclock.py); its measured times."""
+        from premover_data.rollout.episode import Schedule
+
+        task = self.task(self.stage.config.suite, work["task_index"])
+        schedule = Schedule(0, self.stage.config.max_steps or task.max_steps, work["replan_steps"], period_s=0.0)
+        full = {**work, "episode": state, "protocol": str(Protocol.full), "alpha": 1.0, "top_k": None}
+        full.pop("named_at", None)
+        return self.play(full, schedule)[0].measured
