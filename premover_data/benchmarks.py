@@ -30,6 +30,8 @@ from typing import Any, Callable, ClassVar, Protocol
 from premover_data.errors import ConfigError
 
 ENV_SEED = 7  # openpi's and VLA-Arena's evaluations seed 7
+HOLD_ACTION = [0.0] * 6 + [-1.0]  # LIBERO's (and VLA-Arena's) dummy action: no motion, the gripper open
+POSITION_GAIN = 10.0  # a scripted arm's action units per metre of error; OSC_POSE maps 1.0 to a 5 cm step
 
 
 @dataclass(frozen=True)

@@ -150,7 +150,7 @@ def rate_sweep_files(sweep_dir: Path, out: Path) -> tuple[Path, Path]:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from premover_data.io import atomic_path, write_json_atomic
+    from premover_data.io import save_png, write_json_atomic
 
     rows = rate_sweep(sweep_dir)
     protocols = [k.removesuffix("_success") for k in rows[0] if k.endswith("_success")]
@@ -169,7 +169,5 @@ def rate_sweep_files(sweep_dir: Path, out: Path) -> tuple[Path, Path]:
     axes[0].legend(fontsize=8)
     out = Path(out)
     write_json_atomic(out / "rates.json", rows)
-    with atomic_path(out / "rates.png") as tmp:
-        fig.savefig(tmp, format="png", dpi=120, bbox_inches="tight", metadata={"Software": None})
-    plt.close(fig)
+    save_png(fig, out / "rates.png")
     return out / "rates.json", out / "rates.png"

@@ -296,8 +296,8 @@ stages:
     cmd: >-
       premover-data rollout data/heads/heads.safetensors --checkpoint ${cache.checkpoint}
       --out data/table2/${item.suite}/${item.condition.name} --suite ${item.suite} --tasks ${table2.tasks}
-      --max-steps ${table2.max_steps} --delivery ${item.condition.delivery} --seeds ${table2.seeds}
-      --episodes ${table2.episodes} --protocol ${table2.protocols}
+      --max-steps ${table2.max_steps} --delivery ${item.condition.delivery} --clock ${table2.clock}
+      --seeds ${table2.seeds} --episodes ${table2.episodes} --protocol ${table2.protocols}
       --calibration data/calibrate/${item.suite}/calibration.json --videos 0 --workers ${rollout.workers}
       --executor ${rollout.executor}
     deps:

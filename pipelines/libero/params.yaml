@@ -58,6 +58,8 @@ table2:  # the revision's Table 2 (arXiv 2605.12160): both deliveries, four meth
   episodes: 15-49
   protocols: full,naive,noun,premover  # Full-prompt, Right-away, Noun-triggered, Premover
   seeds: 0,1,2
+  clock: simulated  # host: the revision's measured time, calibrated on states 10 and 11 (rollout/hostclock.py);
+  # its bytes differ run to run
 sweep:  # the revision's rate sweep (Figure 6): uniform text at each rate, Full-prompt and Premover, three seeds
   suite: libero_spatial
   tasks: 0-9

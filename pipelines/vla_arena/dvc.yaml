@@ -240,7 +240,7 @@ stages:
       cmd: >-
         premover-data rollout data/heads/heads.safetensors --checkpoint ${cache.checkpoint}
         --out data/table2/${key} --suite ${key}/level_${item.level} --tasks ${item.tasks} --max-steps ${item.max_steps}
-        --delivery ${table2.delivery} --seeds ${table2.seeds} --episodes ${rollout.episodes}
+        --delivery ${table2.delivery} --clock ${table2.clock} --seeds ${table2.seeds} --episodes ${rollout.episodes}
         --protocol ${table2.protocols} --alpha ${rollout.alpha} --videos 0 --workers ${rollout.workers}
         --executor ${rollout.executor}
       deps:

@@ -59,3 +59,5 @@ table2:  # the revision's VLA-Arena row of Table 2 (arXiv 2605.12160): the suite
   delivery: speaking:150  # Fair-Speech's active-speech median; schedule:FILE for a recogniser's word times
   protocols: full,naive,noun,premover  # Full-prompt, Right-away, Noun-triggered, Premover
   seeds: 0,1,2
+  clock: simulated  # host: the revision's measured time, calibrated on states 10 and 11 (rollout/hostclock.py);
+  # its bytes differ run to run

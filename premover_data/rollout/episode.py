@@ -8,6 +8,9 @@ decides whether the step sends a policy action or holds (LIBERO's dummy action: 
 protocol runs the same horizon, the typing window plus the suite's acting budget (rollout/clock.py), and robosuite's
 own horizon is set past it so that it never ends an episode first.
 
+On the measured clock (rollout/hostclock.py) the same loop reads each step's prefix at its tick's host time and
+paces its held and settle ticks to the calibrated period.
+
 Where it parts from those loops, without changing a trajectory (sim/rollout_calls.py): the cameras render only for
 the steps whose observation the loop reads (a forward, a filmed frame), unless `Schedule.render_every_step` asks for
 every step, as openpi's client and VLA-Arena's evaluator render; and every reset draws as an environment's first.
@@ -23,7 +26,7 @@ import numpy as np
 import torch
 
 from premover_data.backbones.prompts import clean
-from premover_data.benchmarks import ENV_SEED
+from premover_data.benchmarks import ENV_SEED, HOLD_ACTION
 from premover_data.io import config_hash
 from premover_data.rollout.clock import Gate, Protocol
 from premover_data.rollout.delivery import Delivery, instruction_words
@@ -32,7 +35,6 @@ from premover_data.transforms.resize import Resize
 from premover_data.transforms.steps import ROBOT_STATE, UnitFloat, policy_images
 
 SETTLE_STEPS = 10  # openpi's and VLA-Arena's num_steps_wait: the simulator drops the objects in the first steps
-HOLD_ACTION = [0.0] * 6 + [-1.0]  # LIBERO's (and VLA-Arena's) dummy action
 REPLAN_STEPS = 5  # openpi's replan_steps
 
 

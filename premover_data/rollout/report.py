@@ -138,7 +138,7 @@ def calibration_png(sweep: dict, path: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from premover_data.io import atomic_path
+    from premover_data.io import save_png
 
     fig, ax = plt.subplots(figsize=(6.4, 4))
     clock = ax.twinx()
@@ -160,9 +160,7 @@ def calibration_png(sweep: dict, path: Path) -> None:
     ax.set_ylim(-2, 102)
     ax.legend(loc="upper right", fontsize=8)
     ax.set_title("calibration: the chosen setting circled")
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, format="png", dpi=120, bbox_inches="tight", metadata={"Software": None})
-    plt.close(fig)
+    save_png(fig, path)
 
 
 def table_rows(metrics: dict) -> list[list[str]]:
@@ -208,7 +206,7 @@ def table_png(metrics: dict, path: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from premover_data.io import atomic_path
+    from premover_data.io import save_png
 
     rows = table_rows(metrics)
     fig, ax = plt.subplots(figsize=(10, 0.5 + 0.35 * (len(rows) + 1)))
@@ -216,9 +214,7 @@ def table_png(metrics: dict, path: Path) -> None:
     ax.table(cellText=rows, colLabels=HEADER, loc="center", cellLoc="center")
     if captions(metrics):
         ax.set_title("\n".join(captions(metrics)), fontsize=9)
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, format="png", dpi=120, bbox_inches="tight", metadata={"Software": None})
-    plt.close(fig)
+    save_png(fig, path)
 
 
 def split_png(metrics: dict, path: Path) -> None:
@@ -229,7 +225,7 @@ def split_png(metrics: dict, path: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from premover_data.io import atomic_path
+    from premover_data.io import save_png
 
     ran = {p: m for p, m in metrics["protocols"].items() if m["episodes"]}
     fig, ax = plt.subplots(figsize=(7, 0.8 + 0.45 * len(ran)))
@@ -240,9 +236,7 @@ def split_png(metrics: dict, path: Path) -> None:
     ax.set_xlabel("mean wall-clock per episode (s)")
     ax.set_title("\n".join(["Wall-clock: waiting and acting", *captions(metrics)]), fontsize=9)
     ax.legend(loc="lower right", fontsize=8)
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, format="png", dpi=120, bbox_inches="tight", metadata={"Software": None})
-    plt.close(fig)
+    save_png(fig, path)
 
 
 def write_report(out: Path, rows: list[dict], seeded: bool, policy: str | None) -> tuple[dict, dict]:

@@ -24,6 +24,7 @@ from enum import StrEnum
 import numpy as np
 
 from premover_data.backbones.prompts import clean
+from premover_data.benchmarks import HOLD_ACTION, POSITION_GAIN
 from premover_data.io import config_hash
 from premover_data.language.referents import lookalikes
 
@@ -35,7 +36,6 @@ class Actor(StrEnum):
     scripted = "scripted"  # ScriptedPolicy; pi05 and the heads still decide a gated protocol's start
 
 
-POSITION_GAIN = 10.0  # action units per metre of error (OSC_POSE: 1.0 is a 5 cm step), as the demos stage's
 ARRIVED = 0.01  # m: a waypoint is reached
 PHASE_LIMIT = 60  # steps: a waypoint not reached by then is given up, and the next phase starts
 GRIP_STEPS = 10  # steps the gripper is given to close or open
@@ -45,7 +45,6 @@ GRASP_HEIGHT = 0.02  # m above the object's origin
 # anything else at its centre. Measured on LIBERO's akita black bowl and its packed goods.
 RIM_GRASP = {"bowl": np.array([0.0, -0.05, 0.0])}
 APPROACH, DESCEND, CLOSE, RAISE, CARRY, LOWER, RELEASE, DONE = range(8)
-HOLD = [0.0] * 6 + [-1.0]  # LIBERO's dummy action
 
 
 def whole_words(instruction: str, visible: str) -> int:
@@ -156,7 +155,7 @@ class ScriptedPolicy:
         goal, grip = self.goal(obs)
         if goal is None:
             self.phase = DONE
-            return list(HOLD)
+            return list(HOLD_ACTION)
         self.steps_in_phase += 1
         if (self.steps_in_phase >= GRIP_STEPS if self.phase in (CLOSE, RELEASE)
                 else np.linalg.norm(goal - eef) < ARRIVED or self.steps_in_phase >= PHASE_LIMIT):

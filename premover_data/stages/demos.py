@@ -15,13 +15,13 @@ from pathlib import Path
 import numpy as np
 
 from premover_data import parameters
+from premover_data.benchmarks import POSITION_GAIN
 from premover_data.io import atomic_path, portable, portable_text, sha256_file
 from premover_data.manifest import Manifest, ManifestFile
 from premover_data.parameters import param
 from premover_data.stages.base import Job, Plan, Report, Run, ShardResult, Stage
 
 DROPPED_STEPS = 5  # LIBERO's create_dataset.py skips these: the force sensor is not stable at the start
-POSITION_GAIN = 10.0  # action units per metre of error; OSC_POSE maps 1.0 to a 5 cm step
 DEFAULT_SUITES = ("libero_spatial", "libero_object", "libero_goal", "libero_10")
 
 

@@ -16,8 +16,14 @@ The policy's actions leave it as the checkpoint's training pipeline expects (bac
 postprocessor, or openpi's un-normalisation from norm_stats.json; LIBERO's 7 dims), and each chunk is executed for
 the checkpoint's own replan interval (openpi's 5, LeRobot's `n_action_steps`) unless `replan_steps` says otherwise.
 
-Outputs: `data/shard-NNNNN.parquet` (one episode each, `ROLLOUT_EPISODES`), `metrics.json`, `table.md` and
-`table.png` (rollout/report.py: Table 1's layout); `videos/shard-NNNNN.mp4` for the filmed episodes. Several alphas
+`--policy scripted` acts with a pick-and-place script in pi05's place (rollout/scripted.py), so that episodes succeed;
+its tables say so. `--clock host` times the instruction's arrival on measured host time (rollout/hostclock.py): a
+calibration on initial states 10 and 11 first (`clock.json`), a warm-up per worker and task, the revision's Wall.
+
+Outputs: `data/shard-NNNNN.parquet` (one episode each, `ROLLOUT_EPISODES`; `_SEEDED` with --seeds, `_MEASURED` with
+--clock host), `metrics.json`, `table.md` and `table.png` (rollout/report.py: Table 1's layout, its wall-clock's
+definition above it), `split.png` (each protocol's wall-clock, waiting and acting: the revision's Figure 1);
+`videos/shard-NNNNN.mp4` for the filmed episodes. Several alphas
 or Ks make a calibration sweep (App. A): `calibration.json` (each setting's success and wall-clock, the chosen one),
 `plots/calibration.json` (the same settings as one list, for `dvc plots`) and `calibration.png`, and Table 1 reports
 the chosen setting.
