@@ -192,11 +192,12 @@ def lerobot_checkpoint(tmp_path_factory):
                                 state_normalization="QUANTILES")
 
 
-def lerobot_eval(checkpoint, out: Path, episode_length: int, monkeypatch) -> dict:
+def lerobot_eval(checkpoint, out: Path, episode_length: int, monkeypatch, policy: list[str] | None = None) -> dict:
     """`lerobot-eval --env.type=libero` in this process (the tiny sizes must be active while LeRobot builds the
-    policy), its own main() on its own command line. Around it: PaliGemma's gated tokenizer answered with ours,
-    LIBERO's init states in the file format LeRobot reads, torch's generator seeded right before its rollout (its
-    policy construction draws from it first), and every action its loop sends to LIBERO written down."""
+    policy), its own main() on its own command line, with `checkpoint` or the `policy` arguments. Around it:
+    PaliGemma's gated tokenizer answered with ours, LIBERO's init states in the file format LeRobot reads, torch's
+    generator seeded right before its rollout (its policy construction draws from it first), and every action its
+    loop sends to LIBERO written down."""
     from lerobot.envs import libero as lerobot_libero
     from lerobot.processor import tokenizer_processor
     from lerobot.scripts import lerobot_eval as lerobot_eval_script
@@ -240,7 +241,7 @@ def lerobot_eval(checkpoint, out: Path, episode_length: int, monkeypatch) -> dic
     monkeypatch.setattr(lerobot_libero.LiberoEnv, "step", step)
     monkeypatch.setattr(lerobot_eval_script, "rollout", rollout)
     monkeypatch.setattr(sys, "argv", [
-        "lerobot-eval", f"--policy.path={checkpoint}", "--policy.device=cpu", "--env.type=libero",
+        "lerobot-eval", *(policy or [f"--policy.path={checkpoint}"]), "--policy.device=cpu", "--env.type=libero",
         "--env.task=libero_spatial", "--env.task_ids=[0]", f"--env.episode_length={episode_length}",
         "--env.observation_height=224", "--env.observation_width=224", "--eval.n_episodes=1",
         "--eval.batch_size=1", "--eval.use_async_envs=false", f"--seed={LEROBOT_SEED}", f"--output_dir={out}"])
@@ -250,9 +251,10 @@ def lerobot_eval(checkpoint, out: Path, episode_length: int, monkeypatch) -> dic
     return sent
 
 
-def our_lerobot_episode(checkpoint, heads_file, budget: int):
+def our_lerobot_episode(checkpoint, heads_file, budget: int, actor=None):
     """Our loop on LIBERO's own simulator in this process, as the rollout runs a LeRobot checkpoint: its prompt,
-    its postprocessor, its n_action_steps per chunk, LeRobot's resize (a no-op at 224 px, which both render)."""
+    its postprocessor, its n_action_steps per chunk, LeRobot's resize (a no-op at 224 px, which both render); or
+    the scripted `actor` acting (rollout/scripted.py)."""
     import torch
 
     from premover_data.artifacts.heads import load_heads
@@ -267,13 +269,13 @@ def our_lerobot_episode(checkpoint, heads_file, budget: int):
     init, _ = task.start(0)  # lerobot-eval's first episode: episode_index 0
     prefix = open_prefix(str(checkpoint), 12, "lerobot", "cpu", "float32")
     premover = PremoverPolicy(prefix.policy, load_heads(heads_file), prefix, alpha=1.0)
-    replan, _ = replan_interval(checkpoint, "lerobot")
+    replan = 1 if actor is not None else replan_interval(checkpoint, "lerobot")[0]
     schedule = Schedule(steps_per_token=0, acting_budget=budget, replan_steps=replan)
     env = Recorded(RolloutEnv(task.bddl, camera_size=224, horizon=schedule.simulator_steps(StreamingClock(40, 0))))
     try:
         record = run_episode(env, init, task.instruction, premover, Protocol.full, schedule, Resize.lerobot,
                              action_postprocessor(checkpoint), torch.Generator().manual_seed(NOISE_SEED),
-                             env_seed=LEROBOT_SEED)
+                             env_seed=LEROBOT_SEED, actor=actor)
     finally:
         env.close()
     return record, env, replan
@@ -310,3 +312,31 @@ def test_a_whole_episode_matches_lerobot_eval(lerobot_checkpoint, heads_file, tm
     budget = TASK_SUITE_MAX_STEPS["libero_spatial"]
     assert budget == 280
     matches_lerobot_eval(lerobot_checkpoint, heads_file, tmp_path, monkeypatch, budget)
+
+
+@pytest.mark.slow(seconds=85)
+def test_an_episode_that_succeeds_succeeds_in_lerobot_eval_at_the_same_step(lerobot_checkpoint, heads_file, tmp_path,
+                                                                            monkeypatch):
+    """The scripted policy's episode through our loop on LIBERO's simulator (lerobot-eval's first episode: initial
+    state 0, seeded as its --seed), its commands served to lerobot-eval by a registered LeRobot policy type,
+    `premover_recorded` (premover_data/rollout/lerobot_recorded: found by lerobot-eval's own plugin discovery and
+    naming convention). LeRobot's LIBERO environment, loop and success check see the same robot at every step and
+    succeed at our last step, where its loop stops: pc_success 100, the episode shorter than its limit."""
+    from lerobot.envs.libero import TASK_SUITE_MAX_STEPS
+
+    from premover_data.rollout.scripted import Grounding, ScriptedPolicy
+
+    task, budget = task0(), TASK_SUITE_MAX_STEPS["libero_spatial"]
+    actor = ScriptedPolicy(Grounding.of(task, (0, task.name, 0)), task.instruction)
+    ours, env, _ = our_lerobot_episode(lerobot_checkpoint, heads_file, budget, actor=actor)
+    assert ours.error is None and ours.success and ours.steps < budget
+    actions = tmp_path / "actions.npy"
+    np.save(actions, np.asarray(env.actions[10:]))  # the policy's commands: the settle steps are LeRobot's own
+    reference = lerobot_eval(None, tmp_path, episode_length=budget, monkeypatch=monkeypatch, policy=[
+        "--policy.discover_packages_path=premover_data.rollout.lerobot_recorded", "--policy.type=premover_recorded",
+        f"--policy.actions={actions}"])
+    assert len(reference["actions"]) == ours.steps  # its loop stops at its first success, as ours does
+    np.testing.assert_allclose(reference["actions"], env.actions[10:], rtol=0, atol=0)
+    np.testing.assert_allclose(reference["eef_pos"], env.eef_pos[10:], rtol=0, atol=0)
+    assert reference["done"] == env.done[10:] and reference["done"].index(True) == ours.steps - 1
+    assert reference["info"]["overall"]["pc_success"] == 100.0
