@@ -89,7 +89,7 @@ def test_the_stage_calibrates_once_times_every_episode_and_labels_its_wall(heads
     from premover_data.stages.rollout import RolloutConfig
 
     config = RolloutConfig(checkpoint=str(backbone_dir), suite="libero_object", tasks=(0,), episodes=(15,),
-                           protocols=("full", "noun"), policy="scripted", delivery="typing:200", clock="host",
+                           protocols=("full", "noun"), policy="scripted", delivery="typing:100", clock="host",
                            max_steps=40, device="cpu")  # short episodes: the success is the episode test's
     api.rollout(heads_file, tmp_path, config)
     timing = json.loads((tmp_path / "clock.json").read_text())
@@ -101,8 +101,9 @@ def test_the_stage_calibrates_once_times_every_episode_and_labels_its_wall(heads
         assert r["period_s"] == timing["period_s"] and r["seed"] == config.seed
         assert r["measured_wall_s"] == pytest.approx(r["waiting_s"] + r["acting_s"], abs=1e-9)
         assert len(r["check_s"]) == r["steps"]
-    full, noun = rows
-    assert noun["commit_step"] < full["commit_step"]  # the soup is named at word 5 of 11
+    full, noun = rows  # typing:100: a word every 0.6 s; the soup named at word 5 (2.4 s), the last at 6 s
+    for row, arrived in ((full, 6.0), (noun, 2.4)):  # each starts at its first check after the word it waits for
+        assert row["commit_step"] == next(i for i, t in enumerate(row["check_s"]) if t >= arrived)
     metrics = json.loads((tmp_path / "metrics.json").read_text())
     assert metrics["wall_clock"] == MEASURED_WALL and metrics["period_s"] == [timing["period_s"]]
     assert metrics["protocols"]["full"]["wall_clock_all_s"] == pytest.approx(full["measured_wall_s"])
