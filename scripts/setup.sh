@@ -1,12 +1,13 @@
 #!/usr/bin/env bash
 # Set up premover-data on a fresh Debian/Ubuntu machine with Python 3.12: the Debian packages for offscreen GL
-# (EGL and OSMesa, software rendering on a CPU), a virtual environment in .venv, the package with its test,
-# pipeline, Ray and backbone extras (the backbone extra brings torch: several GB), and VLA-Arena's simulator in
-# .venv-arena (scripts/setup-vla-arena.sh). Idempotent: a second run installs nothing new.
+# (EGL and OSMesa, software rendering on a CPU) and speech synthesis (flite, espeak-ng), a virtual environment in
+# .venv, the package with its test, pipeline, Ray, speech and backbone extras (the backbone extra brings torch:
+# several GB), and VLA-Arena's simulator in .venv-arena (scripts/setup-vla-arena.sh). Idempotent: a second run
+# installs nothing new.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
-APT_PACKAGES=(libegl1 libegl-mesa0 libgl1-mesa-dri libopengl0 libgl1 libosmesa6 libglib2.0-0)
+APT_PACKAGES=(libegl1 libegl-mesa0 libgl1-mesa-dri libopengl0 libgl1 libosmesa6 libglib2.0-0 flite espeak-ng)
 missing=()
 for pkg in "${APT_PACKAGES[@]}"; do
   dpkg-query -W -f='${Status}' "$pkg" 2>/dev/null | grep -q "ok installed" || missing+=("$pkg")
@@ -40,7 +41,7 @@ fi
 # every process compiles torch, transformers and the rest from source again at import (CI's first tier on a fresh
 # clone: 972 s without them, 687 s with)
 install=(.venv/bin/uv pip install -q --compile-bytecode --python .venv/bin/python)
-"${install[@]}" -e ".[dev,pipeline,ray,backbone]"
+"${install[@]}" -e ".[dev,pipeline,ray,backbone,speech]"
 # openpi's own image resize, the tests' reference (tests/test_resize.py), and its msgpack_numpy, which the rollout's
 # policy server for openpi's clients packs with; its numpy<2 pin is for its websocket client, which runs in
 # .venv-arena (VLA-Arena's openpi evaluator), not here

@@ -90,7 +90,7 @@ def test_the_stage_calibrates_once_times_every_episode_and_labels_its_wall(heads
 
     config = RolloutConfig(checkpoint=str(backbone_dir), suite="libero_object", tasks=(0,), episodes=(15,),
                            protocols=("full", "noun"), policy="scripted", delivery="typing:100", clock="host",
-                           max_steps=40, device="cpu")  # short episodes: the success is the episode test's
+                           max_steps=20, device="cpu")  # short episodes: the success is the episode test's
     api.rollout(heads_file, tmp_path, config)
     timing = json.loads((tmp_path / "clock.json").read_text())
     assert [(e["task_index"], e["state"]) for e in timing["episodes"]] == [(0, 10), (0, 11)]
