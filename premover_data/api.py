@@ -112,6 +112,14 @@ def rollout(heads_file: Path, out: Path, config, workers: int = 1, executor: str
     return run_stage(RolloutStage(config, out, heads_file), executor=executor, workers=workers, ray=ray)
 
 
+def speech(out: Path, config, workers: int = 1, executor: str = Executor.local,
+           ray: RayOptions | None = None) -> Report:
+    """Every instruction of the chosen suites spoken and recognised as a stream, one shard per suite, resumable."""
+    from premover_data.stages.speech import SpeechStage
+
+    return run_stage(SpeechStage(config, out), executor=executor, workers=workers, ray=ray)
+
+
 def make_backbone(out: Path, seed: int = 0, demos: Path | None = None) -> Path:
     """The embedded default backbone: a seeded tiny random-init pi05 checkpoint directory; with `demos` (a folder
     of LIBERO-layout demo files), openpi's action and state statistics computed from them beside it, as a

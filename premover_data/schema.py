@@ -257,3 +257,33 @@ ROLLOUT_EPISODES_MEASURED = TableSchema("rollout_episodes_measured", 1, (
     Field("check_s", pa.list_(pa.float64()), "each step's prefix check, s after the clock started (the first settle "
                                              "step's tick): the visible prefix is what had arrived by then"),
 ))
+
+# The speech stage's instructions (stages/speech.py): one row per task, its instruction spoken and recognised.
+SPEECH_INSTRUCTIONS = TableSchema("speech_instructions", 1, (
+    Field("suite", pa.string(), "the suite (LIBERO's, or VLA-Arena's <suite>/level_<n>)"),
+    Field("task_index", pa.int32(), "the task's index in the suite"),
+    Field("task", pa.string(), "the task's name"),
+    Field("instruction", pa.string(), "the words spoken: the instruction as the prompt cleans it"),
+    Field("engine", pa.string(), "the synthesiser (flite, espeak-ng) and its voice, as engine:voice"),
+    Field("target_wpm", pa.float64(), "the speaking rate asked for, words a minute over active speech"),
+    Field("control", pa.float64(), "the synthesiser's rate control that made it (flite: duration_stretch; "
+                                   "espeak-ng: its words a minute)"),
+    Field("duration_s", pa.float64(), "the audio's length"),
+    Field("active_start_s", pa.float64(), "where speech starts (the leading silence trimmed)"),
+    Field("active_end_s", pa.float64(), "where speech ends"),
+    Field("wpm", pa.float64(), "the measured rate: words a minute over the active span"),
+    Field("audio_sha256", pa.string(), "SHA-256 of the audio (16 kHz mono 16-bit PCM, as a WAV file's samples)"),
+    Field("audio", pa.binary(), "the audio as a WAV file, where --keep-audio asked", nullable=True),
+    Field("recogniser", pa.string(), "the streaming recogniser and its language model"),
+    Field("chunk_s", pa.float64(), "the audio fed to it at a time"),
+    Field("partials", pa.list_(pa.struct([("time_s", pa.float64()), ("text", pa.string())])),
+          "every change of the streaming hypothesis, at the end of the chunk that made it: revisions included"),
+    Field("words", pa.list_(pa.struct([("word", pa.string()), ("start_s", pa.float64()), ("end_s", pa.float64()),
+                                       ("settled_s", pa.float64())])),
+          "the final hypothesis: each word's span in the audio (its end: its arrival) and when it settled"),
+    Field("transcript", pa.string(), "the final hypothesis's text"),
+    Field("wer", pa.float64(), "its word error rate against the instruction (jiwer; case and punctuation aside)"),
+    Field("revisions", pa.int32(), "partials that changed or dropped a word the partial before held"),
+    Field("arrival_s", pa.list_(pa.float64()), "each instruction word's arrival: its aligned recognised word's end "
+                                                "(a dropped word: the next one's), non-decreasing"),
+))

@@ -72,9 +72,10 @@ def test_no_module_over_400_lines():
 COMMAND_MODULES = {"demos": ["stages.demos"], "replay": ["stages.replay"], "prefixes": ["stages.prefixes"],
                    "backbone": ["backbones.tiny", "backbones.actions", "sources.libero"],
                    "cache-hidden": ["stages.cache_hidden"], "train-heads": ["stages.train_heads"], "evaluate": ["stages.evaluate"],
-                   "rollout": ["stages.rollout"], "verify": ["manifest"], "show": ["show"]}
-PACKAGES = {"artifacts", "backbones", "cli", "executors", "heads", "language", "rollout", "sim", "sources", "stages",
-            "transforms"}
+                   "rollout": ["stages.rollout"], "verify": ["manifest"], "show": ["show"],
+                   "speech": ["stages.speech"]}
+PACKAGES = {"artifacts", "backbones", "cli", "executors", "heads", "language", "rollout", "sim", "sources", "speech",
+            "stages", "transforms"}
 
 
 def code_dependencies(commands: list[str]) -> list[str]:

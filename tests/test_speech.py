@@ -56,24 +56,25 @@ def test_the_streams_hypotheses_are_timed_inside_the_audio_and_revise_earlier_wo
 
 
 def test_every_benchmark_instruction_word_is_in_the_recognisers_dictionary():
-    """LIBERO's 130 instructions and VLA-Arena's 55 packaged level-1 ones: cmudict lacks only PRONUNCIATIONS' words,
-    which the decoder adds."""
+    """LIBERO's 130 instructions and every packaged VLA-Arena task's (each level): cmudict lacks only
+    PRONUNCIATIONS' words, which the decoder adds; the instructions' language model has exactly their words."""
     from pocketsphinx import Decoder
 
     from premover_data.rollout.delivery import comparable, instruction_words
     from premover_data.rollout.tasks import suite_tasks
     from premover_data.sources.vla_arena import default_tasks_root, task_bddl_files
+    from premover_data.speech.language_model import benchmark_instructions
 
-    arena = sorted({f"{f.parent.parent.name}/{f.parent.name}" for f in task_bddl_files(default_tasks_root())
-                    if f.parent.name == "level_1"})
+    arena = sorted({f"{f.parent.parent.name}/{f.parent.name}" for f in task_bddl_files(default_tasks_root())})
     tasks = [t for s in ("libero_spatial", "libero_object", "libero_goal", "libero_10", "libero_90", *arena)
              for t in suite_tasks(s)]
     vocabulary = {comparable(w) for t in tasks for w in instruction_words(t.instruction)}
-    assert len(tasks) == 185
+    assert sum(t.benchmark == "libero" for t in tasks) == 130
     plain = Decoder(samprate=SAMPLE_RATE, logfn="/dev/null")
     assert {w for w in vocabulary if plain.lookup_word(w) is None} == set(PRONUNCIATIONS)
     ours = decoder()
     assert all(ours.lookup_word(w) is not None for w in vocabulary)
+    assert {w for s in benchmark_instructions() for w in s.split()} == vocabulary
 
 
 def levenshtein(a: list[str], b: list[str]) -> int:
@@ -91,3 +92,100 @@ def levenshtein(a: list[str], b: list[str]) -> int:
 def test_the_word_error_rate_is_the_word_edit_distance_over_the_reference(hypothesis):
     said = hypothesis.lower().replace(".", "").split()
     assert word_error_rate(BOWL, hypothesis) == pytest.approx(levenshtein(BOWL.split(), said) / len(BOWL.split()))
+
+
+def test_each_instruction_word_arrives_at_its_aligned_recognised_words_end():
+    """"pick up the black bowl and place it" heard as "pick the bowl and place": a word heard (rightly or not)
+    arrives at that word's end, a dropped one at the next heard word's, the last ones at the audio's end."""
+    from premover_data.speech.recognition import Recognition, Word, arrivals
+
+    heard = Recognition((), tuple(Word(w, 0.0, end, end) for w, end in
+                                  [("pick", 0.5), ("the", 0.9), ("bowl", 1.2), ("and", 1.5), ("place", 2.0)]), 100)
+    assert arrivals("pick up the black bowl and place it".split(), heard, 3.0) == [0.5, 0.9, 0.9, 1.2, 1.2, 1.5,
+                                                                                    2.0, 3.0]
+    nothing = Recognition((), (), 100)
+    assert arrivals(["pick", "up"], nothing, 2.5) == [2.5, 2.5]
+
+
+def test_the_stage_records_each_instruction_and_its_schedule_is_a_rollout_delivery(tmp_path):
+    """LIBERO-Object tasks 0 and 1: a row each (the audio kept, its checksum the samples'), the word error rate the
+    word edit distance's, the schedule read back by the rollout's delivery as the rows' arrivals; a second run keeps
+    every byte; an unknown task is one line."""
+    import hashlib
+    import io
+    import json
+    import wave
+
+    import pyarrow.parquet as pq
+
+    from premover_data import api
+    from premover_data.errors import ConfigError
+    from premover_data.rollout.delivery import Delivery
+    from premover_data.stages.speech import SpeechConfig
+
+    config = SpeechConfig(suites=("libero_object",), tasks=(0, 1), keep_audio=True)
+    report = api.speech(tmp_path, config)
+    shard = tmp_path / "data" / "shard-00000.parquet"
+    rows = pq.read_table(shard).to_pylist()
+    assert [r["task_index"] for r in rows] == [0, 1] and report.rows == 2
+    for r in rows:
+        with wave.open(io.BytesIO(r["audio"])) as w:
+            samples = w.readframes(w.getnframes())
+            assert (w.getframerate(), w.getnchannels()) == (SAMPLE_RATE, 1)
+        assert r["audio_sha256"] == hashlib.sha256(samples).hexdigest()
+        assert abs(r["wpm"] - 150) <= RATE_TOLERANCE * 150 and r["engine"] == "flite:slt"
+        said, heard = r["instruction"].split(), r["transcript"].split()
+        assert r["wer"] == pytest.approx(levenshtein(said, heard) / len(said))
+        assert len(r["arrival_s"]) == len(said) and r["arrival_s"] == sorted(r["arrival_s"])
+        assert [p["time_s"] for p in r["partials"]] == sorted(p["time_s"] for p in r["partials"])
+    delivery = Delivery.parse(f"schedule:{tmp_path / 'schedule.json'}")
+    for r in rows:
+        assert [float(t) for t in delivery.arrivals(r["instruction"])] == r["arrival_s"]
+    summary = json.loads((tmp_path / "meta" / "report.json").read_text())["overall"]
+    assert summary["wer"] == pytest.approx(np.mean([r["wer"] for r in rows]))
+    first = shard.read_bytes()
+    again = api.speech(tmp_path, config)
+    assert again.skipped == 1 and shard.read_bytes() == first
+    with pytest.raises(ConfigError, match=r"^--tasks 40: libero_object has tasks 0-9$"):
+        api.speech(tmp_path / "bad", SpeechConfig(suites=("libero_object",), tasks=(40,)))
+
+
+def read_arpa(text: str) -> tuple[dict, dict]:
+    """An ARPA file's log10 probabilities and backoff weights by n-gram, read apart from the writer."""
+    prob, backoff, order = {}, {}, 0
+    for line in text.splitlines():
+        if line.startswith("\\") and line.endswith("-grams:"):
+            order = int(line[1])
+        elif order and line.strip() and not line.startswith("\\"):
+            fields = line.split("\t")
+            gram = tuple(fields[1].split())
+            prob[gram] = float(fields[0])
+            if len(fields) > 2:
+                backoff[gram] = float(fields[2])
+    return prob, backoff
+
+
+def test_the_instructions_language_model_is_a_proper_distribution_and_hears_the_instruction():
+    """Under the written model's backoff, P(w | h) sums to 1 over the vocabulary for every history it has seen;
+    LIBERO-Spatial task 0 at 150 WPM, heard through it: every word right (through the default model: 12 of 17
+    wrong), with fewer revisions on the way."""
+    from premover_data.speech.language_model import arpa, benchmark_instructions
+    from premover_data.speech.recognition import LanguageModel
+
+    prob, backoff = read_arpa(arpa(benchmark_instructions()))
+    vocabulary = [g[0] for g in prob if len(g) == 1 and g != ("<s>",)]
+
+    def p(gram):
+        if gram in prob:
+            return 10 ** prob[gram]
+        return 10 ** backoff.get(gram[:-1], 0.0) * p(gram[1:])
+
+    histories = [g for g in prob if len(g) < 3 and g in backoff]
+    assert len(histories) > 100
+    for h in histories:
+        assert sum(p((*h, w)) for w in vocabulary) == pytest.approx(1.0, abs=1e-4), h
+    assert sum(p((w,)) for w in vocabulary) == pytest.approx(1.0, abs=1e-4)
+    spoken = synthesise(BOWL, Engine.flite, "slt", 150)
+    closed, open_ = (recognise(spoken.pcm, 0.1, lm) for lm in (LanguageModel.instructions, LanguageModel.default))
+    assert closed.text == BOWL and word_error_rate(BOWL, open_.text) == pytest.approx(12 / 17)
+    assert closed.revisions() < open_.revisions()

@@ -414,6 +414,40 @@ stages:
       - data/sweep/rates.png
       - data/sweep/rates.json:
           cache: false
+  speech:  # issue #34: LIBERO's 130 instructions spoken at 150 WPM and recognised as a stream; schedule.json is
+    # their recognised word times, for `--delivery schedule:data/speech/schedule.json`
+    cmd: premover-data speech --params params.yaml:speech --out data/speech
+    deps:
+      - ../../premover_data/stages/speech.py
+      - ../../premover_data/speech
+      - ../../premover_data/api.py
+      - ../../premover_data/artifacts
+      - ../../premover_data/backbones
+      - ../../premover_data/benchmarks.py
+      - ../../premover_data/cli
+      - ../../premover_data/errors.py
+      - ../../premover_data/executors
+      - ../../premover_data/io.py
+      - ../../premover_data/language
+      - ../../premover_data/paper.py
+      - ../../premover_data/parameters.py
+      - ../../premover_data/paths.py
+      - ../../premover_data/recipes.py
+      - ../../premover_data/rollout
+      - ../../premover_data/schema.py
+      - ../../premover_data/sim
+      - ../../premover_data/sources
+      - ../../premover_data/stages/base.py
+      - ../../premover_data/transforms
+    params:
+      - speech
+    outs:
+      - data/speech/data
+      - data/speech/schedule.json:
+          cache: false
+    metrics:
+      - data/speech/meta/report.json:
+          cache: false
 plots:
   - data/sweep/rates.json:
       x: wpm

@@ -68,3 +68,9 @@ sweep:  # the revision's rate sweep (Figure 6): uniform text at each rate, Full-
   rates: [25, 50, 75, 100, 125, 150, 175, 200]
   protocols: full,premover
   seeds: 0,1,2
+speech:  # issue #34: every LIBERO instruction spoken and recognised (stages/speech.py)
+  suites: libero_spatial,libero_object,libero_goal,libero_10,libero_90
+  engine: flite  # Debian's; or espeak-ng
+  voice: slt
+  wpm: 150  # the revision's speaking rate (Fair-Speech's active-speech median)
+  chunk_s: 0.1  # audio fed to the recogniser at a time

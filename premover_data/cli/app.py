@@ -22,6 +22,7 @@ from premover_data.stages.evaluate import EvaluateConfig
 from premover_data.stages.prefixes import PrefixesConfig
 from premover_data.stages.replay import ReplayConfig
 from premover_data.stages.rollout import RolloutConfig
+from premover_data.stages.speech import SpeechConfig
 from premover_data.stages.train_heads import TrainConfig
 
 Out = Annotated[Path, typer.Option("--out", help="Folder the stage writes its outputs under.")]
@@ -213,6 +214,19 @@ def rollout(
     from premover_data import api
 
     _print(api.rollout(heads, out, config, **jobs.kwargs()))
+
+
+@app.command()
+@derive(config=SpeechConfig, jobs=Jobs)
+def speech(out: Out = Path("data/speech"), *, config: SpeechConfig, jobs: Jobs) -> None:
+    """Speak every instruction of the chosen suites at --wpm (flite or espeak-ng) and recognise it as a stream
+    (pocketsphinx, in --chunk-s chunks): OUT/data/shard-NNNNN.parquet (per instruction: the audio's checksum and
+    measured rate, every partial hypothesis with its time, the final words' times, the transcript and its word error
+    rate, each instruction word's arrival) and OUT/schedule.json, those arrivals as a rollout delivery schedule
+    (`rollout --delivery schedule:OUT/schedule.json`). One shard per suite, resumable."""
+    from premover_data import api
+
+    _print(api.speech(out, config, **jobs.kwargs()))
 
 
 @app.command()

@@ -101,6 +101,16 @@ class Delivery:
                 else WordClock(self.arrivals(instruction)))
 
 
+def write_schedule(path: Path, arrivals: dict[str, list[float]]) -> None:
+    """A schedule file (`schedule:FILE`) of each instruction's per-word arrival times, in seconds: what
+    `read_schedule` reads back (the speech stage writes one from a recogniser's word times: stages/speech.py)."""
+    from premover_data.io import write_json_atomic
+
+    write_json_atomic(path, {"instructions": {instruction: [{"word": w, "time": t} for w, t in
+                                                            zip(instruction_words(instruction), times, strict=True)]
+                                              for instruction, times in sorted(arrivals.items())}})
+
+
 def read_schedule(path: Path) -> dict[str, tuple[Fraction, ...]]:
     """A schedule file's arrival times by instruction (`schedule_key`: case and punctuation aside); one line naming
     the file and the problem on anything else."""

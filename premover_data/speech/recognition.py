@@ -11,6 +11,7 @@ against every LIBERO and packaged VLA-Arena instruction in tests/test_speech.py)
 
 from __future__ import annotations
 
+import enum
 import re
 from dataclasses import dataclass
 
@@ -18,8 +19,8 @@ import numpy as np
 
 from premover_data.speech.synthesis import SAMPLE_RATE
 
-# The benchmarks' instruction words cmudict-en-us lacks, in its phone set
-PRONUNCIATIONS = {"ramekin": "R AE M AH K IH N", "teapots": "T IY P AA T S"}
+# The benchmarks' instruction words cmudict-en-us lacks, in its phone set ("pocelain": VLA-Arena's spelling, once)
+PRONUNCIATIONS = {"ramekin": "R AE M AH K IH N", "teapots": "T IY P AA T S", "pocelain": "P AO R S AH L AH N"}
 FILLERS = re.compile(r"^(<s>|</s>|<sil>|\[.*\])$")
 
 
@@ -51,20 +52,47 @@ class Recognition:
         return count
 
 
-def decoder():
-    """pocketsphinx's default English decoder, its log silenced, PRONUNCIATIONS added where missing."""
+class LanguageModel(enum.StrEnum):
+    default = "default"  # pocketsphinx's own en-us model: any English
+    instructions = "instructions"  # the benchmarks' instructions' trigrams (speech/language_model.py)
+
+
+def decoder(language_model: LanguageModel = LanguageModel.default):
+    """pocketsphinx's English decoder with `language_model`, its log silenced, PRONUNCIATIONS added where
+    missing. A fresh one per utterance: its live cepstral mean adapts to what it has heard, so reusing one would
+    make an instruction's recognition depend on the ones before it."""
+    import os
+    import tempfile
+    from pathlib import Path
+
+    import pocketsphinx
     from pocketsphinx import Decoder
 
-    d = Decoder(samprate=SAMPLE_RATE, logfn="/dev/null")
+    options = {"samprate": SAMPLE_RATE, "logfn": os.devnull}
+    with tempfile.TemporaryDirectory() as folder:  # the decoder reads its files in when it is made
+        if language_model is LanguageModel.instructions:
+            from premover_data.speech.language_model import arpa, benchmark_instructions
+
+            sentences = benchmark_instructions()
+            vocabulary = {w for s in sentences for w in s.split()}
+            options["lm"], options["dict"] = str(Path(folder) / "lm.arpa"), str(Path(folder) / "words.dict")
+            Path(options["lm"]).write_text(arpa(sentences))
+            full = Path(pocketsphinx.get_model_path()) / "en-us" / "cmudict-en-us.dict"
+            lines = [line for line in full.read_text().splitlines()  # the model's words alone: quicker to load
+                     if re.sub(r"\(\d+\)$", "", line.split(" ", 1)[0]) in vocabulary]
+            Path(options["dict"]).write_text("\n".join(lines + [f"{w} {p}" for w, p in PRONUNCIATIONS.items()
+                                                                 if w in vocabulary]) + "\n")
+        d = Decoder(**options)
     for word, phones in PRONUNCIATIONS.items():
         if d.lookup_word(word) is None:
             d.add_word(word, phones, True)
     return d
 
 
-def recognise(pcm: np.ndarray, chunk_s: float = 0.1, engine=None) -> Recognition:
-    """Stream `pcm` (int16 at SAMPLE_RATE) through the recogniser in chunks of `chunk_s`."""
-    d = engine or decoder()
+def recognise(pcm: np.ndarray, chunk_s: float = 0.1, language_model: LanguageModel = LanguageModel.default
+              ) -> Recognition:
+    """Stream `pcm` (int16 at SAMPLE_RATE) through a fresh recogniser in chunks of `chunk_s`."""
+    d = decoder(language_model)
     raw = np.ascontiguousarray(pcm, dtype=np.int16).tobytes()
     step = 2 * max(int(round(chunk_s * SAMPLE_RATE)), 1)
     partials, last = [], ""
@@ -104,3 +132,28 @@ def word_error_rate(reference: str, hypothesis: str) -> float:
         return " ".join(re.sub(r"[^\w' ]", " ", text.lower()).split())
 
     return float(jiwer.wer(norm(reference), norm(hypothesis))) if norm(reference) else float(bool(norm(hypothesis)))
+
+
+def arrivals(reference: list[str], recognition: Recognition, end_s: float) -> list[float]:
+    """Each reference word's arrival, from the final hypothesis aligned to it by jiwer (its word-level edit
+    alignment): a word recognised, rightly or not, arrives at its recognised word's end; a word the recogniser
+    dropped at the next recognised one's (the audio's `end_s` after the last); then made non-decreasing, since a
+    word can only be shown after the ones before it."""
+    import jiwer
+
+    times: list[float | None] = [None] * len(reference)
+    said = [w.word for w in recognition.words]
+    if reference and said:
+        ref = [re.sub(r"[^\w']", "", w.lower()) or "_" for w in reference]
+        for chunk in jiwer.process_words(" ".join(ref), " ".join(said)).alignments[0]:
+            if chunk.type in ("equal", "substitute"):
+                for k in range(chunk.ref_end_idx - chunk.ref_start_idx):
+                    times[chunk.ref_start_idx + k] = recognition.words[chunk.hyp_start_idx + k].end_s
+    following = end_s
+    for i in reversed(range(len(times))):
+        times[i] = following = following if times[i] is None else times[i]
+    out, latest = [], 0.0
+    for t in times:
+        latest = max(latest, t)
+        out.append(latest)
+    return out

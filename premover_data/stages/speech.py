@@ -1,0 +1,155 @@
+"""`speech`: every instruction of the chosen suites spoken and recognised as a stream (issue #34; the revision's
+speaking condition, arXiv 2605.12160, Appendix D), one shard per suite, resumable.
+
+For each task: the instruction (as the prompt cleans it) synthesised at `--wpm` over active speech
+(speech/synthesis.py: flite's slt by default, espeak-ng), fed to pocketsphinx in `--chunk-s` chunks
+(speech/recognition.py; its default language model, or one of the benchmarks' instructions: `--language-model
+instructions`), and recorded (`SPEECH_INSTRUCTIONS`): the audio's checksum (the audio itself with `--keep-audio`),
+its measured rate, every partial hypothesis with its time, the final words with their times and when each settled,
+the transcript, its word error rate, and each instruction word's arrival (its aligned recognised word's end).
+
+Outputs: `data/shard-NNNNN.parquet`; `schedule.json`, the arrivals as a rollout delivery schedule (`premover-data
+rollout --delivery schedule:OUT/schedule.json`: the revision's replay of recorded word times);
+meta/report.json's word error rate and measured rate per suite and over all. The same inputs and parameters give
+the same bytes: both engines are deterministic; the recogniser's speed goes to meta/run.json only.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import io
+import time
+import wave
+from dataclasses import dataclass, replace
+
+from premover_data import paths
+from premover_data.errors import ConfigError
+from premover_data.parameters import param
+from premover_data.schema import SPEECH_INSTRUCTIONS
+from premover_data.speech.recognition import LanguageModel
+from premover_data.speech.synthesis import SAMPLE_RATE, Engine
+from premover_data.stages.base import Job, Plan, Report, Run, ShardResult, Stage, check_choices
+
+LIBERO_SUITES = ("libero_spatial", "libero_object", "libero_goal", "libero_10", "libero_90")
+RECOGNISER = "pocketsphinx 5.1.1 en-us"
+
+
+@dataclass(frozen=True)
+class SpeechConfig:
+    suites: tuple[str, ...] = param(LIBERO_SUITES, "Suites whose instructions to speak: LIBERO's, or VLA-Arena's as "
+                                                   "<suite>/level_<n>.")
+    tasks: tuple[int, ...] = param((), "Task indices in each suite, e.g. 0-9; empty: all of them.")
+    engine: Engine = param(Engine.flite, "The synthesiser: flite or espeak-ng (Debian's).")
+    voice: str = param("", "The engine's voice; empty: flite's slt, espeak-ng's en-us.")
+    wpm: float = param(150.0, "The speaking rate, words a minute over active speech (the revision's speaking "
+                              "condition: 150, Fair-Speech's median).")
+    chunk_s: float = param(0.1, "Audio fed to the streaming recogniser at a time, in seconds.")
+    language_model: LanguageModel = param(LanguageModel.default, "The recogniser's language model: default "
+                                          "(pocketsphinx's English), or instructions (a trigram model of every "
+                                          "packaged LIBERO and VLA-Arena instruction: speech/language_model.py).")
+    keep_audio: bool = param(False, "Also store each instruction's audio (a WAV file) in its row.")
+
+    def __post_init__(self):
+        check_choices(self)
+        if self.wpm <= 0 or self.chunk_s <= 0:
+            raise ConfigError(f"--wpm {self.wpm:g} and --chunk-s {self.chunk_s:g} must be positive")
+
+    @property
+    def spoken_by(self) -> str:
+        return f"{self.engine}:{self.voice or self.engine.default_voice}"
+
+    @property
+    def recogniser(self) -> str:
+        return f"{RECOGNISER}, language model: {self.language_model}"
+
+
+def wav_bytes(pcm) -> bytes:
+    """16-bit mono PCM at SAMPLE_RATE as a WAV file (no timestamp: the same samples, the same bytes)."""
+    out = io.BytesIO()
+    with wave.open(out, "wb") as w:
+        w.setnchannels(1)
+        w.setsampwidth(2)
+        w.setframerate(SAMPLE_RATE)
+        w.writeframes(pcm.tobytes())
+    return out.getvalue()
+
+
+class SpeechStage(Stage[SpeechConfig]):
+    name = "speech"
+    schema = SPEECH_INSTRUCTIONS
+    templates = {"shard": paths.SHARD}
+    unit = "suite"
+
+    def plan(self) -> Plan:
+        """One job per suite; an unknown suite or task index is one line before anything is spoken."""
+        from premover_data.rollout.tasks import suite_tasks
+        from premover_data.speech.synthesis import speak
+
+        config = self.config
+        speak("ready", config.engine, config.voice or config.engine.default_voice, config.engine.neutral_control)
+        jobs = []
+        for suite in config.suites:
+            tasks = suite_tasks(suite)
+            for index in config.tasks:
+                if not 0 <= index < len(tasks):
+                    raise ConfigError(f"--tasks {index}: {suite} has tasks 0-{len(tasks) - 1}")
+            indices = list(config.tasks) or list(range(len(tasks)))
+            jobs.append(self.job(len(jobs), {}, {"suite": suite, "tasks": indices}, size=1))
+        return Plan(jobs, facts={"recogniser": config.recogniser, "engine": config.spoken_by})
+
+    def run_one(self, job: Job, state) -> ShardResult:
+        from premover_data.rollout.delivery import instruction_words
+        from premover_data.rollout.tasks import suite_tasks
+        from premover_data.speech.recognition import arrivals, recognise, word_error_rate
+        from premover_data.speech.synthesis import synthesise
+
+        config, suite = self.config, job.work["suite"]
+        tasks, rows, seconds = suite_tasks(suite), [], 0.0
+        voice = config.voice or config.engine.default_voice
+        for index in job.work["tasks"]:
+            task = tasks[index]
+            words = instruction_words(task.instruction)
+            spoken = synthesise(" ".join(words), config.engine, voice, config.wpm)
+            started = time.perf_counter()
+            heard = recognise(spoken.pcm, config.chunk_s, config.language_model)
+            seconds += time.perf_counter() - started
+            audio = wav_bytes(spoken.pcm)
+            rows.append({
+                "suite": task.suite, "task_index": index, "task": task.name, "instruction": " ".join(words),
+                "engine": config.spoken_by, "target_wpm": config.wpm, "control": spoken.control,
+                "duration_s": spoken.duration_s, "active_start_s": float(spoken.active_s[0]),
+                "active_end_s": float(spoken.active_s[1]), "wpm": spoken.wpm,
+                "audio_sha256": hashlib.sha256(spoken.pcm.tobytes()).hexdigest(),
+                "audio": audio if config.keep_audio else None, "recogniser": config.recogniser,
+                "chunk_s": config.chunk_s,
+                "partials": [{"time_s": t, "text": text} for t, text in heard.partials],
+                "words": [vars(w) for w in heard.words], "transcript": heard.text,
+                "wer": word_error_rate(" ".join(words), heard.text), "revisions": heard.revisions(),
+                "arrival_s": arrivals(words, heard, spoken.duration_s)})
+        audio_s = sum(r["duration_s"] for r in rows)
+        result = self.result(job, len(rows), [self.write_rows(job, rows)])
+        return replace(result, timing={"recognition_seconds": seconds, "audio_seconds": audio_s})
+
+    def finish(self, results: list[ShardResult], run: Run) -> Report:
+        import numpy as np
+        import pyarrow.parquet as pq
+
+        from premover_data.rollout.delivery import write_schedule
+
+        rows = [r for res in results for r in pq.read_table(self.out / next(iter(res.files))).to_pylist()]
+        write_schedule(self.out / "schedule.json", {r["instruction"]: r["arrival_s"] for r in rows})
+
+        def summary(group: list[dict]) -> dict:
+            return {"instructions": len(group), "wer": float(np.mean([r["wer"] for r in group])),
+                    "wpm": float(np.mean([r["wpm"] for r in group])),
+                    "revisions": float(np.mean([r["revisions"] for r in group]))}
+
+        suites = {s: summary([r for r in rows if r["suite"] == s]) for s in dict.fromkeys(r["suite"] for r in rows)}
+        overall = summary(rows) if rows else {}
+        spent = {k: sum(r.timing.get(k, 0.0) for r in results) for k in ("recognition_seconds", "audio_seconds")}
+        return self.conclude(
+            results, run, info=run.plan.facts, report={"overall": overall, "suites": suites},
+            timing={**spent, "real_time_factor": spent["recognition_seconds"] / max(spent["audio_seconds"], 1e-9)},
+            headline=(f"{len(rows)} instructions spoken at {self.config.wpm:g} WPM ({self.config.spoken_by}): "
+                      f"word error rate {overall.get('wer', 0):.2f}, {overall.get('wpm', 0):.0f} WPM measured, "
+                      f"{overall.get('revisions', 0):.1f} revisions each; schedule: {self.out / 'schedule.json'}"))
