@@ -72,5 +72,5 @@ speech:  # issue #34: every LIBERO instruction spoken and recognised (stages/spe
   suites: libero_spatial,libero_object,libero_goal,libero_10,libero_90
   engine: flite  # Debian's; or espeak-ng
   voice: slt
-  wpm: 150  # the revision's speaking rate (Fair-Speech's active-speech median)
+  wpm: 150.0  # the revision's speaking rate (Fair-Speech's active-speech median)
   chunk_s: 0.1  # audio fed to the recogniser at a time
