@@ -64,6 +64,8 @@ def small_params(folder: Path, backbone: Path) -> None:
                             tasks="0", max_steps=4, episodes="15", protocols="full,premover", seeds="0,1")
     # the rate sweep (Figure 6) at two rates, and its plot
     params["sweep"].update(tasks="0", max_steps=4, rates=[300, 600], seeds="0")
+    # the speech stage (issue #34) on one instruction, through the instructions' own language model
+    params["speech"].update(suites="libero_spatial", tasks="0", language_model="instructions")
     path.write_text(yaml.safe_dump(params, sort_keys=False))
 
 
@@ -102,6 +104,8 @@ def test_the_real_libero_pipeline_runs_on_two_files_to_the_rollout(subset, backb
     assert sorted(table2["seeds"]) == ["0", "1"] and "success_std" in table2["protocols"]["premover"]
     rates = json.loads((data / "sweep" / "rates.json").read_text())
     assert [r["wpm"] for r in rates] == [300.0, 600.0] and {"full_success", "premover_wall_s"} <= set(rates[0])
+    schedule = json.loads((data / "speech" / "schedule.json").read_text())["instructions"]
+    assert [len(times) for times in schedule.values()] == [17]  # LIBERO-Spatial task 0's words, each timed
     metrics = dvc(folder, "metrics", "show", "--json")
     assert metrics.returncode == 0 and "protocols" in metrics.stdout and "focus_iou" in metrics.stdout
     assert dvc(folder, "status").stdout.strip().endswith("Data and pipelines are up to date.")
