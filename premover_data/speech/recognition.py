@@ -12,8 +12,10 @@ against every LIBERO and packaged VLA-Arena instruction in tests/test_speech.py)
 from __future__ import annotations
 
 import enum
+import functools
 import re
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -57,31 +59,39 @@ class LanguageModel(enum.StrEnum):
     instructions = "instructions"  # the benchmarks' instructions' trigrams (speech/language_model.py)
 
 
+@functools.cache
+def instructions_model() -> tuple[str, str]:
+    """The instructions' language model as ARPA text and the dictionary of its words (cmudict's lines for them,
+    PRONUNCIATIONS for the rest): built once per process, as every fresh decoder reads the same."""
+    import pocketsphinx
+
+    from premover_data.speech.language_model import arpa, benchmark_instructions
+
+    sentences = benchmark_instructions()
+    vocabulary = {w for s in sentences for w in s.split()}
+    full = Path(pocketsphinx.get_model_path()) / "en-us" / "cmudict-en-us.dict"
+    lines = [line for line in full.read_text().splitlines()  # the model's words alone: quicker to load
+             if re.sub(r"\(\d+\)$", "", line.split(" ", 1)[0]) in vocabulary]
+    lines += [f"{w} {p}" for w, p in PRONUNCIATIONS.items() if w in vocabulary]
+    return arpa(sentences), "\n".join(lines) + "\n"
+
+
 def decoder(language_model: LanguageModel = LanguageModel.default):
     """pocketsphinx's English decoder with `language_model`, its log silenced, PRONUNCIATIONS added where
     missing. A fresh one per utterance: its live cepstral mean adapts to what it has heard, so reusing one would
     make an instruction's recognition depend on the ones before it."""
     import os
     import tempfile
-    from pathlib import Path
 
-    import pocketsphinx
     from pocketsphinx import Decoder
 
     options = {"samprate": SAMPLE_RATE, "logfn": os.devnull}
     with tempfile.TemporaryDirectory() as folder:  # the decoder reads its files in when it is made
         if language_model is LanguageModel.instructions:
-            from premover_data.speech.language_model import arpa, benchmark_instructions
-
-            sentences = benchmark_instructions()
-            vocabulary = {w for s in sentences for w in s.split()}
             options["lm"], options["dict"] = str(Path(folder) / "lm.arpa"), str(Path(folder) / "words.dict")
-            Path(options["lm"]).write_text(arpa(sentences))
-            full = Path(pocketsphinx.get_model_path()) / "en-us" / "cmudict-en-us.dict"
-            lines = [line for line in full.read_text().splitlines()  # the model's words alone: quicker to load
-                     if re.sub(r"\(\d+\)$", "", line.split(" ", 1)[0]) in vocabulary]
-            Path(options["dict"]).write_text("\n".join(lines + [f"{w} {p}" for w, p in PRONUNCIATIONS.items()
-                                                                 if w in vocabulary]) + "\n")
+            model, words = instructions_model()
+            Path(options["lm"]).write_text(model)
+            Path(options["dict"]).write_text(words)
         d = Decoder(**options)
     for word, phones in PRONUNCIATIONS.items():
         if d.lookup_word(word) is None:
@@ -99,7 +109,8 @@ def recognise(pcm: np.ndarray, chunk_s: float = 0.1, language_model: LanguageMod
     d.start_utt()
     for begin in range(0, len(raw), step):
         d.process_raw(raw[begin:begin + step], False, False)
-        text = d.hyp().hypstr if d.hyp() is not None else ""
+        hypothesis = d.hyp()
+        text = hypothesis.hypstr if hypothesis is not None else ""
         if text != last:
             partials.append((min(begin + step, len(raw)) / 2 / SAMPLE_RATE, text))
             last = text

@@ -113,14 +113,13 @@ class SpeechStage(Stage[SpeechConfig]):
             started = time.perf_counter()
             heard = recognise(spoken.pcm, config.chunk_s, config.language_model)
             seconds += time.perf_counter() - started
-            audio = wav_bytes(spoken.pcm)
             rows.append({
                 "suite": task.suite, "task_index": index, "task": task.name, "instruction": " ".join(words),
                 "engine": config.spoken_by, "target_wpm": config.wpm, "control": spoken.control,
                 "duration_s": spoken.duration_s, "active_start_s": float(spoken.active_s[0]),
                 "active_end_s": float(spoken.active_s[1]), "wpm": spoken.wpm,
                 "audio_sha256": hashlib.sha256(spoken.pcm.tobytes()).hexdigest(),
-                "audio": audio if config.keep_audio else None, "recogniser": config.recogniser,
+                "audio": wav_bytes(spoken.pcm) if config.keep_audio else None, "recogniser": config.recogniser,
                 "chunk_s": config.chunk_s,
                 "partials": [{"time_s": t, "text": text} for t, text in heard.partials],
                 "words": [vars(w) for w in heard.words], "transcript": heard.text,
