@@ -148,6 +148,8 @@ def test_the_stage_records_each_instruction_and_its_schedule_is_a_rollout_delive
     assert again.skipped == 1 and shard.read_bytes() == first
     with pytest.raises(ConfigError, match=r"^--tasks 40: libero_object has tasks 0-9$"):
         api.speech(tmp_path / "bad", SpeechConfig(suites=("libero_object",), tasks=(40,)))
+    with pytest.raises(ConfigError, match=r"^--voice nosuchvoice: flite has the voices .*\bslt\b"):
+        api.speech(tmp_path / "bad", SpeechConfig(suites=("libero_object",), voice="nosuchvoice"))  # not kal
 
 
 def read_arpa(text: str) -> tuple[dict, dict]:

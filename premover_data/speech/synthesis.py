@@ -7,6 +7,7 @@ within RATE_TOLERANCE of the target, or the attempts run out (the measured rate 
 from __future__ import annotations
 
 import enum
+import functools
 import shutil
 import subprocess
 import tempfile
@@ -55,6 +56,8 @@ def speak(text: str, engine: Engine, voice: str, control: float) -> np.ndarray:
     """The engine's audio of `text` at rate control `control`, as int16 PCM at SAMPLE_RATE."""
     if shutil.which(str(engine)) is None:
         raise ConfigError(f"--engine {engine}: not installed (Debian's {engine} package; scripts/setup.sh installs it)")
+    if engine is Engine.flite and voice not in flite_voices():  # flite would speak with its default voice instead
+        raise ConfigError(f"--voice {voice}: flite has the voices {', '.join(flite_voices())}")
     with tempfile.TemporaryDirectory() as folder:
         path = Path(folder) / "speech.wav"
         command = (["flite", "-voice", voice, "--setf", f"duration_stretch={control:.6f}", "-t", text, "-o", str(path)]
@@ -69,6 +72,13 @@ def speak(text: str, engine: Engine, voice: str, control: float) -> np.ndarray:
     if channels != 1 or width != 2:
         raise ConfigError(f"{engine} --voice {voice}: {channels} channels of {8 * width} bits, not mono 16-bit")
     return pcm if rate == SAMPLE_RATE else resample(pcm, rate)
+
+
+@functools.cache
+def flite_voices() -> tuple[str, ...]:
+    """The voices compiled into this flite (`flite -lv`)."""
+    listed = subprocess.run(["flite", "-lv"], capture_output=True, text=True).stdout
+    return tuple(listed.split(":", 1)[-1].split())
 
 
 def resample(pcm: np.ndarray, rate: int) -> np.ndarray:
