@@ -191,6 +191,25 @@ PREFIXES_V2 = TableSchema("prefixes_v2", 1, (
 ))
 
 
+# Prefixes drawn from a streaming recogniser's hypotheses (`prefixes --hypotheses FILE`, issue #34): `prefix` is a
+# hypothesis as the recogniser made it (misheard and later revised words included) and `prefix_words` the
+# instruction's words it conveys (language/hypotheses.py), from which the label is computed.
+HEARD_PREFIX_FIELDS = (
+    Field("hypothesis_s", pa.float64(), "when the recogniser made the hypothesis, s into the instruction's audio"),
+    Field("hypothesis_words", pa.int32(), "words in the hypothesis"),
+    Field("hypothesis_final", pa.bool_(), "it is the recogniser's final hypothesis"),
+    Field("hypothesis_revised", pa.bool_(), "a later hypothesis changed or dropped one of its words (the final one "
+                                            "does not begin with them)"),
+)
+
+
+def heard_variant(base: TableSchema) -> TableSchema:
+    return TableSchema(f"{base.name}_heard", 1, (*base.fields, *HEARD_PREFIX_FIELDS))
+
+
+PREFIXES_HEARD, PREFIXES_V2_HEARD = heard_variant(PREFIXES), heard_variant(PREFIXES_V2)
+
+
 HIDDEN_INDEX = TableSchema("hidden_index", 1, (
     Field("frame_key", pa.string(), "the frame (frames.frame_key)"),
     Field("prefix_id", pa.int8(), "the prefix (prefixes.prefix_id)"),
@@ -257,6 +276,22 @@ ROLLOUT_EPISODES_MEASURED = TableSchema("rollout_episodes_measured", 1, (
     Field("check_s", pa.list_(pa.float64()), "each step's prefix check, s after the clock started (the first settle "
                                              "step's tick): the visible prefix is what had arrived by then"),
 ))
+
+# A streaming recogniser's hypotheses as the delivery (`--delivery hypotheses:FILE`, issue #34): what the gate
+# committed on, and whether the recogniser took it back.
+HEARD_FIELDS = (
+    Field("commit_text", pa.string(), "the hypothesis visible at the commit step ('': never committed)"),
+    Field("final_text", pa.string(), "the recogniser's final hypothesis"),
+    Field("commit_revised", pa.bool_(), "a word of the hypothesis committed on was later revised: the final "
+                                        "hypothesis does not begin with its words (false: never committed)"),
+)
+
+
+def rollout_episodes(seeded: bool = False, measured: bool = False, heard: bool = False) -> TableSchema:
+    """The rollout's episodes: ROLLOUT_EPISODES, with the seeds (`--seeds`) or the measured clock's times (`--clock
+    host`), and the hypotheses' commit record (HEARD_FIELDS, `_heard`) where a recogniser's hypotheses arrive."""
+    base = ROLLOUT_EPISODES_MEASURED if measured else ROLLOUT_EPISODES_SEEDED if seeded else ROLLOUT_EPISODES
+    return TableSchema(f"{base.name}_heard", 1, (*base.fields, *HEARD_FIELDS)) if heard else base
 
 # The speech stage's instructions (stages/speech.py): one row per task, its instruction spoken and recognised.
 SPEECH_INSTRUCTIONS = TableSchema("speech_instructions", 1, (

@@ -9,9 +9,20 @@ import pytest
 from premover_data.errors import ConfigError
 from premover_data.rollout.clock import Gate, Protocol, StreamingClock
 from premover_data.rollout.delivery import Delivery, WordClock
-from premover_data.rollout.episode import prompt_prefixes, start_units
+from premover_data.rollout.episode import prompt_prefixes, start_points
 
 INSTRUCTION = "pick up the black bowl between the plate and the ramekin and place it on the plate"  # 17 words
+
+
+def start_units(protocol, prefixes, named_at):
+    """The first visible prefix (its count) at which a noun or fixed:N protocol acts over typed `prefixes`."""
+    from premover_data.backbones.prompts import clean
+    from premover_data.language.hypotheses import Hearing
+
+    hearing = Hearing.of(clean(prefixes[-1]), frozenset())
+    starts = start_points(protocol, prefixes, [hearing.conveyed(t) for t in prefixes], named_at)
+    return None if starts is None else starts.index(True)
+
 
 
 def test_typing_at_50_wpm_reveals_a_word_every_1_2_s_at_the_first_check_after_it():
@@ -92,7 +103,8 @@ def test_where_the_fixed_fractions_and_the_noun_triggered_protocol_start():
     tokens = prompt_prefixes(INSTRUCTION, SplintrGemma())
     k = start_units(Protocol.noun, tokens, 5)
     assert tokens[k] == "pick up the black bowl" and not tokens[k - 1].endswith("bowl")
-    gate = Gate(Protocol.fixed_50, Delivery.parse("typing:50").clock(INSTRUCTION, 0, 12), start_units=9)
+    gate = Gate(Protocol.fixed_50, Delivery.parse("typing:50").clock(INSTRUCTION, 0, 12),
+                starts=tuple(k >= 9 for k in range(18)))
     # word 9 (1-based) arrives at 9.6 s: the check at step ceil(124.8) = 125
     assert [gate.acts(s) for s in (124, 125, 126)] == [False, True, True] and gate.committed_at == 125
     assert Protocol.fixed_25.fraction == 25 and Protocol.noun.fraction is None and not Protocol.noun.gated

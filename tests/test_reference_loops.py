@@ -165,7 +165,7 @@ def test_an_episode_that_succeeds_succeeds_in_vla_arenas_openpi_evaluator_at_the
     try:
         ours = run_episode(env, init, task.instruction, premover, Protocol.full, schedule, Resize.openpi, postprocess,
                            episode_noise(SEED, task.name, EPISODE), env_seed=env_seed,
-                           actor=ScriptedPolicy(Grounding.of(task, (SEED, task.name, EPISODE)), task.instruction))
+                           actor=ScriptedPolicy(Grounding.of(task, (SEED, task.name, EPISODE))))
     finally:
         env.close()
     assert ours.success and ours.steps < ours.horizon and env.done.index(True) == len(env.done) - 1
@@ -327,7 +327,7 @@ def test_an_episode_that_succeeds_succeeds_in_lerobot_eval_at_the_same_step(lero
     from premover_data.rollout.scripted import Grounding, ScriptedPolicy
 
     task, budget = task0(), TASK_SUITE_MAX_STEPS["libero_spatial"]
-    actor = ScriptedPolicy(Grounding.of(task, (0, task.name, 0)), task.instruction)
+    actor = ScriptedPolicy(Grounding.of(task, (0, task.name, 0)))
     ours, env, _ = our_lerobot_episode(lerobot_checkpoint, heads_file, budget, actor=actor)
     assert ours.error is None and ours.success and ours.steps < budget
     actions = tmp_path / "actions.npy"

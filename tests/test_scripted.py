@@ -10,7 +10,7 @@ import pyarrow.dataset as ds
 import pytest
 
 from premover_data.rollout.clock import Protocol
-from premover_data.rollout.scripted import DONE, Grounding, ScriptedPolicy, whole_words
+from premover_data.rollout.scripted import DONE, Grounding, ScriptedPolicy
 from premover_data.rollout.tasks import suite_tasks
 
 BOWL = "pick up the black bowl between the plate and the ramekin and place it on the plate"
@@ -40,8 +40,9 @@ def test_the_grounding_follows_the_referent_rules():
     assert Grounding.of(spatial, (0, spatial.name, 15)).target_for(2) == g.target_for(2)
 
 
-def test_whole_words_of_a_token_clocks_prefix():
-    assert [whole_words(BOWL, v) for v in ("", "pick up the", "pick up the bl", "pick up the black")] == [0, 3, 3, 4]
+def test_the_words_a_token_clocks_prefix_conveys_are_its_whole_words():
+    hearing = task("libero_spatial").hearing
+    assert [hearing.conveyed(v) for v in ("", "pick up the", "pick up the bl", "pick up the black")] == [0, 3, 3, 4]
 
 
 def test_libero_objects_destination_is_named_at_its_word():
@@ -55,10 +56,11 @@ def test_libero_objects_destination_is_named_at_its_word():
 def test_a_task_it_cannot_do_holds_rather_than_raises():
     """LIBERO-Goal task 0 opens a drawer of a fixture, which has no position observable: the policy holds."""
     goal = task("libero_goal")
-    policy = ScriptedPolicy(Grounding.of(goal, (0, goal.name, 15)), goal.instruction)
+    policy = ScriptedPolicy(Grounding.of(goal, (0, goal.name, 15)))
     obs = {"robot0_eef_pos": np.zeros(3)}
-    assert policy.act(obs, goal.instruction) == [0.0] * 6 + [-1.0] and policy.phase == DONE
-    assert policy.act(obs, goal.instruction) == [0.0] * 6 + [-1.0]
+    words = len(goal.instruction.split())
+    assert policy.act(obs, words) == [0.0] * 6 + [-1.0] and policy.phase == DONE
+    assert policy.act(obs, words) == [0.0] * 6 + [-1.0]
 
 
 def episode(heads_file, backbone_dir, suite, protocol, delivery="tokens", steps_per_token=0, budget=280,
@@ -89,7 +91,7 @@ def episode(heads_file, backbone_dir, suite, protocol, delivery="tokens", steps_
             seen.append(out)
             return out
 
-    actor = ScriptedPolicy(Grounding.of(t, (0, t.name, episode_index)), t.instruction)
+    actor = ScriptedPolicy(Grounding.of(t, (0, t.name, episode_index)))
     try:
         record = run_episode(Watched(), init, t.instruction, premover, Protocol(protocol), schedule, Resize.openpi,
                              postprocess, episode_noise(0, t.name, episode_index), env_seed=env_seed,

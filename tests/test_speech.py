@@ -60,7 +60,8 @@ def test_every_benchmark_instruction_word_is_in_the_recognisers_dictionary():
     PRONUNCIATIONS' words, which the decoder adds; the instructions' language model has exactly their words."""
     from pocketsphinx import Decoder
 
-    from premover_data.rollout.delivery import comparable, instruction_words
+    from premover_data.language.hypotheses import word_key
+    from premover_data.rollout.delivery import instruction_words
     from premover_data.rollout.tasks import suite_tasks
     from premover_data.sources.vla_arena import default_tasks_root, task_bddl_files
     from premover_data.speech.language_model import benchmark_instructions
@@ -68,7 +69,7 @@ def test_every_benchmark_instruction_word_is_in_the_recognisers_dictionary():
     arena = sorted({f"{f.parent.parent.name}/{f.parent.name}" for f in task_bddl_files(default_tasks_root())})
     tasks = [t for s in ("libero_spatial", "libero_object", "libero_goal", "libero_10", "libero_90", *arena)
              for t in suite_tasks(s)]
-    vocabulary = {comparable(w) for t in tasks for w in instruction_words(t.instruction)}
+    vocabulary = {word_key(w) for t in tasks for w in instruction_words(t.instruction)}
     assert sum(t.benchmark == "libero" for t in tasks) == 130
     plain = Decoder(samprate=SAMPLE_RATE, logfn="/dev/null")
     assert {w for w in vocabulary if plain.lookup_word(w) is None} == set(PRONUNCIATIONS)
@@ -109,8 +110,8 @@ def test_each_instruction_word_arrives_at_its_aligned_recognised_words_end():
 
 def test_the_stage_records_each_instruction_and_its_schedule_is_a_rollout_delivery(tmp_path):
     """LIBERO-Object tasks 0 and 1: a row each (the audio kept, its checksum the samples'), the word error rate the
-    word edit distance's, the schedule read back by the rollout's delivery as the rows' arrivals; a second run keeps
-    every byte; an unknown task is one line."""
+    word edit distance's, the schedule and the hypotheses read back by the rollout's delivery as the rows' arrivals
+    and partials; a second run keeps every byte; an unknown task is one line."""
     import hashlib
     import io
     import json
@@ -139,8 +140,12 @@ def test_the_stage_records_each_instruction_and_its_schedule_is_a_rollout_delive
         assert len(r["arrival_s"]) == len(said) and r["arrival_s"] == sorted(r["arrival_s"])
         assert [p["time_s"] for p in r["partials"]] == sorted(p["time_s"] for p in r["partials"])
     delivery = Delivery.parse(f"schedule:{tmp_path / 'schedule.json'}")
+    heard = Delivery.parse(f"hypotheses:{tmp_path / 'hypotheses.json'}")
     for r in rows:
         assert [float(t) for t in delivery.arrivals(r["instruction"])] == r["arrival_s"]
+        # every partial as the recogniser made it, then the final hypothesis at the audio's end
+        assert [(float(t), text) for t, text in heard.hypotheses(r["instruction"])] == [
+            *((p["time_s"], p["text"]) for p in r["partials"]), (r["duration_s"], r["transcript"])]
     summary = json.loads((tmp_path / "meta" / "report.json").read_text())["overall"]
     assert summary["wer"] == pytest.approx(np.mean([r["wer"] for r in rows]))
     first = shard.read_bytes()

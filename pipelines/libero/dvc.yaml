@@ -302,6 +302,8 @@ stages:
       --executor ${rollout.executor}
     deps:
       - data/calibrate/${item.suite}/calibration.json
+      - data/speech/schedule.json  # the speaking conditions' (the speech stage's)
+      - data/speech/hypotheses.json
       - data/heads/heads.safetensors
       - data/heads/config.json
       - ../../premover_data/rollout
@@ -415,7 +417,8 @@ stages:
       - data/sweep/rates.json:
           cache: false
   speech:  # issue #34: LIBERO's 130 instructions spoken at 150 WPM and recognised as a stream; schedule.json is
-    # their recognised word times, for `--delivery schedule:data/speech/schedule.json`
+    # their recognised word times, for `--delivery schedule:data/speech/schedule.json`, hypotheses.json every
+    # hypothesis as it was made, for `--delivery hypotheses:data/speech/hypotheses.json` (table2's conditions)
     cmd: premover-data speech --params params.yaml:speech --out data/speech
     deps:
       - ../../premover_data/stages/speech.py
@@ -444,6 +447,8 @@ stages:
     outs:
       - data/speech/data
       - data/speech/schedule.json:
+          cache: false
+      - data/speech/hypotheses.json:
           cache: false
     metrics:
       - data/speech/meta/report.json:

@@ -52,7 +52,11 @@ table2:  # the revision's Table 2 (arXiv 2605.12160): both deliveries, four meth
   suites: [libero_spatial, libero_object, libero_goal, libero_10]
   conditions:
     - {name: typing, delivery: "typing:50"}  # Dhakal et al.'s participant median
-    - {name: speaking, delivery: "speaking:150"}  # Fair-Speech's active-speech median; schedule:FILE for ASR times
+    # the revision's replay of recorded recogniser word times (the speech stage's, at 150 WPM: Fair-Speech's
+    # active-speech median); speaking:150 for its uniform stream instead
+    - {name: speaking, delivery: "schedule:data/speech/schedule.json"}
+    # beyond the paper (issue #34): each check shows the recogniser's hypothesis then, revisions included
+    - {name: hypotheses, delivery: "hypotheses:data/speech/hypotheses.json"}
   tasks: 0-9
   max_steps: 0  # openpi's limit for each suite
   episodes: 15-49
@@ -74,3 +78,5 @@ speech:  # issue #34: every LIBERO instruction spoken and recognised (stages/spe
   voice: slt
   wpm: 150.0  # the revision's speaking rate (Fair-Speech's active-speech median)
   chunk_s: 0.1  # audio fed to the recogniser at a time
+  language_model: instructions  # the benchmarks' instructions' trigrams: word error rate 0.04 over LIBERO's (a
+  # closed-domain bound, nearer the paper's faster-whisper); default: pocketsphinx's English model, 0.69 (README)

@@ -12,7 +12,7 @@ import numpy as np
 from premover_data import paths
 from premover_data.artifacts.base import open_folder
 from premover_data.errors import ArtifactError
-from premover_data.schema import (HIDDEN_INDEX, PREFIXES_V2, TENSOR_IMAGE, TENSOR_LANG, TENSOR_POOLED_IMAGE,
+from premover_data.schema import (HIDDEN_INDEX, TENSOR_IMAGE, TENSOR_LANG, TENSOR_POOLED_IMAGE,
                                   TENSOR_POOLED_LANG, VIEWS, layer_key)
 
 STAGE = "cache-hidden"
@@ -84,7 +84,7 @@ class HiddenCache:
         rows = self.rows(split)
         if not self.layers:
             return Samples(self, rows, frames.masks({r["frame_key"] for r in rows}, self.views))
-        if prefixes is None or prefixes.schema.name != PREFIXES_V2.name:
+        if prefixes is None or "target_identified" not in prefixes.schema.names:  # PREFIXES_V2 (or heard)
             raise ArtifactError(f"{self.folder}: a recipe v2 cache's heads learn the regions each prefix identifies: "
                                 f"give the v2 prefixes folder it was built from"
                                 + (f", not {prefixes.folder} ({prefixes.schema.name})" if prefixes else ""))

@@ -236,13 +236,32 @@ def destination_identified(instruction: str, destination: str | None, scene: dic
     target's referent (word `target_end`) and the placement verb that follows it ("pick up the bowl between the
     plate and the ramekin and place it on the plate": the last "plate", not the landmark), to the end of its
     referring expression when the scene holds look-alikes of it; None when the instruction never names it there."""
+    span = destination_span(instruction, destination, scene, target_end)
+    return span[1] if span else None
+
+
+def destination_span(instruction: str, destination: str | None, scene: dict[str, str],
+                     target_end: int) -> tuple[int, int] | None:
+    """(first word, words identifying it) of the destination's mention that `destination_identified` finds."""
     words = [w[0] if w else "" for w in instruction_words(instruction)]
     start = next((i for i in range(target_end, len(words)) if words[i] in PLACEMENT_VERBS), target_end)
     found = find_referent(" ".join(instruction.split()[start:]), destination) if destination else None
     if found is None:
         return None
     referent = Referent(destination, found.start + start, found.end + start, found.phrase)
-    return expression_end(instruction, referent) if lookalikes(scene, destination) else referent.end
+    return referent.start, expression_end(instruction, referent) if lookalikes(scene, destination) else referent.end
+
+
+def referring_words(referents: TaskReferents, destination: str | None, scene: dict[str, str]) -> frozenset[int]:
+    """The instruction's word positions that decide what it identifies: the manipulated object's referring
+    expression up to where it is identified, and the destination's (`destination_span`); every word when the
+    instruction does not name the manipulated object (only the whole instruction tells). What a recogniser's
+    hypothesis must hear right to convey them (language/hypotheses.py)."""
+    if referents.status != "manipulated":
+        return frozenset(range(referents.num_words))
+    found = referents.referents[referents.manipulated]
+    span = destination_span(referents.instruction, destination, scene, found.end)
+    return frozenset(range(found.start, referents.identified)) | frozenset(range(*span) if span else ())
 
 
 def object_statuses(prefix: str, scene: dict[str, str], target: str, destination: str | None,

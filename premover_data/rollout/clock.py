@@ -21,7 +21,7 @@ acts all of its `max_steps`; a gated or naive protocol that commits earlier simp
 - the paper's Table 3 ablations: `gate` (premover's gate, no injection) and `inject` (naive's timing, with the
   injection).
 - the revision's baselines (arXiv 2605.12160): `naive` is its Right-away; `noun` acts once the words naming the
-  target are visible, `fixed:N` once N% of the instruction is (`Gate.start_units`, rollout/episode.py); with its
+  target are visible, `fixed:N` once N% of the instruction is (`Gate.starts`, rollout/episode.py); with its
   heads, premover starts at two consecutive ready updates (`Gate.start_updates`). Words instead of tokens, and
   their clock: rollout/delivery.py.
 """
@@ -134,7 +134,7 @@ class Gate:
     commit_on_full_prompt: bool = False
     committed_at: int | None = None
     start_updates: int = 1
-    start_units: int | None = None  # noun, fixed:N: the visible units (tokens or words) at which they act
+    starts: tuple[bool, ...] | None = None  # noun, fixed:N: whether they act at each visible prefix (by its count)
     streak: int = 0  # consecutive ready updates so far
     updated_at: int | None = None  # the visible count of the last update counted
 
@@ -150,8 +150,8 @@ class Gate:
             return True
         if self.protocol == Protocol.full:
             return self.clock.visible(step) >= self.clock.units  # the whole prompt: from `complete_at` on
-        if self.start_units is not None:
-            return self.clock.visible(step) >= self.start_units
+        if self.starts is not None:
+            return self.starts[self.clock.visible(step)]
         fires = bool(ready) if self.start_updates == 1 else self.streak_after(ready, visible) >= self.start_updates
         return fires or (self.commit_on_full_prompt and self.clock.visible(step) >= self.clock.units)
 

@@ -8,10 +8,14 @@ revision delivers them (arXiv 2605.12160, Appendix D).
 - `schedule:FILE`: recorded per-word arrival times (a speech recogniser's word timestamps: each word's end), JSON
   `{"instructions": {"<instruction>": [{"word": "pick", "time": 0.42}, ...]}}`, the words those of the
   instruction in order, the times in seconds, non-decreasing.
+- `hypotheses:FILE`: a streaming recogniser's hypotheses as they changed (the speech stage's `hypotheses.json`, its
+  format in language/hypotheses.py): the visible text at a check is the latest hypothesis by then, revisions
+  included (a word can change, the text can shrink), the final one from the end of the audio. What a hypothesis
+  conveys of the instruction (the noun-triggered start, the scripted policy's grounding): language/hypotheses.py.
 
 A word is visible at the first prefix check at or after its arrival; checks are the control steps, at
 POLICY_HZ (simulated time: deterministic, the same bytes on any machine). The visible text is the instruction's
-first k words, as the prompt cleans it.
+first k words, as the prompt cleans it (a hypotheses delivery's: the recogniser's text).
 """
 
 from __future__ import annotations
@@ -24,24 +28,16 @@ from pathlib import Path
 
 from premover_data.backbones.prompts import clean
 from premover_data.errors import ConfigError
+from premover_data.language.hypotheses import instruction_key, read_hypotheses, word_key
 from premover_data.paper import POLICY_HZ
 from premover_data.rollout.clock import SimulatedTime, StreamingClock
 
-KINDS = ("tokens", "typing", "speaking", "schedule")
+KINDS = ("tokens", "typing", "speaking", "schedule", "hypotheses")
 
 
 def instruction_words(instruction: str) -> list[str]:
     """The words the delivery reveals: the prompt's cleaned instruction, split on whitespace."""
     return clean(instruction).split()
-
-
-def comparable(word: str) -> str:
-    """A word as a schedule is matched: lower case, no surrounding punctuation."""
-    return word.strip(".,;:!?\"'").lower()
-
-
-def schedule_key(instruction: str) -> str:
-    return " ".join(comparable(w) for w in instruction_words(instruction))
 
 
 @dataclass(frozen=True)
@@ -50,6 +46,7 @@ class Delivery:
     wpm: Fraction | None = None
     file: str | None = None
     schedule: dict[str, tuple[Fraction, ...]] = field(default_factory=dict, compare=False, repr=False)
+    heard: dict[str, tuple[tuple[Fraction, str], ...]] = field(default_factory=dict, compare=False, repr=False)
 
     @classmethod
     def parse(cls, text: str) -> "Delivery":
@@ -68,12 +65,15 @@ class Delivery:
             return cls(kind, wpm=wpm)
         if kind == "schedule" and value:
             return cls(kind, file=value, schedule=read_schedule(Path(value)))
-        raise ConfigError(f"--delivery {text}: one of tokens, typing:WPM, speaking:WPM, schedule:FILE")
+        if kind == "hypotheses" and value:
+            return cls(kind, file=value, heard=read_hypotheses(Path(value)))
+        raise ConfigError(f"--delivery {text}: one of tokens, typing:WPM, speaking:WPM, schedule:FILE, "
+                          f"hypotheses:FILE")
 
     @property
     def unit(self) -> str:
-        """What a prefix update reveals: a token, or a word."""
-        return "tokens" if self.kind == "tokens" else "words"
+        """What a prefix update reveals: a token, a word, or a recogniser's next hypothesis."""
+        return {"tokens": "tokens", "hypotheses": "hypotheses"}.get(self.kind, "words")
 
     def describe(self) -> dict:
         """As the rollout's meta/info.json records it."""
@@ -86,14 +86,23 @@ class Delivery:
         return out
 
     def arrivals(self, instruction: str) -> tuple[Fraction, ...]:
-        """Each word's arrival, in seconds after the clock starts (a words delivery)."""
+        """Each word's (or hypothesis's) arrival, in seconds after the clock starts (a words delivery)."""
         words = instruction_words(instruction)
         if self.wpm is not None:
             return tuple(Fraction(60 * i) / self.wpm for i in range(len(words)))
-        key = schedule_key(instruction)
-        if key not in self.schedule:
-            raise ConfigError(f"--delivery schedule:{self.file}: no arrival times for the instruction {key!r}")
-        return self.schedule[key]
+        return tuple(t for t, _ in self.hypotheses(instruction)) if self.kind == "hypotheses" else self.timed(
+            self.schedule, instruction)
+
+    def hypotheses(self, instruction: str) -> tuple[tuple[Fraction, str], ...]:
+        """A hypotheses delivery's (time, text) for the instruction: every partial, then the final one."""
+        return self.timed(self.heard, instruction)
+
+    def timed(self, table: dict, instruction: str):
+        key = instruction_key(instruction)
+        if key not in table:
+            what = "hypotheses" if self.kind == "hypotheses" else "arrival times"
+            raise ConfigError(f"--delivery {self.kind}:{self.file}: no {what} for the instruction {key!r}")
+        return table[key]
 
     def clock(self, instruction: str, tokens: int, steps_per_token: int):
         """The episode's clock: the token clock over `tokens`, or a WordClock over the instruction's words."""
@@ -112,7 +121,7 @@ def write_schedule(path: Path, arrivals: dict[str, list[float]]) -> None:
 
 
 def read_schedule(path: Path) -> dict[str, tuple[Fraction, ...]]:
-    """A schedule file's arrival times by instruction (`schedule_key`: case and punctuation aside); one line naming
+    """A schedule file's arrival times by instruction (`instruction_key`: case and punctuation aside); one line naming
     the file and the problem on anything else."""
     try:
         document = json.loads(path.read_text(encoding="utf-8"))
@@ -128,15 +137,15 @@ def read_schedule(path: Path) -> dict[str, tuple[Fraction, ...]]:
         words = instruction_words(instruction)
         where = f"--delivery schedule:{path}: {instruction!r}"
         try:
-            said = [comparable(str(w["word"])) for w in timed]
+            said = [word_key(str(w["word"])) for w in timed]
             times = [float(w["time"]) for w in timed]
         except (TypeError, KeyError, ValueError):
             raise ConfigError(f"{where}: each entry needs a word and a time") from None
-        if said != [comparable(w) for w in words]:
+        if said != [word_key(w) for w in words]:
             raise ConfigError(f"{where}: its {len(said)} timed words are not the instruction's {len(words)}")
         if any(not math.isfinite(t) or t < 0 for t in times) or any(b < a for a, b in zip(times, times[1:])):
             raise ConfigError(f"{where}: the times must be finite, at least 0 and non-decreasing")
-        out[schedule_key(instruction)] = tuple(Fraction(t) for t in times)
+        out[instruction_key(instruction)] = tuple(Fraction(t) for t in times)
     return out
 
 

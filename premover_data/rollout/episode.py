@@ -53,7 +53,10 @@ class Schedule:
     period_s: float | None = None  # the measured clock's idle control period (rollout/hostclock.py); None: simulated
 
     def prefixes(self, instruction: str, tokenizer) -> list[str]:
-        """The visible text after 0, 1, ..., n units of the delivery."""
+        """The visible text after 0, 1, ..., n units of the delivery (a hypotheses delivery's: nothing, then each
+        hypothesis as the recogniser made it)."""
+        if self.delivery.kind == "hypotheses":
+            return ["", *(text for _, text in self.delivery.hypotheses(instruction))]
         return prompt_prefixes(instruction, tokenizer, self.delivery.unit)
 
     def clock(self, instruction: str, prefixes: list[str]):
@@ -75,6 +78,8 @@ class EpisodeRecord:
     horizon: int = 0
     commit_step: int = -1
     commit_tokens: int = -1
+    commit_text: str = ""  # the visible prefix at the commit step
+    final_text: str = ""  # the last prefix the delivery shows: the whole instruction, or the final hypothesis
     forwards: int = 0
     forward_seconds: float = 0.0
     rendered_steps: int = 0  # simulator steps (settle steps included) whose cameras rendered
@@ -96,19 +101,23 @@ def prompt_prefixes(instruction: str, tokenizer, unit: str = "tokens") -> list[s
     return ["", *(text[:end].strip() for _, end in spans)]
 
 
-def start_units(protocol: Protocol, prefixes: list[str], named_at: int | None) -> int | None:
-    """Where a protocol that starts at a point of the instruction starts, in visible units: fixed:N at N% of them
-    (rounded up), noun at the first prefix that holds the instruction's first `named_at` words whole (the words
-    naming the target)."""
-    units = len(prefixes) - 1
+def start_points(protocol: Protocol, prefixes: list[str], conveys: list[int], named_at: int | None,
+                 heard_of: int | None = None) -> tuple[bool, ...] | None:
+    """At which visible prefixes a protocol that starts at a point of the instruction acts (None: another
+    protocol): fixed:N once N% of the units are visible (rounded up; of a recogniser's hypotheses, `heard_of` the
+    instruction's words: once one holds N% of that many words), noun once the prefix conveys the instruction's first
+    `named_at` words (the words naming the target; `conveys`: what each prefix conveys, language/hypotheses.py).
+    A typed prefix grows, so these are every prefix from the first on; a hypothesis can be revised out of them."""
     if protocol.fraction is not None:
-        return math.ceil(protocol.fraction * units / 100)
+        if heard_of is not None:
+            return tuple(len(text.split()) >= math.ceil(protocol.fraction * heard_of / 100) for text in prefixes)
+        units = math.ceil(protocol.fraction * (len(prefixes) - 1) / 100)
+        return tuple(k >= units for k in range(len(prefixes)))
     if protocol != Protocol.noun:
         return None
     if named_at is None:
         raise ValueError("the noun-triggered protocol needs the word count naming the target")
-    named = " ".join(prefixes[-1].split()[:named_at])
-    return next(k for k, text in enumerate(prefixes) if text == named or text.startswith(named + " "))
+    return tuple(c >= named_at for c in conveys)
 
 
 def policy_image(obs: dict, view: str, method: Resize, size: int = 224) -> np.ndarray:
@@ -174,21 +183,31 @@ def film_frame(obs: dict, premover, method: Resize, visible: str, status: str) -
 
 def run_episode(env, init_state, instruction: str, premover, protocol: Protocol, schedule: Schedule,
                 method: Resize, postprocess, generator: torch.Generator, film: list | None = None,
-                env_seed: int = ENV_SEED, named_at: int | None = None, actor=None) -> EpisodeRecord:
+                env_seed: int = ENV_SEED, named_at: int | None = None, actor=None, hearing=None) -> EpisodeRecord:
     """Run one episode; an exception inside the simulator or the policy ends it as a failure with its error.
     `postprocess`: the policy's action chunk to the robot's commands (backbones/actions.py). `film`: a list to
     append each step's video frame to (rollout/video.py). `named_at`: the words of the shortest prefix naming the
-    target (the noun-triggered protocol's start). `actor`: a policy whose `act(obs, visible)` gives each acting step's
+    target (the noun-triggered protocol's start). `actor`: a policy whose `act(obs, words)` gives each acting step's
     robot command in place of pi05's chunks (rollout/scripted.py); pi05 then runs only for a gated protocol's
-    readiness while it holds."""
+    readiness while it holds. `hearing`: what each prefix conveys of the instruction (rollout/tasks.py's
+    `RolloutTask.hearing`; language/hypotheses.py), needed where the prefixes are a recogniser's hypotheses."""
+    from premover_data.language.hypotheses import Hearing
+
     prefix = premover.prefix
     prefixes = schedule.prefixes(instruction, prefix.tokenizer)
     clock = schedule.clock(instruction, prefixes)
+    heard = schedule.delivery.kind == "hypotheses"
+    if hearing is None and heard:
+        raise ValueError("a recogniser's hypotheses need the instruction's hearing (RolloutTask.hearing)")
+    hearing = hearing or Hearing.of(clean(instruction), frozenset())
+    conveys = [hearing.conveyed(text) for text in prefixes]
     # a measured clock renders every step, as the benchmarks' loops do: the next tick's prefix is not known before it
     every_step = schedule.render_every_step or clock.measured
     gate = Gate(protocol, clock, schedule.commit_on_full_prompt, start_updates=premover.heads.start_updates,
-                start_units=start_units(protocol, prefixes, named_at))
-    record = EpisodeRecord(prompt_tokens=clock.units, horizon=clock.horizon(schedule.acting_budget))
+                starts=start_points(protocol, prefixes, conveys, named_at,
+                                    len(hearing.words) if heard else None))
+    record = EpisodeRecord(prompt_tokens=clock.units, horizon=clock.horizon(schedule.acting_budget),
+                           final_text=prefixes[-1])
     slots = list(zip(prefix.config.image_features, prefix.slots))
     premover.reset()
     plan: list = []
@@ -231,10 +250,11 @@ def run_episode(env, init_state, instruction: str, premover, protocol: Protocol,
                 if gate.acts(step, bool(out.ready[0]), clock.visible(step)) and not plan and actor is None:
                     plan = list(postprocess(out.actions)[0, :schedule.replan_steps])
             if actor is not None and gate.acts(step) and not plan:
-                plan = [np.asarray(actor.act(obs, visible))]
+                plan = [np.asarray(actor.act(obs, conveys[clock.visible(step)]))]
             acting = gate.committed_at is not None and bool(plan)
             if acting and record.commit_step < 0:
                 record.commit_step, record.commit_tokens = step, clock.visible(step)
+                record.commit_text = visible
             if film is not None:
                 film.append(film_frame(obs, premover, method, visible,
                                        status(protocol, step, record, premover, acting, schedule.delivery.unit)))

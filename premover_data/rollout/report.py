@@ -6,6 +6,10 @@ Errored episodes (the simulator or the policy raised) are counted apart: they sa
 enter neither the success rate nor a wall-clock mean. A gated protocol's never-committed episodes (readiness below
 tau to the end of the horizon, rollout/clock.py) are counted in their own column; they stay in the means, as the
 paper's timeouts do.
+
+Where the instruction arrived as a streaming recogniser's hypotheses (`--delivery hypotheses:FILE`, issue #34), each
+protocol also counts its episodes that committed on a hypothesis the recogniser later revised, and their success
+beside the others' (beyond the paper: acting on a prefix that can still change).
 """
 
 from __future__ import annotations
@@ -28,6 +32,7 @@ def table1(rows: list[dict]) -> dict:
     import numpy as np
 
     measured = any("measured_wall_s" in r for r in rows)  # the host clock's (rollout/hostclock.py)
+    heard = any("commit_revised" in r for r in rows)  # a recogniser's hypotheses (schema.HEARD_FIELDS)
 
     def mean(values):
         return float(np.mean(values)) if values else None
@@ -46,6 +51,11 @@ def table1(rows: list[dict]) -> dict:
                          # the revision's Figure 1: wall-clock split into waiting (held steps) and acting
                          "waiting_s": mean([r["waiting_s"] if measured else r["held_steps"] / POLICY_HZ for r in ran]),
                          "acting_s": mean([r["acting_s"] if measured else r["acting_steps"] / POLICY_HZ for r in ran])}
+        if heard:
+            revised = [r for r in ran if r["commit_revised"]]
+            kept = [r for r in ran if r["commit_step"] >= 0 and not r["commit_revised"]]
+            out[protocol].update(revised_commits=len(revised), revised_success=mean([r["success"] for r in revised]),
+                                 unrevised_success=mean([r["success"] for r in kept]))
     full = out.get(Protocol.full, {})
 
     def pct(m, key):
@@ -170,19 +180,28 @@ def table_rows(metrics: dict) -> list[list[str]]:
             return "n/a"
         return f"{scale * value:.1f}" + ("" if std is None else f" ± {scale * std:.1f}") + unit
 
+    heard = any("revised_commits" in m for m in metrics["protocols"].values())
     return [[p, str(m["episodes"]), fmt(m["success"], "%", m.get("success_std"), 100.0),
              fmt(m["wall_clock_all_s"], " s", m.get("wall_clock_all_s_std")), fmt(m["wall_clock_all_pct_of_full"], "%"),
              fmt(m["wall_clock_succ_s"], " s", m.get("wall_clock_succ_s_std")),
-             fmt(m["wall_clock_succ_pct_of_full"], "%"), str(m["never_committed"]), str(m["errors"])]
+             fmt(m["wall_clock_succ_pct_of_full"], "%"), str(m["never_committed"]), str(m["errors"]),
+             *([str(m["revised_commits"]), fmt(m["revised_success"], "%", scale=100.0),
+                fmt(m["unrevised_success"], "%", scale=100.0)] if heard else [])]
             for p, m in metrics["protocols"].items()]
 
 
 HEADER = ["Protocol", "Episodes", "Success", "Wall-Clock (All)", "% of full", "Wall-Clock (Succ.)", "% of full",
           "Never committed", "Errors"]
+HEARD_HEADER = ["Committed on a revised word", "Their success", "Others' success"]  # the hypotheses delivery's
+
+
+def header(metrics: dict) -> list[str]:
+    heard = any("revised_commits" in m for m in metrics["protocols"].values())
+    return HEADER + HEARD_HEADER * heard
 
 
 def markdown(metrics: dict) -> str:
-    lines = ["| " + " | ".join(HEADER) + " |", "|" + "---|" * len(HEADER)]
+    lines = ["| " + " | ".join(header(metrics)) + " |", "|" + "---|" * len(header(metrics))]
     lines += ["| " + " | ".join(row) + " |" for row in table_rows(metrics)]
     caption = [f"{line}." for line in captions(metrics)]
     return "\n".join(caption + [""] * bool(caption) + lines) + "\n"
@@ -209,9 +228,9 @@ def table_png(metrics: dict, path: Path) -> None:
     from premover_data.io import save_png
 
     rows = table_rows(metrics)
-    fig, ax = plt.subplots(figsize=(10, 0.5 + 0.35 * (len(rows) + 1)))
+    fig, ax = plt.subplots(figsize=(max(10.0, 1.1 * len(header(metrics))), 0.5 + 0.35 * (len(rows) + 1)))
     ax.axis("off")
-    ax.table(cellText=rows, colLabels=HEADER, loc="center", cellLoc="center")
+    ax.table(cellText=rows, colLabels=header(metrics), loc="center", cellLoc="center")
     if captions(metrics):
         ax.set_title("\n".join(captions(metrics)), fontsize=9)
     save_png(fig, path)

@@ -23,7 +23,6 @@ from enum import StrEnum
 
 import numpy as np
 
-from premover_data.backbones.prompts import clean
 from premover_data.benchmarks import HOLD_ACTION, POSITION_GAIN
 from premover_data.io import config_hash
 from premover_data.language.referents import lookalikes
@@ -47,12 +46,6 @@ RIM_GRASP = {"bowl": np.array([0.0, -0.05, 0.0])}
 APPROACH, DESCEND, CLOSE, RAISE, CARRY, LOWER, RELEASE, DONE = range(8)
 
 
-def whole_words(instruction: str, visible: str) -> int:
-    """The instruction's words the visible text holds whole (a token clock can stop inside a word)."""
-    seen = visible.split()
-    return len(seen) if seen == clean(instruction).split()[:len(seen)] else len(seen) - 1
-
-
 def grasp_offset(category: str) -> np.ndarray:
     return next((v for k, v in RIM_GRASP.items() if k in category.split("_")), np.zeros(3))
 
@@ -73,12 +66,10 @@ class Grounding:
 
     @classmethod
     def of(cls, task, key: tuple) -> "Grounding":
-        from premover_data.language.referents import destination_identified, task_referents
-        from premover_data.sources.bddl import read_bddl
+        from premover_data.language.referents import destination_identified
 
-        spec = read_bddl(task.bddl)
+        ref, spec = task.referents  # rollout/tasks.py: the referent rules on the task's BDDL
         n = len(task.instruction.split())
-        ref = task_referents(task.instruction, list(spec.targets), spec.manipulated, task.name, spec.instances)
         named = ref.status == "manipulated"  # else only the whole instruction tells
         found = ref.referents[spec.manipulated] if named else None
 
@@ -112,10 +103,11 @@ class Grounding:
 
 @dataclass
 class ScriptedPolicy:
-    """One episode's scripted pick and place: `act(obs, visible)` is the next 7-d robot command."""
+    """One episode's scripted pick and place: `act(obs, words)` is the next 7-d robot command, `words` the
+    instruction's words the visible prefix conveys (language/hypotheses.py: a typed prefix's whole words; what a
+    recogniser's hypothesis heard right)."""
 
     grounding: Grounding
-    instruction: str
     phase: int = APPROACH
     steps_in_phase: int = 0
     target: str | None = None
@@ -142,8 +134,7 @@ class ScriptedPolicy:
             return np.array([place[0], place[1], height]) + offset, 1.0
         return (eef, -1.0) if self.phase == RELEASE else (None, -1.0)
 
-    def act(self, obs: dict, visible: str) -> list[float]:
-        words = whole_words(self.instruction, visible)
+    def act(self, obs: dict, words: int) -> list[float]:
         if self.phase == APPROACH:
             self.target = self.grounding.target_for(words)
         if self.phase <= CARRY:

@@ -39,15 +39,30 @@ class RolloutTask:
         return BENCHMARKS[self.benchmark].start(self.states, episode, f"task {self.index} of {self.suite}")
 
     @cached_property
-    def named_at(self) -> int:
-        """Words of the shortest prefix of the instruction that names the manipulated object (the referent rules'
-        emergence, language/referents.py): where the noun-triggered protocol starts."""
+    def referents(self):
+        """The referent rules' reading of the instruction on the task's BDDL (language/referents.py), and the BDDL."""
         from premover_data.language.referents import task_referents
         from premover_data.sources.bddl import read_bddl
 
         spec = read_bddl(self.bddl)
-        return task_referents(self.instruction, list(spec.targets), spec.manipulated, self.name,
-                              spec.instances).emergence
+        return task_referents(self.instruction, list(spec.targets), spec.manipulated, self.name, spec.instances), spec
+
+    @property
+    def named_at(self) -> int:
+        """Words of the shortest prefix of the instruction that names the manipulated object (the referent rules'
+        emergence, language/referents.py): where the noun-triggered protocol starts."""
+        return self.referents[0].emergence
+
+    @cached_property
+    def hearing(self):
+        """The instruction's words and its referring words: what a prefix or a recogniser's hypothesis conveys of it
+        (language/hypotheses.py)."""
+        from premover_data.backbones.prompts import clean
+        from premover_data.language.hypotheses import Hearing
+        from premover_data.language.referents import referring_words
+
+        referents, spec = self.referents
+        return Hearing.of(clean(self.instruction), referring_words(referents, spec.destination, spec.instances))
 
     def simulator(self, asked: Simulator) -> Simulator:
         if asked == Simulator.auto:

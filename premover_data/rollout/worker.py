@@ -72,7 +72,7 @@ class RolloutWorker:
         init, env_seed = task.start(work["episode"])
         seed = work.get("seed", config.seed)
         env_seed = evaluation_env_seed(env_seed, work["seed"]) if "seed" in work else env_seed
-        actor = (ScriptedPolicy(Grounding.of(task, (seed, work["task"], work["episode"])), task.instruction)
+        actor = (ScriptedPolicy(Grounding.of(task, (seed, work["task"], work["episode"])))
                  if config.policy == Actor.scripted else None)
         clock = schedule.clock(task.instruction, schedule.prefixes(task.instruction, premover.prefix.tokenizer))
         # the measured clock's calibration, warm-up and timed episodes share one environment per task
@@ -84,7 +84,8 @@ class RolloutWorker:
         return run_episode(env, init, task.instruction, premover, Protocol(work["protocol"]), schedule,
                            Resize(PromptFormat(work["prompt_format"]).trained_by), postprocess,
                            episode_noise(seed, work["task"], work["episode"]), film=film, env_seed=env_seed,
-                           named_at=work.get("named_at"), actor=actor), task
+                           named_at=work.get("named_at"), actor=actor,
+                           hearing=task.hearing if schedule.delivery.kind == "hypotheses" else None), task
 
     def unpaced_episode(self, work: dict, state: int) -> dict:
         """A full-prompt episode of the full protocol on `work`'s task from initial state `state`, timed on the host

@@ -16,13 +16,14 @@ ORDER = 3
 def benchmark_instructions() -> list[str]:
     """Every packaged instruction's words, lower case, no punctuation: LIBERO's five suites and every VLA-Arena
     task (each level)."""
-    from premover_data.rollout.delivery import comparable, instruction_words
+    from premover_data.language.hypotheses import word_key
+    from premover_data.rollout.delivery import instruction_words
     from premover_data.rollout.tasks import suite_tasks
     from premover_data.sources.vla_arena import default_tasks_root, task_bddl_files
 
     arena = sorted({f"{f.parent.parent.name}/{f.parent.name}" for f in task_bddl_files(default_tasks_root())})
     suites = ("libero_spatial", "libero_object", "libero_goal", "libero_10", "libero_90", *arena)
-    return sorted({" ".join(comparable(w) for w in instruction_words(t.instruction)) for s in suites
+    return sorted({" ".join(word_key(w) for w in instruction_words(t.instruction)) for s in suites
                    for t in suite_tasks(s)})
 
 

@@ -21,7 +21,7 @@ from premover_data.language.referents import (ReferentWarning, destination_ident
                                               task_referents)
 from premover_data.parameters import param
 from premover_data.recipes import Recipe
-from premover_data.schema import FRAMES_V2, PREFIXES, PREFIXES_V2
+from premover_data.schema import FRAMES_V2, PREFIXES, PREFIXES_HEARD, PREFIXES_V2, PREFIXES_V2_HEARD
 from premover_data.stages.base import Job, Plan, Report, Run, ShardResult, Stage, check_choices
 
 
@@ -47,6 +47,11 @@ class PrefixesConfig:
                                  "where it is named when the scene holds no look-alike) or named (once it names the "
                                  "target's category: the paper's literal rule).")
     recipe: Recipe = parameters.recipe()
+    hypotheses: str = param("", "A speech stage's hypotheses.json (its OUT/hypotheses.json): draw each frame's "
+                            "prefixes from the recogniser's hypotheses of the instruction, misheard and revised words "
+                            "included (for each word count, the first hypothesis holding that many words; the final "
+                            "one for the whole), labelled by the words each conveys (language/hypotheses.py); "
+                            "empty: cut from the instruction.", added=True)
 
     def __post_init__(self):
         check_choices(self)
@@ -61,9 +66,10 @@ def choose_instruction(row: dict, source: str) -> tuple[str, str]:
     return row["instruction"], "policy"
 
 
-def prefix_rows(frames: list[dict], config: PrefixesConfig) -> tuple[list[dict], dict]:
+def prefix_rows(frames: list[dict], config: PrefixesConfig, heard: dict | None = None) -> tuple[list[dict], dict]:
     """The prefix rows of one shard's frames, and the shard's stats (referents per task, warnings, label counts,
-    word counts seen)."""
+    word counts seen). `heard`: a recogniser's hypotheses by instruction (rollout/delivery.py's read_hypotheses),
+    the prefixes' source (`--hypotheses`)."""
     v2 = config.recipe is Recipe.v2
     ranks: dict[str, list[int]] = defaultdict(list)
     for row in frames:
@@ -92,18 +98,20 @@ def prefix_rows(frames: list[dict], config: PrefixesConfig) -> tuple[list[dict],
                   prefix_word_counts(ref.num_words, turn, row["episode"], rank, config.seed,
                                      include_turn=config.readiness == Readiness.identified))
         counts_seen[f"{row['suite']}/{row['task']}"].update(counts)
-        for prefix_id, count in enumerate(counts):
+        drawn = ([(count, prefix_text(instruction, count), {}) for count in counts] if heard is None
+                 else heard_prefixes(heard, instruction, counts, ref, row))
+        for prefix_id, (count, text, columns) in enumerate(drawn):
             ready = is_ready(count, turn)
             rows.append({
                 "frame_key": row["frame_key"], "episode": row["episode"], "suite": row["suite"], "task": row["task"],
                 "split": row["split"], "frame_index": row["frame_index"], "prefix_id": prefix_id,
-                "prefix": prefix_text(instruction, count), "prefix_words": count, "num_words": ref.num_words,
+                "prefix": text, "prefix_words": count, "num_words": ref.num_words,
                 "instruction": instruction, "instruction_source": source, "label": ready, "focus_applies": ready,
                 "readiness": str(config.readiness), "emergence": ref.emergence, "identified": ref.identified,
                 "lookalikes": list(ref.lookalikes), "primary": ref.primary, "referent_status": ref.status,
-                "referent_start": span.start if span else -1, "referent_end": span.end if span else -1})
+                "referent_start": span.start if span else -1, "referent_end": span.end if span else -1, **columns})
             if v2:
-                rows[-1].update(v2_columns(rows[-1]["prefix"], count, ref, row, dict(scene)))
+                rows[-1].update(v2_columns(text, count, ref, row, dict(scene)))
     tasks = {k[0]: {"instruction": v.instruction, "emergence": v.emergence, "identified": v.identified,
                     "lookalikes": list(v.lookalikes), "num_words": v.num_words, "primary": v.primary,
                     "status": v.status,
@@ -115,6 +123,24 @@ def prefix_rows(frames: list[dict], config: PrefixesConfig) -> tuple[list[dict],
         labels[r["suite"]][int(r["label"])] += 1
     return rows, {"frames": len(frames), "tasks": tasks, "warnings": notes, "labels": dict(labels),
                   "counts_seen": {k: sorted(v) for k, v in counts_seen.items()}}
+
+
+def heard_prefixes(heard: dict, instruction: str, counts: list[int], ref, frame: dict) -> list[tuple[int, str, dict]]:
+    """A frame's prefixes drawn from the recogniser's hypotheses of its instruction: for each word count, the first
+    hypothesis holding that many words (the final one for the whole), once each, in the order they were made; each
+    as (the instruction's words it conveys, its text, its HEARD_PREFIX_FIELDS)."""
+    from premover_data.language.hypotheses import Hearing, first_holding, instruction_key, revised
+    from premover_data.language.referents import referring_words
+
+    timed = heard[instruction_key(instruction)]
+    texts = [text for _, text in timed]
+    scene = dict(zip(frame["scene_instances"], frame["scene_categories"]))
+    hearing = Hearing.of(instruction, referring_words(ref, frame.get("destination"), scene))
+    picked = sorted({first_holding(texts, count, ref.num_words) for count in counts})
+    return [(hearing.conveyed(texts[i]), texts[i],
+             {"hypothesis_s": float(timed[i][0]), "hypothesis_words": len(texts[i].split()),
+              "hypothesis_final": i == len(texts) - 1, "hypothesis_revised": revised(texts[i], texts[-1])})
+            for i in picked]
 
 
 def v2_columns(prefix: str, count: int, ref, frame: dict, scene: dict[str, str]) -> dict:
@@ -139,6 +165,8 @@ class PrefixesStage(Stage[PrefixesConfig]):
 
     @property
     def schema(self):
+        if self.config.hypotheses:
+            return PREFIXES_V2_HEARD if self.config.recipe is Recipe.v2 else PREFIXES_HEARD
         return PREFIXES_V2 if self.config.recipe is Recipe.v2 else PREFIXES
 
     def input_folders(self) -> list[Path]:
@@ -152,14 +180,37 @@ class PrefixesStage(Stage[PrefixesConfig]):
             raise ConfigError(f"{self.frames_dir}: frames of recipe v1, without the phases and every instance's "
                               f"coverage that --recipe v2 needs: replay with --recipe v2")
         files = frames.files
-        return Plan([self.job(i, {str(path): sha256_file(path)}) for i, path in enumerate(files)])
+        heard = {self.config.hypotheses: sha256_file(Path(self.config.hypotheses))} if self.config.hypotheses else {}
+        if heard:
+            self.check_heard(files)
+        return Plan([self.job(i, {str(path): sha256_file(path), **heard}) for i, path in enumerate(files)])
+
+    def heard(self) -> dict | None:
+        """`--hypotheses`, read (a bad file is one line)."""
+        from premover_data.language.hypotheses import read_hypotheses
+
+        return read_hypotheses(Path(self.config.hypotheses)) if self.config.hypotheses else None
+
+    def check_heard(self, files: list[Path]) -> None:
+        """Every instruction the prefixes are cut from has hypotheses in `--hypotheses`; else one line now."""
+        import pyarrow.parquet as pq
+
+        from premover_data.language.hypotheses import instruction_key
+
+        heard = self.heard()
+        for path in files:
+            for row in pq.read_table(path, columns=["instruction", "bddl_language", "stored_instruction"]).to_pylist():
+                instruction, _ = choose_instruction(row, self.config.instruction)
+                if instruction_key(instruction) not in heard:
+                    raise ConfigError(f"--hypotheses {self.config.hypotheses}: no hypotheses of the instruction "
+                                      f"{instruction!r} ({path}): speak the frames' suites with the speech stage")
 
     def run_one(self, job: Job, state) -> ShardResult:
         import pyarrow.parquet as pq
 
-        (path, _), = job.inputs.items()
+        path = next(iter(job.inputs))  # the frames shard (then the hypotheses file)
         columns = FRAME_COLUMNS + (["destination"] if self.config.recipe is Recipe.v2 else [])
-        rows, stats = prefix_rows(pq.read_table(path, columns=columns).to_pylist(), self.config)
+        rows, stats = prefix_rows(pq.read_table(path, columns=columns).to_pylist(), self.config, self.heard())
         return self.result(job, len(rows), [self.write_rows(job, rows)], **stats)
 
     def finish(self, results: list[ShardResult], run: Run) -> Report:

@@ -21,8 +21,9 @@ its tables say so. `--clock host` times the instruction's arrival on measured ho
 calibration on initial states 10 and 11 first (`clock.json`), a warm-up per worker and task, the revision's Wall.
 
 Outputs: `data/shard-NNNNN.parquet` (one episode each, `ROLLOUT_EPISODES`; `_SEEDED` with --seeds, `_MEASURED` with
---clock host), `metrics.json`, `table.md` and `table.png` (rollout/report.py: Table 1's layout, its wall-clock's
-definition above it), `split.png` (each protocol's wall-clock, waiting and acting: the revision's Figure 1);
+--clock host; `_heard` besides with --delivery hypotheses:FILE: the hypothesis committed on, and whether the
+recogniser revised it), `metrics.json`, `table.md` and `table.png` (rollout/report.py: Table 1's layout, its
+wall-clock's definition above it), `split.png` (each protocol's wall-clock, waiting and acting: the revision's Figure 1);
 `videos/shard-NNNNN.mp4` for the filmed episodes. Several alphas
 or Ks make a calibration sweep (App. A): `calibration.json` (each setting's success and wall-clock, the chosen one),
 `plots/calibration.json` (the same settings as one list, for `dvc plots`) and `calibration.png`, and Table 1 reports
@@ -32,6 +33,7 @@ the chosen setting.
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
+from functools import cached_property
 from itertools import product
 from pathlib import Path
 
@@ -51,7 +53,7 @@ from premover_data.rollout.report import PROTOCOLS, calibrated, write_report
 from premover_data.rollout.scripted import Actor
 from premover_data.rollout.tasks import Simulator, suite_tasks
 from premover_data.rollout.worker import RolloutWorker
-from premover_data.schema import ROLLOUT_EPISODES, ROLLOUT_EPISODES_MEASURED, ROLLOUT_EPISODES_SEEDED
+from premover_data.schema import rollout_episodes
 from premover_data.stages.base import Job, Plan, Report, Run, ShardResult, Stage, check_choices, check_threads
 from premover_data.transforms.resize import Resize
 
@@ -91,7 +93,9 @@ class RolloutConfig:
     delivery: str = param("tokens", "How the instruction arrives: tokens (one every --steps-per-token steps, the "
                                     "first paper's), typing:WPM or speaking:WPM (a uniform word stream: the "
                                     "revision's typing:50 and speaking:150), schedule:FILE (recorded per-word "
-                                    "arrival times: rollout/delivery.py). Simulated time at the control rate.",
+                                    "arrival times), hypotheses:FILE (a streaming recogniser's hypotheses as they "
+                                    "changed: the speech stage's hypotheses.json; rollout/delivery.py). Simulated "
+                                    "time at the control rate.",
                           added=True)
     clock: ClockKind = param(ClockKind.simulated, "simulated: steps at the control rate (13 Hz), deterministic; "
                              "host: measured host time, the revision's (rollout/hostclock.py): calibration episodes "
@@ -159,9 +163,9 @@ class RolloutConfig:
         if self.seeds and len(set(self.seeds)) != len(self.seeds) or any(s < 0 for s in self.seeds):
             raise ConfigError(f"--seeds {','.join(map(str, self.seeds))}: distinct seeds, none negative")
 
-    @property
+    @cached_property
     def instruction_delivery(self) -> Delivery:
-        """`delivery`, parsed (a schedule file read)."""
+        """`delivery`, parsed (a schedule or hypotheses file read once)."""
         return Delivery.parse(self.delivery)
 
     def settings(self, protocol: Protocol) -> list[tuple[float, int | None]]:
@@ -179,9 +183,9 @@ class RolloutStage(Stage[RolloutConfig]):
 
     @property
     def schema(self):
-        if self.config.clock == ClockKind.host:
-            return ROLLOUT_EPISODES_MEASURED
-        return ROLLOUT_EPISODES_SEEDED if self.config.seeds else ROLLOUT_EPISODES
+        config = self.config
+        return rollout_episodes(bool(config.seeds), config.clock == ClockKind.host,
+                                config.instruction_delivery.kind == "hypotheses")
 
     def __init__(self, config: RolloutConfig, out: Path, heads_file: Path):
         super().__init__(config, out)
@@ -331,6 +335,11 @@ class RolloutStage(Stage[RolloutConfig]):
             row.update(seed=work.get("seed", config.seed), period_s=work["period_s"], measured_wall_s=m.get("wall_s"),
                        check_s=m.get("check_s", []), **{k: m.get(k) for k in ("episode_s", "reset_s", "settle_s",
                                                                              "waiting_s", "acting_s")})
+        if worker.delivery.kind == "hypotheses":  # a recogniser's (schema.HEARD_FIELDS)
+            from premover_data.language.hypotheses import revised
+
+            row.update(commit_text=record.commit_text, final_text=record.final_text,
+                       commit_revised=record.commit_step >= 0 and revised(record.commit_text, record.final_text))
         problems = ()
         if record.error:
             from premover_data.errors import DemoProblem

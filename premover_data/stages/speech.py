@@ -9,7 +9,10 @@ its measured rate, every partial hypothesis with its time, the final words with 
 the transcript, its word error rate, and each instruction word's arrival (its aligned recognised word's end).
 
 Outputs: `data/shard-NNNNN.parquet`; `schedule.json`, the arrivals as a rollout delivery schedule (`premover-data
-rollout --delivery schedule:OUT/schedule.json`: the revision's replay of recorded word times);
+rollout --delivery schedule:OUT/schedule.json`: the revision's replay of recorded word times); `hypotheses.json`,
+every partial hypothesis with its time and the final one at the audio's end (`--delivery
+hypotheses:OUT/hypotheses.json`: the visible prefix is what the recogniser believed at each check, revisions and
+all);
 meta/report.json's word error rate and measured rate per suite and over all. The same inputs and parameters give
 the same bytes: both engines are deterministic; the recogniser's speed goes to meta/run.json only.
 """
@@ -133,10 +136,14 @@ class SpeechStage(Stage[SpeechConfig]):
         import numpy as np
         import pyarrow.parquet as pq
 
+        from premover_data.language.hypotheses import write_hypotheses
         from premover_data.rollout.delivery import write_schedule
 
         rows = [r for res in results for r in pq.read_table(self.out / next(iter(res.files))).to_pylist()]
         write_schedule(self.out / "schedule.json", {r["instruction"]: r["arrival_s"] for r in rows})
+        write_hypotheses(self.out / "hypotheses.json",  # the final hypothesis once the audio has ended
+                         {r["instruction"]: {"partials": [(p["time_s"], p["text"]) for p in r["partials"]],
+                                             "final": (r["duration_s"], r["transcript"])} for r in rows})
 
         def summary(group: list[dict]) -> dict:
             return {"instructions": len(group), "wer": float(np.mean([r["wer"] for r in group])),
@@ -151,4 +158,5 @@ class SpeechStage(Stage[SpeechConfig]):
             timing={**spent, "real_time_factor": spent["recognition_seconds"] / max(spent["audio_seconds"], 1e-9)},
             headline=(f"{len(rows)} instructions spoken at {self.config.wpm:g} WPM ({self.config.spoken_by}): "
                       f"word error rate {overall.get('wer', 0):.2f}, {overall.get('wpm', 0):.0f} WPM measured, "
-                      f"{overall.get('revisions', 0):.1f} revisions each; schedule: {self.out / 'schedule.json'}"))
+                      f"{overall.get('revisions', 0):.1f} revisions each; schedule: {self.out / 'schedule.json'}, "
+                      f"hypotheses: {self.out / 'hypotheses.json'}"))
