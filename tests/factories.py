@@ -108,3 +108,56 @@ def fast_replay_config():
     from premover_data.stages.replay import ReplayConfig
 
     return ReplayConfig(frame_stride=8, fidelity_frames=2, demos_per_shard=1)
+
+
+def make_tiny_whisper(out: Path, words: list[str]) -> Path:
+    """A faster-whisper model of Whisper's exact design (CTranslate2's conversion of transformers' Whisper) at a
+    tiny size with random weights, made here: what the real loading and decoding code runs on, offline (no model
+    is downloaded). Its tokenizer is byte-level BPE with `words` as whole-word tokens and Whisper's special tokens;
+    the byte tokens' embeddings are zero and the words' scaled up, so that it confidently says words (which, at
+    random, is all it can do). Returns the CTranslate2 folder."""
+    import ctranslate2
+    import torch
+    from tokenizers import Tokenizer, decoders, models, pre_tokenizers
+    from transformers import (WhisperConfig, WhisperFeatureExtractor, WhisperForConditionalGeneration,
+                              WhisperTokenizerFast)
+
+    hf = out / "transformers"
+    hf.mkdir(parents=True, exist_ok=True)
+    vocab = {c: i for i, c in enumerate(sorted(pre_tokenizers.ByteLevel.alphabet()))}
+    for word in words:
+        vocab["\u0120" + word] = len(vocab)  # "Ġword": the word after a space
+    specials = ["<|endoftext|>", "<|startoftranscript|>", "<|en|>", "<|translate|>", "<|transcribe|>",
+                "<|startoflm|>", "<|startofprev|>", "<|nospeech|>", "<|notimestamps|>",
+                *(f"<|{i * 0.02:.2f}|>" for i in range(1501))]
+    tokenizer = Tokenizer(models.BPE(vocab=vocab, merges=[]))
+    tokenizer.pre_tokenizer = pre_tokenizers.ByteLevel(add_prefix_space=False)
+    tokenizer.decoder = decoders.ByteLevel()
+    tokenizer.add_special_tokens(specials)
+    tokenizer.save(str(hf / "tokenizer.json"))
+    (hf / "vocab.json").write_text(json.dumps(vocab))
+    (hf / "merges.txt").write_text("#version: 0.2\n")
+    WhisperTokenizerFast(tokenizer_file=str(hf / "tokenizer.json"), vocab_file=str(hf / "vocab.json"),
+                         merges_file=str(hf / "merges.txt")).save_pretrained(hf)
+    ids = {s: tokenizer.token_to_id(s) for s in specials[:9]}
+    config = WhisperConfig(vocab_size=tokenizer.get_vocab_size(), num_mel_bins=80, encoder_layers=1,
+                           decoder_layers=1, encoder_attention_heads=2, decoder_attention_heads=2, d_model=64,
+                           encoder_ffn_dim=128, decoder_ffn_dim=128, max_source_positions=1500,
+                           max_target_positions=448, decoder_start_token_id=ids["<|startoftranscript|>"],
+                           eos_token_id=ids["<|endoftext|>"], pad_token_id=ids["<|endoftext|>"],
+                           bos_token_id=ids["<|endoftext|>"], suppress_tokens=[], begin_suppress_tokens=[])
+    torch.manual_seed(0)
+    model = WhisperForConditionalGeneration(config)
+    with torch.no_grad():
+        model.model.decoder.embed_tokens.weight[:256] = 0
+        model.model.decoder.embed_tokens.weight[256:256 + len(words)] *= 30
+    generation = model.generation_config
+    generation.lang_to_id = {"<|en|>": ids["<|en|>"]}
+    generation.task_to_id = {"transcribe": ids["<|transcribe|>"], "translate": ids["<|translate|>"]}
+    generation.no_timestamps_token_id, generation.is_multilingual = ids["<|notimestamps|>"], True
+    generation.alignment_heads = [[0, 0], [0, 1]]
+    model.save_pretrained(hf)
+    WhisperFeatureExtractor(feature_size=80).save_pretrained(hf)
+    ctranslate2.converters.TransformersConverter(
+        str(hf), copy_files=["tokenizer.json", "preprocessor_config.json"]).convert(str(out / "ct2"), force=True)
+    return out / "ct2"

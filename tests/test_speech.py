@@ -196,3 +196,54 @@ def test_the_instructions_language_model_is_a_proper_distribution_and_hears_the_
     closed, open_ = (recognise(spoken.pcm, 0.1, lm) for lm in (LanguageModel.instructions, LanguageModel.default))
     assert closed.text == BOWL and word_error_rate(BOWL, open_.text) == pytest.approx(12 / 17)
     assert closed.revisions() < open_.revisions()
+
+
+@pytest.fixture(scope="module")
+def tiny_whisper(tmp_path_factory):
+    from tests.factories import make_tiny_whisper
+
+    return make_tiny_whisper(tmp_path_factory.mktemp("whisper"), sorted(set(BOWL.split())))
+
+
+def test_faster_whisper_runs_online_on_a_model_of_its_design(spoken, tiny_whisper):
+    """faster-whisper's real loading and decoding (a tiny random-init model of Whisper's design, converted by
+    CTranslate2 here: tests/factories.py) run online: a partial at a chunk end inside the audio each time the
+    transcript of the audio so far changes, the final words timed in order inside the audio, their settling times
+    from the partials, the same recognition twice."""
+    from premover_data.speech.recognition import recognise_whisper
+
+    heard = recognise_whisper(spoken.pcm, str(tiny_whisper), 0.5)
+    end = spoken.duration_s
+    times = [t for t, _ in heard.partials]
+    assert heard.partials and times == sorted(set(times)) and 0 < times[0] and times[-1] <= end
+    assert all(t == end or round(t / 0.5, 6).is_integer() for t in times)  # chunk ends, or the audio's end
+    assert heard.words and all(0 <= w.start_s <= w.end_s <= end and times[0] <= w.settled_s <= end
+                               for w in heard.words)
+    assert [w.start_s for w in heard.words] == sorted(w.start_s for w in heard.words)
+    assert set(heard.text.split()) <= set(BOWL.split())  # its vocabulary's words, lower case
+    assert recognise_whisper(spoken.pcm, str(tiny_whisper), 0.5) == heard
+
+
+def test_the_stage_with_faster_whisper_records_its_model(tiny_whisper, tmp_path):
+    """The speech stage on faster-whisper: its rows and hypotheses as pocketsphinx's, the model's checksum among the
+    inputs; a folder that holds no model, or pocketsphinx's language model asked of it, is one line."""
+    import pyarrow.parquet as pq
+
+    from premover_data import api
+    from premover_data.errors import ConfigError
+    from premover_data.rollout.delivery import Delivery
+    from premover_data.stages.speech import SpeechConfig
+
+    config = SpeechConfig(suites=("libero_spatial",), tasks=(0,), recogniser="faster-whisper",
+                          whisper_model=str(tiny_whisper), chunk_s=0.5)
+    api.speech(tmp_path, config)
+    row, = pq.read_table(tmp_path / "data" / "shard-00000.parquet").to_pylist()
+    assert row["recogniser"].startswith("faster-whisper 1.2.1 ") and row["chunk_s"] == 0.5
+    heard = Delivery.parse(f"hypotheses:{tmp_path / 'hypotheses.json'}").hypotheses(row["instruction"])
+    assert heard[-1] == (pytest.approx(row["duration_s"]), row["transcript"]) and len(heard) == len(row["partials"]) + 1
+    info = (tmp_path / "meta" / "info.json").read_text()
+    assert f"{tiny_whisper}/model.bin" in info
+    with pytest.raises(ConfigError, match=r"^--whisper-model .*: not a faster-whisper model folder \(no model.bin\)"):
+        api.speech(tmp_path / "bad", SpeechConfig(recogniser="faster-whisper", whisper_model=str(tmp_path)))
+    with pytest.raises(ConfigError, match=r"^--language-model instructions: pocketsphinx's; faster-whisper has none$"):
+        SpeechConfig(recogniser="faster-whisper", whisper_model=str(tiny_whisper), language_model="instructions")

@@ -215,6 +215,9 @@ def captions(metrics: dict) -> list[str]:
     if metrics.get("wall_clock"):
         period = ", ".join(f"{p * 1000:.1f} ms" for p in metrics.get("period_s", []))
         out.append(f"Wall-clock: {metrics['wall_clock']}" + (f"; idle control period {period}" if period else ""))
+    if any("revised_commits" in m for m in metrics["protocols"].values()):
+        out.append("Prompt: the recogniser's hypothesis at each check; committed on a revised word: the final "
+                   "hypothesis does not begin with the words committed on")
     return out
 
 

@@ -7,7 +7,13 @@ it), and when each final word settled: the first partial from which every later 
 included, holds it at its place.
 
 The instructions' words pocketsphinx's dictionary lacks get pronunciations from PRONUNCIATIONS (CMU phones, checked
-against every LIBERO and packaged VLA-Arena instruction in tests/test_speech.py)."""
+against every LIBERO and packaged VLA-Arena instruction in tests/test_speech.py).
+
+faster-whisper (the revision's recogniser: large-v3, a CTranslate2 model folder a user holds; `Recogniser`) is not a
+streaming decoder: it is run online, as the revision runs it on the robot, re-transcribing the audio heard so far
+after every chunk (an instruction lasts seconds, so the buffer is all of it); each transcript that differs from the
+last is a partial, the whole audio's transcript the final one, with its word timestamps. Its words are compared as
+the instructions' are: lower case, punctuation dropped."""
 
 from __future__ import annotations
 
@@ -19,6 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
+from premover_data.language.hypotheses import word_key
 from premover_data.speech.synthesis import SAMPLE_RATE
 
 # The benchmarks' instruction words cmudict-en-us lacks, in its phone set ("pocelain": VLA-Arena's spelling, once)
@@ -38,7 +45,6 @@ class Word:
 class Recognition:
     partials: tuple[tuple[float, str], ...]  # (time, hypothesis) at every change, in order
     words: tuple[Word, ...]  # the final hypothesis
-    frames_per_s: int
 
     @property
     def text(self) -> str:
@@ -52,6 +58,11 @@ class Recognition:
             count += now[:len(before)] != before[:len(now)] or len(now) < len(before)
             before = now
         return count
+
+
+class Recogniser(enum.StrEnum):
+    pocketsphinx = "pocketsphinx"  # offline, in its wheel: the default
+    faster_whisper = "faster-whisper"  # a user's CTranslate2 model (`--whisper-model`): the revision's large-v3
 
 
 class LanguageModel(enum.StrEnum):
@@ -115,13 +126,69 @@ def recognise(pcm: np.ndarray, chunk_s: float = 0.1, language_model: LanguageMod
             partials.append((min(begin + step, len(raw)) / 2 / SAMPLE_RATE, text))
             last = text
     d.end_utt()
-    rate = int(d.config["frate"])
+    rate = float(d.config["frate"])
     final = [(re.sub(r"\(\d+\)$", "", s.word), s.start_frame / rate, (s.end_frame + 1) / rate)
              for s in d.seg() if not FILLERS.match(s.word)]
+    return finished(pcm, partials, final)
+
+
+def finished(pcm: np.ndarray, partials: list[tuple[float, str]], final: list[tuple[str, float, float]]
+             ) -> Recognition:
+    """The recognition of `pcm` from its partials and its final words (word, start, end), the ends kept inside the
+    audio, each word's settling time from the partials."""
     end = len(pcm) / SAMPLE_RATE
     history = [*partials, (end, " ".join(w for w, _, _ in final))]
     words = tuple(Word(w, start, min(stop, end), settled(history, i, w)) for i, (w, start, stop) in enumerate(final))
-    return Recognition(tuple(partials), words, rate)
+    return Recognition(tuple(partials), words)
+
+
+@functools.cache
+def whisper(model: str):
+    """A user's faster-whisper model (a CTranslate2 folder: model.bin, config.json, tokenizer.json), on the CPU,
+    loaded once per process; one line when it is not one, or faster-whisper is not installed."""
+    from premover_data.errors import ConfigError
+
+    if not (Path(model) / "model.bin").is_file():
+        raise ConfigError(f"--whisper-model {model}: not a faster-whisper model folder (no model.bin): convert one "
+                          f"with CTranslate2 (ct2-transformers-converter), or use Systran/faster-whisper-large-v3's")
+    try:
+        from faster_whisper import WhisperModel
+    except ImportError:
+        raise ConfigError("--recogniser faster-whisper: faster-whisper is not installed (pip install "
+                          "'premover-data[whisper]'; scripts/setup.sh installs it)") from None
+    return WhisperModel(model, device="cpu", compute_type="float32", cpu_threads=1)
+
+
+def transcribe(model, audio: np.ndarray, words: bool = False):
+    """faster-whisper's English transcript of float audio, greedy and deterministic (no sampling fallback, no VAD,
+    nothing carried between calls): its words, lower case without punctuation, with (start, end) where asked (the
+    word alignment does not change what is decoded)."""
+    segments, _ = model.transcribe(audio, language="en", task="transcribe", beam_size=1, temperature=0.0,
+                                   condition_on_previous_text=False, vad_filter=False, word_timestamps=words,
+                                   without_timestamps=True)
+    out = []
+    for segment in segments:
+        if words:
+            out += [(key, float(w.start), float(w.end)) for w in segment.words or () if (key := word_key(w.word))]
+        else:
+            out += [(key, 0.0, 0.0) for w in segment.text.split() if (key := word_key(w))]
+    return out
+
+
+def recognise_whisper(pcm: np.ndarray, model: str, chunk_s: float = 0.5) -> Recognition:
+    """Online faster-whisper over `pcm` (int16 at SAMPLE_RATE): the audio heard so far re-transcribed after every
+    `chunk_s`; the whole audio's transcript, word-timed, is the final hypothesis."""
+    recogniser = whisper(model)
+    audio = np.asarray(pcm, dtype=np.float32) / 32768.0
+    step = max(int(round(chunk_s * SAMPLE_RATE)), 1)
+    partials, last = [], ""
+    for end in range(step, len(audio) + step, step):
+        heard = min(end, len(audio))
+        text = " ".join(w for w, _, _ in transcribe(recogniser, audio[:heard]))
+        if text != last:
+            partials.append((heard / SAMPLE_RATE, text))
+            last = text
+    return finished(pcm, partials, transcribe(recogniser, audio, words=True))
 
 
 def settled(history: list[tuple[float, str]], index: int, word: str) -> float:

@@ -24,12 +24,13 @@ import io
 import time
 import wave
 from dataclasses import dataclass, replace
+from pathlib import Path
 
 from premover_data import paths
 from premover_data.errors import ConfigError
 from premover_data.parameters import param
 from premover_data.schema import SPEECH_INSTRUCTIONS
-from premover_data.speech.recognition import LanguageModel
+from premover_data.speech.recognition import LanguageModel, Recogniser
 from premover_data.speech.synthesis import SAMPLE_RATE, Engine
 from premover_data.stages.base import Job, Plan, Report, Run, ShardResult, Stage, check_choices
 
@@ -51,19 +52,41 @@ class SpeechConfig:
                                           "(pocketsphinx's English), or instructions (a trigram model of every "
                                           "packaged LIBERO and VLA-Arena instruction: speech/language_model.py).")
     keep_audio: bool = param(False, "Also store each instruction's audio (a WAV file) in its row.")
+    recogniser: Recogniser = param(Recogniser.pocketsphinx, "The streaming recogniser: pocketsphinx (offline, its "
+                                   "English model in its wheel), or faster-whisper (the revision's, run online: "
+                                   "the audio so far re-transcribed every --chunk-s; its model: --whisper-model).",
+                                   added=True)
+    whisper_model: str = param("", "faster-whisper's model: a CTranslate2 folder (model.bin, config.json, "
+                               "tokenizer.json), e.g. Systran/faster-whisper-large-v3's, the revision's.",
+                               added=True)
 
     def __post_init__(self):
         check_choices(self)
         if self.wpm <= 0 or self.chunk_s <= 0:
             raise ConfigError(f"--wpm {self.wpm:g} and --chunk-s {self.chunk_s:g} must be positive")
+        if self.recogniser == Recogniser.faster_whisper and self.language_model != LanguageModel.default:
+            raise ConfigError(f"--language-model {self.language_model}: pocketsphinx's; faster-whisper has none")
+        if (self.recogniser == Recogniser.faster_whisper) != bool(self.whisper_model):
+            raise ConfigError("--whisper-model: give it with --recogniser faster-whisper, and only then")
 
     @property
     def spoken_by(self) -> str:
         return f"{self.engine}:{self.voice or self.engine.default_voice}"
 
     @property
-    def recogniser(self) -> str:
+    def recognised_by(self) -> str:
+        if self.recogniser == Recogniser.faster_whisper:
+            from importlib.metadata import version
+
+            return f"faster-whisper {version('faster-whisper')} {self.whisper_model}, online"
         return f"{RECOGNISER}, language model: {self.language_model}"
+
+    def recognise(self, pcm):
+        from premover_data.speech.recognition import recognise, recognise_whisper
+
+        if self.recogniser == Recogniser.faster_whisper:
+            return recognise_whisper(pcm, self.whisper_model, self.chunk_s)
+        return recognise(pcm, self.chunk_s, self.language_model)
 
 
 def wav_bytes(pcm) -> bytes:
@@ -90,6 +113,15 @@ class SpeechStage(Stage[SpeechConfig]):
 
         config = self.config
         speak("ready", config.engine, config.voice or config.engine.default_voice, config.engine.neutral_control)
+        inputs = {}
+        if config.recogniser == Recogniser.faster_whisper:
+            from premover_data.io import sha256_file
+            from premover_data.speech.recognition import whisper
+
+            whisper(config.whisper_model)  # a folder that is no model, or no faster-whisper: one line now
+            inputs = {f"{config.whisper_model}/{name}": sha256_file(Path(config.whisper_model) / name)
+                      for name in ("model.bin", "config.json", "tokenizer.json")
+                      if (Path(config.whisper_model) / name).is_file()}
         jobs = []
         for suite in config.suites:
             tasks = suite_tasks(suite)
@@ -97,13 +129,13 @@ class SpeechStage(Stage[SpeechConfig]):
                 if not 0 <= index < len(tasks):
                     raise ConfigError(f"--tasks {index}: {suite} has tasks 0-{len(tasks) - 1}")
             indices = list(config.tasks) or list(range(len(tasks)))
-            jobs.append(self.job(len(jobs), {}, {"suite": suite, "tasks": indices}, size=1))
-        return Plan(jobs, facts={"recogniser": config.recogniser, "engine": config.spoken_by})
+            jobs.append(self.job(len(jobs), inputs, {"suite": suite, "tasks": indices}, size=1))
+        return Plan(jobs, facts={"recogniser": config.recognised_by, "engine": config.spoken_by})
 
     def run_one(self, job: Job, state) -> ShardResult:
         from premover_data.rollout.delivery import instruction_words
         from premover_data.rollout.tasks import suite_tasks
-        from premover_data.speech.recognition import arrivals, recognise, word_error_rate
+        from premover_data.speech.recognition import arrivals, word_error_rate
         from premover_data.speech.synthesis import synthesise
 
         config, suite = self.config, job.work["suite"]
@@ -114,7 +146,7 @@ class SpeechStage(Stage[SpeechConfig]):
             words = instruction_words(task.instruction)
             spoken = synthesise(" ".join(words), config.engine, voice, config.wpm)
             started = time.perf_counter()
-            heard = recognise(spoken.pcm, config.chunk_s, config.language_model)
+            heard = config.recognise(spoken.pcm)
             seconds += time.perf_counter() - started
             rows.append({
                 "suite": task.suite, "task_index": index, "task": task.name, "instruction": " ".join(words),
@@ -122,7 +154,7 @@ class SpeechStage(Stage[SpeechConfig]):
                 "duration_s": spoken.duration_s, "active_start_s": float(spoken.active_s[0]),
                 "active_end_s": float(spoken.active_s[1]), "wpm": spoken.wpm,
                 "audio_sha256": hashlib.sha256(spoken.pcm.tobytes()).hexdigest(),
-                "audio": wav_bytes(spoken.pcm) if config.keep_audio else None, "recogniser": config.recogniser,
+                "audio": wav_bytes(spoken.pcm) if config.keep_audio else None, "recogniser": config.recognised_by,
                 "chunk_s": config.chunk_s,
                 "partials": [{"time_s": t, "text": text} for t, text in heard.partials],
                 "words": [vars(w) for w in heard.words], "transcript": heard.text,
