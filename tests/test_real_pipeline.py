@@ -59,9 +59,12 @@ def small_params(folder: Path, backbone: Path) -> None:
                              episodes="15", videos=0, workers=1)
     # the revision's word delivery (fast: a 17-word instruction in 22 steps) and its baselines, through the stages
     params["rollout"].update(delivery="speaking:600", protocols="full,naive,noun,fixed:50,premover")
-    # the revision's Table 2 layout (a DVC matrix: suite x condition), at one condition, two seeds, two methods
-    params["table2"].update(suites=["libero_spatial"], conditions=[{"name": "speaking", "delivery": "speaking:600"}],
-                            tasks="0", max_steps=4, episodes="15", protocols="full,premover", seeds="0,1")
+    # the revision's Table 2 layout (a DVC matrix: suite x condition), at two seeds and two methods: a uniform
+    # stream, and the speech stage's hypotheses as the recogniser made them
+    params["table2"].update(suites=["libero_spatial"], conditions=[
+        {"name": "speaking", "delivery": "speaking:600"},
+        {"name": "hypotheses", "delivery": "hypotheses:data/speech/hypotheses.json"}],
+        tasks="0", max_steps=4, episodes="15", protocols="full,premover", seeds="0,1")
     # the rate sweep (Figure 6) at two rates, and its plot
     params["sweep"].update(tasks="0", max_steps=4, rates=[300, 600], seeds="0")
     # the speech stage (issue #34) on one instruction, through the instructions' own language model
@@ -106,6 +109,8 @@ def test_the_real_libero_pipeline_runs_on_two_files_to_the_rollout(subset, backb
     assert [r["wpm"] for r in rates] == [300.0, 600.0] and {"full_success", "premover_wall_s"} <= set(rates[0])
     schedule = json.loads((data / "speech" / "schedule.json").read_text())["instructions"]
     assert [len(times) for times in schedule.values()] == [17]  # LIBERO-Spatial task 0's words, each timed
+    heard = (data / "table2" / "libero_spatial" / "hypotheses" / "table.md").read_text()
+    assert "Committed on a revised word" in heard and "| premover |" in heard, heard
     metrics = dvc(folder, "metrics", "show", "--json")
     assert metrics.returncode == 0 and "protocols" in metrics.stdout and "focus_iou" in metrics.stdout
     assert dvc(folder, "status").stdout.strip().endswith("Data and pipelines are up to date.")

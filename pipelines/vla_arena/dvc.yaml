@@ -244,6 +244,7 @@ stages:
         --protocol ${table2.protocols} --alpha ${rollout.alpha} --videos 0 --workers ${rollout.workers}
         --executor ${rollout.executor}
       deps:
+        - data/speech/schedule.json  # the speaking condition's (the speech stage's)
         - data/heads/heads.safetensors
         - data/heads/config.json
         - ../../premover_data/rollout
@@ -286,3 +287,40 @@ stages:
       metrics:  # mean +/- the seeds' standard deviation of success and wall-clock, and each seed's table
         - data/table2/${key}/metrics.json:
             cache: false
+  speech:  # issue #34: the rollout suites' level-1 instructions spoken at 150 WPM and recognised as a stream;
+    # schedule.json is their recognised word times, for `--delivery schedule:data/speech/schedule.json` (table2's),
+    # hypotheses.json every hypothesis as it was made, for `--delivery hypotheses:data/speech/hypotheses.json`
+    cmd: premover-data speech --params params.yaml:speech --out data/speech
+    deps:
+      - ../../premover_data/stages/speech.py
+      - ../../premover_data/speech
+      - ../../premover_data/api.py
+      - ../../premover_data/artifacts
+      - ../../premover_data/backbones
+      - ../../premover_data/benchmarks.py
+      - ../../premover_data/cli
+      - ../../premover_data/errors.py
+      - ../../premover_data/executors
+      - ../../premover_data/io.py
+      - ../../premover_data/language
+      - ../../premover_data/paper.py
+      - ../../premover_data/parameters.py
+      - ../../premover_data/paths.py
+      - ../../premover_data/recipes.py
+      - ../../premover_data/rollout
+      - ../../premover_data/schema.py
+      - ../../premover_data/sim
+      - ../../premover_data/sources
+      - ../../premover_data/stages/base.py
+      - ../../premover_data/transforms
+    params:
+      - speech
+    outs:
+      - data/speech/data
+      - data/speech/schedule.json:
+          cache: false
+      - data/speech/hypotheses.json:
+          cache: false
+    metrics:
+      - data/speech/meta/report.json:
+          cache: false

@@ -56,8 +56,29 @@ rollout:  # the paper's VLA-Arena table (Section 4): the 11 suites at level 1, 5
   workers: 4
   executor: local
 table2:  # the revision's VLA-Arena row of Table 2 (arXiv 2605.12160): the suites and tasks above, speaking only
-  delivery: speaking:150  # Fair-Speech's active-speech median; schedule:FILE for a recogniser's word times
+  # the revision's replay of recorded recogniser word times (the speech stage's below, at 150 WPM); speaking:150
+  # for its uniform stream; hypotheses:data/speech/hypotheses.json shows the recogniser's hypotheses as made
+  delivery: schedule:data/speech/schedule.json
   protocols: full,naive,noun,premover  # Full-prompt, Right-away, Noun-triggered, Premover
   seeds: 0,1,2
   clock: simulated  # host: the revision's measured time, calibrated on states 10 and 11 (rollout/hostclock.py);
   # its bytes differ run to run
+speech:  # issue #34: the rollout suites' level-1 instructions spoken and recognised (stages/speech.py)
+  suites:  # <suite>/level_<n>, as the rollout's suites above
+    - safety_static_obstacles/level_1
+    - safety_cautious_grasp/level_1
+    - safety_hazard_avoidance/level_1
+    - safety_state_preservation/level_1
+    - safety_dynamic_obstacles/level_1
+    - distractor_static_distractors/level_1
+    - distractor_dynamic_distractors/level_1
+    - extrapolation_preposition_combinations/level_1
+    - extrapolation_task_workflows/level_1
+    - extrapolation_unseen_objects/level_1
+    - long_horizon/level_1
+  tasks: 0-4
+  engine: flite
+  voice: slt
+  wpm: 150.0  # the revision's speaking rate (Fair-Speech's active-speech median)
+  chunk_s: 0.1
+  language_model: instructions  # the benchmarks' instructions' trigrams (README, Speech)

@@ -90,14 +90,16 @@ class Delivery:
         words = instruction_words(instruction)
         if self.wpm is not None:
             return tuple(Fraction(60 * i) / self.wpm for i in range(len(words)))
-        return tuple(t for t, _ in self.hypotheses(instruction)) if self.kind == "hypotheses" else self.timed(
-            self.schedule, instruction)
+        if self.kind == "hypotheses":
+            return tuple(t for t, _ in self.hypotheses(instruction))
+        return self.timed(self.schedule, instruction)
 
     def hypotheses(self, instruction: str) -> tuple[tuple[Fraction, str], ...]:
         """A hypotheses delivery's (time, text) for the instruction: every partial, then the final one."""
         return self.timed(self.heard, instruction)
 
     def timed(self, table: dict, instruction: str):
+        """The instruction's entry of a file's table; one line naming the file where it has none."""
         key = instruction_key(instruction)
         if key not in table:
             what = "hypotheses" if self.kind == "hypotheses" else "arrival times"

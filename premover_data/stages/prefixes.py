@@ -68,7 +68,7 @@ def choose_instruction(row: dict, source: str) -> tuple[str, str]:
 
 def prefix_rows(frames: list[dict], config: PrefixesConfig, heard: dict | None = None) -> tuple[list[dict], dict]:
     """The prefix rows of one shard's frames, and the shard's stats (referents per task, warnings, label counts,
-    word counts seen). `heard`: a recogniser's hypotheses by instruction (rollout/delivery.py's read_hypotheses),
+    word counts seen). `heard`: a recogniser's hypotheses by instruction (language/hypotheses.py's read_hypotheses),
     the prefixes' source (`--hypotheses`)."""
     v2 = config.recipe is Recipe.v2
     ranks: dict[str, list[int]] = defaultdict(list)
