@@ -164,3 +164,5 @@ def test_training_prefixes_from_hypotheses_are_labelled_by_what_they_convey(repl
     write_hypotheses(other, {"open the drawer": {"partials": [], "final": (1.0, "open the drawer")}})
     with pytest.raises(ConfigError, match=r"^--hypotheses .*other.json: no hypotheses of the instruction 'pick up"):
         api.prefixes(replayed[1], tmp_path / "q", PrefixesConfig(hypotheses=str(other)))
+    with pytest.raises(ConfigError, match=r"^--hypotheses .*missing.json: not a hypotheses file \(FileNotFoundError"):
+        api.prefixes(replayed[1], tmp_path / "q", PrefixesConfig(hypotheses=str(tmp_path / "missing.json")))

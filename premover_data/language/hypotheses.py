@@ -57,10 +57,10 @@ def write_hypotheses(path: Path, heard: dict[str, dict]) -> None:
                                               for instruction, h in sorted(heard.items())}})
 
 
-def read_hypotheses(path: Path) -> dict[str, tuple[tuple[Fraction, str], ...]]:
+def read_hypotheses(path: Path, option: str = "--delivery hypotheses:") -> dict[str, tuple[tuple[Fraction, str], ...]]:
     """A hypotheses file's (time, text) sequence by instruction, the final hypothesis last; one line naming the file
-    and the problem on anything else."""
-    where = f"--delivery hypotheses:{path}"
+    (after the `option` that gave it) and the problem on anything else."""
+    where = f"{option}{path}"
     expected = '{"instructions": {"<instruction>": {"partials": [{"time": ..., "text": ...}], "final": {...}}}}'
     try:
         entries = json.loads(path.read_text(encoding="utf-8"))["instructions"]

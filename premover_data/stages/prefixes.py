@@ -180,16 +180,17 @@ class PrefixesStage(Stage[PrefixesConfig]):
             raise ConfigError(f"{self.frames_dir}: frames of recipe v1, without the phases and every instance's "
                               f"coverage that --recipe v2 needs: replay with --recipe v2")
         files = frames.files
-        heard = {self.config.hypotheses: sha256_file(Path(self.config.hypotheses))} if self.config.hypotheses else {}
-        if heard:
-            self.check_heard(files)
+        heard = {}
+        if self.config.hypotheses:
+            self.check_heard(files)  # a missing or bad file, or an instruction it lacks: one line
+            heard = {self.config.hypotheses: sha256_file(Path(self.config.hypotheses))}
         return Plan([self.job(i, {str(path): sha256_file(path), **heard}) for i, path in enumerate(files)])
 
     def heard(self) -> dict | None:
         """`--hypotheses`, read (a bad file is one line)."""
         from premover_data.language.hypotheses import read_hypotheses
 
-        return read_hypotheses(Path(self.config.hypotheses)) if self.config.hypotheses else None
+        return read_hypotheses(Path(self.config.hypotheses), "--hypotheses ") if self.config.hypotheses else None
 
     def check_heard(self, files: list[Path]) -> None:
         """Every instruction the prefixes are cut from has hypotheses in `--hypotheses`; else one line now."""
