@@ -101,10 +101,10 @@ def test_each_instruction_word_arrives_at_its_aligned_recognised_words_end():
     from premover_data.speech.recognition import Recognition, Word, arrivals
 
     heard = Recognition((), tuple(Word(w, 0.0, end, end) for w, end in
-                                  [("pick", 0.5), ("the", 0.9), ("bowl", 1.2), ("and", 1.5), ("place", 2.0)]), 100)
+                                  [("pick", 0.5), ("the", 0.9), ("bowl", 1.2), ("and", 1.5), ("place", 2.0)]))
     assert arrivals("pick up the black bowl and place it".split(), heard, 3.0) == [0.5, 0.9, 0.9, 1.2, 1.2, 1.5,
                                                                                     2.0, 3.0]
-    nothing = Recognition((), (), 100)
+    nothing = Recognition((), ())
     assert arrivals(["pick", "up"], nothing, 2.5) == [2.5, 2.5]
 
 
