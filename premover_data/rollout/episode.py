@@ -170,15 +170,18 @@ def policy_forward(premover, batch: dict, visible: str, state: np.ndarray, gener
     return out, time.perf_counter() - start
 
 
-def film_frame(obs: dict, premover, method: Resize, visible: str, status: str) -> np.ndarray:
-    """The video frame of a step: the checkpoint's views with the last forward's focus map, and the caption."""
+def film_frame(obs: dict, premover, method: Resize, visible: str, status: str,
+               heard: bool = False) -> np.ndarray:
+    """The video frame of a step: the checkpoint's views with the last forward's focus map, and the caption (what
+    has been typed, or what the recogniser has heard: `heard`)."""
     from premover_data.rollout.video import compose
     from premover_data.schema import PATCHES
 
     views = premover.prefix.views
     focus = (premover.previous[0].float().cpu().numpy().reshape(len(views), PATCHES)
              if premover.previous is not None else [None] * len(views))
-    return compose([policy_image(obs, v, method) for v in views], list(focus), f'typed: "{visible}"', status)
+    caption = f'{"heard" if heard else "typed"}: "{visible}"'
+    return compose([policy_image(obs, v, method) for v in views], list(focus), caption, status)
 
 
 def run_episode(env, init_state, instruction: str, premover, protocol: Protocol, schedule: Schedule,
@@ -257,7 +260,8 @@ def run_episode(env, init_state, instruction: str, premover, protocol: Protocol,
                 record.commit_text = visible
             if film is not None:
                 film.append(film_frame(obs, premover, method, visible,
-                                       status(protocol, step, record, premover, acting, schedule.delivery.unit)))
+                                       status(protocol, step, record, premover, acting, schedule.delivery.unit),
+                                       heard))
             if acting:
                 action = plan.pop(0).tolist()
             else:
@@ -287,6 +291,8 @@ def status(protocol: Protocol, step: int, record: EpisodeRecord, premover, actin
     """The caption's second line: what the robot does at this step and why."""
     head = f"{protocol} | step {step}"
     if acting:
+        if unit == "hypotheses":
+            return f"{head} | acting (since step {record.commit_step}, on hypothesis {record.commit_tokens} heard)"
         return f"{head} | acting (since step {record.commit_step}, {record.commit_tokens} {unit} typed)"
     if protocol.gated and record.readiness:
         return f"{head} | holding: r = {record.readiness[-1]:.3f} < tau = {float(premover.heads.tau.detach()):.3f}"
