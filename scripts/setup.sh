@@ -1,8 +1,8 @@
 #!/usr/bin/env bash
 # Set up premover-data on a fresh Debian/Ubuntu machine with Python 3.12: the Debian packages for offscreen GL
 # (EGL and OSMesa, software rendering on a CPU) and speech synthesis (flite, espeak-ng), a virtual environment in
-# .venv, the package with its test, pipeline, Ray, speech, whisper and backbone extras (the backbone extra brings torch:
-# several GB), and VLA-Arena's simulator in .venv-arena (scripts/setup-vla-arena.sh). Idempotent: a second run
+# .venv, the package with its test, pipeline, Ray, speech, whisper, xtts and backbone extras (the backbone extra
+# brings torch: several GB), and VLA-Arena's simulator in .venv-arena (scripts/setup-vla-arena.sh). Idempotent: a second run
 # installs nothing new.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -41,7 +41,7 @@ fi
 # every process compiles torch, transformers and the rest from source again at import (CI's first tier on a fresh
 # clone: 972 s without them, 687 s with)
 install=(.venv/bin/uv pip install -q --compile-bytecode --python .venv/bin/python)
-"${install[@]}" -e ".[dev,pipeline,ray,backbone,speech,whisper]"
+"${install[@]}" -e ".[dev,pipeline,ray,backbone,speech,whisper,xtts]"
 # openpi's own image resize, the tests' reference (tests/test_resize.py), and its msgpack_numpy, which the rollout's
 # policy server for openpi's clients packs with; its numpy<2 pin is for its websocket client, which runs in
 # .venv-arena (VLA-Arena's openpi evaluator), not here

@@ -161,3 +161,41 @@ def make_tiny_whisper(out: Path, words: list[str]) -> Path:
     ctranslate2.converters.TransformersConverter(
         str(hf), copy_files=["tokenizer.json", "preprocessor_config.json"]).convert(str(out / "ct2"), force=True)
     return out / "ct2"
+
+
+def make_tiny_xtts(out: Path, speaker: str = "tiny") -> Path:
+    """An XTTS-v2 model folder of coqui's release layout (config.json, model.pth, vocab.json, speakers_xtts.pth) at
+    a tiny size with random weights, made here: what speech/xtts.py's real loading and inference run on, offline.
+    A one-layer GPT of 64 channels, a character vocabulary, its speech-token budget cut to 200; the HiFi-GAN decoder
+    and speaker encoder at their own sizes; one speaker, `speaker`, conditioned on seeded noise. Returns the
+    folder."""
+    import torch
+    from tokenizers import Tokenizer, models, pre_tokenizers
+    from TTS.tts.configs.xtts_config import XttsConfig
+    from TTS.tts.layers.xtts.tokenizer import VoiceBpeTokenizer
+    from TTS.tts.models.xtts import Xtts, XttsArgs
+
+    out.mkdir(parents=True, exist_ok=True)
+    vocab = {"[STOP]": 0, "[UNK]": 1, "[SPACE]": 2, "[START]": 3, "[en]": 4}
+    for c in "abcdefghijklmnopqrstuvwxyz'":
+        vocab[c] = len(vocab)
+    tokenizer = Tokenizer(models.WordLevel(vocab=vocab, unk_token="[UNK]"))
+    tokenizer.pre_tokenizer = pre_tokenizers.Split("", "isolated")
+    tokenizer.save(str(out / "vocab.json"))
+    args = XttsArgs(gpt_layers=1, gpt_n_model_channels=64, gpt_n_heads=2, tokenizer_file=str(out / "vocab.json"),
+                    gpt_number_text_tokens=len(vocab), gpt_start_text_token=3, gpt_stop_text_token=0,
+                    gpt_max_audio_tokens=200, decoder_input_dim=64)
+    config = XttsConfig(model_args=args)
+    torch.manual_seed(0)
+    model = Xtts(config)
+    model.tokenizer = VoiceBpeTokenizer(str(out / "vocab.json"))
+    model.init_models()
+    model.eval()
+    torch.save({"model": model.state_dict()}, out / "model.pth")
+    config.save_json(str(out / "config.json"))
+    reference = torch.randn(1, 3 * 22050, generator=torch.Generator().manual_seed(1)) * 0.1
+    with torch.no_grad():
+        torch.save({speaker: {"gpt_cond_latent": model.get_gpt_cond_latents(reference, 22050),
+                              "speaker_embedding": model.get_speaker_embedding(reference, 22050)}},
+                   out / "speakers_xtts.pth")
+    return out

@@ -247,3 +247,58 @@ def test_the_stage_with_faster_whisper_records_its_model(tiny_whisper, tmp_path)
         api.speech(tmp_path / "bad", SpeechConfig(recogniser="faster-whisper", whisper_model=str(tmp_path)))
     with pytest.raises(ConfigError, match=r"^--language-model instructions: pocketsphinx's; faster-whisper has none$"):
         SpeechConfig(recogniser="faster-whisper", whisper_model=str(tiny_whisper), language_model="instructions")
+
+
+@pytest.fixture(scope="module")
+def tiny_xtts(tmp_path_factory):
+    from tests.factories import make_tiny_xtts
+
+    return make_tiny_xtts(tmp_path_factory.mktemp("xtts"))
+
+
+def test_xtts_speaks_at_the_target_rate_as_a_speaker_or_a_cloned_voice(tiny_xtts, spoken, tmp_path):
+    """XTTS-v2's real loading and inference (coqui-tts, on a tiny random-init model of its design in its release's
+    layout: tests/factories.py): its speed corrected until the rate over active speech is within 5% of the target,
+    the same samples twice; a voice cloned from a reference WAV (flite's, 3 s or more); an unknown speaker, a
+    short reference, a folder that holds no model: one line each."""
+    from premover_data.errors import ConfigError
+    from premover_data.speech.xtts import speak_xtts
+    from premover_data.stages.speech import wav_bytes
+
+    said = "pick up the black bowl"
+    speech = synthesise(said, Engine.xtts, "tiny", 150, str(tiny_xtts))
+    assert abs(speech.wpm - 150) <= RATE_TOLERANCE * 150 and speech.control != 1.0
+    assert speech.wpm == pytest.approx(60 * 5 / (speech.active_s[1] - speech.active_s[0]))
+    again = synthesise(said, Engine.xtts, "tiny", 150, str(tiny_xtts))
+    assert np.array_equal(again.pcm, speech.pcm) and again.control == speech.control
+    reference = tmp_path / "voice.wav"
+    reference.write_bytes(wav_bytes(spoken.pcm))
+    cloned = speak_xtts(said, str(tiny_xtts), str(reference), 1.0)
+    assert cloned.dtype == np.int16 and len(cloned) > 0 and not np.array_equal(cloned, speak_xtts(
+        said, str(tiny_xtts), "tiny", 1.0))
+    with pytest.raises(ConfigError, match=r"^--voice nobody: XTTS speaks as a speaker of .*speakers_xtts.pth \(tiny\)"):
+        speak_xtts(said, str(tiny_xtts), "nobody", 1.0)
+    short = tmp_path / "short.wav"
+    short.write_bytes(wav_bytes(spoken.pcm[:SAMPLE_RATE]))
+    with pytest.raises(ConfigError, match=r"^--voice .*short.wav: 1.0 s; XTTS clones from 3 s or more$"):
+        speak_xtts(said, str(tiny_xtts), str(short), 1.0)
+    with pytest.raises(ConfigError, match=r"^--xtts-model .*: not an XTTS model folder \(no config.json, model.pth, "):
+        speak_xtts(said, str(tmp_path), "tiny", 1.0)
+
+
+def test_the_stage_with_xtts_records_its_model_and_voice(tiny_xtts, tmp_path):
+    import pyarrow.parquet as pq
+
+    from premover_data import api
+    from premover_data.errors import ConfigError
+    from premover_data.stages.speech import SpeechConfig
+
+    api.speech(tmp_path, SpeechConfig(suites=("libero_spatial",), tasks=(0,), engine="xtts", voice="tiny",
+                                      xtts_model=str(tiny_xtts)))
+    row, = pq.read_table(tmp_path / "data" / "shard-00000.parquet").to_pylist()
+    assert row["engine"] == "xtts:tiny" and abs(row["wpm"] - 150) <= RATE_TOLERANCE * 150
+    info = (tmp_path / "meta" / "info.json").read_text()
+    assert all(f"{tiny_xtts}/{name}" in info for name in ("model.pth", "config.json", "vocab.json",
+                                                           "speakers_xtts.pth"))
+    with pytest.raises(ConfigError, match=r"^--xtts-model: give it with --engine xtts, and only then$"):
+        SpeechConfig(engine="xtts")

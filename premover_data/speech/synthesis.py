@@ -1,7 +1,8 @@
-"""An instruction spoken at a target rate: Debian's flite (the default, voice slt) or espeak-ng, as 16 kHz mono
+"""An instruction spoken at a target rate: Debian's flite (the default, voice slt) or espeak-ng, or XTTS-v2 with a
+user's model (speech/xtts.py), as 16 kHz mono
 16-bit PCM (pocketsphinx's English model is 16 kHz), the rate measured as the revision measures Fair-Speech's: words
 a minute over active speech, the leading and trailing silence trimmed (`active_span`). The synthesiser's own rate
-control (flite's duration_stretch, espeak-ng's words a minute) is corrected from the measured rate until it lands
+control (flite's duration_stretch, espeak-ng's words a minute, XTTS's speed) is corrected from the measured rate until it lands
 within RATE_TOLERANCE of the target, or the attempts run out (the measured rate is recorded either way)."""
 
 from __future__ import annotations
@@ -29,15 +30,18 @@ SILENCE_DB = -35.0  # a frame is active within this many dB of the loudest frame
 class Engine(enum.StrEnum):
     flite = "flite"
     espeak_ng = "espeak-ng"
+    xtts = "xtts"  # XTTS-v2 (coqui-tts), a user's model: the revision's
 
     @property
     def default_voice(self) -> str:
-        return "slt" if self is Engine.flite else "en-us"
+        """flite's slt, espeak-ng's en-us; XTTS has none of its own (a speaker of the model, or a WAV file)."""
+        return {Engine.flite: "slt", Engine.espeak_ng: "en-us"}.get(self, "")
 
     @property
     def neutral_control(self) -> float:
-        """The rate control at the engine's own pace: flite's stretch 1, espeak-ng's 175 words a minute."""
-        return 1.0 if self is Engine.flite else 175.0
+        """The rate control at the engine's own pace: flite's stretch 1, espeak-ng's 175 words a minute, XTTS's
+        speed 1."""
+        return 175.0 if self is Engine.espeak_ng else 1.0
 
 
 @dataclass(frozen=True)
@@ -52,8 +56,13 @@ class Speech:
         return len(self.pcm) / SAMPLE_RATE
 
 
-def speak(text: str, engine: Engine, voice: str, control: float) -> np.ndarray:
-    """The engine's audio of `text` at rate control `control`, as int16 PCM at SAMPLE_RATE."""
+def speak(text: str, engine: Engine, voice: str, control: float, model: str = "") -> np.ndarray:
+    """The engine's audio of `text` at rate control `control`, as int16 PCM at SAMPLE_RATE (`model`: XTTS's
+    folder)."""
+    if engine is Engine.xtts:
+        from premover_data.speech.xtts import speak_xtts
+
+        return speak_xtts(text, model, voice, control)
     if shutil.which(str(engine)) is None:
         raise ConfigError(f"--engine {engine}: not installed (Debian's {engine} package; scripts/setup.sh installs it)")
     if engine is Engine.flite and voice not in flite_voices():  # flite would speak with its default voice instead
@@ -83,8 +92,13 @@ def flite_voices() -> tuple[str, ...]:
 
 def resample(pcm: np.ndarray, rate: int) -> np.ndarray:
     """PCM at `rate` to SAMPLE_RATE, linearly interpolated (espeak-ng speaks at 22050 Hz)."""
-    out = int(round(len(pcm) * SAMPLE_RATE / rate))
-    positions = np.arange(out) * (rate / SAMPLE_RATE)
+    return resample_to(pcm, rate, SAMPLE_RATE)
+
+
+def resample_to(pcm: np.ndarray, rate: int, target: int) -> np.ndarray:
+    """int16 PCM at `rate` to `target`, linearly interpolated."""
+    out = int(round(len(pcm) * target / rate))
+    positions = np.arange(out) * (rate / target)
     return np.round(np.interp(positions, np.arange(len(pcm)), pcm.astype(np.float64))).astype(np.int16)
 
 
@@ -105,18 +119,19 @@ def words_a_minute(words: int, span: tuple[float, float]) -> float:
     return 60.0 * words / (span[1] - span[0]) if span[1] > span[0] else 0.0
 
 
-def synthesise(text: str, engine: Engine, voice: str, wpm: float) -> Speech:
-    """`text` at `wpm` words a minute over active speech (within RATE_TOLERANCE where the engine allows)."""
+def synthesise(text: str, engine: Engine, voice: str, wpm: float, model: str = "") -> Speech:
+    """`text` at `wpm` words a minute over active speech (within RATE_TOLERANCE where the engine allows); `model`:
+    XTTS's folder."""
     words = len(text.split())
     control, best = engine.neutral_control, None
     for _ in range(ATTEMPTS):
-        pcm = speak(text, engine, voice, control)
+        pcm = speak(text, engine, voice, control, model)
         span = active_span(pcm)
         speech = Speech(pcm, control, span, words_a_minute(words, span))
         if best is None or abs(speech.wpm - wpm) < abs(best.wpm - wpm):
             best = speech
         if speech.wpm <= 0 or abs(speech.wpm - wpm) <= RATE_TOLERANCE * wpm:
             break
-        # flite's stretch multiplies the durations; espeak-ng's control is a rate
+        # flite's stretch multiplies the durations; espeak-ng's and XTTS's controls are rates
         control = control * speech.wpm / wpm if engine is Engine.flite else control * wpm / speech.wpm
     return best

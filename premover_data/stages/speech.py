@@ -14,7 +14,8 @@ every partial hypothesis with its time and the final one at the audio's end (`--
 hypotheses:OUT/hypotheses.json`: the visible prefix is what the recogniser believed at each check, revisions and
 all);
 meta/report.json's word error rate and measured rate per suite and over all. The same inputs and parameters give
-the same bytes: both engines are deterministic; the recogniser's speed goes to meta/run.json only.
+the same bytes: the engines are deterministic (XTTS's sampling under a fixed seed: speech/xtts.py); the
+recogniser's speed goes to meta/run.json only.
 """
 
 from __future__ import annotations
@@ -43,8 +44,10 @@ class SpeechConfig:
     suites: tuple[str, ...] = param(LIBERO_SUITES, "Suites whose instructions to speak: LIBERO's, or VLA-Arena's as "
                                                    "<suite>/level_<n>.")
     tasks: tuple[int, ...] = param((), "Task indices in each suite, e.g. 0-9; empty: all of them.")
-    engine: Engine = param(Engine.flite, "The synthesiser: flite or espeak-ng (Debian's).")
-    voice: str = param("", "The engine's voice; empty: flite's slt, espeak-ng's en-us.")
+    engine: Engine = param(Engine.flite, "The synthesiser: flite or espeak-ng (Debian's), or xtts (XTTS-v2, the "
+                                         "revision's: its model folder, --xtts-model).")
+    voice: str = param("", "The engine's voice; empty: flite's slt, espeak-ng's en-us. XTTS: a speaker of the "
+                           "model's speakers_xtts.pth, or a reference .wav file (3 s or more) to clone.")
     wpm: float = param(150.0, "The speaking rate, words a minute over active speech (the revision's speaking "
                               "condition: 150, Fair-Speech's median).")
     chunk_s: float = param(0.1, "Audio fed to the streaming recogniser at a time, in seconds.")
@@ -59,6 +62,8 @@ class SpeechConfig:
     whisper_model: str = param("", "faster-whisper's model: a CTranslate2 folder (model.bin, config.json, "
                                "tokenizer.json), e.g. Systran/faster-whisper-large-v3's, the revision's.",
                                added=True)
+    xtts_model: str = param("", "XTTS-v2's model folder (config.json, model.pth, vocab.json, speakers_xtts.pth: "
+                            "coqui's release), with --engine xtts.", added=True)
 
     def __post_init__(self):
         check_choices(self)
@@ -68,6 +73,8 @@ class SpeechConfig:
             raise ConfigError(f"--language-model {self.language_model}: pocketsphinx's; faster-whisper has none")
         if (self.recogniser == Recogniser.faster_whisper) != bool(self.whisper_model):
             raise ConfigError("--whisper-model: give it with --recogniser faster-whisper, and only then")
+        if (self.engine == Engine.xtts) != bool(self.xtts_model):
+            raise ConfigError("--xtts-model: give it with --engine xtts, and only then")
 
     @property
     def spoken_by(self) -> str:
@@ -111,17 +118,24 @@ class SpeechStage(Stage[SpeechConfig]):
         from premover_data.rollout.tasks import suite_tasks
         from premover_data.speech.synthesis import speak
 
+        from premover_data.io import sha256_file
+
         config = self.config
-        speak("ready", config.engine, config.voice or config.engine.default_voice, config.engine.neutral_control)
-        inputs = {}
+        # a voice, model or engine that cannot speak: one line now
+        speak("ready", config.engine, config.voice or config.engine.default_voice, config.engine.neutral_control,
+              config.xtts_model)
+        files = []  # the models' files (and a cloned voice): the stage's inputs
         if config.recogniser == Recogniser.faster_whisper:
-            from premover_data.io import sha256_file
             from premover_data.speech.recognition import whisper
 
             whisper(config.whisper_model)  # a folder that is no model, or no faster-whisper: one line now
-            inputs = {f"{config.whisper_model}/{name}": sha256_file(Path(config.whisper_model) / name)
-                      for name in ("model.bin", "config.json", "tokenizer.json")
-                      if (Path(config.whisper_model) / name).is_file()}
+            files += [Path(config.whisper_model) / n for n in ("model.bin", "config.json", "tokenizer.json")
+                      if (Path(config.whisper_model) / n).is_file()]
+        if config.engine == Engine.xtts:
+            from premover_data.speech.xtts import model_files
+
+            files += model_files(config.xtts_model) + ([Path(config.voice)] if Path(config.voice).is_file() else [])
+        inputs = {str(f): sha256_file(f) for f in files}
         jobs = []
         for suite in config.suites:
             tasks = suite_tasks(suite)
@@ -144,7 +158,7 @@ class SpeechStage(Stage[SpeechConfig]):
         for index in job.work["tasks"]:
             task = tasks[index]
             words = instruction_words(task.instruction)
-            spoken = synthesise(" ".join(words), config.engine, voice, config.wpm)
+            spoken = synthesise(" ".join(words), config.engine, voice, config.wpm, config.xtts_model)
             started = time.perf_counter()
             heard = config.recognise(spoken.pcm)
             seconds += time.perf_counter() - started
