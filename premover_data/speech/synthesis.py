@@ -1,9 +1,9 @@
 """An instruction spoken at a target rate: Debian's flite (the default, voice slt) or espeak-ng, or XTTS-v2 with a
-user's model (speech/xtts.py), as 16 kHz mono
-16-bit PCM (pocketsphinx's English model is 16 kHz), the rate measured as the revision measures Fair-Speech's: words
-a minute over active speech, the leading and trailing silence trimmed (`active_span`). The synthesiser's own rate
-control (flite's duration_stretch, espeak-ng's words a minute, XTTS's speed) is corrected from the measured rate until it lands
-within RATE_TOLERANCE of the target, or the attempts run out (the measured rate is recorded either way)."""
+user's model (speech/xtts.py), as 16 kHz mono 16-bit PCM (pocketsphinx's English model is 16 kHz), the rate
+measured as the revision measures Fair-Speech's: words a minute over active speech, the leading and trailing silence
+trimmed (`active_span`). The synthesiser's own rate control (flite's duration_stretch, espeak-ng's words a minute,
+XTTS's speed) is corrected from the measured rate until it lands within RATE_TOLERANCE of the target, or the
+attempts run out (the measured rate is recorded either way)."""
 
 from __future__ import annotations
 
