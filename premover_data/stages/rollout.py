@@ -24,9 +24,9 @@ Outputs: `data/shard-NNNNN.parquet` (one episode each, `ROLLOUT_EPISODES`; `_SEE
 --clock host; `_heard` besides with --delivery hypotheses:FILE: the hypothesis committed on, and whether the
 recogniser revised it), `metrics.json`, `table.md` and `table.png` (rollout/report.py: Table 1's layout, its
 wall-clock's definition above it), `split.png` (each protocol's wall-clock, waiting and acting: the revision's
-Figure 1); `videos/shard-NNNNN.mp4` for the filmed episodes. Several alphas or Ks make a calibration sweep (App. A): `calibration.json` (each setting's success and wall-clock, the chosen one),
-`plots/calibration.json` (the same settings as one list, for `dvc plots`) and `calibration.png`, and Table 1 reports
-the chosen setting.
+Figure 1); `videos/shard-NNNNN.mp4` for the filmed episodes. Several alphas or Ks make a calibration sweep (App.
+A): `calibration.json` (each setting's success and wall-clock, the chosen one), `plots/calibration.json` (the same
+settings as one list, for `dvc plots`) and `calibration.png`, and Table 1 reports the chosen setting.
 """
 
 from __future__ import annotations
