@@ -64,18 +64,8 @@ table2:  # the revision's VLA-Arena row of Table 2 (arXiv 2605.12160): the suite
   clock: simulated  # host: the revision's measured time, calibrated on states 10 and 11 (rollout/hostclock.py);
   # its bytes differ run to run
 speech:  # issue #34: the rollout suites' level-1 instructions spoken and recognised (stages/speech.py)
-  suites:  # <suite>/level_<n>, as the rollout's suites above
-    - safety_static_obstacles/level_1
-    - safety_cautious_grasp/level_1
-    - safety_hazard_avoidance/level_1
-    - safety_state_preservation/level_1
-    - safety_dynamic_obstacles/level_1
-    - distractor_static_distractors/level_1
-    - distractor_dynamic_distractors/level_1
-    - extrapolation_preposition_combinations/level_1
-    - extrapolation_task_workflows/level_1
-    - extrapolation_unseen_objects/level_1
-    - long_horizon/level_1
+  # <suite>/level_<n>, as the rollout's suites above
+  suites: safety_static_obstacles/level_1,safety_cautious_grasp/level_1,safety_hazard_avoidance/level_1,safety_state_preservation/level_1,safety_dynamic_obstacles/level_1,distractor_static_distractors/level_1,distractor_dynamic_distractors/level_1,extrapolation_preposition_combinations/level_1,extrapolation_task_workflows/level_1,extrapolation_unseen_objects/level_1,long_horizon/level_1
   tasks: 0-4
   engine: flite
   voice: slt
