@@ -60,9 +60,9 @@ def speak(text: str, engine: Engine, voice: str, control: float, model: str = ""
     """The engine's audio of `text` at rate control `control`, as int16 PCM at SAMPLE_RATE (`model`: XTTS's
     folder)."""
     if engine is Engine.xtts:
-        from premover_data.speech.xtts import speak_xtts
+        from premover_data.speech.xtts import XTTS_RATE, speak_xtts
 
-        return speak_xtts(text, model, voice, control)
+        return resample(speak_xtts(text, model, voice, control), XTTS_RATE)
     if shutil.which(str(engine)) is None:
         raise ConfigError(f"--engine {engine}: not installed (Debian's {engine} package; scripts/setup.sh installs it)")
     if engine is Engine.flite and voice not in flite_voices():  # flite would speak with its default voice instead
@@ -91,14 +91,9 @@ def flite_voices() -> tuple[str, ...]:
 
 
 def resample(pcm: np.ndarray, rate: int) -> np.ndarray:
-    """PCM at `rate` to SAMPLE_RATE, linearly interpolated (espeak-ng speaks at 22050 Hz)."""
-    return resample_to(pcm, rate, SAMPLE_RATE)
-
-
-def resample_to(pcm: np.ndarray, rate: int, target: int) -> np.ndarray:
-    """int16 PCM at `rate` to `target`, linearly interpolated."""
-    out = int(round(len(pcm) * target / rate))
-    positions = np.arange(out) * (rate / target)
+    """PCM at `rate` to SAMPLE_RATE, linearly interpolated (espeak-ng speaks at 22050 Hz, XTTS at 24 kHz)."""
+    out = int(round(len(pcm) * SAMPLE_RATE / rate))
+    positions = np.arange(out) * (rate / SAMPLE_RATE)
     return np.round(np.interp(positions, np.arange(len(pcm)), pcm.astype(np.float64))).astype(np.int16)
 
 

@@ -3,8 +3,8 @@ release, config.json, model.pth, vocab.json, and speakers_xtts.pth for its named
 one of those speakers, or a reference recording to clone (a mono 16-bit WAV file, at least 3 s, read here rather
 than through torchaudio's FFmpeg loader). XTTS samples its speech tokens: every utterance is drawn under the same
 seed on one torch thread, so the same text, voice and speed give the same samples on any machine with the same
-libraries. Its `speed` is the rate control that synthesis.py corrects toward the target rate; its 24 kHz audio is
-resampled to the recogniser's 16 kHz."""
+libraries. Its `speed` is the rate control that synthesis.py corrects toward the target rate, and resamples its
+24 kHz audio to the recogniser's 16 kHz."""
 
 from __future__ import annotations
 
@@ -48,9 +48,10 @@ def model(folder: str):
     return xtts
 
 
-def read_wav(path: Path) -> np.ndarray:
-    """A mono 16-bit WAV file as float samples at REFERENCE_RATE."""
-    from premover_data.speech.synthesis import resample_to
+def read_wav(path: Path):
+    """A mono 16-bit WAV file as a float tensor (1 x samples) at REFERENCE_RATE."""
+    import torch
+    import torchaudio
 
     try:
         with wave.open(str(path)) as w:
@@ -60,7 +61,8 @@ def read_wav(path: Path) -> np.ndarray:
         raise ConfigError(f"--voice {path}: not a WAV file ({exc})") from None
     if channels != 1 or width != 2:
         raise ConfigError(f"--voice {path}: {channels} channels of {8 * width} bits, not mono 16-bit")
-    return resample_to(pcm, rate, REFERENCE_RATE).astype(np.float32) / 32768.0
+    audio = torch.as_tensor(pcm.astype(np.float32) / 32768.0)[None]
+    return audio if rate == REFERENCE_RATE else torchaudio.functional.resample(audio, rate, REFERENCE_RATE)
 
 
 def conditioning(xtts, folder: str, voice: str):
@@ -75,7 +77,7 @@ def conditioning(xtts, folder: str, voice: str):
         named = ", ".join(sorted(speakers)[:5]) + (", ..." if len(speakers) > 5 else "")
         raise ConfigError(f"--voice {voice or '(none)'}: XTTS speaks as a speaker of {folder}/speakers_xtts.pth "
                           f"({named or 'none'}) or clones a reference .wav file")
-    audio = torch.as_tensor(read_wav(Path(voice)))[None]
+    audio = read_wav(Path(voice))
     if audio.shape[-1] < 3 * REFERENCE_RATE:
         raise ConfigError(f"--voice {voice}: {audio.shape[-1] / REFERENCE_RATE:.1f} s; XTTS clones from 3 s or more")
     with torch.no_grad():
@@ -83,16 +85,14 @@ def conditioning(xtts, folder: str, voice: str):
 
 
 def speak_xtts(text: str, folder: str, voice: str, speed: float) -> np.ndarray:
-    """`text` spoken by XTTS as `voice` at `speed`, as int16 PCM at synthesis.SAMPLE_RATE."""
+    """`text` spoken by XTTS as `voice` at `speed`, as int16 PCM at XTTS_RATE."""
     import torch
 
     from premover_data.executors.threads import torch_threads
-    from premover_data.speech.synthesis import SAMPLE_RATE, resample_to
 
     xtts = model(folder)
     with torch_threads(1), torch.no_grad():
         latent, speaker = conditioning(xtts, folder, voice)
         torch.manual_seed(SEED)
         out = xtts.inference(text, "en", latent, speaker, speed=speed, enable_text_splitting=False)
-    wav = np.clip(np.asarray(out["wav"], dtype=np.float64), -1.0, 1.0)
-    return resample_to(np.round(wav * 32767).astype(np.int16), XTTS_RATE, SAMPLE_RATE)
+    return np.round(np.clip(np.asarray(out["wav"], dtype=np.float64), -1.0, 1.0) * 32767).astype(np.int16)
