@@ -180,7 +180,7 @@ def table_rows(metrics: dict) -> list[list[str]]:
             return "n/a"
         return f"{scale * value:.1f}" + ("" if std is None else f" ± {scale * std:.1f}") + unit
 
-    heard = any("revised_commits" in m for m in metrics["protocols"].values())
+    heard = tells_revisions(metrics)
     return [[p, str(m["episodes"]), fmt(m["success"], "%", m.get("success_std"), 100.0),
              fmt(m["wall_clock_all_s"], " s", m.get("wall_clock_all_s_std")), fmt(m["wall_clock_all_pct_of_full"], "%"),
              fmt(m["wall_clock_succ_s"], " s", m.get("wall_clock_succ_s_std")),
@@ -195,9 +195,13 @@ HEADER = ["Protocol", "Episodes", "Success", "Wall-Clock (All)", "% of full", "W
 HEARD_HEADER = ["Committed on a revised word", "Their success", "Others' success"]  # the hypotheses delivery's
 
 
+def tells_revisions(metrics: dict) -> bool:
+    """Whether the table counts commits on a revised word: the prompt was a recogniser's hypotheses."""
+    return any("revised_commits" in m for m in metrics["protocols"].values())
+
+
 def header(metrics: dict) -> list[str]:
-    heard = any("revised_commits" in m for m in metrics["protocols"].values())
-    return HEADER + HEARD_HEADER * heard
+    return HEADER + HEARD_HEADER * tells_revisions(metrics)
 
 
 def markdown(metrics: dict) -> str:
@@ -215,7 +219,7 @@ def captions(metrics: dict) -> list[str]:
     if metrics.get("wall_clock"):
         period = ", ".join(f"{p * 1000:.1f} ms" for p in metrics.get("period_s", []))
         out.append(f"Wall-clock: {metrics['wall_clock']}" + (f"; idle control period {period}" if period else ""))
-    if any("revised_commits" in m for m in metrics["protocols"].values()):
+    if tells_revisions(metrics):
         out.append("Prompt: the recogniser's hypothesis at each check; committed on a revised word: the final "
                    "hypothesis does not begin with the words committed on")
     return out

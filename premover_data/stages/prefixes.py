@@ -9,6 +9,7 @@ from __future__ import annotations
 import warnings
 from collections import defaultdict
 from dataclasses import dataclass
+from functools import cached_property
 from enum import StrEnum
 from pathlib import Path
 
@@ -186,8 +187,9 @@ class PrefixesStage(Stage[PrefixesConfig]):
             heard = {self.config.hypotheses: sha256_file(Path(self.config.hypotheses))}
         return Plan([self.job(i, {str(path): sha256_file(path), **heard}) for i, path in enumerate(files)])
 
+    @cached_property
     def heard(self) -> dict | None:
-        """`--hypotheses`, read (a bad file is one line)."""
+        """`--hypotheses`, read once (a bad file is one line)."""
         from premover_data.language.hypotheses import read_hypotheses
 
         return read_hypotheses(Path(self.config.hypotheses), "--hypotheses ") if self.config.hypotheses else None
@@ -198,7 +200,7 @@ class PrefixesStage(Stage[PrefixesConfig]):
 
         from premover_data.language.hypotheses import instruction_key
 
-        heard = self.heard()
+        heard = self.heard
         for path in files:
             for row in pq.read_table(path, columns=["instruction", "bddl_language", "stored_instruction"]).to_pylist():
                 instruction, _ = choose_instruction(row, self.config.instruction)
@@ -211,7 +213,7 @@ class PrefixesStage(Stage[PrefixesConfig]):
 
         path = next(iter(job.inputs))  # the frames shard (then the hypotheses file)
         columns = FRAME_COLUMNS + (["destination"] if self.config.recipe is Recipe.v2 else [])
-        rows, stats = prefix_rows(pq.read_table(path, columns=columns).to_pylist(), self.config, self.heard())
+        rows, stats = prefix_rows(pq.read_table(path, columns=columns).to_pylist(), self.config, self.heard)
         return self.result(job, len(rows), [self.write_rows(job, rows)], **stats)
 
     def finish(self, results: list[ShardResult], run: Run) -> Report:
