@@ -24,6 +24,7 @@ stages:
       - premover_data/benchmarks.py
       - premover_data/paper.py
       - premover_data/recipes.py
+      - premover_data/stages/outputs.py
     params:
       - demos
     outs:
@@ -55,6 +56,7 @@ stages:
       - premover_data/paper.py
       - premover_data/transforms
       - premover_data/recipes.py
+      - premover_data/stages/outputs.py
     params:
       - replay
     outs:
@@ -79,6 +81,7 @@ stages:
       - premover_data/parameters.py
       - premover_data/paper.py
       - premover_data/recipes.py
+      - premover_data/stages/outputs.py
     params:
       - prefixes
     outs:
@@ -100,6 +103,7 @@ stages:
       - premover_data/cli
       - premover_data/sources
       - premover_data/transforms
+      - premover_data/stages/outputs.py
     params:
       - backbone
     outs:
@@ -132,6 +136,7 @@ stages:
       - premover_data/transforms
       - premover_data/paper.py
       - premover_data/recipes.py
+      - premover_data/stages/outputs.py
     params:
       - cache
     outs:
@@ -160,6 +165,7 @@ stages:
       - premover_data/sim
       - premover_data/paper.py
       - premover_data/recipes.py
+      - premover_data/stages/outputs.py
     params:
       - heads
     outs:
@@ -198,6 +204,7 @@ stages:
       - premover_data/sim
       - premover_data/paper.py
       - premover_data/recipes.py
+      - premover_data/stages/outputs.py
     metrics:
       - data/eval/metrics.json:
           cache: false
@@ -232,6 +239,7 @@ stages:
       - premover_data/transforms
       - premover_data/recipes.py
       - premover_data/language
+      - premover_data/stages/outputs.py
     params:
       - rollout
     outs:

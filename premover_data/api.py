@@ -12,11 +12,11 @@ from premover_data.stages.base import Report, run_stage
 
 
 def make_demos(config, out: Path, workers: int = 1, executor: str = Executor.local,
-               ray: RayOptions | None = None) -> Report:
+               ray: RayOptions | None = None, force: bool = False) -> Report:
     """Synthesize demos per task (resumable), and out/manifest.yaml listing them."""
     from premover_data.stages.demos import DemosStage
 
-    return run_stage(DemosStage(config, out), executor=executor, workers=workers, ray=ray)
+    return run_stage(DemosStage(config, out), executor=executor, workers=workers, ray=ray, force=force)
 
 
 def verify(manifest_path: Path, out: Path | None = None, root: Path | None = None) -> list[FileCheck]:
@@ -26,7 +26,8 @@ def verify(manifest_path: Path, out: Path | None = None, root: Path | None = Non
     from dataclasses import replace
 
     from premover_data.errors import ManifestError
-    from premover_data.manifest import load_manifest, present_manifest, verify_manifest
+    from premover_data.manifest import is_manifest, load_manifest, present_manifest, verify_manifest
+    from premover_data.stages.outputs import check_file_out
 
     manifest = load_manifest(manifest_path)
     if root is not None:
@@ -35,6 +36,7 @@ def verify(manifest_path: Path, out: Path | None = None, root: Path | None = Non
         return verify_manifest(manifest, pin=False)[1]
     if Path(out).resolve() == Path(manifest_path).resolve():
         raise ManifestError(f"--out {out}: the manifest checked; write the files present to another file")
+    check_file_out(Path(out), "manifest", is_manifest)
     present, checks = present_manifest(manifest, Path(out))
     if not present.files:
         raise ManifestError(f"{manifest_path}: none of its {len(manifest.files)} files is under "
@@ -74,7 +76,7 @@ def replay_inputs(manifest: Path | None, files: list[Path]) -> tuple[list[tuple[
 
 
 def replay(out: Path, config, manifest: Path | None = None, files: list[Path] = (), workers: int = 1,
-           executor: str = Executor.local, ray: RayOptions | None = None) -> Report:
+           executor: str = Executor.local, ray: RayOptions | None = None, force: bool = False) -> Report:
     """Replay demos into frame shards under `out` (resumable), with meta/info.json and meta/report.json."""
     from dataclasses import replace
 
@@ -84,43 +86,44 @@ def replay(out: Path, config, manifest: Path | None = None, files: list[Path] = 
     config = replace(config, asset_roots=user_asset_roots(config.asset_roots))
     inputs, split_rule, refused = replay_inputs(manifest, list(files))
     return run_stage(ReplayStage(config, out, inputs, split_rule, refused, manifest), executor=executor,
-                     workers=workers, ray=ray)
+                     workers=workers, ray=ray, force=force)
 
 
 def prefixes(frames_dir: Path, out: Path, config, workers: int = 1, executor: str = Executor.local,
-             ray: RayOptions | None = None) -> Report:
+             ray: RayOptions | None = None, force: bool = False) -> Report:
     """Four prefixes per frame with readiness labels, one shard per frames shard."""
     from premover_data.stages.prefixes import PrefixesStage
 
-    return run_stage(PrefixesStage(config, out, frames_dir), executor=executor, workers=workers, ray=ray)
+    return run_stage(PrefixesStage(config, out, frames_dir), executor=executor, workers=workers, ray=ray, force=force)
 
 
 def cache_hidden(frames_dir: Path, prefixes_dir: Path, out: Path, config, workers: int = 1,
-                 executor: str = Executor.local, ray: RayOptions | None = None) -> Report:
+                 executor: str = Executor.local, ray: RayOptions | None = None, force: bool = False) -> Report:
     """Hidden states of every (frame, prefix) pair at one layer, sharded and resumable; refuses to start when the
     projected size exceeds the free disk space."""
     from premover_data.stages.cache_hidden import CacheStage
 
-    return run_stage(CacheStage(config, out, frames_dir, prefixes_dir), executor=executor, workers=workers, ray=ray)
+    return run_stage(CacheStage(config, out, frames_dir, prefixes_dir), executor=executor, workers=workers, ray=ray,
+                     force=force)
 
 
 def rollout(heads_file: Path, out: Path, config, workers: int = 1, executor: str = Executor.local,
-            ray: RayOptions | None = None) -> Report:
+            ray: RayOptions | None = None, force: bool = False) -> Report:
     """Streaming rollouts in LIBERO under the configured protocols, one episode per job, resumable."""
     from premover_data.stages.rollout import RolloutStage
 
-    return run_stage(RolloutStage(config, out, heads_file), executor=executor, workers=workers, ray=ray)
+    return run_stage(RolloutStage(config, out, heads_file), executor=executor, workers=workers, ray=ray, force=force)
 
 
 def speech(out: Path, config, workers: int = 1, executor: str = Executor.local,
-           ray: RayOptions | None = None) -> Report:
+           ray: RayOptions | None = None, force: bool = False) -> Report:
     """Every instruction of the chosen suites spoken and recognised as a stream, one shard per suite, resumable."""
     from premover_data.stages.speech import SpeechStage
 
-    return run_stage(SpeechStage(config, out), executor=executor, workers=workers, ray=ray)
+    return run_stage(SpeechStage(config, out), executor=executor, workers=workers, ray=ray, force=force)
 
 
-def make_backbone(out: Path, seed: int = 0, demos: Path | None = None) -> Path:
+def make_backbone(out: Path, seed: int = 0, demos: Path | None = None, force: bool = False) -> Path:
     """The embedded default backbone: a seeded tiny random-init pi05 checkpoint directory; with `demos` (a folder
     of LIBERO-layout demo files), openpi's action and state statistics computed from them beside it, as a
     checkpoint converted from openpi carries its training data's."""
@@ -131,7 +134,9 @@ def make_backbone(out: Path, seed: int = 0, demos: Path | None = None) -> Path:
     import numpy as np
 
     from premover_data.errors import ConfigError
+    from premover_data.stages.outputs import BACKBONE, check_out
 
+    check_out(out, BACKBONE, [demos] if demos is not None else [], force)
     stats = None
     if demos is not None:
         files = sorted(Path(demos).rglob("*.hdf5"))
@@ -142,7 +147,8 @@ def make_backbone(out: Path, seed: int = 0, demos: Path | None = None) -> Path:
     return make_tiny_checkpoint(Path(out), seed=seed, norm_stats=stats)
 
 
-def train_heads(hidden_dir: Path, frames_dir: Path, out: Path, config, prefixes_dir: Path | None = None):
+def train_heads(hidden_dir: Path, frames_dir: Path, out: Path, config, prefixes_dir: Path | None = None,
+                force: bool = False):
     """Train Premover's heads on the cache; heads.safetensors, config.json, metrics.json, plots/curves.json. A recipe
     v2 cache needs the prefixes it was built from."""
     from tqdm import tqdm
@@ -150,14 +156,16 @@ def train_heads(hidden_dir: Path, frames_dir: Path, out: Path, config, prefixes_
     from premover_data.stages.train_heads import train
 
     return train(hidden_dir, frames_dir, out, config,
-                 progress=lambda total: tqdm(total=total, desc="train-heads", unit="sample"), prefixes_dir=prefixes_dir)
+                 progress=lambda total: tqdm(total=total, desc="train-heads", unit="sample"), prefixes_dir=prefixes_dir,
+                 force=force)
 
 
-def evaluate(heads_file: Path, hidden_dir: Path, frames_dir: Path, prefixes_dir: Path, out: Path, config):
+def evaluate(heads_file: Path, hidden_dir: Path, frames_dir: Path, prefixes_dir: Path, out: Path, config,
+             force: bool = False):
     """Focus-map and readiness quality of trained heads on a split; metrics.json and focus.png under `out`."""
     from premover_data.stages.evaluate import evaluate as run
 
-    return run(Path(heads_file), Path(hidden_dir), Path(frames_dir), Path(prefixes_dir), Path(out), config)
+    return run(Path(heads_file), Path(hidden_dir), Path(frames_dir), Path(prefixes_dir), Path(out), config, force)
 
 
 def show_rates(sweep_dir: Path, out: Path) -> tuple[Path, Path]:
@@ -168,7 +176,14 @@ def show_rates(sweep_dir: Path, out: Path) -> tuple[Path, Path]:
 
 
 def show_frames(frames_dir: Path, out: Path, count: int = 4) -> Path:
-    """A PNG grid of a few frames: RGB, target coverage, the patch mask over the RGB, per view."""
-    from premover_data.show import frames_grid
+    """A PNG grid of a few frames: RGB, target coverage, the patch mask over the RGB, per view; `out` a new file or
+    a picture (never another kind of file)."""
+    from premover_data.errors import ConfigError
 
+    from premover_data.show import frames_grid
+    from premover_data.stages.outputs import check_file_out, is_png
+
+    if Path(out).suffix != ".png":
+        raise ConfigError(f"--out {out}: a picture's name ends in .png")
+    check_file_out(Path(out), "PNG picture", is_png)
     return frames_grid(Path(frames_dir), Path(out), count)

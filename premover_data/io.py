@@ -5,6 +5,7 @@ from __future__ import annotations
 import contextlib
 import hashlib
 import json
+import math
 import os
 from pathlib import Path
 from typing import Any, Iterable, Iterator
@@ -61,8 +62,20 @@ def portable_text(text: str) -> str:
     return text.replace(sysconfig.get_paths()["purelib"] + os.sep, SITE_PACKAGES + "/")
 
 
+def finite(obj: Any) -> Any:
+    """`obj` with every non-finite float (NaN, inf: a metric of no sample) as None, so the JSON is valid JSON."""
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {key: finite(value) for key, value in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [finite(value) for value in obj]
+    return obj
+
+
 def canonical_json(obj: Any) -> str:
-    return json.dumps(obj, sort_keys=True, indent=2, default=str) + "\n"
+    """The one JSON form every output and fingerprint uses: sorted keys, valid JSON (NaN and inf are null)."""
+    return json.dumps(finite(obj), sort_keys=True, indent=2, default=str, allow_nan=False) + "\n"
 
 
 def write_json_atomic(target: str | Path, obj: Any) -> None:

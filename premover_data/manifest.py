@@ -128,6 +128,15 @@ class Manifest:
         return target
 
 
+def is_manifest(path: Path) -> bool:
+    """Whether `path` holds a manifest this version reads (a file `verify --out` may replace)."""
+    try:
+        load_manifest(path)
+    except ManifestError:
+        return False
+    return True
+
+
 def load_manifest(path: str | Path) -> Manifest:
     path = Path(path)
     if path.is_dir():

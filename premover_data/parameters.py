@@ -9,7 +9,10 @@ text: "0,2,5-7" for integers, "a,b" for names, "0,0.1" for numbers (`parse`)."""
 
 from __future__ import annotations
 
+import math
+import typing
 from dataclasses import MISSING, asdict, field, fields
+from enum import Enum
 from typing import Any
 
 from premover_data.errors import ConfigError
@@ -67,17 +70,19 @@ def splits():
 
 
 def int_list(text: str) -> tuple[int, ...]:
-    """'0,2,5-7' -> (0, 2, 5, 6, 7)."""
+    """'0,2,5-7' -> (0, 2, 5, 6, 7); a reversed range ('7-5') is one line, never read as nothing."""
     out: list[int] = []
     try:
         for part in filter(None, (p.strip() for p in text.split(","))):
             if "-" in part:
-                a, b = part.split("-", 1)
-                out.extend(range(int(a), int(b) + 1))
+                a, b = map(int, part.split("-", 1))
+                if b < a:
+                    raise ConfigError(f"{part} is a reversed range (write {b}-{a})")
+                out.extend(range(a, b + 1))
             else:
                 out.append(int(part))
     except ValueError:
-        raise ConfigError(f"{text!r} is not a list of integers and ranges such as 0,2,5-7") from None
+        raise ConfigError("not a list of integers and ranges such as 0,2,5-7") from None
     return tuple(out)
 
 
@@ -101,7 +106,49 @@ def float_list(text: str) -> tuple[float, ...]:
     try:
         return tuple(float(p) for p in str_list(text))
     except ValueError:
-        raise ConfigError(f"{text!r} is not a list of numbers such as 0,0.1,0.2") from None
+        raise ConfigError("not a list of numbers such as 0,0.1,0.2") from None
 
 
 LIST_PARSERS = {int: int_list, str: str_list, float: float_list}
+
+
+def flag(f) -> str:
+    """A config field's command-line option, as a message names it (`--protocol` for `protocols`)."""
+    return f.metadata.get("flag") or f"--{f.name.replace('_', '-')}"
+
+
+def check(config) -> None:
+    """Every field of a config checked against its declaration, each bad value one line (the CLI's exit 2) before any
+    work, whether the config came from the command line, a params.yaml section or Python: an Enum field is coerced
+    from its value (a CLI string, a params.yaml entry); a number is finite, whole where it is an int, and at least
+    its `min`; a list repeats no value, and is empty only where its default is (an empty default means "all" or
+    "none": `--seeds`, `--top-k`, `--splits`). Call from the config dataclass's __post_init__ (frozen: a coerced
+    value is set in place)."""
+    hints = typing.get_type_hints(type(config))
+    for f in fields(config):
+        kind, value, name = hints[f.name], getattr(config, f.name), flag(f)
+        if isinstance(kind, type) and issubclass(kind, Enum):
+            try:
+                object.__setattr__(config, f.name, kind(value))
+            except ValueError:
+                raise ConfigError(f"{f.name.replace('_', '-')} must be one of {', '.join(m.value for m in kind)}, "
+                                  f"not {value!r}") from None
+        elif kind in (int, float):
+            whole = isinstance(value, int) and not isinstance(value, bool)
+            if not (whole or kind is float and isinstance(value, float)):
+                raise ConfigError(f"{name} {value!r}: not {'a whole number' if kind is int else 'a number'}")
+            if not math.isfinite(value):
+                raise ConfigError(f"{name} {value}: not a finite number")
+            least = f.metadata.get("min")
+            if least is not None and value < least:
+                raise ConfigError(f"{name} {value}: must be at least {least:g}")
+        elif typing.get_origin(kind) is tuple:
+            values = tuple(value)
+            repeated = [v for i, v in enumerate(values) if v in values[:i]]
+            if repeated:
+                raise ConfigError(f"{name} {','.join(map(str, values))}: repeats {repeated[0]} (each value once)")
+            default = f.default if f.default is not MISSING else f.default_factory()
+            if not values and default:
+                raise ConfigError(f"{name}: empty; give at least one value (default: {','.join(map(str, default))})")
+            if any(isinstance(v, float) and not math.isfinite(v) for v in values):
+                raise ConfigError(f"{name} {','.join(map(str, values))}: not finite numbers")

@@ -14,6 +14,7 @@ DONE = "meta/done/shard-{shard:05d}.json"
 TENSORS = "data/shard-{shard:05d}.safetensors"  # cache-hidden: the hidden states
 INDEX = "index/shard-{shard:05d}.parquet"  # cache-hidden: one row per (frame, prefix) pointing into TENSORS
 VIDEO = "videos/shard-{shard:05d}.mp4"  # rollout: the filmed episode of the same shard's Parquet row
+BACKBONE_MARKER = "premover_backbone.json"  # the backbone command's tiny random-init checkpoint: its sizes, seed
 
 
 def shard_path(out: Path, shard: int) -> Path:

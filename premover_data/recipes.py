@@ -30,6 +30,17 @@ class Recipe(StrEnum):
 TARGET, DESTINATION = "target", "destination"  # a frame's phase: whose region is supervised
 
 
+def check_recipe(recipe: Recipe, stage: str, *inputs) -> None:
+    """Recipe v2 reads what only v2's stages write (every instance's coverage, the phases, prefixes around the
+    cutoff): a v1 input folder under v2 is one line naming it (`inputs`: opened readers, artifacts/base.py)."""
+    from premover_data.errors import ConfigError
+
+    for folder in inputs:
+        if recipe == Recipe.v2 and folder.recipe != Recipe.v2:
+            raise ConfigError(f"{folder.folder}: a {folder.stage} output of recipe v1, but {stage} --recipe v2 "
+                              f"needs recipe v2's: re-run {folder.stage} with --recipe v2")
+
+
 def grasp_step(actions: np.ndarray) -> int | None:
     """The first step whose recorded gripper command closes (LIBERO's and VLA-Arena's last action dim: -1 opens,
     +1 closes), None when the gripper never closes."""

@@ -70,9 +70,10 @@ def test_no_module_over_400_lines():
 # the package modules each command runs (its closure is followed); api.py and cli/ are listed, not followed (they
 # import every stage)
 COMMAND_MODULES = {"demos": ["stages.demos"], "replay": ["stages.replay"], "prefixes": ["stages.prefixes"],
-                   "backbone": ["backbones.tiny", "backbones.actions", "sources.libero"],
+                   "backbone": ["backbones.tiny", "backbones.actions", "sources.libero", "stages.outputs"],
                    "cache-hidden": ["stages.cache_hidden"], "train-heads": ["stages.train_heads"], "evaluate": ["stages.evaluate"],
-                   "rollout": ["stages.rollout"], "verify": ["manifest"], "show": ["show"],
+                   "rollout": ["stages.rollout"], "verify": ["manifest", "stages.outputs"],
+                   "show": ["show", "stages.outputs"],
                    "speech": ["stages.speech"]}
 PACKAGES = {"artifacts", "backbones", "cli", "executors", "heads", "language", "rollout", "sim", "sources", "speech",
             "stages", "transforms"}

@@ -1,7 +1,7 @@
 """The embedded default's dvc.lock is reproducible: its first stages (demos, replay, prefixes, backbone), run by
-`dvc repro` with params.yaml's own settings (two workers where it says so) in two copies of the checkout at
-different paths, give the same output hashes as each other and as the committed dvc.lock. (The rest of the chain
-runs from these outputs; the README's first command on a fresh clone runs it all.)"""
+`dvc repro` with params.yaml's own settings (two workers where it says so) in a copy of the checkout at another
+path than the one that made the lock, give the committed dvc.lock's output hashes: the same bytes in any folder.
+(The rest of the chain runs from these outputs; the README's first command on a fresh clone runs it all.)"""
 
 import os
 import shutil
@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-pytestmark = [pytest.mark.long, pytest.mark.slow(seconds=1100)]
+pytestmark = [pytest.mark.long, pytest.mark.slow(seconds=600)]
 
 REPO = Path(__file__).resolve().parents[1]
 STAGES = ("demos", "replay", "prefixes", "backbone")
@@ -40,12 +40,9 @@ def test_the_first_stages_hash_as_the_committed_lock_in_any_folder(tmp_path):
     env = {k: v for k, v in os.environ.items()
            if k not in ("OMP_NUM_THREADS", "LP_NUM_THREADS") and not k.startswith(("PREMOVER_", "VLA_ARENA_"))}
     env["PATH"] = f"{Path(sys.executable).parent}{os.pathsep}{env['PATH']}"
-    found = {}
-    for where in ("a", "b/deeper/premover-data"):
-        folder = copy_checkout(tmp_path / where)
-        done = subprocess.run([str(Path(sys.executable).parent / "dvc"), "repro", *STAGES], cwd=folder, env=env,
-                              capture_output=True, text=True, timeout=1800)
-        assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
-        found[where] = outs(yaml.safe_load((folder / "dvc.lock").read_text()))
-    assert found["a"] == found["b/deeper/premover-data"], "two folders, two sets of outputs"
-    assert found["a"] == committed, "the committed dvc.lock is not what these stages give: rerun the main job"
+    folder = copy_checkout(tmp_path / "b" / "deeper" / "premover-data")  # never the path a lock is made at
+    done = subprocess.run([str(Path(sys.executable).parent / "dvc"), "repro", *STAGES], cwd=folder, env=env,
+                          capture_output=True, text=True, timeout=3600)
+    assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
+    found = outs(yaml.safe_load((folder / "dvc.lock").read_text()))
+    assert found == committed, "the committed dvc.lock is not what these stages give: rerun the main job"

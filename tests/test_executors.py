@@ -170,20 +170,77 @@ def test_an_actor_no_node_can_hold_is_one_line_before_any_actor_starts(local_ray
         list(run(probe_job, Probe(), [0, 1], executor="ray", ray=RayOptions(gpus=2)))
 
 
-@ON_RAY
-def test_an_address_where_no_cluster_answers_is_one_line_at_once(demo_file, tmp_path):
-    """Ray itself retries such an address for minutes, printing a warning every few seconds."""
+@contextlib.contextmanager
+def listener(kind: str):
+    """A 127.0.0.1 port: nothing listening (`refused`), an HTTP server (`http`: a dashboard's port, any web
+    server), or a socket that accepts and never answers (`silent`)."""
+    import http.server
     import socket
+    import threading
 
-    with socket.socket() as s:  # a port nothing listens on
+    if kind == "http":
+        server = http.server.HTTPServer(("127.0.0.1", 0), http.server.SimpleHTTPRequestHandler)
+        thread = threading.Thread(target=server.serve_forever, daemon=True)
+        thread.start()
+        try:
+            yield server.server_address[1]
+        finally:
+            server.shutdown()
+            server.server_close()
+        return
+    with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
-        port = s.getsockname()[1]
-    started = time.monotonic()
-    done = subprocess.run([sys.executable, "-m", "premover_data.cli.app", "replay", str(demo_file), "--out",
-                           str(tmp_path), "--executor", "ray", "--ray-address", f"127.0.0.1:{port}"],
-                          capture_output=True, text=True, timeout=120, env={**os.environ, "RAY_ADDRESS": ""})
-    assert done.returncode == 2 and time.monotonic() - started < 60, done.stderr[-2000:]
-    assert done.stderr.strip().splitlines()[-1] == (
-        f"error: --ray-address 127.0.0.1:{port}: no Ray cluster answers there (Connection refused): start one "
-        f"(`ray start --head`) or correct the address"), done.stderr[-2000:]
-    assert "Failed to connect" not in done.stderr
+        if kind == "silent":
+            s.listen()
+        yield s.getsockname()[1]
+
+
+UNANSWERED = {"refused": "Connection refused: nothing listens there",
+              "http": "something answers, but not as Ray: UNAVAILABLE: Failed parsing HTTP/2",
+              "silent": "no answer within 5 s"}
+
+
+@ON_RAY
+@pytest.mark.parametrize("kind", sorted(UNANSWERED))
+def test_an_address_where_no_cluster_answers_is_one_line_within_its_bound(kind, prefixes_dir, replayed, tmp_path):
+    """Ray itself retries such an address for minutes, printing a warning every few seconds, deaf to Ctrl-C; here
+    it is one line within `CONNECT_TIMEOUT_S`, and the finished folder it was to run in is as it was."""
+    import shutil
+
+    from premover_data.executors.ray import CONNECT_TIMEOUT_S
+    from tests.test_nothing_lost import tree
+
+    out = shutil.copytree(prefixes_dir, tmp_path / "prefixes")
+    before = tree(out)
+    with listener(kind) as port:
+        started = time.monotonic()
+        done = subprocess.run([sys.executable, "-m", "premover_data.cli.app", "prefixes", str(replayed[1]), "--out",
+                               str(out), "--executor", "ray", "--ray-address", f"127.0.0.1:{port}"],
+                              capture_output=True, text=True, timeout=120, env={**os.environ, "RAY_ADDRESS": ""})
+        took = time.monotonic() - started
+    assert done.returncode == 2 and took < CONNECT_TIMEOUT_S + 15, (took, done.stderr[-2000:])
+    (line,) = done.stderr.strip().splitlines()
+    assert line.startswith(f"error: --ray-address 127.0.0.1:{port}: no Ray cluster answers there "
+                           f"({UNANSWERED[kind]}") and line.endswith("): start one (`ray start --head`) or correct "
+                                                                      "the address"), line
+    assert tree(out) == before
+
+
+@ON_RAY
+def test_ctrl_c_stops_a_run_waiting_for_an_address_that_never_answers(replayed, tmp_path):
+    import signal
+
+    from premover_data.executors.ray import CONNECT_TIMEOUT_S
+
+    with listener("silent") as port:
+        run = subprocess.Popen([sys.executable, "-m", "premover_data.cli.app", "prefixes", str(replayed[1]),
+                                "--out", str(tmp_path / "p"), "--executor", "ray", "--ray-address",
+                                f"127.0.0.1:{port}"], stderr=subprocess.PIPE, text=True, start_new_session=True,
+                               env={**os.environ, "RAY_ADDRESS": ""})
+        time.sleep(4.0)  # in the probe by now (the imports take about 2 s)
+        stopped = time.monotonic()
+        os.killpg(run.pid, signal.SIGINT)
+        err = run.communicate(timeout=60)[1]
+        took = time.monotonic() - stopped
+    assert run.returncode in (130, 2) and took < CONNECT_TIMEOUT_S + 5, (run.returncode, took, err[-2000:])
+    assert not (tmp_path / "p").exists()

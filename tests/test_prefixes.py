@@ -105,7 +105,7 @@ def test_prefixes_stage_keyed_to_frames(replayed, tmp_path):
     # resumable and deterministic: a second run skips everything; a fresh run gives the same bytes
     again = api.prefixes(frames_dir, tmp_path, PrefixesConfig())
     assert again.skipped == 2
-    fresh = tmp_path / "fresh"
+    fresh = tmp_path.with_name(f"{tmp_path.name}-fresh")  # beside it: never inside another output
     api.prefixes(frames_dir, fresh, PrefixesConfig())
     assert sha256_file(paths.shard_path(fresh, 0)) == sha256_file(paths.shard_path(tmp_path, 0))
 

@@ -216,15 +216,22 @@ def test_a_negative_region_mostly_inside_the_positive_one_is_dropped():
     assert regions.instances == ["lid"] and regions.weights == [4.0]  # cup: 2 of its 3 patches overlap
 
 
-def test_v2_prefixes_refuse_v1_frames(replayed, tmp_path):
+def test_v2_stages_refuse_v1_inputs(replayed, prefixes_dir, backbone_dir, tmp_path):
+    """prefixes on v1 frames, cache-hidden on v1 frames or prefixes: one line before any work, nothing written."""
+    from premover_data.stages.cache_hidden import CacheConfig
     from premover_data.stages.prefixes import PrefixesConfig
 
-    with pytest.raises(ConfigError, match="frames of recipe v1, .* replay with --recipe v2"):
+    with pytest.raises(ConfigError, match=rf"^{replayed[1]}: a replay output of recipe v1, but prefixes --recipe v2 "
+                                          rf"needs recipe v2's: re-run replay with --recipe v2$"):
         api.prefixes(replayed[1], tmp_path / "p", PrefixesConfig(recipe=Recipe.v2))
+    with pytest.raises(ConfigError, match=r"a replay output of recipe v1, but cache-hidden --recipe v2"):
+        api.cache_hidden(replayed[1], prefixes_dir, tmp_path / "h",
+                         CacheConfig(checkpoint=str(backbone_dir), recipe=Recipe.v2))
+    assert not (tmp_path / "p").exists() and not (tmp_path / "h").exists()
 
 
 def test_a_v2_cache_holds_the_chosen_layers_as_single_layer_caches_do_and_every_layers_pooled_inputs(
-        replayed, prefixes_dir, backbone_dir, cached, tmp_path):
+        v2_replayed, v2_cached, cached, tmp_path):
     """Recipe v2 caching layers 3 and 12 in one forward through every layer: each stored layer's image and prefix
     states equal, bit for bit, a v1 cache of that one layer (the same pairs, the same batches); the pooled image
     input of a stored layer is the mean of its stored patch states; every one of the 18 layers has both pooled
@@ -235,17 +242,17 @@ def test_a_v2_cache_holds_the_chosen_layers_as_single_layer_caches_do_and_every_
     from premover_data.errors import ArtifactError
     from premover_data.stages.cache_hidden import CacheConfig
 
-    _, v1_out, v1_config = cached  # layer 12
-    v1_layer3 = tmp_path / "v1_layer3"
-    api.cache_hidden(replayed[1], prefixes_dir, v1_layer3, CacheConfig(**{**vars(v1_config), "layer": 3}))
-    v2_out = tmp_path / "v2"
-    api.cache_hidden(replayed[1], prefixes_dir, v2_out,
-                     CacheConfig(**{**vars(v1_config), "recipe": Recipe.v2, "layers": (12, 3)}))
-    v2, by_layer = HiddenCache(v2_out), {12: HiddenCache(v1_out), 3: HiddenCache(v1_layer3)}
+    (frames, _), (prefixes, v2_out) = v2_replayed, v2_cached  # the v2 cache: layers 3 and 12, batches of 8
+    v1_config = cached[2]
+    by_layer = {}
+    for layer in (12, 3):  # v1 caches of the same pairs
+        by_layer[layer] = tmp_path / f"v1_layer{layer}"
+        api.cache_hidden(frames, prefixes, by_layer[layer], CacheConfig(**{**vars(v1_config), "layer": layer}))
+    v2, by_layer = HiddenCache(v2_out), {k: HiddenCache(v) for k, v in by_layer.items()}
     info = json.loads((v2_out / "meta" / "info.json").read_text())
     assert v2.layers == (3, 12) and info["details"]["depth"] == 18
-    assert info["config"]["recipe"] == "v2" and info["config"]["layers"] == [12, 3]
-    assert "recipe" not in json.loads((v1_out / "meta" / "info.json").read_text())["config"]
+    assert info["config"]["recipe"] == "v2" and info["config"]["layers"] == [3, 12]
+    assert "recipe" not in json.loads((cached[1] / "meta" / "info.json").read_text())["config"]
     assert len(v2.index) == len(by_layer[12].index) > 0 and {r["layer"] for r in v2.index} == {-1}
     for i in range(len(v2.index)):
         for layer, single in by_layer.items():
@@ -260,7 +267,7 @@ def test_a_v2_cache_holds_the_chosen_layers_as_single_layer_caches_do_and_every_
     with pytest.raises(ArtifactError, match="a v1 cache holds no pooled readiness inputs"):
         by_layer[12].pooled(0)
     with pytest.raises(ConfigError, match="--layers 18: the backbone has layers 0..17"):
-        api.cache_hidden(replayed[1], prefixes_dir, tmp_path / "x",
+        api.cache_hidden(frames, prefixes, tmp_path / "x",
                          CacheConfig(**{**vars(v1_config), "recipe": Recipe.v2, "layers": (18,)}))
     with pytest.raises(ConfigError, match="--layers is recipe v2's"):
         CacheConfig(layers=(3,))

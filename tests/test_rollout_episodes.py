@@ -284,5 +284,5 @@ def test_seeds_match_the_methods_episodes_and_table1_gives_the_seeds_spread(roll
         assert m["wall_clock_all_s_std"] == pytest.approx(np.std(walls)) and m["success_std"] == 0.0
         assert metrics["seeds"]["1"][protocol]["wall_clock_all_s"] == pytest.approx(walls[1])
     assert "± 0.0%" in (tmp_path / "table.md").read_text()
-    with pytest.raises(ConfigError, match="--seeds 1,1: distinct seeds, none negative"):
+    with pytest.raises(ConfigError, match=r"^--seeds 1,1: repeats 1 \(each value once\)$"):
         config(backbone_dir, seeds=(1, 1))

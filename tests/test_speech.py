@@ -151,10 +151,11 @@ def test_the_stage_records_each_instruction_and_its_schedule_is_a_rollout_delive
     first = shard.read_bytes()
     again = api.speech(tmp_path, config)
     assert again.skipped == 1 and shard.read_bytes() == first
+    bad = tmp_path.with_name(f"{tmp_path.name}-bad")  # beside it: never inside another output
     with pytest.raises(ConfigError, match=r"^--tasks 40: libero_object has tasks 0-9$"):
-        api.speech(tmp_path / "bad", SpeechConfig(suites=("libero_object",), tasks=(40,)))
+        api.speech(bad, SpeechConfig(suites=("libero_object",), tasks=(40,)))
     with pytest.raises(ConfigError, match=r"^--voice nosuchvoice: flite has the voices .*\bslt\b"):
-        api.speech(tmp_path / "bad", SpeechConfig(suites=("libero_object",), voice="nosuchvoice"))  # not kal
+        api.speech(bad, SpeechConfig(suites=("libero_object",), voice="nosuchvoice"))  # not kal
 
 
 def read_arpa(text: str) -> tuple[dict, dict]:
@@ -244,7 +245,8 @@ def test_the_stage_with_faster_whisper_records_its_model(tiny_whisper, tmp_path)
     info = (tmp_path / "meta" / "info.json").read_text()
     assert f"{tiny_whisper}/model.bin" in info
     with pytest.raises(ConfigError, match=r"^--whisper-model .*: not a faster-whisper model folder \(no model.bin\)"):
-        api.speech(tmp_path / "bad", SpeechConfig(recogniser="faster-whisper", whisper_model=str(tmp_path)))
+        api.speech(tmp_path.with_name(f"{tmp_path.name}-bad"),
+                   SpeechConfig(recogniser="faster-whisper", whisper_model=str(tmp_path)))
     with pytest.raises(ConfigError, match=r"^--language-model instructions: pocketsphinx's; faster-whisper has none$"):
         SpeechConfig(recogniser="faster-whisper", whisper_model=str(tiny_whisper), language_model="instructions")
 

@@ -17,6 +17,8 @@ stages:
       - ../../premover_data/cli
       - ../../premover_data/benchmarks.py
       - ../../premover_data/sim
+      - ../../premover_data/paths.py
+      - ../../premover_data/stages/outputs.py
     params:
       - data
     outs:
@@ -46,6 +48,7 @@ stages:
       - ../../premover_data/transforms
       - ../../premover_data/paper.py
       - ../../premover_data/recipes.py
+      - ../../premover_data/stages/outputs.py
     params:
       - replay
     outs:
@@ -71,6 +74,7 @@ stages:
       - ../../premover_data/parameters.py
       - ../../premover_data/paper.py
       - ../../premover_data/recipes.py
+      - ../../premover_data/stages/outputs.py
     params:
       - prefixes
     outs:
@@ -101,6 +105,7 @@ stages:
       - ../../premover_data/transforms
       - ../../premover_data/paper.py
       - ../../premover_data/recipes.py
+      - ../../premover_data/stages/outputs.py
     params:
       - cache
     outs:
@@ -132,6 +137,7 @@ stages:
       - ../../premover_data/sim
       - ../../premover_data/paper.py
       - ../../premover_data/recipes.py
+      - ../../premover_data/stages/outputs.py
     params:
       - heads
     outs:
@@ -172,6 +178,7 @@ stages:
       - ../../premover_data/sim
       - ../../premover_data/paper.py
       - ../../premover_data/recipes.py
+      - ../../premover_data/stages/outputs.py
     metrics:
       - data/eval/metrics.json:
           cache: false
@@ -216,6 +223,7 @@ stages:
         - ../../premover_data/transforms
         - ../../premover_data/recipes.py
         - ../../premover_data/language
+        - ../../premover_data/stages/outputs.py
       params:
         - calibrate
         - rollout
@@ -273,6 +281,7 @@ stages:
         - ../../premover_data/transforms
         - ../../premover_data/recipes.py
         - ../../premover_data/language
+        - ../../premover_data/stages/outputs.py
       params:
         - rollout
       outs:
@@ -327,6 +336,7 @@ stages:
       - ../../premover_data/transforms
       - ../../premover_data/recipes.py
       - ../../premover_data/language
+      - ../../premover_data/stages/outputs.py
     params:
       - table2
       - rollout.workers
@@ -379,6 +389,7 @@ stages:
         - ../../premover_data/sources
         - ../../premover_data/stages/base.py
         - ../../premover_data/transforms
+        - ../../premover_data/stages/outputs.py
       params:
         - sweep
         - rollout.episodes
@@ -412,6 +423,7 @@ stages:
       - ../../premover_data/paths.py
       - ../../premover_data/recipes.py
       - ../../premover_data/schema.py
+      - ../../premover_data/stages/outputs.py
     outs:
       - data/sweep/rates.png
       - data/sweep/rates.json:
@@ -442,6 +454,7 @@ stages:
       - ../../premover_data/sources
       - ../../premover_data/stages/base.py
       - ../../premover_data/transforms
+      - ../../premover_data/stages/outputs.py
     params:
       - speech
     outs:

@@ -11,6 +11,7 @@ from premover_data import __version__, paths
 from premover_data.errors import ArtifactError
 from premover_data.io import config_hash, write_json_atomic
 from premover_data.parameters import recorded
+from premover_data.recipes import Recipe
 
 
 @dataclass(frozen=True)
@@ -83,6 +84,11 @@ class RowShards:
         except (OSError, ValueError, KeyError, TypeError):
             name = None
         return next((s for s in self.variants if s.name == name), type(self).schema)
+
+    @property
+    def recipe(self) -> Recipe:
+        """The recipe the folder was made with (a v1 output records none: parameters.param(added=True))."""
+        return Recipe(self.info.config.get("recipe", Recipe.v1))
 
     def nonempty(self, needed_by: str) -> "RowShards":
         """Itself, or one line when it holds no row: a stage that needs rows never runs on none."""

@@ -82,6 +82,8 @@ class HiddenCache:
         if split not in SPLITS:
             raise ArtifactError(f"split {split!r} is not one of {', '.join(SPLITS)}")
         rows = self.rows(split)
+        if not rows:  # nothing to look up (a v2 split's empty key filter is an error to pyarrow)
+            return Samples(self, [], {})
         if not self.layers:
             return Samples(self, rows, frames.masks({r["frame_key"] for r in rows}, self.views))
         if prefixes is None or "target_identified" not in prefixes.schema.names:  # PREFIXES_V2 (or heard)

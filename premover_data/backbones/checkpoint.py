@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
 
+from premover_data import paths
 from premover_data.backbones.cameras import camera_slots, views_of
 from premover_data.backbones.hub import checkpoint_file
 from premover_data.backbones.options import PromptFormat
@@ -28,7 +29,7 @@ LEROBOT_TRAINING_FILES = ("train_config.json", POSTPROCESSOR)
 STATE_PROMPT_STEP = "pi05_prepare_state_tokenizer_processor_step"
 NORM_STATS = "norm_stats.json"
 OPENPI_CONFIG = "openpi_config.json"  # openpi's conversion's config.json, kept under this name
-MARKER = "premover_backbone.json"  # a tiny random-init backbone (backbones/tiny.py): its sizes
+MARKER = paths.BACKBONE_MARKER  # a tiny random-init backbone (backbones/tiny.py): its sizes
 
 # Beside the weights, what changes the hidden states, the prompt or the actions: the policy's config (sizes, image
 # resolution, chunk), LeRobot's processors and their statistics (the prompt's state bins, the un-normalisation),

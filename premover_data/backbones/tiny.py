@@ -145,13 +145,36 @@ def make_tiny_checkpoint(out: Path, seed: int = 0, sizes: TinySizes = TinySizes(
         config.normalization_mapping["STATE"] = NormalizationMode(state_normalization)
     with shrunk(sizes):
         policy = PI05Policy(config)
-    out.mkdir(parents=True, exist_ok=True)
-    policy.save_pretrained(out)
-    if state_normalization is not None:
-        save_lerobot_processor(config, out, seed)
-    if norm_stats is not None:
-        from premover_data.backbones.actions import write_norm_stats
+    with building(out) as build:
+        policy.save_pretrained(build)
+        if state_normalization is not None:
+            save_lerobot_processor(config, build, seed)
+        if norm_stats is not None:
+            from premover_data.backbones.actions import write_norm_stats
 
-        write_norm_stats(norm_stats, out / NORM_STATS_FILE)
-    marker.write_text(json.dumps(record, indent=2) + "\n")
+            write_norm_stats(norm_stats, build / NORM_STATS_FILE)
+        (build / MARKER).write_text(json.dumps(record, indent=2) + "\n")
     return out
+
+
+@contextlib.contextmanager
+def building(out: Path):
+    """A folder beside `out` to write a checkpoint into; its files then replace their namesakes in `out`, the marker
+    last, so a stopped build leaves the folder as it was (or, stopped while moving, with the old marker, which no
+    longer matches: the next call builds again). A killed build's folder is removed by the next call."""
+    import os
+    import shutil
+
+    for stale in out.parent.glob(f".{out.name}.*.building"):
+        shutil.rmtree(stale, ignore_errors=True)
+    build = out.parent / f".{out.name}.{os.getpid()}.building"
+    build.mkdir(parents=True)
+    try:
+        yield build
+        files = sorted((p for p in build.rglob("*") if p.is_file()), key=lambda p: p.name == MARKER)
+        for path in files:
+            target = out / path.relative_to(build)
+            target.parent.mkdir(parents=True, exist_ok=True)
+            os.replace(path, target)
+    finally:
+        shutil.rmtree(build, ignore_errors=True)

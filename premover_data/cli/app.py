@@ -25,7 +25,11 @@ from premover_data.stages.rollout import RolloutConfig
 from premover_data.stages.speech import SpeechConfig
 from premover_data.stages.train_heads import TrainConfig
 
-Out = Annotated[Path, typer.Option("--out", help="Folder the stage writes its outputs under.")]
+Out = Annotated[Path, typer.Option("--out", help="Folder the stage writes its outputs under: a new or empty one, "
+                                                  "or one this stage made (it resumes there).")]
+Force = Annotated[bool, typer.Option("--force", help="Also write into a folder holding files no premover-data stage "
+                                                     "made; only files of this stage's own names are replaced. "
+                                                     "Never another stage's output.")]
 
 app = typer.Typer(
     name="premover-data",
@@ -78,7 +82,7 @@ def main_options(
 
 @app.command()
 @derive(config=DemosConfig, jobs=Jobs)
-def demos(out: Out = Path("data/demos"), *, config: DemosConfig, jobs: Jobs) -> None:
+def demos(out: Out = Path("data/demos"), force: Force = False, *, config: DemosConfig, jobs: Jobs) -> None:
     """Synthesize demos in real LIBERO scenes with a scripted grasp-and-lift policy.
 
     Writes OUT/<suite>/<task>_demo.hdf5 in the released LIBERO layout, OUT/manifest.yaml (sizes, sha256, split)
@@ -86,7 +90,7 @@ def demos(out: Out = Path("data/demos"), *, config: DemosConfig, jobs: Jobs) -> 
     """
     from premover_data import api
 
-    _print(api.make_demos(config, out, **jobs.kwargs()))
+    _print(api.make_demos(config, out, force=force, **jobs.kwargs()))
 
 
 @app.command()
@@ -96,6 +100,7 @@ def replay(
     manifest: Annotated[Optional[Path], typer.Option(help="Manifest of inputs and split rule (used when no FILES "
                                                          "are given).")] = Path("data/demos/manifest.yaml"),
     out: Out = Path("data/frames"),
+    force: Force = False,
     *, config: ReplayConfig, jobs: Jobs,
 ) -> None:
     """Replay demo states in segmentation-enabled MuJoCo: both cameras as the policy sees them, target masks on
@@ -107,7 +112,8 @@ def replay(
     """
     from premover_data import api
 
-    _print(api.replay(out, config, manifest=None if files else manifest, files=files or [], **jobs.kwargs()))
+    _print(api.replay(out, config, manifest=None if files else manifest, files=files or [], force=force,
+                      **jobs.kwargs()))
 
 
 @app.command()
@@ -115,6 +121,7 @@ def replay(
 def prefixes(
     frames: Annotated[Path, typer.Argument(help="A replay output folder.")] = Path("data/frames"),
     out: Out = Path("data/prefixes"),
+    force: Force = False,
     *, config: PrefixesConfig, jobs: Jobs,
 ) -> None:
     """Four word-level prefixes per frame with readiness labels, into OUT/data/shard-NNNNN.parquet.
@@ -126,7 +133,7 @@ def prefixes(
     """
     from premover_data import api
 
-    _print(api.prefixes(frames, out, config, **jobs.kwargs()))
+    _print(api.prefixes(frames, out, config, force=force, **jobs.kwargs()))
 
 
 @app.command("cache-hidden")
@@ -135,6 +142,7 @@ def cache_hidden(
     frames: Annotated[Path, typer.Argument(help="A replay output folder.")] = Path("data/frames"),
     prefixes: Annotated[Path, typer.Argument(help="A prefixes output folder.")] = Path("data/prefixes"),
     out: Out = Path("data/hidden"),
+    force: Force = False,
     *, config: CacheConfig, jobs: Jobs,
 ) -> None:
     """Run the frozen pi0.5 backbone over every (frame, prefix) pair and cache layer-k hidden states: image patches
@@ -146,7 +154,7 @@ def cache_hidden(
     """
     from premover_data import api
 
-    _print(api.cache_hidden(frames, prefixes, out, config, **jobs.kwargs()))
+    _print(api.cache_hidden(frames, prefixes, out, config, force=force, **jobs.kwargs()))
 
 
 @app.command("train-heads")
@@ -158,6 +166,7 @@ def train_heads(
     out: Out = Path("data/heads"),
     prefixes: Annotated[Path | None, typer.Option(
         help="Recipe v2: the prefixes folder the cache was built from (what each prefix identifies).")] = None,
+    force: Force = False,
     *, config: TrainConfig,
 ) -> None:
     """Train f_img, f_lang and tau on the cache (read through memory maps, a batch ahead of the compute; a bfloat16
@@ -169,7 +178,7 @@ def train_heads(
     one pass (--epochs 1)."""
     from premover_data import api
 
-    typer.echo(api.train_heads(hidden, frames, out, config, prefixes).headline)
+    typer.echo(api.train_heads(hidden, frames, out, config, prefixes, force=force).headline)
 
 
 @app.command()
@@ -182,6 +191,7 @@ def evaluate(
     prefixes: Annotated[Path, typer.Argument(help="The prefixes folder (word counts, emergence).")] = Path(
         "data/prefixes"),
     out: Out = Path("data/eval"),
+    force: Force = False,
     *, config: EvaluateConfig,
 ) -> None:
     """Measure trained heads on held-out episodes: focus IoU, AUROC and precision at K against the target masks,
@@ -190,7 +200,7 @@ def evaluate(
     episode's first frame (the idle initial scene the gate sees at deployment). OUT/metrics.json, OUT/focus.png."""
     from premover_data import api
 
-    metrics = api.evaluate(heads, hidden, frames, prefixes, out, config)
+    metrics = api.evaluate(heads, hidden, frames, prefixes, out, config, force=force)
     typer.echo(f"{metrics.headline}; {out / 'metrics.json'}")
 
 
@@ -200,6 +210,7 @@ def rollout(
     heads: Annotated[Path, typer.Argument(help="heads.safetensors from train-heads (its config.json beside it).")] = (
         Path("data/heads/heads.safetensors")),
     out: Out = Path("data/rollout"),
+    force: Force = False,
     *, config: RolloutConfig, jobs: Jobs,
 ) -> None:
     """Streaming rollouts: pi05 acts in LIBERO or VLA-Arena (VLA-Arena's simulator in its own venv and process)
@@ -213,12 +224,12 @@ def rollout(
     suite or task, or an episode beyond the task's initial states."""
     from premover_data import api
 
-    _print(api.rollout(heads, out, config, **jobs.kwargs()))
+    _print(api.rollout(heads, out, config, force=force, **jobs.kwargs()))
 
 
 @app.command()
 @derive(config=SpeechConfig, jobs=Jobs)
-def speech(out: Out = Path("data/speech"), *, config: SpeechConfig, jobs: Jobs) -> None:
+def speech(out: Out = Path("data/speech"), force: Force = False, *, config: SpeechConfig, jobs: Jobs) -> None:
     """Speak every instruction of the chosen suites at --wpm (flite or espeak-ng) and recognise it as a stream
     (pocketsphinx, in --chunk-s chunks): OUT/data/shard-NNNNN.parquet (per instruction: the audio's checksum and
     measured rate, every partial hypothesis with its time, the final words' times, the transcript and its word error
@@ -226,13 +237,14 @@ def speech(out: Out = Path("data/speech"), *, config: SpeechConfig, jobs: Jobs) 
     (`rollout --delivery schedule:OUT/schedule.json`). One shard per suite, resumable."""
     from premover_data import api
 
-    _print(api.speech(out, config, **jobs.kwargs()))
+    _print(api.speech(out, config, force=force, **jobs.kwargs()))
 
 
 @app.command()
 @derive()
 def backbone(
     out: Out = Path("data/backbone"),
+    force: Force = False,
     seed: Annotated[int, typer.Option(help=SEED_HELP)] = 0,
     demos: Annotated[Optional[Path], typer.Option(
         help="A folder of LIBERO-layout demo files: openpi's action and state statistics (norm_stats.json) are "
@@ -243,7 +255,7 @@ def backbone(
     the same 18 layers), as a checkpoint directory that loads like a real one."""
     from premover_data import api
 
-    typer.echo(str(api.make_backbone(out, seed=seed, demos=demos)))
+    typer.echo(str(api.make_backbone(out, seed=seed, demos=demos, force=force)))
 
 
 @app.command("setup-arena")
@@ -342,18 +354,30 @@ def show_rates(
 
 def main(argv: list[str] | None = None) -> None:
     """The entry point: `--debug` anywhere on the line (before or after the command) shows the traceback of an error
-    the user would see as one line; either way such an error exits 2."""
+    the user would see as one line; either way such an error exits 2. Ctrl-C (or SIGTERM) stops any command in one
+    line, exit 130 (143), executors/stopping.py."""
     import traceback
+
+    from premover_data.executors.stopping import Stopped, stoppable
 
     args = list(sys.argv[1:] if argv is None else argv)
     settings = Settings(debug="--debug" in args)
     try:
-        app(args=[a for a in args if a != "--debug"], obj=settings)
+        with stoppable():
+            app(args=[a for a in args if a != "--debug"], obj=settings)
     except PremoverError as exc:
         if settings.debug:
             traceback.print_exc()
         typer.echo(f"error: {exc}", err=True)
         sys.exit(EXIT_USAGE)
+    except Stopped as exc:
+        if settings.debug:
+            traceback.print_exc()
+        else:  # an object the stop left half-built (a GL renderer) fails in its __del__ as the process ends: noise
+            sys.unraisablehook = lambda unraisable: None
+        typer.echo(f"stopped ({exc}): no partial file is left under a final name; the same command resumes where "
+                   f"this run stopped", err=True)
+        sys.exit(exc.exit_code)
 
 
 if __name__ == "__main__":

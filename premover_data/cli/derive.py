@@ -62,6 +62,14 @@ def _option(key: str, path: tuple[str, ...], kind, f) -> Derived:
     return Derived(key, name, path, Annotated[kind, info], default, _same)
 
 
+def parsed(option: Derived, value):
+    """An option's value parsed from its text (a list's '0,2,5-7'); a bad one is one line naming the option."""
+    try:
+        return option.parse(value)
+    except ConfigError as exc:
+        raise ConfigError(f"--{option.name.replace('_', '-')} {value!r}: {exc}") from None
+
+
 def options(cls: type, prefix: str = "", path: tuple[str, ...] = ()) -> list[Derived]:
     """The command-line options of a config dataclass, in field order."""
     hints = typing.get_type_hints(cls)
@@ -166,7 +174,7 @@ def derive(**configs: type) -> Callable:
         def run(**kwargs):
             kwargs.pop("params", None)
             for name, cls in configs.items():
-                values = {o.path: o.parse(kwargs.pop(o.name)) for o in derived[name]}
+                values = {o.path: parsed(o, kwargs.pop(o.name)) for o in derived[name]}
                 kwargs[name] = build(cls, values)
             return command(**kwargs)
 

@@ -8,7 +8,8 @@ from dataclasses import dataclass
 from enum import StrEnum
 from typing import Any, Callable, Iterator
 
-from premover_data.parameters import param
+from premover_data.errors import ConfigError
+from premover_data.parameters import check, param
 
 
 class Executor(StrEnum):
@@ -29,6 +30,9 @@ class RayOptions:
     gpus: float | None = param(None, "With --executor ray: GPUs per actor, a fraction to share one (0.5: two per "
                                      "GPU); default 1 for a stage on cuda, else 0.", min=0.0)
 
+    def __post_init__(self):
+        check(self)
+
 
 @dataclass(frozen=True)
 class Jobs:
@@ -40,17 +44,32 @@ class Jobs:
                                                "stage's worker state once: see --ray-address).")
     ray: RayOptions = param(default_factory=RayOptions)  # its fields are options of their own (--ray-address, ...)
 
+    def __post_init__(self):
+        check(self)
+        if self.executor != Executor.ray and self.ray != RayOptions():
+            given = [f"--ray-{name}" for name, value in vars(self.ray).items()
+                     if value != getattr(RayOptions(), name)]
+            raise ConfigError(f"{', '.join(given)}: options of --executor ray, given with --executor "
+                              f"{self.executor}: add --executor ray, or leave them out")
+
     def kwargs(self) -> dict:
         """As `run` and the api functions take them."""
         return {"workers": self.workers, "executor": self.executor, "ray": self.ray}
+
+
+def reach(executor: str, ray: RayOptions | None = None) -> None:
+    """Make sure the executor can run jobs before anything is written: on Ray, the cluster joined (or a local Ray
+    started), or one line within `executors.ray.CONNECT_TIMEOUT_S` seconds; nothing to do for local processes."""
+    if executor == Executor.ray:
+        from premover_data.executors.ray import connect
+
+        connect((ray or RayOptions()).address)
 
 
 def run(fn: Callable[[Any, Any, Any], Any], stage, jobs: list, *, executor: str = Executor.local, workers: int = 1,
         ray: RayOptions | None = None, facts: dict | None = None) -> Iterator[Any]:
     """Results of `fn(stage, state, job)` for every job, as they complete. `facts` receives what the executor
     learns about the run (on Ray: the actors and the jobs each node ran), for meta/run.json."""
-    from premover_data.errors import ConfigError
-
     facts = {} if facts is None else facts
     if executor == Executor.local:
         from premover_data.executors.local import run_local

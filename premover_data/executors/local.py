@@ -12,6 +12,8 @@ import sys
 import traceback
 from typing import Any, Callable, Iterator
 
+from premover_data.executors.stopping import check, die_with_parent, parent_gone
+
 from premover_data.executors.threads import usable_cores
 
 # Mesa's software rasterizer (llvmpipe) and OpenMP's pool each start as many threads as there are cores in every
@@ -19,6 +21,7 @@ from premover_data.executors.threads import usable_cores
 # process may use (its affinity) unless the user chose a number. torch's own kernels run the stage's fixed
 # `threads` whatever this says (executors/threads.py): their rounding depends on it.
 THREAD_VARIABLES = ("LP_NUM_THREADS", "OMP_NUM_THREADS")
+JOIN_TIMEOUT_S = 5.0  # a stopped worker's grace before SIGKILL
 
 
 def worker_env(workers: int) -> dict[str, str]:
@@ -37,7 +40,10 @@ def _portable(exc: BaseException) -> BaseException:
         return RuntimeError("".join(traceback.format_exception(exc)))
 
 
-def _worker(fn, stage, env: dict[str, str], todo, done) -> None:
+def _worker(fn, stage, env: dict[str, str], todo, done, parent: int) -> None:
+    die_with_parent()  # a driver killed outright takes its workers with it; Ctrl-C is the driver's to handle
+    if parent_gone(parent):
+        return
     os.environ.update(env)
     try:
         with stage.worker() as state:
@@ -86,7 +92,8 @@ def _pool(fn: Callable, stage, jobs: list, workers: int) -> Iterator[tuple[int, 
         todo.put(item)
     for _ in range(count):
         todo.put(None)
-    procs = [ctx.Process(target=_worker, args=(fn, stage, worker_env(workers), todo, done)) for _ in range(count)]
+    procs = [ctx.Process(target=_worker, args=(fn, stage, worker_env(workers), todo, done, os.getpid()))
+             for _ in range(count)]
     for proc in procs:
         proc.start()
     finished = False
@@ -97,6 +104,7 @@ def _pool(fn: Callable, stage, jobs: list, workers: int) -> Iterator[tuple[int, 
                     index, result, error = done.get(timeout=1.0)
                     break
                 except queue.Empty:
+                    check()  # a stop whose first raise a __del__ swallowed
                     dead = [p.exitcode for p in procs if p.exitcode not in (None, 0)]
                     if dead:
                         raise WorkerDied(f"a worker process died (exit code {dead[0]})") from None
@@ -104,8 +112,12 @@ def _pool(fn: Callable, stage, jobs: list, workers: int) -> Iterator[tuple[int, 
                 raise error
             yield index, result
         finished = True
-    finally:
+    finally:  # stopped, or an error: the workers end now (SIGTERM, then SIGKILL for one that lingers)
         for proc in procs:
             if not finished:
                 proc.terminate()
-            proc.join()
+        for proc in procs:
+            proc.join(timeout=None if finished else JOIN_TIMEOUT_S)
+            if proc.is_alive():
+                proc.kill()
+                proc.join()

@@ -17,13 +17,14 @@ The fault model (tests/test_ray_cluster.py has a test of each):
 - no node can hold one actor (--ray-cpus or --ray-gpus above every node's): one line before any actor starts;
   no actor placed later (every node gone): the run stops after `PLACEMENT_TIMEOUT_S` seconds without one, in one
   line naming what the cluster has.
-- an address where no cluster answers: one line after `CONNECT_TIMEOUT_S`, not Ray's minutes of retries.
+- an address where no cluster answers (nothing listens, or something that is not Ray): one line within
+  `CONNECT_TIMEOUT_S`, not Ray's minutes of retries.
 """
 
 from __future__ import annotations
 
 import os
-import socket
+import re
 import sys
 import time
 from collections import Counter, deque
@@ -106,15 +107,39 @@ def resolve(address: str) -> str:
 
 
 def check_reachable(address: str) -> None:
-    """One line when nothing listens at a cluster's HOST:PORT: Ray itself retries for minutes."""
+    """One line, within `CONNECT_TIMEOUT_S`, when no Ray cluster answers at HOST:PORT: nothing listens there, or
+    something that is not Ray's GCS (a dashboard's port, any HTTP server, a proxy); Ray itself would retry for
+    minutes, warning every few seconds. The probe is the GCS's own CheckAlive call over gRPC, with a deadline; a
+    cluster that asks for its authentication token has answered as Ray."""
+    import grpc
+    from ray.core.generated import gcs_service_pb2, gcs_service_pb2_grpc
+
     host, _, port = address.rpartition(":")
-    if not port.isdigit():
+    if not host or not port.isdigit():
         raise ClusterError(f"--ray-address {address}: not auto or HOST:PORT")
+    channel = grpc.insecure_channel(address)
     try:
-        socket.create_connection((host, int(port)), timeout=CONNECT_TIMEOUT_S).close()
-    except OSError as exc:
-        raise ClusterError(f"--ray-address {address}: no Ray cluster answers there ({exc.strerror or exc}): start "
-                           f"one (`ray start --head`) or correct the address") from None
+        stub = gcs_service_pb2_grpc.NodeInfoGcsServiceStub(channel)
+        stub.CheckAlive(gcs_service_pb2.CheckAliveRequest(), timeout=CONNECT_TIMEOUT_S)
+    except grpc.RpcError as exc:
+        if exc.code() != grpc.StatusCode.UNAUTHENTICATED:
+            raise ClusterError(f"--ray-address {address}: no Ray cluster answers there ({_unanswered(exc)}): "
+                               f"start one (`ray start --head`) or correct the address") from None
+    finally:
+        channel.close()
+
+
+def _unanswered(exc) -> str:
+    """What a failed probe met, in a few words: nothing listening, silence, or something other than Ray."""
+    import grpc
+
+    details = " ".join((exc.details() or "").split())
+    if "Connection refused" in details:
+        return "Connection refused: nothing listens there"
+    if exc.code() == grpc.StatusCode.DEADLINE_EXCEEDED:
+        return f"no answer within {CONNECT_TIMEOUT_S:g} s"
+    said = re.sub(r"^.*last error: [A-Z_]+: (ipv4|ipv6|unix):\S+: ", "", details)
+    return f"something answers, but not as Ray: {exc.code().name}: {said[:120]}"
 
 
 def connect(address: str | None) -> Any:

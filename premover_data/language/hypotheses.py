@@ -66,7 +66,10 @@ def read_hypotheses(path: Path, option: str = "--delivery hypotheses:") -> dict[
         entries = json.loads(path.read_text(encoding="utf-8"))["instructions"]
         out = {}
         for instruction, h in entries.items():
-            timed = [(float(e["time"]), str(e["text"])) for e in [*h["partials"], h["final"]]]
+            timed = [(float(e["time"]), e["text"]) for e in [*h["partials"], h["final"]]]
+            if not all(isinstance(text, str) for _, text in timed):  # a null would be read as the word "None"
+                raise ConfigError(f"{where}: {instruction!r}: every hypothesis's text must be a string (\"\" when "
+                                  f"nothing was heard)")
             times = [t for t, _ in timed]
             if any(not math.isfinite(t) or t < 0 for t in times) or any(b < a for a, b in zip(times, times[1:])):
                 raise ConfigError(f"{where}: {instruction!r}: the times must be finite, at least 0 and "

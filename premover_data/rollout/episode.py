@@ -27,6 +27,7 @@ import torch
 
 from premover_data.backbones.prompts import clean
 from premover_data.benchmarks import ENV_SEED, HOLD_ACTION
+from premover_data.executors.stopping import check
 from premover_data.io import config_hash
 from premover_data.rollout.clock import Gate, Protocol
 from premover_data.rollout.delivery import Delivery, instruction_words
@@ -237,10 +238,12 @@ def run_episode(env, init_state, instruction: str, premover, protocol: Protocol,
         env.reset()
         obs = env.set_init_state(init_state)
         for i in range(schedule.settle_steps):
+            check()  # a Ctrl-C that a GL context's __del__ swallowed (executors/stopping.py)
             clock.tick()
             obs, _, _, _ = advance(HOLD_ACTION, every_step or (i == schedule.settle_steps - 1 and reads(0)))
             clock.tock(held=True)
         for step in range(record.horizon):
+            check()
             clock.tick()
             visible = prefixes[clock.visible(step)]
             if forwards(gate.acts(step)):

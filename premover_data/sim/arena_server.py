@@ -6,6 +6,7 @@ and vla_arena.
 
 Protocol, on stdin and stdout: each message is a 4-byte big-endian length and a pickle of builtins only (arrays
 travel as (dtype, shape, bytes)), so the two sides' numpy versions need not agree.
+`python arena_server.py --parent PID` serves as a child of PID, and dies with it.
 Requests: {"op": "make", "bddl": path, "camera_size": n, "env_kwargs": {...}}, {"op": "seed", "seed": n},
 {"op": "reset"}, {"op": "set_init_state", "state": array}, {"op": "step", "action": [7 floats], "render": bool},
 {"op": "close"}.
@@ -143,10 +144,27 @@ def link_assets(roots: list[str]) -> str:
     return target
 
 
+def die_with_parent(parent: int) -> None:
+    """SIGKILL when the rollout's process that started this one dies, however it dies (stopping.py's rule for every
+    worker: this process cannot import premover_data); Ctrl-C is left to that process, which closes this one."""
+    import ctypes
+    import signal
+
+    try:
+        ctypes.CDLL(None).prctl(1, signal.SIGKILL, 0, 0, 0)  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):  # not Linux: the parent's end closes stdin, and serve() returns
+        pass
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    if os.getppid() != parent:  # gone before the request took effect
+        sys.exit(0)
+
+
 def main(argv: list[str]) -> None:
     if argv[:1] == ["link-assets"]:
         print(link_assets(argv[1:]))
         return
+    if argv[:1] == ["--parent"]:
+        die_with_parent(int(argv[1]))
     # the protocol owns the real stdout; anything the simulator prints goes to stderr
     replies = os.fdopen(os.dup(sys.stdout.fileno()), "wb")
     os.dup2(sys.stderr.fileno(), sys.stdout.fileno())

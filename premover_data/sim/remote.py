@@ -5,6 +5,7 @@ robosuite 1.5.1 in the environment `premover-data setup-arena` makes: sim/arena_
 
 from __future__ import annotations
 
+import os
 import subprocess
 import tempfile
 from pathlib import Path
@@ -26,7 +27,7 @@ class RemoteEnv:
     def __init__(self, bddl_file: str | Path, camera_size: int = 256, **env_kwargs):
         configure_offscreen_gl()
         self.log = tempfile.TemporaryFile()  # robosuite's chatter; its last line explains a crash
-        self.process = subprocess.Popen([str(arena_python()), arena_server.__file__],
+        self.process = subprocess.Popen([str(arena_python()), arena_server.__file__, "--parent", str(os.getpid())],
                                         stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=self.log)
         self.call("make", bddl=str(bddl_file), camera_size=camera_size, env_kwargs=env_kwargs)
 

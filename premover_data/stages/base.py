@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import re
 import sys
 import time
 from abc import ABC, abstractmethod
@@ -189,38 +190,13 @@ class Stage(ABC, Generic[C]):
             "stage": self.name, "rows": rows, "shards": len(results), "problems": [p.to_json() for p in problems],
             "warnings": list(warnings), **details})
         write_json_atomic(self.out / paths.RUN, {
-            "skipped_shards": sum(r.skipped for r in results), f"{self.unit}s_this_run": run.units_done,
+            "stage": self.name, "finished": True, "skipped_shards": sum(r.skipped for r in results), f"{self.unit}s_this_run": run.units_done,
             "seconds_this_run": round(run.seconds, 2), f"{self.unit}s_per_second": round(rate, 3), **(timing or {}),
             "executor": run.executor})
         inputs = {path: digest for r in results for path, digest in r.stats.get("inputs", {}).items()}
         StageInfo.for_run(self, results, inputs, info or {}).write(self.out)
         return Report(self.name, self.out, len(results), sum(r.skipped for r in results), rows, rate, headline,
                       problems, tuple(warnings), details)
-
-
-def check_choices(config) -> None:
-    """Coerce a config's Enum-typed fields from their values (a CLI string, a params.yaml entry), refusing others
-    in one line: call from a config dataclass's __post_init__."""
-    import typing
-    from dataclasses import fields
-    from enum import Enum
-
-    hints = typing.get_type_hints(type(config))
-    for f in fields(config):
-        kind = hints[f.name]
-        if isinstance(kind, type) and issubclass(kind, Enum):
-            value = getattr(config, f.name)
-            try:
-                object.__setattr__(config, f.name, kind(value))
-            except ValueError:
-                raise ConfigError(f"{f.name.replace('_', '-')} must be one of {', '.join(m.value for m in kind)}, "
-                                  f"not {value!r}") from None
-
-
-def check_threads(threads: int) -> None:
-    """A config's `threads` (torch's CPU threads per worker, executors/threads.py) must be a positive count."""
-    if isinstance(threads, bool) or not isinstance(threads, int) or threads < 1:
-        raise ConfigError(f"threads must be a whole number of at least 1, not {threads!r}")
 
 
 def finished(marker: Path, fingerprint: str, root: Path) -> dict | None:
@@ -243,6 +219,9 @@ def finished(marker: Path, fingerprint: str, root: Path) -> dict | None:
 def execute(stage: Stage, state: Any, job: Job) -> ShardResult:
     """The one per-job core every executor runs: skip a job whose marker matches, else run it and write its marker
     last. The marker also records the job's inputs, so `finish` can list every input checksum."""
+    from premover_data.executors.stopping import check
+
+    check()  # a stop a __del__ swallowed during the last job
     marker = paths.done_path(stage.out, job.shard)
     done = finished(marker, job.fingerprint, stage.out)
     if done is not None:
@@ -256,10 +235,14 @@ def execute(stage: Stage, state: Any, job: Job) -> ShardResult:
     return result
 
 
+LEFTOVER = re.compile(r"^\..+\.\d+\.tmp$")  # io.atomic_path's `.<name>.<pid>.tmp`
+
+
 def remove_leftovers(out: Path) -> None:
-    """Delete temporary files a killed run left (atomic writes use `.<name>.<pid>.tmp`)."""
+    """Delete the temporary files a killed run left (io.atomic_path's `.<name>.<pid>.tmp`), and no other."""
     for tmp in out.rglob(".*.tmp"):
-        tmp.unlink(missing_ok=True)
+        if LEFTOVER.match(tmp.name):
+            tmp.unlink(missing_ok=True)
 
 
 def remove_stale_shards(out: Path, templates: list[str], planned: set[int]) -> None:
@@ -274,50 +257,54 @@ def remove_stale_shards(out: Path, templates: list[str], planned: set[int]) -> N
                 path.unlink()
 
 
-def check_out(out: Path, inputs: list[Path]) -> None:
-    """--out must be a folder (or not yet exist) and neither be, hold, nor sit inside an input folder."""
-    out = Path(out)
-    if out.exists() and not out.is_dir():
-        raise ConfigError(f"--out {out} is a file, not a folder")
-    resolved = out.resolve()
-    for folder in map(lambda f: Path(f).resolve(), inputs):
-        if resolved == folder or folder in resolved.parents or resolved in folder.parents:
-            raise ConfigError(f"--out {out} would write into the input folder {folder}: choose another --out")
-
-
-def run_stage(stage: Stage, *, executor: str = "local", workers: int = 1, ray: RayOptions | None = None) -> Report:
-    """Plan, run every job through one executor with a progress bar (units/s), and finish."""
+def run_stage(stage: Stage, *, executor: str = "local", workers: int = 1, ray: RayOptions | None = None,
+              force: bool = False) -> Report:
+    """Check --out (stages/outputs.py), reach the executor and plan, all before the folder is touched; then claim
+    it, run every job through the executor with a progress bar (units/s), and finish. Ctrl-C or SIGTERM stops it
+    (`stopping.Stopped`) with no partial file under a final name; a rerun resumes from the completion markers."""
     from tqdm import tqdm
 
-    from premover_data.executors import run
+    from premover_data.executors import reach, run
+    from premover_data.executors.stopping import check, stoppable
+    from premover_data.stages.outputs import check_out, claim
 
-    check_out(stage.out, stage.input_folders())
-    plan = stage.plan()
-    threads = getattr(stage.config, "threads", None)  # a stage that runs torch
-    crowded = oversubscribed(min(workers, len(plan.jobs)), threads) if threads and executor == "local" else None
-    for note in (*plan.notes, *filter(None, [crowded])):
-        print(f"{stage.name}: {note}", file=sys.stderr)
-    stage.out.mkdir(parents=True, exist_ok=True)
-    remove_leftovers(stage.out)
-    remove_stale_shards(stage.out, [*stage.templates.values(), paths.DONE], {j.shard for j in plan.jobs})
-    (stage.out / paths.INFO).unlink(missing_ok=True)
-    size = {j.shard: j.size for j in plan.jobs}
-    started, done, results, facts = time.perf_counter(), 0, [], {}
-    # the bar counts this run's work only: a skipped shard leaves its total, so tqdm's rate (averaged over the run,
-    # smoothing 0) is the run's own, as the report's
-    with tqdm(total=sum(size.values()), desc=stage.name, unit=stage.unit, smoothing=0,
-              disable=not stage.bar) as bar:
-        for result in run(execute, stage, plan.jobs, executor=executor, workers=workers, ray=ray, facts=facts):
-            results.append(result)
-            if result.skipped:
-                bar.total -= size[result.shard]
-                bar.refresh()
-            else:
-                done += size[result.shard]
-                bar.update(size[result.shard])
-            extra = stage.progress(results)
-            if extra:
-                bar.set_postfix_str(extra)
-    remove_leftovers(stage.out)  # a worker that crashed (and was rerun) or was stopped left its temporary files
-    results.sort(key=lambda r: r.shard)
-    return stage.finish(results, Run(time.perf_counter() - started, done, plan, facts))
+    with stoppable():
+        check_out(stage.out, stage.name, stage.input_folders(), force)
+        reach(executor, ray)
+        plan = stage.plan()
+        check()  # a stop that landed in a finaliser while planning
+        if not plan.jobs and not plan.problems:
+            raise ConfigError(f"{stage.name}: nothing to run (the plan has no jobs): check its inputs and options")
+        threads = getattr(stage.config, "threads", None)  # a stage that runs torch
+        crowded = oversubscribed(min(workers, len(plan.jobs)), threads) if threads and executor == "local" else None
+        for note in (*plan.notes, *filter(None, [crowded])):
+            print(f"{stage.name}: {note}", file=sys.stderr)
+        # the plan stands: from here on the folder is the stage's
+        stage.out.mkdir(parents=True, exist_ok=True)
+        claim(stage.out, stage.name)
+        remove_leftovers(stage.out)
+        remove_stale_shards(stage.out, [*stage.templates.values(), paths.DONE], {j.shard for j in plan.jobs})
+        (stage.out / paths.INFO).unlink(missing_ok=True)
+        size = {j.shard: j.size for j in plan.jobs}
+        started, done, results, facts = time.perf_counter(), 0, [], {}
+        # the bar counts this run's work only: a skipped shard leaves its total, so tqdm's rate (averaged over the
+        # run, smoothing 0) is the run's own, as the report's
+        try:
+            with tqdm(total=sum(size.values()), desc=stage.name, unit=stage.unit, smoothing=0,
+                      disable=not stage.bar) as bar:
+                for result in run(execute, stage, plan.jobs, executor=executor, workers=workers, ray=ray,
+                                  facts=facts):
+                    results.append(result)
+                    if result.skipped:
+                        bar.total -= size[result.shard]
+                        bar.refresh()
+                    else:
+                        done += size[result.shard]
+                        bar.update(size[result.shard])
+                    extra = stage.progress(results)
+                    if extra:
+                        bar.set_postfix_str(extra)
+        finally:  # a worker that crashed (and was rerun) or was stopped left its temporary files
+            remove_leftovers(stage.out)
+        results.sort(key=lambda r: r.shard)
+        return stage.finish(results, Run(time.perf_counter() - started, done, plan, facts))

@@ -35,10 +35,10 @@ from premover_data.executors.threads import DEFAULT_THREADS, torch_threads
 from premover_data.io import atomic_path, canonical_json, sha256_file
 from premover_data.manifest import parse_splits, select
 from premover_data.parameters import param, recorded
-from premover_data.recipes import Recipe
+from premover_data.recipes import Recipe, check_recipe
 from premover_data.schema import (BYTES_PER_ELEMENT, HIDDEN_INDEX, PATCHES, TENSOR_IMAGE, TENSOR_LANG,
                                   TENSOR_POOLED_IMAGE, TENSOR_POOLED_LANG, VIEWS, layer_key)
-from premover_data.stages.base import Job, Plan, Report, Run, ShardResult, Stage, check_choices, check_threads
+from premover_data.stages.base import Job, Plan, Report, Run, ShardResult, Stage
 from premover_data.transforms.steps import Chain, ModelInput
 
 DTYPES = ("auto", "bfloat16", "float32")
@@ -70,8 +70,7 @@ class CacheConfig:
                                         "layer. --layer is v1's.", added=True)
 
     def __post_init__(self):
-        check_choices(self)
-        check_threads(self.threads)
+        parameters.check(self)
         if self.layers and self.recipe is not Recipe.v2:
             raise ConfigError("--layers is recipe v2's (every layer mixed): v1 caches --layer")
         parse_splits(self.splits)
@@ -200,6 +199,7 @@ class CacheStage(Stage[CacheConfig]):
         from premover_data.backbones.tokenizer import load_tokenizer
 
         frames, prefixes = Frames(self.frames_dir).nonempty("cache-hidden"), Prefixes(self.prefixes_dir)
+        check_recipe(self.config.recipe, "cache-hidden", frames, prefixes)
         if len(frames.files) != len(prefixes.files):
             raise ArtifactError(f"{self.prefixes_dir}: {len(prefixes.files)} prefixes shards for {len(frames.files)} "
                                 f"frames shards in {self.frames_dir}: re-run prefixes on these frames")
@@ -217,8 +217,8 @@ class CacheStage(Stage[CacheConfig]):
         layers = self.stored_layers()
         per_pair = (image_tokens + mean_tokens) * (len(layers) if layers else 1) + (2 * facts.depth if layers else 0)
         projected = int(pairs * per_pair * facts.width * itemsize)
-        self.out.mkdir(parents=True, exist_ok=True)
-        free = shutil.disk_usage(self.out).free
+        existing = next(p for p in (self.out.absolute(), *self.out.absolute().parents) if p.exists())
+        free = shutil.disk_usage(existing).free  # nothing is made before the plan stands
         if projected > free:
             raise PremoverError(f"{self.out}: the cache needs {projected / 2**30:.2f} GiB but only "
                                 f"{free / 2**30:.2f} GiB is free; free space, or cache fewer frames "

@@ -16,6 +16,7 @@ import numpy as np
 
 from premover_data import parameters
 from premover_data.benchmarks import POSITION_GAIN
+from premover_data.executors.stopping import check
 from premover_data.io import atomic_path, portable, portable_text, sha256_file
 from premover_data.manifest import Manifest, ManifestFile
 from premover_data.parameters import param
@@ -133,6 +134,7 @@ def synthesize_task(suite: str, task_index: int, cfg: DemosConfig, out: Path) ->
                 total = cfg.steps + DROPPED_STEPS
                 lift_from = None
                 for k in range(total):
+                    check()  # a Ctrl-C that a GL context's __del__ swallowed (executors/stopping.py)
                     if lift_from is None and (k - DROPPED_STEPS) / cfg.steps >= 0.75:
                         lift_from = np.array(obs["robot0_eef_pos"])
                     obj_pos = np.array(inner.sim.data.body_xpos[body_id])

@@ -35,7 +35,7 @@ from premover_data.heads.metrics import (ReadinessCounts, auroc, iou, mean_or_no
 from premover_data.io import sha256_file, write_json_atomic
 from premover_data.paper import FOCUS_THRESHOLD, TOP_K, V2_FOCUS_GAP_TOP
 from premover_data.parameters import param
-from premover_data.stages.base import Job, Plan, Report, Run, ShardResult, Stage, check_threads, run_stage
+from premover_data.stages.base import Job, Plan, Report, Run, ShardResult, Stage, run_stage
 
 
 @dataclass(frozen=True)
@@ -48,7 +48,7 @@ class EvaluateConfig:
     threads: int = parameters.threads(DEFAULT_THREADS)
 
     def __post_init__(self):
-        check_threads(self.threads)
+        parameters.check(self)
 
 
 @dataclass(frozen=True)
@@ -145,8 +145,8 @@ class EvaluateStage(Stage[EvaluateConfig]):
 
 
 def evaluate(heads_file: Path, hidden_dir: Path, frames_dir: Path, prefixes_dir: Path, out: Path,
-             config: EvaluateConfig) -> EvalMetrics:
-    report = run_stage(EvaluateStage(config, out, heads_file, hidden_dir, frames_dir, prefixes_dir))
+             config: EvaluateConfig, force: bool = False) -> EvalMetrics:
+    report = run_stage(EvaluateStage(config, out, heads_file, hidden_dir, frames_dir, prefixes_dir), force=force)
     return EvalMetrics(**report.details["metrics"])
 
 

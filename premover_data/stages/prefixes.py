@@ -21,9 +21,9 @@ from premover_data.language.prefixes import (Readiness, is_ready, prefix_text, p
 from premover_data.language.referents import (ReferentWarning, destination_identified, object_statuses,
                                               task_referents)
 from premover_data.parameters import param
-from premover_data.recipes import Recipe
-from premover_data.schema import FRAMES_V2, PREFIXES, PREFIXES_HEARD, PREFIXES_V2, PREFIXES_V2_HEARD
-from premover_data.stages.base import Job, Plan, Report, Run, ShardResult, Stage, check_choices
+from premover_data.recipes import Recipe, check_recipe
+from premover_data.schema import PREFIXES, PREFIXES_HEARD, PREFIXES_V2, PREFIXES_V2_HEARD
+from premover_data.stages.base import Job, Plan, Report, Run, ShardResult, Stage
 
 
 class InstructionSource(StrEnum):
@@ -55,7 +55,7 @@ class PrefixesConfig:
                             "empty: cut from the instruction.", added=True)
 
     def __post_init__(self):
-        check_choices(self)
+        parameters.check(self)
 
 
 def choose_instruction(row: dict, source: str) -> tuple[str, str]:
@@ -177,9 +177,7 @@ class PrefixesStage(Stage[PrefixesConfig]):
         from premover_data.artifacts.frames import Frames
 
         frames = Frames(self.frames_dir).nonempty("prefixes")
-        if self.config.recipe is Recipe.v2 and frames.schema is not FRAMES_V2:
-            raise ConfigError(f"{self.frames_dir}: frames of recipe v1, without the phases and every instance's "
-                              f"coverage that --recipe v2 needs: replay with --recipe v2")
+        check_recipe(self.config.recipe, "prefixes", frames)
         files = frames.files
         heard = {}
         if self.config.hypotheses:

@@ -11,6 +11,7 @@ compiled once per shard (and once per worker while consecutive shards share it).
 
 from __future__ import annotations
 
+import contextlib
 from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -21,6 +22,7 @@ from premover_data import parameters, paths
 from premover_data.artifacts.frames import encode_png, image_cell
 from premover_data.benchmarks import benchmark
 from premover_data.errors import ConfigError, DemoProblem, SceneError
+from premover_data.executors.stopping import check
 from premover_data.io import portable, sha256_file
 from premover_data.language.prefixes import PREFIXES_PER_FRAME
 from premover_data.paper import V2_FRAMES_PER_DEMO, V2_PREFIXES_PER_FRAME
@@ -29,7 +31,7 @@ from premover_data.manifest import (LIBERO_SPLIT, SPLITS, UNASSIGNED, VLA_ARENA_
 from premover_data.parameters import param
 from premover_data.recipes import Recipe, frame_phase, grasp_step
 from premover_data.schema import BYTES_PER_ELEMENT, FRAMES, FRAMES_V2, GRID, PATCHES, VIEWS
-from premover_data.stages.base import Job, Plan, Report, Run, ShardResult, Stage, check_choices
+from premover_data.stages.base import Job, Plan, Report, Run, ShardResult, Stage
 from premover_data.transforms.orientation import Orientation
 from premover_data.transforms.resize import DESCRIPTIONS, Resize
 from premover_data.transforms.steps import ROBOT_STATE, policy_images, policy_masks
@@ -63,14 +65,14 @@ class ReplayConfig:
     recipe: Recipe = parameters.recipe()
 
     def __post_init__(self):
-        check_choices(self)
+        parameters.check(self)
         parse_splits(self.splits)
         if self.render_size % GRID:
             raise ConfigError(f"render-size {self.render_size} is not a multiple of {GRID}")
 
 
 @dataclass
-class WorkerScene:
+class WorkerScene(contextlib.AbstractContextManager):
     """The scene and renderers a worker keeps between demos and shards of the same task."""
 
     scene: object = None
@@ -84,9 +86,6 @@ class WorkerScene:
             if r is not None:
                 r.close()
         self.scene, self.renderer, self.fidelity = None, None, {}
-
-    def __enter__(self) -> "WorkerScene":
-        return self
 
     def __exit__(self, *exc) -> None:
         self.close()  # GL contexts left to the interpreter's exit raise EGL errors there
@@ -222,6 +221,7 @@ def replay_demo(worker: WorkerScene, demo, scene, config: ReplayConfig, split_ru
         every = geom_instance_lookup(scene.model, list(spec.instances))
         grasp, destination = grasp_step(demo.actions), spec.destination
     for k in range(0, demo.num_steps, config.frame_stride):
+        check()  # a Ctrl-C that a GL context's __del__ swallowed (executors/stopping.py)
         scene.set_state(demo.states[k])
         row = {"frame_key": f"{demo.episode}/{k:05d}", "episode": demo.episode, "benchmark": demo.benchmark,
                "suite": demo.suite, "task": demo.task, "demo_index": demo.demo_index, "split": split,
@@ -386,15 +386,14 @@ class ReplayStage(Stage[ReplayConfig]):
         rows, skipped = sum(r.rows for r in results), sum(r.skipped for r in results)
         guessed = [d for d in demos if d["scene"] in GUESSED_POSES]
         never = [d for d in demos if d.get("targets_never_visible")]
+        flagged = [d["episode"] for d in demos if d.get("fidelity_ok") is False]
         return self.conclude(
             results, run, headline=f"{rows} frames from {len(demos)} demos in {len(results)} shards ({skipped} "
                                    f"already done), {run.rate:.2f} frames/s; report: {self.out / paths.REPORT}",
             info={"split_rule": self.split_rule,
                   "resize": {"method": str(self.config.resize), "how": DESCRIPTIONS[self.config.resize]},
                   "transforms": {"image": images.describe(), "mask": masks.describe(),
-                                 "state": ROBOT_STATE.describe()}},
-            warnings=[w for d in demos for w in d["warnings"]],
-            report={"demos": len(demos), "flagged_fidelity": [d["episode"] for d in demos
-                                                              if d.get("fidelity_ok") is False],
+                                 "state": ROBOT_STATE.describe()}}, warnings=[w for d in demos for w in d["warnings"]],
+            report={"demos": len(demos), "flagged_fidelity": flagged,
                     "frames_with_guessed_fixture_poses": sum(d["frames"] for d in guessed),
                     "demos_with_a_target_never_visible": len(never), "per_demo": demos})

@@ -46,17 +46,18 @@ from premover_data.io import sha256_file
 from premover_data.paper import PAPER_ALPHA, STEPS_PER_TOKEN, V2_START_UPDATES
 from premover_data.parameters import param
 from premover_data.rollout.clock import Protocol, StreamingClock
-from premover_data.rollout.delivery import Delivery
+from premover_data.rollout.delivery import Delivery, instruction_words
 from premover_data.rollout.hostclock import CALIBRATION_STATES, MEASURED_WALL, WARM_UP_STATE, ClockKind, calibrate
 from premover_data.rollout.report import PROTOCOLS, calibrated, write_report
 from premover_data.rollout.scripted import Actor
 from premover_data.rollout.tasks import Simulator, suite_tasks
 from premover_data.rollout.worker import RolloutWorker
 from premover_data.schema import rollout_episodes
-from premover_data.stages.base import Job, Plan, Report, Run, ShardResult, Stage, check_choices, check_threads
+from premover_data.stages.base import Job, Plan, Report, Run, ShardResult, Stage
 from premover_data.transforms.resize import Resize
 
 TABLE1 = (Protocol.full, Protocol.naive, Protocol.premover)
+MAX_WINDOW_S = 600.0  # --max-window-s: ten minutes for an instruction to arrive
 SCRIPTED = "scripted pick and place (rollout/scripted.py), not pi05: pi05 and the heads time the gated start only"
 
 
@@ -96,6 +97,9 @@ class RolloutConfig:
                                     "changed: the speech stage's hypotheses.json; rollout/delivery.py). Simulated "
                                     "time at the control rate.",
                           added=True)
+    max_window_s: float = param(MAX_WINDOW_S, "The longest typing window a run accepts, in seconds: a delivery "
+                                "whose last word (or token) would arrive later is refused before any episode (a "
+                                "rate of 0.01 WPM is a typing error, not a run of days).", min=1.0, added=True)
     clock: ClockKind = param(ClockKind.simulated, "simulated: steps at the control rate (13 Hz), deterministic; "
                              "host: measured host time, the revision's (rollout/hostclock.py): calibration episodes "
                              "on initial states 10 and 11 set the idle control period (OUT/clock.json), held ticks "
@@ -138,8 +142,7 @@ class RolloutConfig:
     threads: int = parameters.threads(DEFAULT_THREADS)
 
     def __post_init__(self):
-        check_choices(self)
-        check_threads(self.threads)
+        parameters.check(self)
         if self.calibration:
             chosen = calibrated(Path(self.calibration))
             object.__setattr__(self, "alpha", (chosen["alpha"],))
@@ -151,16 +154,11 @@ class RolloutConfig:
         for a in self.alpha:
             if not 0.0 <= a <= 1.0:
                 raise ConfigError(f"alpha {a} outside [0, 1]")
-        if not self.alpha:
-            raise ConfigError("--alpha needs at least one value")
         if any(k < 1 for k in self.top_k):
             raise ConfigError(f"--top-k {','.join(map(str, self.top_k))}: K must be at least 1")
-        for name in ("steps_per_token", "replan_steps", "max_steps"):
-            if getattr(self, name) < 0:
-                raise ConfigError(f"--{name.replace('_', '-')} {getattr(self, name)}: must not be negative")
         self.instruction_delivery  # noqa: B018 - a bad --delivery (or schedule file) is one line here
-        if self.seeds and len(set(self.seeds)) != len(self.seeds) or any(s < 0 for s in self.seeds):
-            raise ConfigError(f"--seeds {','.join(map(str, self.seeds))}: distinct seeds, none negative")
+        if any(s < 0 for s in self.seeds):
+            raise ConfigError(f"--seeds {','.join(map(str, self.seeds))}: none negative")
 
     @cached_property
     def instruction_delivery(self) -> Delivery:
@@ -240,7 +238,7 @@ class RolloutStage(Stage[RolloutConfig]):
             if not 0 <= index < len(tasks):
                 raise ConfigError(f"--tasks {index}: {config.suite} has tasks 0-{len(tasks) - 1}")
             task = tasks[index]
-            delivery.clock(task.instruction, 1, config.steps_per_token)  # a schedule without it: one line now
+            self.check_window(index, task.instruction)  # a schedule without the instruction: one line now
             simulator = task.simulator(config.simulator)
             SIMULATORS[simulator].ready()  # set up, or one line now rather than a failure per episode
             for number, episode in enumerate(config.episodes):
@@ -272,6 +270,17 @@ class RolloutStage(Stage[RolloutConfig]):
                            **({"heads": {"recipe": "v2", "layers": identity["layers"],
                                          "start": f"ready at {V2_START_UPDATES} consecutive prefix updates with "
                                                   f"distinct visible token counts"}} if v2 else {})})
+
+    def check_window(self, index: int, instruction: str) -> None:
+        """Refuse a typing window beyond --max-window-s. The token clock's is bounded below by the instruction's
+        words (every word at least one token), so a window this refuses is never one the episode would have."""
+        config = self.config
+        clock = config.instruction_delivery.clock(instruction, len(instruction_words(instruction)),
+                                                  config.steps_per_token)
+        window = clock.seconds(clock.complete_at)
+        if window > config.max_window_s:
+            raise ConfigError(f"--delivery {config.delivery}: task {index}'s instruction would take {window:.0f} s to "
+                              f"arrive, beyond --max-window-s {config.max_window_s:g}: check the rate")
 
     def load(self):
         from premover_data.rollout.policy import load_premover

@@ -29,14 +29,17 @@ from pathlib import Path
 
 from premover_data import paths
 from premover_data.errors import ConfigError
+from premover_data import parameters
 from premover_data.parameters import param
 from premover_data.schema import SPEECH_INSTRUCTIONS
 from premover_data.speech.recognition import LanguageModel, Recogniser
 from premover_data.speech.synthesis import SAMPLE_RATE, Engine
-from premover_data.stages.base import Job, Plan, Report, Run, ShardResult, Stage, check_choices
+from premover_data.stages.base import Job, Plan, Report, Run, ShardResult, Stage
 
 LIBERO_SUITES = ("libero_spatial", "libero_object", "libero_goal", "libero_10", "libero_90")
 RECOGNISER = "pocketsphinx 5.1.1 en-us"
+WPM_RANGE = (20.0, 500.0)  # slower or faster than any speaker (or synthesiser) speaks a word at a time
+MAX_CHUNK_S = 10.0  # a recogniser fed more at a time is no longer streaming
 
 
 @dataclass(frozen=True)
@@ -48,9 +51,9 @@ class SpeechConfig:
                                          "revision's: its model folder, --xtts-model).")
     voice: str = param("", "The engine's voice; empty: flite's slt, espeak-ng's en-us. XTTS: a speaker of the "
                            "model's speakers_xtts.pth, or a reference .wav file (3 s or more) to clone.")
-    wpm: float = param(150.0, "The speaking rate, words a minute over active speech (the revision's speaking "
-                              "condition: 150, Fair-Speech's median).")
-    chunk_s: float = param(0.1, "Audio fed to the streaming recogniser at a time, in seconds.")
+    wpm: float = param(150.0, "The speaking rate, words a minute over active speech, 20 to 500 (the revision's "
+                              "speaking condition: 150, Fair-Speech's median).")
+    chunk_s: float = param(0.1, "Audio fed to the streaming recogniser at a time, in seconds (at most 10).")
     language_model: LanguageModel = param(LanguageModel.default, "The recogniser's language model: default "
                                           "(pocketsphinx's English), or instructions (a trigram model of every "
                                           "packaged LIBERO and VLA-Arena instruction: speech/language_model.py).")
@@ -66,9 +69,12 @@ class SpeechConfig:
                             "coqui's release), with --engine xtts.", added=True)
 
     def __post_init__(self):
-        check_choices(self)
-        if self.wpm <= 0 or self.chunk_s <= 0:
-            raise ConfigError(f"--wpm {self.wpm:g} and --chunk-s {self.chunk_s:g} must be positive")
+        parameters.check(self)
+        if not WPM_RANGE[0] <= self.wpm <= WPM_RANGE[1]:
+            raise ConfigError(f"--wpm {self.wpm:g}: a speaking rate from {WPM_RANGE[0]:g} to {WPM_RANGE[1]:g} words "
+                              f"a minute")
+        if not 0 < self.chunk_s <= MAX_CHUNK_S:
+            raise ConfigError(f"--chunk-s {self.chunk_s:g}: more than 0 and at most {MAX_CHUNK_S:g} s")
         if self.recogniser == Recogniser.faster_whisper and self.language_model != LanguageModel.default:
             raise ConfigError(f"--language-model {self.language_model}: pocketsphinx's; faster-whisper has none")
         if (self.recogniser == Recogniser.faster_whisper) != bool(self.whisper_model):

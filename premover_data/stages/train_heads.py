@@ -28,7 +28,7 @@ from premover_data.heads.metrics import ReadinessCounts, iou, scored_batches
 from premover_data.io import config_hash, sha256_file, write_json_atomic
 from premover_data.paper import FOCUS_THRESHOLD
 from premover_data.parameters import param
-from premover_data.stages.base import Job, Plan, Report, Run, ShardResult, Stage, check_threads, run_stage
+from premover_data.stages.base import Job, Plan, Report, Run, ShardResult, Stage, run_stage
 
 
 @dataclass(frozen=True)
@@ -47,7 +47,7 @@ class TrainConfig:
     threads: int = parameters.threads(DEFAULT_THREADS)
 
     def __post_init__(self):
-        check_threads(self.threads)
+        parameters.check(self)
 
 
 @dataclass(frozen=True)
@@ -148,12 +148,12 @@ CURVES = "plots/curves.json"
 
 
 def train(hidden_dir: Path, frames_dir: Path, out: Path, config: TrainConfig, progress=None,
-          prefixes_dir: Path | None = None) -> TrainResult:
+          prefixes_dir: Path | None = None, force: bool = False) -> TrainResult:
     """Train the heads; write heads.safetensors, config.json, metrics.json and plots/curves.json under `out`.
     `progress(total)` makes the progress bar (a tqdm, or anything with `update(n)` and `close()`), counted in
     samples; it is called once the inputs are checked. A recipe v2 cache needs `prefixes_dir`, the prefixes it was
     built from."""
-    report = run_stage(TrainStage(config, out, hidden_dir, frames_dir, progress, prefixes_dir))
+    report = run_stage(TrainStage(config, out, hidden_dir, frames_dir, progress, prefixes_dir), force=force)
     details = report.details
     return TrainResult(Path(out), details["train_samples"], details["eval_samples"], details["curves"])
 
