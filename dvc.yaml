@@ -25,6 +25,7 @@ stages:
       - premover_data/paper.py
       - premover_data/recipes.py
       - premover_data/stages/outputs.py
+      - premover_data/numerics.py
     params:
       - demos
     outs:
@@ -57,6 +58,7 @@ stages:
       - premover_data/transforms
       - premover_data/recipes.py
       - premover_data/stages/outputs.py
+      - premover_data/numerics.py
     params:
       - replay
     outs:
@@ -82,6 +84,7 @@ stages:
       - premover_data/paper.py
       - premover_data/recipes.py
       - premover_data/stages/outputs.py
+      - premover_data/numerics.py
     params:
       - prefixes
     outs:
@@ -137,6 +140,7 @@ stages:
       - premover_data/paper.py
       - premover_data/recipes.py
       - premover_data/stages/outputs.py
+      - premover_data/numerics.py
     params:
       - cache
     outs:
@@ -166,6 +170,7 @@ stages:
       - premover_data/paper.py
       - premover_data/recipes.py
       - premover_data/stages/outputs.py
+      - premover_data/numerics.py
     params:
       - heads
     outs:
@@ -205,6 +210,7 @@ stages:
       - premover_data/paper.py
       - premover_data/recipes.py
       - premover_data/stages/outputs.py
+      - premover_data/numerics.py
     metrics:
       - data/eval/metrics.json:
           cache: false
@@ -240,6 +246,7 @@ stages:
       - premover_data/recipes.py
       - premover_data/language
       - premover_data/stages/outputs.py
+      - premover_data/numerics.py
     params:
       - rollout
     outs:

@@ -1,7 +1,9 @@
 """The embedded default's dvc.lock is reproducible: its first stages (demos, replay, prefixes, backbone), run by
 `dvc repro` with params.yaml's own settings (two workers where it says so) in a copy of the checkout at another
-path than the one that made the lock, give the committed dvc.lock's output hashes: the same bytes in any folder.
-(The rest of the chain runs from these outputs; the README's first command on a fresh clone runs it all.)"""
+path than the one that made the lock, give the committed dvc.lock's output hashes: the same bytes in any folder,
+and under the numeric floor (premover_data/numerics.py) on any x86-64 CPU with AVX2 and FMA. Where they differ, the
+failure names the CPU that made the lock, the one that ran this, the first stage that differs and its parts
+(dvc.parts.json). (The rest of the chain runs from these outputs; the README's first command runs it all.)"""
 
 import os
 import shutil
@@ -45,4 +47,22 @@ def test_the_first_stages_hash_as_the_committed_lock_in_any_folder(tmp_path):
                           capture_output=True, text=True, timeout=3600)
     assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
     found = outs(yaml.safe_load((folder / "dvc.lock").read_text()))
-    assert found == committed, "the committed dvc.lock is not what these stages give: rerun the main job"
+    assert found == committed, first_difference(folder, found, committed)
+
+
+def first_difference(folder: Path, found: dict, committed: dict) -> str:
+    """Which CPU made the committed lock and which ran this, the first stage whose outputs differ, and its parts
+    that differ (dvc.parts.json, written with the lock by scripts/lock_parts.py)."""
+    import json
+
+    from premover_data.artifacts.parts import folder_parts, machine
+
+    recorded = json.loads((REPO / "dvc.parts.json").read_text())
+    stage = next(s for s in STAGES if found[s] != committed[s])
+    differ = {}
+    for path, _ in found[stage]:
+        here, there = folder_parts(folder / path), recorded["stages"][stage].get(path, {})
+        differ[path] = sorted(p for p in set(here) | set(there) if here.get(p) != there.get(p))
+    return (f"the committed dvc.lock (made on {recorded['made_on']}) is not what these stages give on "
+            f"{machine()}: {stage} differs first, in the parts {differ}; if the code changed, rerun the main job "
+            f"and scripts/lock_parts.py")

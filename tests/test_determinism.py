@@ -50,9 +50,12 @@ def recorded_threads(out: Path) -> int:
 
 
 # (name, local workers, cores): one worker on two cores in the first tier (without the fixed count it ran torch's
-# default of two threads: the case that differed), two workers sharing one core in the second
-CASES = [("1 worker, 2 cores", 1, 2),
+# default of two threads: the case that differed), two workers sharing one core in the second (the rollout's only:
+# cache-hidden's actors on one core each are the Ray cluster's test, tests/test_ray_cluster.py)
+ONE_WORKER_TWO_CORES = ("1 worker, 2 cores", 1, 2)
+CASES = [ONE_WORKER_TWO_CORES,
          pytest.param("2 workers, 1 core", 2, 1, marks=[pytest.mark.long, pytest.mark.slow(seconds=130)])]
+CROWDED = "2 worker(s) x 1 torch thread(s) share the 1 core(s) this process may use"
 
 
 def cores(count: int) -> set[int]:
@@ -60,7 +63,7 @@ def cores(count: int) -> set[int]:
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("name, workers, count", CASES)
+@pytest.mark.parametrize("name, workers, count", [ONE_WORKER_TWO_CORES])
 def test_cache_hidden_gives_the_same_bytes_on_one_core_or_two_and_one_worker_or_two(
         cached, replayed, prefixes_dir, backbone_dir, tmp_path, name, workers, count):
     _, local, config = cached
@@ -70,8 +73,7 @@ def test_cache_hidden_gives_the_same_bytes_on_one_core_or_two_and_one_worker_or_
     done = as_a_user(["cache-hidden", replayed[1], prefixes_dir, "--checkpoint", backbone_dir, "--out", tmp_path,
                       "--batch-size", config.batch_size, "--workers", workers], cores(count))
     assert digests(tmp_path, *patterns) == expected and recorded_threads(tmp_path) == 1
-    crowded = "2 worker(s) x 1 torch thread(s) share the 1 core(s) this process may use"
-    assert (crowded in done.stderr) == (workers > count)  # said, and the same bytes
+    assert CROWDED not in done.stderr
 
 
 @pytest.fixture(scope="module")
@@ -88,10 +90,11 @@ def rolled_here(heads_file, backbone_dir, tmp_path_factory):
 def test_a_rollout_gives_the_same_bytes_on_one_core_or_two_and_one_worker_or_two(
         rolled_here, heads_file, backbone_dir, tmp_path, name, workers, count):
     assert len(rolled_here) == 2
-    as_a_user(["rollout", heads_file, "--checkpoint", backbone_dir, "--suite", "libero_spatial", "--tasks", "0",
+    done = as_a_user(["rollout", heads_file, "--checkpoint", backbone_dir, "--suite", "libero_spatial", "--tasks", "0",
                "--episodes", "15", "--protocol", "full,premover", "--max-steps", 5, "--steps-per-token", 1,
-               "--device", "cpu", "--videos", 0, "--out", tmp_path, "--workers", workers], cores(count))
+                      "--device", "cpu", "--videos", 0, "--out", tmp_path, "--workers", workers], cores(count))
     assert digests(tmp_path, "data/*.parquet") == rolled_here and recorded_threads(tmp_path) == 1
+    assert (CROWDED in done.stderr) == (workers > count)  # said, and the same bytes
 
 
 def test_the_thread_count_is_restored_after_a_stage_in_this_process(cached, replayed, prefixes_dir, tmp_path):

@@ -197,16 +197,6 @@ def test_replay_on_two_nodes_writes_the_local_bytes(cluster, demo_file, local_re
     assert facts["nodes"] == 2 and sorted(facts["jobs_per_node"].values()) == [1, 1], facts
 
 
-def test_cache_hidden_on_two_nodes_writes_the_local_bytes(cluster, cached, replayed, prefixes_dir, tmp_path):
-    _, local, config = cached
-    report = api.cache_hidden(replayed[1], prefixes_dir, tmp_path, config, **on_ray(cluster))
-    assert report.shards == 2
-    patterns = ("data/*.safetensors", "index/*.parquet")
-    assert digests(tmp_path, *patterns) == digests(local, *patterns) != {}
-    facts = run_facts(tmp_path)
-    assert facts["nodes"] == 2 and facts["gpus_per_actor"] == 0, facts
-
-
 ROLLOUT = dict(suite="libero_spatial", tasks=(0,), episodes=(15,), protocols=("full", "premover"), max_steps=5,
                steps_per_token=1, device="cpu", videos=0)
 
@@ -217,15 +207,6 @@ def local_rollout(heads_file, backbone_dir, tmp_path_factory):
     out = tmp_path_factory.mktemp("local_rollout")
     api.rollout(heads_file, out, RolloutConfig(checkpoint=str(backbone_dir), **ROLLOUT))
     return digests(out, "data/*.parquet")
-
-
-def test_rollout_on_two_nodes_writes_the_local_bytes(cluster, heads_file, backbone_dir, local_rollout, tmp_path):
-    """The actors run on one core each, this process on all: the recorded `threads` make the bytes the same."""
-    report = api.rollout(heads_file, tmp_path, RolloutConfig(checkpoint=str(backbone_dir), **ROLLOUT),
-                         **on_ray(cluster))
-    assert report.shards == 2  # one episode under each protocol
-    assert digests(tmp_path, "data/*.parquet") == local_rollout != {}
-    assert run_facts(tmp_path)["nodes"] == 2
 
 
 def test_the_cluster_at_ray_address_or_auto_is_joined(cluster, demo_file, local_replay, tmp_path):
@@ -305,21 +286,25 @@ def test_an_actor_killed_mid_job_costs_a_rerun_not_the_run(cluster, demo_file, l
 
 
 def test_an_actor_killed_mid_job_in_cache_hidden_costs_a_rerun(cluster, cached, replayed, prefixes_dir, tmp_path):
+    """cache-hidden on the cluster writes the local bytes, an actor lost mid-job included (one proof of both)."""
     _, local, config = cached
     killed = []
     report = while_faulting(kill_one_running_actor(cluster, killed), lambda: api.cache_hidden(
         replayed[1], prefixes_dir, tmp_path, config, **on_ray(cluster)))
     assert killed and report.shards == 2 and run_facts(tmp_path)["lost_jobs"] == 1
     patterns = ("data/*.safetensors", "index/*.parquet")
-    assert digests(tmp_path, *patterns) == digests(local, *patterns) and not list(tmp_path.rglob(".*.tmp"))
+    assert digests(tmp_path, *patterns) == digests(local, *patterns) != {} and not list(tmp_path.rglob(".*.tmp"))
+    assert run_facts(tmp_path)["gpus_per_actor"] == 0
 
 
 def test_an_actor_killed_mid_episode_costs_a_rerun(cluster, heads_file, backbone_dir, local_rollout, tmp_path):
+    """The rollout on the cluster writes the local bytes, an actor lost mid-episode included. The actors run on one
+    core each, this process on all: the recorded `threads` make the bytes the same."""
     killed = []
     report = while_faulting(kill_one_running_actor(cluster, killed), lambda: api.rollout(
         heads_file, tmp_path, RolloutConfig(checkpoint=str(backbone_dir), **ROLLOUT), **on_ray(cluster)))
     assert killed and report.shards == 2 and run_facts(tmp_path)["lost_jobs"] == 1
-    assert digests(tmp_path, "data/*.parquet") == local_rollout and not list(tmp_path.rglob(".*.tmp"))
+    assert digests(tmp_path, "data/*.parquet") == local_rollout != {} and not list(tmp_path.rglob(".*.tmp"))
 
 
 def test_a_killed_driver_resumes_from_its_markers(cluster, demo_file, local_replay, tmp_path):

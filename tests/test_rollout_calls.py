@@ -1,13 +1,12 @@
 """The rollout's own calls of either simulator (sim/rollout_calls.py) change no episode.
 
-Rendering on demand: under the paper's three protocols (its Table 1: full, naive, premover) in LIBERO's simulator, and
-full and premover (the held window, the gated one) in VLA-Arena's, at the paper's 12 steps per token, the per-step
-actions and proprio states, the done flags, success, commit step, readiness trace and the bytes of every observation
-the policy reads are those of the same episode with every step rendered, as openpi's client and VLA-Arena's
-evaluator render; and the cameras rendered for exactly the observations read. The two ablations add no rendering
-schedule of their own: `gate` forwards when premover does (the same readiness gate, only alpha differs) and
-`inject` when naive does (from the first step), so they are left out (about 7 minutes of CI), as is naive in
-VLA-Arena's simulator (1.5 more).
+Rendering on demand: under full and premover (the held window, the gated one) in either simulator, at the paper's 12
+steps per token, the per-step actions and proprio states, the done flags, success, commit step, readiness trace and
+the bytes of every observation the policy reads are those of the same episode with every step rendered, as openpi's
+client and VLA-Arena's evaluator render; and the cameras rendered for exactly the observations read. The two
+ablations add no rendering schedule of their own: `gate` forwards when premover does (the same readiness gate, only
+alpha differs) and `inject` when naive does; naive's (a forward at each replan from the first word) is premover's
+replans without its gate's reads, so it is left out too (about 2 minutes of CI each).
 
 The first reset, every time: from the same seed, every reset of a task's environment puts the fixtures where a
 freshly built environment's first reset puts them (LIBERO's own, built anew, is the reference), in both simulators.
@@ -115,12 +114,10 @@ def arena_task_env():
     env.close()
 
 
-# full in the first tier (its held window and its acting steps); naive and premover, a forward at nearly every step
-# at 12 steps per token, a minute or more each, in the second
-LONG = pytest.mark.long
-LONGEST = [LONG, pytest.mark.slow(seconds=90)]
-PAPER_PROTOCOLS = (Protocol.full, pytest.param(Protocol.naive, marks=LONG),
-                   pytest.param(Protocol.premover, marks=LONGEST))
+# full in the first tier (its held window and its acting steps); premover, a forward at nearly every step at 12
+# steps per token (naive's schedule, acting from the first word, and the gate's), minutes each, in the second
+LONGEST = [pytest.mark.long, pytest.mark.slow(seconds=90)]
+PAPER_PROTOCOLS = (Protocol.full, pytest.param(Protocol.premover, marks=LONGEST))
 
 
 @pytest.mark.slow
@@ -134,8 +131,7 @@ def test_liberos_episodes_are_the_same_rendered_on_demand(libero_task_env, loade
 
 @needs_arena
 @pytest.mark.slow
-@pytest.mark.parametrize("protocol", (Protocol.full, pytest.param(Protocol.premover, marks=LONGEST)))  # naive's
-# schedule: LIBERO's test above
+@pytest.mark.parametrize("protocol", PAPER_PROTOCOLS)
 def test_vla_arenas_episodes_are_the_same_rendered_on_demand(arena_task_env, loaded, protocol, monkeypatch):
     task, env = arena_task_env
     check_protocol(env, task, loaded, protocol, monkeypatch)

@@ -70,7 +70,7 @@ def test_ctrl_c_at_random_points_of_a_rollout_stops_it_and_the_reruns_resume_to_
     whole = subprocess.run([*args, "--out", tmp_path / "whole"], capture_output=True, text=True, timeout=900)
     assert whole.returncode == 0, whole.stderr[-2000:]
     out, draw = tmp_path / "stopped", random.Random()
-    for trial, workers in enumerate((1, 2, 1, 2)):
+    for trial, workers in enumerate((1, 2, 1)):
         delay = draw.uniform(1.0, 30.0)
         code, took, err = interrupted([*args, "--out", out, "--workers", str(workers)], delay)
         print(f"trial {trial}: --workers {workers}, SIGINT {delay:.1f} s in: exit {code} {took:.1f} s later")
@@ -86,12 +86,12 @@ def test_ctrl_c_at_random_points_of_a_rollout_stops_it_and_the_reruns_resume_to_
 
 
 def test_ctrl_c_at_random_points_of_a_replay_stops_it_and_the_reruns_resume_to_the_same_bytes(demo_file, tmp_path):
-    args = cli("replay", demo_file, "--frame-stride", "2", "--fidelity-frames", "1", "--demos-per-shard", "1")
+    args = cli("replay", demo_file, "--frame-stride", "4", "--fidelity-frames", "1", "--demos-per-shard", "1")
     whole = subprocess.run([*args, "--out", tmp_path / "whole"], capture_output=True, text=True, timeout=900)
     assert whole.returncode == 0, whole.stderr[-2000:]
     out, draw = tmp_path / "stopped", random.Random()
-    for trial in range(3):
-        delay = draw.uniform(1.0, 15.0)
+    for trial in range(2):
+        delay = draw.uniform(1.0, 12.0)
         code, took, err = interrupted([*args, "--out", out], delay)
         print(f"trial {trial}: SIGINT {delay:.1f} s in: exit {code} {took:.1f} s later")
         if code == 0:

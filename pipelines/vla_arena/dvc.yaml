@@ -49,6 +49,7 @@ stages:
       - ../../premover_data/paper.py
       - ../../premover_data/recipes.py
       - ../../premover_data/stages/outputs.py
+      - ../../premover_data/numerics.py
     params:
       - replay
     outs:
@@ -75,6 +76,7 @@ stages:
       - ../../premover_data/paper.py
       - ../../premover_data/recipes.py
       - ../../premover_data/stages/outputs.py
+      - ../../premover_data/numerics.py
     params:
       - prefixes
     outs:
@@ -106,6 +108,7 @@ stages:
       - ../../premover_data/paper.py
       - ../../premover_data/recipes.py
       - ../../premover_data/stages/outputs.py
+      - ../../premover_data/numerics.py
     params:
       - cache
     outs:
@@ -138,6 +141,7 @@ stages:
       - ../../premover_data/paper.py
       - ../../premover_data/recipes.py
       - ../../premover_data/stages/outputs.py
+      - ../../premover_data/numerics.py
     params:
       - heads
     outs:
@@ -179,6 +183,7 @@ stages:
       - ../../premover_data/paper.py
       - ../../premover_data/recipes.py
       - ../../premover_data/stages/outputs.py
+      - ../../premover_data/numerics.py
     metrics:
       - data/eval/metrics.json:
           cache: false
@@ -226,6 +231,7 @@ stages:
         - ../../premover_data/recipes.py
         - ../../premover_data/language
         - ../../premover_data/stages/outputs.py
+        - ../../premover_data/numerics.py
       params:
         - rollout
       outs:
@@ -277,6 +283,7 @@ stages:
         - ../../premover_data/recipes.py
         - ../../premover_data/language
         - ../../premover_data/stages/outputs.py
+        - ../../premover_data/numerics.py
       params:
         - table2
         - rollout.episodes
@@ -323,6 +330,7 @@ stages:
       - ../../premover_data/stages/base.py
       - ../../premover_data/transforms
       - ../../premover_data/stages/outputs.py
+      - ../../premover_data/numerics.py
     params:
       - speech
     outs:

@@ -10,6 +10,7 @@ from typing import Any
 from premover_data import __version__, paths
 from premover_data.errors import ArtifactError
 from premover_data.io import config_hash, write_json_atomic
+from premover_data.numerics import record as numeric_record
 from premover_data.parameters import recorded
 from premover_data.recipes import Recipe
 
@@ -36,6 +37,7 @@ class StageInfo:
     rows: int
     fingerprint: str  # of the shard fingerprints together: the folder's identity
     details: dict[str, Any] = field(default_factory=dict)  # the stage's own facts (split rule, backbone, width)
+    numerics: dict[str, Any] = field(default_factory=dict)  # the numeric floor and the versions that computed it
 
     @classmethod
     def for_run(cls, stage, results, inputs: dict[str, str], details: dict) -> "StageInfo":
@@ -45,7 +47,7 @@ class StageInfo:
                    {"name": schema.name, "version": schema.version, "columns": list(schema.names)} if schema else None,
                    {**stage.templates, "info": paths.INFO, "report": paths.REPORT, "done": paths.DONE},
                    recorded(stage.config), dict(sorted(inputs.items())), shards, sum(r.rows for r in results),
-                   config_hash([s.fingerprint for s in shards]), details)
+                   config_hash([s.fingerprint for s in shards]), details, numeric_record())
 
     def write(self, folder: Path) -> None:
         write_json_atomic(Path(folder) / paths.INFO, asdict(self))

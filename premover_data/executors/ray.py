@@ -30,6 +30,7 @@ import time
 from collections import Counter, deque
 from typing import Any, Callable, Iterator
 
+from premover_data import numerics
 from premover_data.errors import ClusterError, first_line
 from premover_data.executors.local import THREAD_VARIABLES
 
@@ -153,8 +154,10 @@ def connect(address: str | None) -> Any:
     if address is not None:
         address = resolve(address)
         check_reachable(address)
+    # every actor's process, on any node, starts with the driver's numeric floor (numerics.py) and GL platform
+    env_vars = {"MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl"), **numerics.environment()}
     kwargs: dict[str, Any] = {"log_to_driver": False, "include_dashboard": False,
-                              "runtime_env": {"env_vars": {"MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}}}
+                              "runtime_env": {"env_vars": env_vars}}
     if is_loopback(address):
         keep_loopback()
         kwargs["_node_ip_address"] = LOOPBACK

@@ -26,6 +26,8 @@ RECORD = Path(sys.prefix) / "share" / "premover-data" / "vla-arena.json"
 SIMULATOR = ("robosuite==1.5.1", "mujoco==3.3.7", "numpy==1.26.4", "bddl", "easydict", "cloudpickle", "gym", "h5py",
              "imageio", "matplotlib")
 VLA_ARENA = "vla-arena==1.0.0"
+# every package of the environment at the version the tests ran on (scripts/lock-environment.sh writes it)
+ARENA_LOCK = Path(__file__).with_name("arena-requirements.lock")
 # VLA-Arena's own openpi evaluator (vla_arena/models/openpi/evaluator.py), which the rollout is checked against
 # (tests/test_reference_loops.py): openpi's websocket client and its image tools, and tyro, which it imports
 EVALUATOR = ("openpi-client==0.1.2", "tyro>=0.8")
@@ -69,7 +71,7 @@ def setup_arena(target: Path, assets: Path | None = None, python: str | None = N
     if not arena.is_file():
         say(f"setup-arena: a virtual environment in {target}")
         run([python or sys._base_executable, "-m", "venv", str(target)])
-    pip = [str(arena), "-m", "pip", "install", "-q"]
+    pip = [str(arena), "-m", "pip", "install", "-q", *(["-c", str(ARENA_LOCK)] if ARENA_LOCK.is_file() else [])]
     say(f"setup-arena: {', '.join(SIMULATOR[:3])}, {VLA_ARENA} and its evaluator's client")
     run([*pip, "--upgrade", "pip"])
     run([*pip, *SIMULATOR])

@@ -28,7 +28,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, ClassVar, ContextManager, Generic, TypeVar
 
-from premover_data import __version__, paths
+from premover_data import __version__, numerics, paths
 from premover_data.errors import ConfigError, DemoProblem
 from premover_data.executors.threads import oversubscribed
 from premover_data.io import atomic_path, canonical_json, config_hash, write_json_atomic
@@ -150,6 +150,14 @@ class Stage(ABC, Generic[C]):
 
     # --- helpers for subclasses ---------------------------------------------------------------------------------
 
+    def parts(self, results: list[ShardResult]) -> dict[str, str]:
+        """A digest of each part of the outputs over every shard (artifacts/parts.py), from the markers; a marker
+        of an older version, which has none, from its files."""
+        from premover_data.artifacts.parts import combine, file_parts
+
+        return combine([r.stats["parts"] if "parts" in r.stats else
+                        file_parts(self.out, [self.out / rel for rel in r.files]) for r in results])
+
     def job(self, shard: int, inputs: dict[str, str], work: dict | None = None, size: int = 1) -> Job:
         work = work or {}
         fingerprint = config_hash({"stage": self.name, "config": recorded(self.config), "inputs": inputs,
@@ -158,8 +166,12 @@ class Stage(ABC, Generic[C]):
         return Job(shard, dict(inputs), work, size, fingerprint)
 
     def result(self, job: Job, rows: int, files: list[Path], problems=(), **stats) -> ShardResult:
+        """The job's record: its files with their sizes, and a digest of each part of them (artifacts/parts.py)."""
+        from premover_data.artifacts.parts import file_parts
+
         return ShardResult(job.shard, job.fingerprint, rows, {str(p.relative_to(self.out)): p.stat().st_size
-                                                              for p in files}, tuple(problems), stats)
+                                                              for p in files}, tuple(problems),
+                           {**stats, "parts": file_parts(self.out, files)})
 
     def provenance(self, job: Job) -> dict[str, str]:
         """What each output file's own metadata records: the parameters, the input checksums, the fingerprint."""
@@ -185,12 +197,13 @@ class Stage(ABC, Generic[C]):
         # a file-level problem comes back from every shard of its file: once is enough
         problems = tuple(dict.fromkeys((*run.plan.problems, *(p for r in results for p in r.problems))))
         rows, rate = sum(r.rows for r in results), run.rate
-        details = report or {}
+        details = {**(report or {}), "parts": self.parts(results)}
         write_json_atomic(self.out / paths.REPORT, {
             "stage": self.name, "rows": rows, "shards": len(results), "problems": [p.to_json() for p in problems],
             "warnings": list(warnings), **details})
         write_json_atomic(self.out / paths.RUN, {
-            "stage": self.name, "finished": True, "skipped_shards": sum(r.skipped for r in results), f"{self.unit}s_this_run": run.units_done,
+            "stage": self.name, "finished": True, "machine": numerics.observed(),
+            "skipped_shards": sum(r.skipped for r in results), f"{self.unit}s_this_run": run.units_done,
             "seconds_this_run": round(run.seconds, 2), f"{self.unit}s_per_second": round(rate, 3), **(timing or {}),
             "executor": run.executor})
         inputs = {path: digest for r in results for path, digest in r.stats.get("inputs", {}).items()}
