@@ -1,12 +1,13 @@
 """The rollout's own calls of either simulator (sim/rollout_calls.py) change no episode.
 
-Rendering on demand: under full and premover (the held window, the gated one) in either simulator, at the paper's 12
-steps per token, the per-step actions and proprio states, the done flags, success, commit step, readiness trace and
-the bytes of every observation the policy reads are those of the same episode with every step rendered, as openpi's
-client and VLA-Arena's evaluator render; and the cameras rendered for exactly the observations read. The two
-ablations add no rendering schedule of their own: `gate` forwards when premover does (the same readiness gate, only
-alpha differs) and `inject` when naive does; naive's (a forward at each replan from the first word) is premover's
-replans without its gate's reads, so it is left out too (about 2 minutes of CI each).
+Rendering on demand: under full and premover (the held window, the gated one) in LIBERO's simulator and full in
+VLA-Arena's (the schedule is the rollout's own; what each simulator renders on demand, the held window shows), at
+the paper's 12 steps per token, the per-step actions and proprio states, the done flags, success, commit step,
+readiness trace and the bytes of every observation the policy reads are those of the same episode with every step
+rendered, as openpi's client and VLA-Arena's evaluator render; and the cameras rendered for exactly the
+observations read. The two ablations add no rendering schedule of their own: `gate` forwards when premover does
+(the same readiness gate, only alpha differs) and `inject` when naive does; naive's (a forward at each replan from
+the first word) is premover's replans without its gate's reads, so it is left out too (about 2 minutes of CI each).
 
 The first reset, every time: from the same seed, every reset of a task's environment puts the fixtures where a
 freshly built environment's first reset puts them (LIBERO's own, built anew, is the reference), in both simulators.
@@ -131,10 +132,11 @@ def test_liberos_episodes_are_the_same_rendered_on_demand(libero_task_env, loade
 
 @needs_arena
 @pytest.mark.slow
-@pytest.mark.parametrize("protocol", PAPER_PROTOCOLS)
-def test_vla_arenas_episodes_are_the_same_rendered_on_demand(arena_task_env, loaded, protocol, monkeypatch):
+def test_vla_arenas_episodes_are_the_same_rendered_on_demand(arena_task_env, loaded, monkeypatch):
+    """Under full: VLA-Arena's simulator renders on demand as LIBERO's does; premover's schedule is the rollout's,
+    the same in either simulator (LIBERO's test above)."""
     task, env = arena_task_env
-    check_protocol(env, task, loaded, protocol, monkeypatch)
+    check_protocol(env, task, loaded, Protocol.full, monkeypatch)
 
 
 def test_a_step_rendered_on_demand_carries_no_picture_and_the_same_state():

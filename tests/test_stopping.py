@@ -1,7 +1,8 @@
 """Stopping (executors/stopping.py), by signals at random points: Ctrl-C (SIGINT to the whole process group, as a
 terminal sends it) stops a stage within seconds with exit 130 wherever it lands (while the stage imports, plans,
-builds its scenes, renders, or closes its GL contexts), leaves no partial file under a final name, and the
-interrupted runs, resumed, end with the bytes of one uninterrupted run; a driver killed outright (SIGKILL) takes its
+builds its scenes, renders, or closes its GL contexts: a rollout does all of them, on one worker and on two),
+leaves no partial file under a final name, and the interrupted runs, resumed, end with the bytes of one
+uninterrupted run (a replay's, killed and resumed: tests/test_replay.py); a driver killed outright (SIGKILL) takes its
 worker processes with it, and VLA-Arena's simulator process dies with the process that started it.
 
 The delays are drawn at random on every run and printed, so a failure names the delay that found it."""
@@ -82,23 +83,6 @@ def test_ctrl_c_at_random_points_of_a_rollout_stops_it_and_the_reruns_resume_to_
         no_partial_file(out)
     resumed = subprocess.run([*args, "--out", out], capture_output=True, text=True, timeout=900)
     assert resumed.returncode == 0, resumed.stderr[-2000:]
-    assert finished(out) == finished(tmp_path / "whole")
-
-
-def test_ctrl_c_at_random_points_of_a_replay_stops_it_and_the_reruns_resume_to_the_same_bytes(demo_file, tmp_path):
-    args = cli("replay", demo_file, "--frame-stride", "4", "--fidelity-frames", "1", "--demos-per-shard", "1")
-    whole = subprocess.run([*args, "--out", tmp_path / "whole"], capture_output=True, text=True, timeout=900)
-    assert whole.returncode == 0, whole.stderr[-2000:]
-    out, draw = tmp_path / "stopped", random.Random()
-    for trial in range(2):
-        delay = draw.uniform(1.0, 12.0)
-        code, took, err = interrupted([*args, "--out", out], delay)
-        print(f"trial {trial}: SIGINT {delay:.1f} s in: exit {code} {took:.1f} s later")
-        if code == 0:
-            continue
-        assert code == 130 and took < STOP_WITHIN_S and "Exception ignored" not in err, (delay, code, took, err)
-        no_partial_file(out)
-    assert subprocess.run([*args, "--out", out], capture_output=True, timeout=900).returncode == 0
     assert finished(out) == finished(tmp_path / "whole")
 
 
