@@ -7,25 +7,23 @@ stages:
     cmd: >-
       premover-data demos --params params.yaml:demos --out data/demos
     deps:
-      - premover_data/stages/demos.py
-      - premover_data/sim
-      - premover_data/sources
-      - premover_data/api.py
-      - premover_data/stages/base.py
-      - premover_data/schema.py
+      - premover_data/__init__.py
       - premover_data/artifacts
-      - premover_data/io.py
-      - premover_data/paths.py
+      - premover_data/benchmarks.py
       - premover_data/errors.py
       - premover_data/executors
-      - premover_data/cli
+      - premover_data/io.py
       - premover_data/manifest.py
-      - premover_data/parameters.py
-      - premover_data/benchmarks.py
-      - premover_data/paper.py
-      - premover_data/recipes.py
-      - premover_data/stages/outputs.py
       - premover_data/numerics.py
+      - premover_data/paper.py
+      - premover_data/parameters.py
+      - premover_data/paths.py
+      - premover_data/recipes.py
+      - premover_data/sim
+      - premover_data/sources
+      - premover_data/stages/base.py
+      - premover_data/stages/demos.py
+      - premover_data/stages/outputs.py
     params:
       - demos
     outs:
@@ -37,28 +35,27 @@ stages:
       && premover-data show frames data/frames --out data/frames/meta/frames.png
     deps:
       - data/demos
-      - premover_data/stages/replay.py
-      - premover_data/sim
-      - premover_data/sources
-      - premover_data/api.py
-      - premover_data/stages/base.py
-      - premover_data/schema.py
+      - premover_data/__init__.py
       - premover_data/artifacts
-      - premover_data/io.py
-      - premover_data/paths.py
+      - premover_data/benchmarks.py
       - premover_data/errors.py
       - premover_data/executors
-      - premover_data/cli
+      - premover_data/io.py
       - premover_data/language
       - premover_data/manifest.py
-      - premover_data/parameters.py
-      - premover_data/show.py
-      - premover_data/benchmarks.py
-      - premover_data/paper.py
-      - premover_data/transforms
-      - premover_data/recipes.py
-      - premover_data/stages/outputs.py
       - premover_data/numerics.py
+      - premover_data/paper.py
+      - premover_data/parameters.py
+      - premover_data/paths.py
+      - premover_data/recipes.py
+      - premover_data/schema.py
+      - premover_data/show.py
+      - premover_data/sim
+      - premover_data/sources
+      - premover_data/stages/base.py
+      - premover_data/stages/outputs.py
+      - premover_data/stages/replay.py
+      - premover_data/transforms
     params:
       - replay
     outs:
@@ -69,22 +66,21 @@ stages:
       premover-data prefixes data/frames --params params.yaml:prefixes --out data/prefixes
     deps:
       - data/frames
-      - premover_data/stages/prefixes.py
-      - premover_data/language
-      - premover_data/api.py
-      - premover_data/stages/base.py
-      - premover_data/schema.py
+      - premover_data/__init__.py
       - premover_data/artifacts
-      - premover_data/io.py
-      - premover_data/paths.py
       - premover_data/errors.py
       - premover_data/executors
-      - premover_data/cli
-      - premover_data/parameters.py
-      - premover_data/paper.py
-      - premover_data/recipes.py
-      - premover_data/stages/outputs.py
+      - premover_data/io.py
+      - premover_data/language
       - premover_data/numerics.py
+      - premover_data/paper.py
+      - premover_data/parameters.py
+      - premover_data/paths.py
+      - premover_data/recipes.py
+      - premover_data/schema.py
+      - premover_data/stages/base.py
+      - premover_data/stages/outputs.py
+      - premover_data/stages/prefixes.py
     params:
       - prefixes
     outs:
@@ -94,19 +90,17 @@ stages:
     cmd: premover-data backbone --params params.yaml:backbone --out data/backbone --demos data/demos
     deps:
       - data/demos
-      - premover_data/api.py
-      - premover_data/stages/base.py
-      - premover_data/schema.py
-      - premover_data/artifacts
-      - premover_data/io.py
-      - premover_data/paths.py
-      - premover_data/errors.py
-      - premover_data/executors
+      - premover_data/__init__.py
       - premover_data/backbones
-      - premover_data/cli
+      - premover_data/errors.py
+      - premover_data/io.py
+      - premover_data/numerics.py
+      - premover_data/paths.py
+      - premover_data/schema.py
       - premover_data/sources
-      - premover_data/transforms
+      - premover_data/stages/backbone.py
       - premover_data/stages/outputs.py
+      - premover_data/transforms
     params:
       - backbone
     outs:
@@ -120,27 +114,26 @@ stages:
       - data/frames
       - data/prefixes
       - data/backbone
-      - premover_data/stages/cache_hidden.py
-      - premover_data/backbones
-      - premover_data/api.py
-      - premover_data/stages/base.py
-      - premover_data/schema.py
+      - premover_data/__init__.py
       - premover_data/artifacts
-      - premover_data/io.py
-      - premover_data/paths.py
+      - premover_data/backbones
+      - premover_data/benchmarks.py
       - premover_data/errors.py
       - premover_data/executors
-      - premover_data/cli
+      - premover_data/io.py
       - premover_data/manifest.py
-      - premover_data/parameters.py
-      - premover_data/sources
-      - premover_data/benchmarks.py
-      - premover_data/sim
-      - premover_data/transforms
-      - premover_data/paper.py
-      - premover_data/recipes.py
-      - premover_data/stages/outputs.py
       - premover_data/numerics.py
+      - premover_data/paper.py
+      - premover_data/parameters.py
+      - premover_data/paths.py
+      - premover_data/recipes.py
+      - premover_data/schema.py
+      - premover_data/sim
+      - premover_data/sources
+      - premover_data/stages/base.py
+      - premover_data/stages/cache_hidden.py
+      - premover_data/stages/outputs.py
+      - premover_data/transforms
     params:
       - cache
     outs:
@@ -151,26 +144,26 @@ stages:
       premover-data train-heads data/hidden data/frames --params params.yaml:heads --out data/heads
     deps:
       - data/hidden
-      - premover_data/heads
-      - premover_data/stages/train_heads.py
-      - premover_data/api.py
-      - premover_data/stages/base.py
-      - premover_data/schema.py
+      - premover_data/__init__.py
       - premover_data/artifacts
-      - premover_data/io.py
-      - premover_data/paths.py
+      - premover_data/benchmarks.py
+      - premover_data/code_deps.py
       - premover_data/errors.py
       - premover_data/executors
-      - premover_data/cli
+      - premover_data/heads
+      - premover_data/io.py
       - premover_data/manifest.py
-      - premover_data/parameters.py
-      - premover_data/sources
-      - premover_data/benchmarks.py
-      - premover_data/sim
-      - premover_data/paper.py
-      - premover_data/recipes.py
-      - premover_data/stages/outputs.py
       - premover_data/numerics.py
+      - premover_data/paper.py
+      - premover_data/parameters.py
+      - premover_data/paths.py
+      - premover_data/recipes.py
+      - premover_data/schema.py
+      - premover_data/sim
+      - premover_data/sources
+      - premover_data/stages/base.py
+      - premover_data/stages/outputs.py
+      - premover_data/stages/train_heads.py
     params:
       - heads
     outs:
@@ -189,28 +182,26 @@ stages:
     deps:
       - data/heads/heads.safetensors
       - data/hidden
-      - premover_data/stages/evaluate.py
-      - premover_data/stages/train_heads.py
-      - premover_data/heads
-      - premover_data/show.py
-      - premover_data/api.py
-      - premover_data/stages/base.py
-      - premover_data/schema.py
+      - premover_data/__init__.py
       - premover_data/artifacts
-      - premover_data/io.py
-      - premover_data/paths.py
+      - premover_data/benchmarks.py
       - premover_data/errors.py
       - premover_data/executors
-      - premover_data/cli
+      - premover_data/heads
+      - premover_data/io.py
       - premover_data/manifest.py
-      - premover_data/parameters.py
-      - premover_data/sources
-      - premover_data/benchmarks.py
-      - premover_data/sim
-      - premover_data/paper.py
-      - premover_data/recipes.py
-      - premover_data/stages/outputs.py
       - premover_data/numerics.py
+      - premover_data/paper.py
+      - premover_data/parameters.py
+      - premover_data/paths.py
+      - premover_data/recipes.py
+      - premover_data/schema.py
+      - premover_data/show.py
+      - premover_data/sim
+      - premover_data/sources
+      - premover_data/stages/base.py
+      - premover_data/stages/evaluate.py
+      - premover_data/stages/outputs.py
     metrics:
       - data/eval/metrics.json:
           cache: false
@@ -224,29 +215,28 @@ stages:
       - data/heads/heads.safetensors
       - data/heads/config.json
       - data/backbone
-      - premover_data/rollout
-      - premover_data/stages/rollout.py
-      - premover_data/backbones
-      - premover_data/heads
-      - premover_data/sim
-      - premover_data/sources
-      - premover_data/api.py
-      - premover_data/stages/base.py
-      - premover_data/schema.py
+      - premover_data/__init__.py
       - premover_data/artifacts
-      - premover_data/io.py
-      - premover_data/paths.py
+      - premover_data/backbones
+      - premover_data/benchmarks.py
       - premover_data/errors.py
       - premover_data/executors
-      - premover_data/cli
-      - premover_data/parameters.py
-      - premover_data/benchmarks.py
-      - premover_data/paper.py
-      - premover_data/transforms
-      - premover_data/recipes.py
+      - premover_data/heads
+      - premover_data/io.py
       - premover_data/language
-      - premover_data/stages/outputs.py
       - premover_data/numerics.py
+      - premover_data/paper.py
+      - premover_data/parameters.py
+      - premover_data/paths.py
+      - premover_data/recipes.py
+      - premover_data/rollout
+      - premover_data/schema.py
+      - premover_data/sim
+      - premover_data/sources
+      - premover_data/stages/base.py
+      - premover_data/stages/outputs.py
+      - premover_data/stages/rollout.py
+      - premover_data/transforms
     params:
       - rollout
     outs:

@@ -15,7 +15,7 @@ Each step is the project's own command or benchmark, run as a user runs it, on d
 5. a premover rollout step against a plain pi05 step (`rollout_bench.py --full-size`).
 
 A step that fails is reported and the others still run; the exit code is the number of failed steps. The last
-lines are the summary, one per number, with the card's name: what the README's GPU table takes.
+lines are the summary, one per number, with the card's name: what the GPU table of docs/scale.md takes.
 """
 
 from __future__ import annotations

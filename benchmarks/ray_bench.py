@@ -21,8 +21,8 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-# The real pipelines' shard (pipelines/*/params.yaml, README "Scale"): 5 demos per shard (replay's default), LIBERO's
-# mean demo length of about 150 steps (README "Scale"), every 4th step, 4 prefixes per frame.
+# The real pipelines' shard (pipelines/*/params.yaml, docs/scale.md): 5 demos per shard (replay's default), LIBERO's
+# mean demo length of about 150 steps (docs/scale.md), every 4th step, 4 prefixes per frame.
 REAL_SHARD_PAIRS = 5 * 150 // 4 * 4
 GPU_PAIRS_PER_SECOND = 200.0  # DESIGN.md: the ceiling of one H100 for a full-size pi05 at layer 12
 

@@ -156,7 +156,8 @@ class Traced:
 
 def rendering(args) -> None:
     from premover_data.rollout.clock import Protocol, StreamingClock
-    from premover_data.rollout.episode import Schedule, episode_noise, prompt_prefixes, run_episode
+    from premover_data.rollout.delivery import token_prefixes
+    from premover_data.rollout.episode import Schedule, episode_noise, run_episode
     from premover_data.rollout.policy import load_premover
     from premover_data.rollout.tasks import suite_tasks
     from premover_data.sim.libero_env import RolloutEnv
@@ -165,7 +166,7 @@ def rendering(args) -> None:
     task = suite_tasks(args.suite)[args.task]
     init, seed = task.start(15)
     premover, postprocess = load_premover(args.heads, args.checkpoint, "cpu")
-    tokens = len(prompt_prefixes(task.instruction, premover.prefix.tokenizer)) - 1
+    tokens = len(token_prefixes(task.instruction, premover.prefix.tokenizer)) - 1
     schedules = {every: Schedule(steps_per_token=12, acting_budget=task.max_steps, render_every_step=every)
                  for every in (False, True)}
     clock = StreamingClock(tokens, 12)

@@ -258,3 +258,21 @@ def checked_input(entry: ManifestFile, path: Path) -> tuple[str | None, str | No
         return None, (f"sha256 {digest[:12]}..., the manifest pins {entry.sha256[:12]}...: the file changed since "
                       f"it was pinned")
     return digest, None
+
+
+def manifest_inputs(manifest: Path | None, files: list[Path]) -> tuple[list[tuple[Path, str]], dict | None, list]:
+    """A replay's inputs: (path, sha256) of each file (the manifest's, else those given), the manifest's split rule
+    (None: each benchmark's own), and the manifest's files refused (missing, or changed since pinned) as problems."""
+    from premover_data.errors import DemoProblem
+
+    if manifest is None:
+        return [(Path(p), sha256_file(p) if Path(p).is_file() else "missing") for p in files], None, []
+    m = load_manifest(manifest)
+    inputs, refused = [], []
+    for path, entry in zip(m.file_paths(), m.files):
+        digest, problem = checked_input(entry, path)
+        if problem:
+            refused.append(DemoProblem(path, None, problem))
+        else:
+            inputs.append((path, digest))
+    return inputs, m.split, refused

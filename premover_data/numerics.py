@@ -4,7 +4,7 @@ machines included.
 
 The libraries below choose their kernels at run time from the CPU they find, and a kernel of another instruction
 set rounds otherwise (shown on one machine by forcing each library's dispatch: a change of bytes when the forced
-value changes is the evidence; the README's "Same bytes on any x86-64 CPU" has the measurements):
+value changes is the evidence; docs/ci-and-determinism.md, "Same bytes on any x86-64 CPU", has the measurements):
 - OpenBLAS, numpy's and scipy's copies (robosuite's `np.dot`, the controllers' `np.linalg` through numba): Haswell
   kernels on AVX2 CPUs, SkylakeX ones on AVX-512 CPUs, Sandybridge's below; `OPENBLAS_CORETYPE` pins them.
 - numpy's own loops (`NPY_DISABLE_CPU_FEATURES`: its AVX-512 paths off).

@@ -191,7 +191,7 @@ PREFIXES_V2 = TableSchema("prefixes_v2", 1, (
 ))
 
 
-# Prefixes drawn from a streaming recogniser's hypotheses (`prefixes --hypotheses FILE`, issue #34): `prefix` is a
+# Prefixes drawn from a streaming recogniser's hypotheses (`prefixes --hypotheses FILE`): `prefix` is a
 # hypothesis as the recogniser made it (misheard and later revised words included) and `prefix_words` the
 # instruction's words it conveys (language/hypotheses.py), from which the label is computed.
 HEARD_PREFIX_FIELDS = (
@@ -277,7 +277,7 @@ ROLLOUT_EPISODES_MEASURED = TableSchema("rollout_episodes_measured", 1, (
                                              "step's tick): the visible prefix is what had arrived by then"),
 ))
 
-# A streaming recogniser's hypotheses as the delivery (`--delivery hypotheses:FILE`, issue #34): what the gate
+# A streaming recogniser's hypotheses as the delivery (`--delivery hypotheses:FILE`): what the gate
 # committed on, and whether the recogniser took it back.
 HEARD_FIELDS = (
     Field("commit_text", pa.string(), "the hypothesis visible at the commit step ('': never committed)"),

@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 
 from premover_data.artifacts.frames import Frames, decode_image, phase_region
-from premover_data.errors import ArtifactError
+from premover_data.errors import ArtifactError, ConfigError
 from premover_data.paper import FIGURE_THRESHOLD
 from premover_data.recipes import DESTINATION, TARGET
 from premover_data.schema import GRID, VIEWS
@@ -94,6 +94,16 @@ def frames_grid(frames_dir: Path, out_png: Path, count: int = 4) -> Path:
                  f"; grasp at step {row['grasp_step']})") if v2 else ""
         rows.append((f"{row['frame_key']}  [{row['split']}]  targets: {', '.join(row['targets'])}{phase}", tiles))
     return _figure(rows, [f"{v}: {kind}" for v in VIEWS for kind in kinds], out_png)
+
+
+def frames_picture(frames_dir: Path, out: Path, count: int = 4) -> Path:
+    """`show frames`: frames_grid into `out`, a new file or a picture (never another kind of file)."""
+    from premover_data.stages.outputs import check_file_out, is_png
+
+    if Path(out).suffix != ".png":
+        raise ConfigError(f"--out {out}: a picture's name ends in .png")
+    check_file_out(Path(out), "PNG picture", is_png)
+    return frames_grid(Path(frames_dir), Path(out), count)
 
 
 def focus_grid(frames: Frames, maps: dict[str, np.ndarray], out_png: Path, count: int = 4,

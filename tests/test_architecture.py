@@ -6,28 +6,12 @@ from __future__ import annotations
 import ast
 from pathlib import Path
 
+import pytest
+
+from premover_data.code_deps import import_graph, module_name
+from premover_data.errors import ConfigError
+
 PACKAGE = Path(__file__).parent.parent / "premover_data"
-
-
-def module_name(path: Path) -> str:
-    parts = path.relative_to(PACKAGE.parent).with_suffix("").parts
-    return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
-
-
-def import_graph() -> dict[str, set[str]]:
-    """module -> the package modules it imports anywhere in its text (`from a import b` counts a.b when b is a
-    module). The package root (premover_data/__init__.py: its version) is left out."""
-    modules = {module_name(p): p for p in PACKAGE.rglob("*.py")}
-    graph: dict[str, set[str]] = {}
-    for name, path in modules.items():
-        found = set()
-        for node in ast.walk(ast.parse(path.read_text())):
-            if isinstance(node, ast.ImportFrom) and node.module:
-                found |= {node.module} | {f"{node.module}.{a.name}" for a in node.names}
-            elif isinstance(node, ast.Import):
-                found |= {a.name for a in node.names}
-        graph[name] = {m for m in found if m in modules and m not in (name, "premover_data")}
-    return graph
 
 
 def cycles(graph: dict[str, set[str]]) -> list[list[str]]:
@@ -67,57 +51,52 @@ def test_no_module_over_400_lines():
     assert long == {}
 
 
-# the package modules each command runs (its closure is followed); api.py and cli/ are listed, not followed (they
-# import every stage)
-COMMAND_MODULES = {"demos": ["stages.demos"], "replay": ["stages.replay"], "prefixes": ["stages.prefixes"],
-                   "backbone": ["backbones.tiny", "backbones.actions", "sources.libero", "stages.outputs"],
-                   "cache-hidden": ["stages.cache_hidden"], "train-heads": ["stages.train_heads"], "evaluate": ["stages.evaluate"],
-                   "rollout": ["stages.rollout"], "verify": ["manifest", "stages.outputs"],
-                   "show": ["show", "stages.outputs"],
-                   "speech": ["stages.speech"]}
-PACKAGES = {"artifacts", "backbones", "cli", "executors", "heads", "language", "rollout", "sim", "sources", "speech",
-            "stages", "transforms"}
+def test_every_dvc_stage_depends_on_exactly_the_code_its_commands_run():
+    """A stage's code dependencies are the import closure of the commands on its cmd line (pipeline.py), no more and
+    no less: a change anywhere in that code re-runs it, a change elsewhere (cli/, api.py, another stage) does not."""
+    from premover_data.pipeline import code_dependencies, dvc_files, dvc_stages
+
+    for dvc_file in dvc_files(PACKAGE.parent):
+        for name, commands, deps in dvc_stages(dvc_file):
+            assert deps == code_dependencies(commands), (dvc_file, name, "scripts/dvc_deps.py writes them")
+            assert not {"premover_data/cli", "premover_data/api.py"} & set(deps)
 
 
-def code_dependencies(commands: list[str]) -> list[str]:
-    """The premover_data paths (a subpackage's folder, else the module's file) that the commands' code is in."""
-    graph = import_graph()
-    seen, todo = set(), [f"premover_data.{m}" for c in commands for m in COMMAND_MODULES[c]]
-    while todo:
-        module = todo.pop()
-        if module not in seen:
-            seen.add(module)
-            todo += graph[module]
-    paths = {"premover_data/api.py", "premover_data/cli"}
-    for module in seen:
-        parts = module.split(".")[1:]
-        if parts[0] in PACKAGES and not (parts[0] == "stages" and len(parts) > 1):
-            paths.add(f"premover_data/{parts[0]}")
-        else:
-            paths.add("premover_data/" + "/".join(parts) + ("/__init__.py" if module + ".__init__" in graph
-                                                              else ".py"))
-    return sorted(paths)
+def test_code_dependencies_follow_imports_inside_functions_and_name_folders():
+    from premover_data.pipeline import code_dependencies
+
+    heads = code_dependencies(["train-heads"])
+    assert "premover_data/heads" in heads and "premover_data/stages/train_heads.py" in heads
+    assert "premover_data/__init__.py" in heads  # the version and the numeric floor, run by every process
+    assert "premover_data/stages/replay.py" not in heads and "premover_data/rollout" not in heads
+    assert "premover_data/sim" in code_dependencies(["replay"])  # imported inside functions only
+    with pytest.raises(ConfigError, match=r"^'train-head' is not a pipeline command \(did you mean train-heads"):
+        code_dependencies(["train-head"])
 
 
-def dvc_stages():
-    import yaml
+def test_the_heads_code_sha256_is_the_digest_of_the_code_dvc_hashes_for_train_heads(tmp_path):
+    from premover_data.code_deps import files_sha256
+    from premover_data.pipeline import code_dependencies
+    from premover_data.stages.train_heads import code_sha256
 
-    root = PACKAGE.parent
-    for dvc_file in (root / "dvc.yaml", *sorted(root.glob("pipelines/*/dvc.yaml"))):
-        for name, stage in yaml.safe_load(dvc_file.read_text())["stages"].items():
-            stage = stage.get("do", stage)
-            commands = [part.split()[1] for part in str(stage["cmd"]).split("&&")]
-            prefix = "" if dvc_file.parent == root else "../../"
-            code = [d[len(prefix):] for d in stage["deps"] if d.startswith(prefix + "premover_data")]
-            yield dvc_file, name, commands, code
+    assert code_sha256() == files_sha256(code_dependencies(["train-heads"]))
+    assert code_sha256() != files_sha256([*code_dependencies(["train-heads"]), "premover_data/cli"])
 
 
-def test_every_dvc_stage_depends_on_all_the_code_its_commands_import():
-    """A stage's code dependencies cover the import closure of what its commands run (the command line's cli/ and
-    api.py included): a change anywhere in that code re-runs it."""
-    for dvc_file, name, commands, deps in dvc_stages():
-        missing = sorted(set(code_dependencies(commands)) - set(deps))
-        assert missing == [], (dvc_file, name, "scripts/dvc_deps.py adds them")
+def test_every_registered_command_is_a_command_of_the_cli():
+    from premover_data.cli.app import app, show_app
+    from premover_data.pipeline import COMMANDS
+
+    names = {c.name or c.callback.__name__.replace("_", "-") for c in app.registered_commands}
+    assert set(COMMANDS) - {"show"} <= names and show_app.registered_commands
+
+
+def test_api_only_builds_and_runs_a_stage():
+    """api.py is in no stage's dependencies, so it holds no logic: no branch, loop, try or with in it."""
+    tree = ast.parse((PACKAGE / "api.py").read_text())
+    logic = [f"api.py:{node.lineno}" for node in ast.walk(tree)
+             if isinstance(node, (ast.If, ast.For, ast.While, ast.Try, ast.With, ast.IfExp))]
+    assert logic == []
 
 
 def test_no_branch_on_a_benchmarks_name_outside_the_registry():
@@ -132,6 +111,23 @@ def test_no_branch_on_a_benchmarks_name_outside_the_registry():
              for n, line in enumerate(p.read_text().splitlines(), 1) if branch.search(line.split("#")[0])]
     assert found == []
     assert branch.search('if demo.benchmark == "libero":') and branch.search("if simulator == Simulator.vla_arena:")
+
+
+def test_no_test_of_a_delivery_kind_outside_its_class():
+    """What differs between deliveries is asked of the delivery (rollout/delivery.py's registered classes), never
+    by comparing its name or unit."""
+    import re
+
+    from premover_data.rollout.delivery import DELIVERIES
+
+    names = "|".join(DELIVERIES)
+    test = re.compile(rf"""(==|!=|\bin\b) *[(\[]?["']({names})["']|["']({names})["'] *(==|!=|\bin\b)""")
+    found = [f"{p.relative_to(PACKAGE)}:{n}" for p in PACKAGE.rglob("*.py")
+             if p.relative_to(PACKAGE).as_posix() != "rollout/delivery.py"
+             for n, line in enumerate(p.read_text().splitlines(), 1) if test.search(line.split("#")[0])]
+    assert found == []
+    assert test.search('if kind == "hypotheses":') and set(DELIVERIES) == {"tokens", "typing", "speaking",
+                                                                          "schedule", "hypotheses"}
 
 
 def test_every_benchmark_entry_answers_for_its_suites():

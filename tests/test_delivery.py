@@ -8,8 +8,8 @@ import pytest
 
 from premover_data.errors import ConfigError
 from premover_data.rollout.clock import Gate, Protocol, StreamingClock
-from premover_data.rollout.delivery import Delivery, WordClock
-from premover_data.rollout.episode import prompt_prefixes, start_points
+from premover_data.rollout.delivery import Delivery, WordClock, token_prefixes, word_prefixes
+from premover_data.rollout.episode import start_points
 
 INSTRUCTION = "pick up the black bowl between the plate and the ramekin and place it on the plate"  # 17 words
 
@@ -49,6 +49,7 @@ def test_speaking_at_150_wpm_and_the_token_clock_unchanged():
     ("speaking:-3", "speaking takes a positive rate"),
     ("tokens:12", "one of tokens, typing:WPM, speaking:WPM, schedule:FILE"),
     ("whisper", "one of tokens"),
+    ("speakin:150", r"one of tokens, .*hypotheses:FILE \(did you mean speaking\?\)$"),
 ])
 def test_a_bad_delivery_is_one_line(text, message):
     with pytest.raises(ConfigError, match=f"^--delivery {text}: .*{message}"):
@@ -96,11 +97,11 @@ def test_where_the_fixed_fractions_and_the_noun_triggered_protocol_start():
     referent rules' emergence of task 0's bowl) are visible whole, in words and in tokens."""
     from premover_data.backbones.tokenizer import SplintrGemma
 
-    words = prompt_prefixes(INSTRUCTION, None, "words")
+    words = word_prefixes(INSTRUCTION)
     assert words[0] == "" and words[5] == "pick up the black bowl" and len(words) == 18
     assert [start_units(Protocol(f"fixed:{n}"), words, None) for n in (0, 25, 50, 75, 100)] == [0, 5, 9, 13, 17]
     assert start_units(Protocol.noun, words, 5) == 5 and start_units(Protocol.full, words, 5) is None
-    tokens = prompt_prefixes(INSTRUCTION, SplintrGemma())
+    tokens = token_prefixes(INSTRUCTION, SplintrGemma())
     k = start_units(Protocol.noun, tokens, 5)
     assert tokens[k] == "pick up the black bowl" and not tokens[k - 1].endswith("bowl")
     gate = Gate(Protocol.fixed_50, Delivery.parse("typing:50").clock(INSTRUCTION, 0, 12),
@@ -135,12 +136,12 @@ def test_noun_triggered_starts_where_the_growing_prefix_first_names_the_target_o
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", ReferentWarning)
             named_at = task.named_at
-        words = prompt_prefixes(task.instruction, None, "words")
+        words = word_prefixes(task.instruction)
         online = next(k for k, text in enumerate(words) if text and find_referent(text, manipulated))
         assert start_units(Protocol.noun, words, named_at) == named_at >= online, task.name
         if online < named_at:
             earlier[task.name] = " ".join(words[named_at].split()[online:])
-        tokens = prompt_prefixes(task.instruction, tokenizer)
+        tokens = token_prefixes(task.instruction, tokenizer)
         k = start_units(Protocol.noun, tokens, named_at)
         named = words[named_at].split()
         assert tokens[k].split()[:named_at] == named, task.name

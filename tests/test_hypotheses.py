@@ -1,4 +1,4 @@
-"""A streaming recogniser's hypotheses as what the policy sees (issue #34): what a hypothesis conveys of the
+"""A streaming recogniser's hypotheses as what the policy sees: what a hypothesis conveys of the
 instruction (language/hypotheses.py), the rollout's `hypotheses:FILE` delivery (each check shows the latest
 hypothesis, revisions included: a prefix can shrink), the commit record (a commit on a hypothesis the recogniser
 later revised), and training prefixes drawn from hypotheses with labels computed on what they convey."""

@@ -3,6 +3,7 @@ and `--params FILE:SECTION` gives a params.yaml section as the defaults of those
 
 from __future__ import annotations
 
+import re
 import shlex
 from dataclasses import MISSING, fields
 from pathlib import Path
@@ -123,3 +124,24 @@ def test_every_dvc_stage_section_is_parameters_of_its_command(folder, command, a
     stage = next(s for s in yaml.safe_load((folder / "dvc.yaml").read_text())["stages"].values()
                  if f"premover-data {command} " in str(s.get("cmd", "")) and f"{file}:{section}" in str(s["cmd"]))
     assert section in stage["params"]
+
+
+@pytest.mark.parametrize("folder, command, args", list(stage_commands()))
+def test_no_params_key_restates_the_default_of_its_option(folder, command, args, monkeypatch, tmp_path):
+    """params.yaml holds only what departs from the code's defaults (a key equal to one restates the code, and goes
+    stale when the default changes); the keys a dvc.yaml writes into a command line (${section.key}) are excepted,
+    since the line needs them."""
+    monkeypatch.chdir(folder)
+    file, section = args[args.index("--params") + 1].split(":")
+    interpolated = set(re.findall(r"\$\{(\w+)\.(\w+)", Path("dvc.yaml").read_text()))
+    same = {key: value for key, value in yaml.safe_load(Path(file).read_text())[section].items()
+            if (section, key) not in interpolated and given_alone(command, section, key, value, tmp_path) is None}
+    assert same == {}, f"{folder.name}/{file}: {section}: the defaults restated"
+
+
+def given_alone(command: str, section: str, key: str, value, tmp_path: Path):
+    """The options a params.yaml section holding only `key` changes from the command's defaults (None: none)."""
+    (tmp_path / "one.yaml").write_text(yaml.safe_dump({section: {key: value}}))
+    base = parse(command, [])
+    one = parse(command, ["--params", f"{tmp_path / 'one.yaml'}:{section}"])
+    return {k: v for k, v in one.items() if k != "params" and v != base[k]} or None

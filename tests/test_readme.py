@@ -1,6 +1,7 @@
-"""The README against the program: every command line it quotes names a command that exists with options that
-exist, every option it mentions is one of the program's (or of the other tools it names), and its Python example
-runs."""
+"""The README and the docs/ pages against the program: every command line they quote names a command that exists with
+options that exist, every option they mention is one of the program's (or of the other tools they name), every link
+resolves, the README's Python example runs; the README stays a ten-minute read, and none of them cites an issue
+number or a commit id."""
 
 import re
 from pathlib import Path
@@ -10,8 +11,11 @@ import typer.main
 
 from premover_data.cli.app import app
 
-README = (Path(__file__).resolve().parents[1] / "README.md").read_text(encoding="utf-8")
 REPO = Path(__file__).resolve().parents[1]
+README = (REPO / "README.md").read_text(encoding="utf-8")
+PAGES = {path.relative_to(REPO).as_posix(): path.read_text(encoding="utf-8")
+         for path in (REPO / "README.md", *sorted((REPO / "docs").glob("*.md")))}
+SCALE = PAGES["docs/scale.md"]
 GLOBAL = {"--help", "--debug", "--version"}
 # options of the other tools the README quotes (ray start, ray get-auth-token, lerobot-eval, pytest); the
 # benchmarks' and scripts' are read
@@ -57,9 +61,10 @@ def blocks(section: str) -> list[str]:
 
 
 def quoted_lines() -> list[str]:
-    """Every `premover-data ...` the README quotes, in inline code or in a code block."""
-    inline = re.findall(r"`(premover-data [^`]*)`", README)
-    blocks = [line.strip() for block in re.findall(r"```[a-z]*\n(.*?)```", README, re.S)
+    """Every `premover-data ...` the README and the docs quote, in inline code or in a code block."""
+    text = "\n".join(PAGES.values())
+    inline = re.findall(r"`(premover-data [^`]*)`", text)
+    blocks = [line.strip() for block in re.findall(r"```[a-z]*\n(.*?)```", text, re.S)
               for line in block.splitlines() if line.strip().startswith("premover-data ")]
     return inline + blocks
 
@@ -84,9 +89,9 @@ def test_every_option_the_readme_mentions_is_an_option_of_what_it_is_said_of():
     a command or script the same paragraph or list item names, or a tool the README quotes; only where nothing is
     named can it be any command's."""
     known, scripts = commands(), script_options()
-    text = re.sub(r"```.*?```", "", README, flags=re.S)  # code blocks: the quoted-lines test
     wrong = []
-    for section in re.split(r"\n(?=#{2,3} )", text):
+    for section in (part for page in PAGES.values()  # code blocks: the quoted-lines test
+                    for part in re.split(r"\n(?=#{2,3} )", re.sub(r"```.*?```", "", page, flags=re.S))):
         title = section.splitlines()[0]
         home = re.search(r"`premover-data ([a-z-]+)`", title)
         home = home.group(1) if home and home.group(1) in known else None
@@ -114,6 +119,34 @@ def test_the_readme_names_the_paper_by_title_and_arxiv_id_not_by_a_path_no_clone
     assert "../shared" not in README.split("## Two commands")[0] and "premover-paper.tex" not in README
 
 
+def test_every_link_resolves_and_the_readme_links_every_page():
+    """A relative link of the README or a page names a file of the checkout (an anchor after # aside); the README
+    links every docs/ page, and every page links back."""
+    broken = [f"{name}: {target}" for name, text in PAGES.items()
+              for target in re.findall(r"\]\(([^)\s]+)\)", text)
+              if not re.match(r"[a-z]+://", target) and not ((REPO / name).parent / target.split("#")[0]).exists()]
+    assert broken == []
+    linked = set(re.findall(r"\]\((docs/[\w.-]+\.md)\)", README))
+    assert linked == set(PAGES) - {"README.md"}
+    assert all("](../README.md)" in text for name, text in PAGES.items() if name != "README.md")
+
+
+def test_the_readme_is_a_ten_minute_read():
+    assert len(README.splitlines()) <= 300
+
+
+def test_no_issue_number_or_commit_id_in_the_readme_the_docs_or_the_code():
+    """A user cannot follow the team's issue numbers or commit ids; the README, the docs and the package say what
+    they mean instead. Another project's are cited with the project (owner/name) just before them."""
+    code = {p.relative_to(REPO).as_posix(): p.read_text(encoding="utf-8")
+            for p in (REPO / "premover_data").rglob("*") if p.suffix in (".py", ".yaml", ".md")}
+    citation = re.compile(r"(?i)\bissues? #?\d+\b|(?<![\w/-])#\d{1,4}\b|\b(?:commit|at) [0-9a-f]{7,40}\b")
+    cited = [f"{name}: {m.group(0)}" for name, text in {**PAGES, **code}.items() for m in citation.finditer(text)
+             if not re.search(r"\b[A-Za-z][\w-]+/[A-Za-z][\w.-]+\b", text[max(0, m.start() - 40):m.start()])]
+    assert cited == []
+    assert citation.search("see issue #34") and citation.search("made at 4ce6865")
+
+
 def test_the_python_example_runs(replayed, cached, tmp_path, monkeypatch, capsys):
     block = re.search(r"```python\n(.*?)```", README, re.S).group(1)
     (tmp_path / "data").mkdir()
@@ -132,7 +165,7 @@ def test_the_scale_tables_are_what_scale_py_prints():
 
     printed = subprocess.run([sys.executable, str(REPO / "benchmarks" / "scale.py")], capture_output=True, text=True,
                              check=True).stdout.strip()
-    held = README.split("<!-- scale:begin -->\n")[1].split("\n<!-- scale:end -->")[0]
+    held = SCALE.split("<!-- scale:begin -->\n")[1].split("\n<!-- scale:end -->")[0]
     assert held == printed
     assert "| LIBERO, 4 suites | 40 | 720 |" in held  # 40 files, 18 demos each (10 train, 5 calibration, 3)
 
@@ -149,7 +182,7 @@ def test_the_scale_tables_numbers_follow_from_what_they_rest_on():
 
     means = {"libero_spatial": 53229 / 434, "libero_object": 67309 / 457, "libero_goal": 52895 / 433,
              "libero_10": 104280 / 388}
-    held = README.split("<!-- scale:begin -->\n")[1].split("\n<!-- scale:end -->")[0]
+    held = SCALE.split("<!-- scale:begin -->\n")[1].split("\n<!-- scale:end -->")[0]
     for name, label in (("libero", "LIBERO, 4 suites"), ("vla_arena", "VLA-Arena, level 1")):
         manifest = yaml.safe_load((REPO / "manifests" / f"{name}.yaml").read_text())
         params = yaml.safe_load((REPO / "pipelines" / name / "params.yaml").read_text())
@@ -157,7 +190,7 @@ def test_the_scale_tables_numbers_follow_from_what_they_rest_on():
         per_file = sum(min(last, 49) - first + 1 for first, last in (split["train"], split["calibration"])) + min(
             split["evaluation"][1] - split["evaluation"][0] + 1, 3)
         files = [f["path"] for f in manifest["files"]]
-        stride = params["replay"]["frame_stride"]
+        stride = params["replay"].get("frame_stride", 4)  # params.yaml holds only what departs from the default
         frames = sum(per_file * math.ceil(means.get(f.split("/")[0], 150.0) / stride) for f in files)
         pairs = 4 * frames
         rollout = params["rollout"]

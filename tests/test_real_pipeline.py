@@ -2,7 +2,7 @@
 files of two suites, made by the project, under the pipeline's data root; `dvc repro` to the rollout.
 
 The pipeline runs in a copy of the repository's layout (the package, the tracked manifest, the pipeline folder), so
-the test neither needs nor touches the checkout's own data; only params.yaml is made small (README: "A few
+the test neither needs nor touches the checkout's own data; only params.yaml is made small (docs/real-data.md: "A few
 files")."""
 
 import json
@@ -48,7 +48,7 @@ def subset(tmp_path_factory):
 
 
 def small_params(folder: Path, backbone: Path) -> None:
-    """The shipped params.yaml with the sizes of a test: what the README's "A few files" recipe edits."""
+    """The shipped params.yaml with the sizes of a test: what the "A few files" recipe of docs/real-data.md edits."""
     path = folder / "params.yaml"
     params = yaml.safe_load(path.read_text())
     params["replay"].update(frame_stride=10, workers=1)
@@ -67,7 +67,7 @@ def small_params(folder: Path, backbone: Path) -> None:
         tasks="0", max_steps=4, episodes="15", protocols="full,premover", seeds="0,1")
     # the rate sweep (Figure 6) at two rates, and its plot
     params["sweep"].update(tasks="0", max_steps=4, rates=[300, 600], seeds="0")
-    # the speech stage (issue #34) on one instruction, through the instructions' own language model
+    # the speech stage on one instruction, through the instructions' own language model
     params["speech"].update(suites="libero_spatial", tasks="0", language_model="instructions")
     path.write_text(yaml.safe_dump(params, sort_keys=False))
 

@@ -487,11 +487,11 @@ def test_observation_is_what_openpis_libero_client_sends():
 
 
 def test_prompt_prefixes_end_at_token_boundaries_of_openpis_cleaned_prompt(premover):
-    from premover_data.rollout.episode import prompt_prefixes
+    from premover_data.rollout.delivery import token_prefixes
 
     instruction = "pick_up the black bowl\nbetween the plate "
     openpi_cleaned = instruction.strip().replace("_", " ").replace("\n", " ")  # PaligemmaTokenizer.tokenize
-    prefixes = prompt_prefixes(instruction, premover.prefix.tokenizer)
+    prefixes = token_prefixes(instruction, premover.prefix.tokenizer)
     assert prefixes[0] == "" and prefixes[-1] == openpi_cleaned
     ids = premover.prefix.tokenizer.encode(openpi_cleaned, add_bos=False).ids
     assert len(prefixes) == len(ids) + 1

@@ -123,7 +123,7 @@ def test_with_the_whole_prompt_it_succeeds_and_the_loop_stops_at_the_environment
 def test_vla_arenas_simulator_agrees_on_success_and_termination(heads_file, backbone_dir):
     """The same scripted episode in VLA-Arena's simulator (its robosuite 1.5.1, its BDDL problem classes and success
     check, in its own process): it succeeds too, ending within a few steps of LIBERO's (the two controllers differ
-    by about a millimetre over a move: README, "VLA-Arena's simulator")."""
+    by about a millimetre over a move: docs/rollout.md, "VLA-Arena's simulator")."""
     from premover_data.benchmarks import SIMULATORS
     from premover_data.errors import ConfigError
 

@@ -110,10 +110,12 @@ def test_a_downstream_stage_refuses_an_unfinished_input(prefixes_copy, replayed,
 
 
 def test_every_dvc_stage_depends_on_the_code_it_runs_through():
-    shared = ["api.py", "stages/base.py", "schema.py", "artifacts", "io.py", "paths.py", "errors.py", "executors"]
-    own = {"demos": ["stages/demos.py", "sim", "sources"], "replay": ["stages/replay.py", "sim"],
-           "prefixes": ["stages/prefixes.py", "language"], "cache-hidden": ["stages/cache_hidden.py", "backbones"],
-           "train-heads": ["stages/train_heads.py", "heads"], "evaluate": ["stages/evaluate.py", "heads"]}
+    shared = ["stages/base.py", "artifacts", "io.py", "paths.py", "errors.py", "executors"]  # no api.py, no cli/
+    own = {"demos": ["stages/demos.py", "sim", "sources"], "replay": ["stages/replay.py", "sim", "schema.py"],
+           "prefixes": ["stages/prefixes.py", "language", "schema.py"],
+           "cache-hidden": ["stages/cache_hidden.py", "backbones", "schema.py"],
+           "train-heads": ["stages/train_heads.py", "heads", "schema.py"],
+           "evaluate": ["stages/evaluate.py", "heads", "schema.py"]}
     for dvc_file in (ROOT / "dvc.yaml", *sorted(ROOT.glob("pipelines/*/dvc.yaml"))):
         prefix = "" if dvc_file.parent == ROOT else "../../"
         for name, stage in yaml.safe_load(dvc_file.read_text())["stages"].items():

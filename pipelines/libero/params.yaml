@@ -1,34 +1,22 @@
-# The chain over the real LIBERO files you hold (any subset of manifests/libero.yaml: README, "A few files").
+# The chain over the real LIBERO files you hold (any subset of manifests/libero.yaml: docs/real-data.md, "A few files").
 # Paths are relative to this folder (pipelines/libero/). Run: cd pipelines/libero && dvc repro
 data:
   root: data/datasets  # LIBERO's download folder: <suite>/<task>_demo.hdf5 (a symlink to it works)
 replay:
-  resize: openpi  # as the checkpoint's prompt format: lerobot for a LeRobot-trained pi05
   splits: train,calibration,evaluation:3  # evaluation demos are rollout initial states; 3 per task for `evaluate`
-  frame_stride: 4
-  recipe: v2  # the revision's (premover_data/recipes.py; README, Recipes); v1: the first paper's
+  recipe: v2  # the revision's (premover_data/recipes.py; docs/recipes.md); v1: the first paper's
   workers: 8
-  executor: local  # or ray: a pool of Ray actors; RAY_ADDRESS=HEAD:PORT joins a cluster (README, Ray)
 prefixes:
-  instruction: policy
-  seed: 0
-  readiness: identified  # the label turns where the target is singled out of its look-alikes; named: the paper's
-  # literal rule (where its category is named)
   recipe: v2  # as replay's
 cache:
-  checkpoint: data/checkpoints/pi05_libero  # a LIBERO-finetuned pi05 folder (README, "Inputs"), or a hub id
-  layer: 12  # v1's one layer
+  checkpoint: data/checkpoints/pi05_libero  # a LIBERO-finetuned pi05 folder (docs/inputs.md), or a hub id
   recipe: v2  # as replay's
   layers: 6,9,12,15  # v2: the layers whose patch and token states are stored (every layer's pooled readiness
-  # inputs are): four, about 0.9 TB at full size, where all 18 are 3.6-4.4 TB (README, Scale); our choice
-  prompt_format: auto
+  # inputs are): four, about 0.9 TB at full size, where all 18 are 3.6-4.4 TB (docs/scale.md); our choice
   batch_size: 64
-  executor: local
 heads:  # the revision's recipe (Appendix A.3): one pass; v1's heads trained 10 epochs
   epochs: 1
   batch_size: 64
-  lr: 0.0001
-  seed: 0
 calibrate:  # Appendix A: alpha on the calibration episodes 10-14 of every task (the paper chose 0.2 over all of
   # LIBERO; here each suite chooses its own, from calibrate/<suite>/calibration.json)
   episodes: 10-14
@@ -55,7 +43,7 @@ table2:  # the revision's Table 2 (arXiv 2605.12160): both deliveries, four meth
     # the revision's replay of recorded recogniser word times (the speech stage's, at 150 WPM: Fair-Speech's
     # active-speech median); speaking:150 for its uniform stream instead
     - {name: speaking, delivery: "schedule:data/speech/schedule.json"}
-    # beyond the paper (issue #34): each check shows the recogniser's hypothesis then, revisions included
+    # beyond the paper: each check shows the recogniser's hypothesis then, revisions included
     - {name: hypotheses, delivery: "hypotheses:data/speech/hypotheses.json"}
   tasks: 0-9
   max_steps: 0  # openpi's limit for each suite
@@ -72,11 +60,7 @@ sweep:  # the revision's rate sweep (Figure 6): uniform text at each rate, Full-
   rates: [25, 50, 75, 100, 125, 150, 175, 200]
   protocols: full,premover
   seeds: 0,1,2
-speech:  # issue #34: every LIBERO instruction spoken and recognised (stages/speech.py)
-  suites: libero_spatial,libero_object,libero_goal,libero_10,libero_90
-  engine: flite  # Debian's; or espeak-ng
+speech:  # every LIBERO instruction spoken and recognised (stages/speech.py)
   voice: slt
-  wpm: 150.0  # the revision's speaking rate (Fair-Speech's active-speech median)
-  chunk_s: 0.1  # audio fed to the recogniser at a time
   language_model: instructions  # the benchmarks' instructions' trigrams: word error rate 0.04 over LIBERO's (a
-  # closed-domain bound, nearer the paper's faster-whisper); default: pocketsphinx's English model, 0.69 (README)
+  # closed-domain bound, nearer the paper's faster-whisper); default: pocketsphinx's English model, 0.69 (docs/speech.md)

@@ -9,16 +9,17 @@ stages:
     deps:
       - ../../manifests/vla_arena.yaml
       - ${data.root}
-      - ../../premover_data/manifest.py
-      - ../../premover_data/sources
-      - ../../premover_data/api.py
-      - ../../premover_data/io.py
-      - ../../premover_data/errors.py
-      - ../../premover_data/cli
+      - ../../premover_data/__init__.py
       - ../../premover_data/benchmarks.py
-      - ../../premover_data/sim
+      - ../../premover_data/errors.py
+      - ../../premover_data/io.py
+      - ../../premover_data/manifest.py
+      - ../../premover_data/numerics.py
       - ../../premover_data/paths.py
+      - ../../premover_data/sim
+      - ../../premover_data/sources
       - ../../premover_data/stages/outputs.py
+      - ../../premover_data/stages/verify.py
     params:
       - data
     outs:
@@ -29,27 +30,26 @@ stages:
       premover-data replay --params params.yaml:replay --manifest data/manifest.yaml --out data/frames
     deps:
       - data/manifest.yaml
-      - ../../premover_data/stages/replay.py
-      - ../../premover_data/sim
-      - ../../premover_data/sources
-      - ../../premover_data/api.py
-      - ../../premover_data/stages/base.py
-      - ../../premover_data/schema.py
+      - ../../premover_data/__init__.py
       - ../../premover_data/artifacts
-      - ../../premover_data/io.py
-      - ../../premover_data/paths.py
+      - ../../premover_data/benchmarks.py
       - ../../premover_data/errors.py
       - ../../premover_data/executors
-      - ../../premover_data/cli
+      - ../../premover_data/io.py
       - ../../premover_data/language
       - ../../premover_data/manifest.py
-      - ../../premover_data/parameters.py
-      - ../../premover_data/benchmarks.py
-      - ../../premover_data/transforms
-      - ../../premover_data/paper.py
-      - ../../premover_data/recipes.py
-      - ../../premover_data/stages/outputs.py
       - ../../premover_data/numerics.py
+      - ../../premover_data/paper.py
+      - ../../premover_data/parameters.py
+      - ../../premover_data/paths.py
+      - ../../premover_data/recipes.py
+      - ../../premover_data/schema.py
+      - ../../premover_data/sim
+      - ../../premover_data/sources
+      - ../../premover_data/stages/base.py
+      - ../../premover_data/stages/outputs.py
+      - ../../premover_data/stages/replay.py
+      - ../../premover_data/transforms
     params:
       - replay
     outs:
@@ -61,22 +61,21 @@ stages:
       premover-data prefixes data/frames --params params.yaml:prefixes --out data/prefixes
     deps:
       - data/frames
-      - ../../premover_data/stages/prefixes.py
-      - ../../premover_data/language
-      - ../../premover_data/api.py
-      - ../../premover_data/stages/base.py
-      - ../../premover_data/schema.py
+      - ../../premover_data/__init__.py
       - ../../premover_data/artifacts
-      - ../../premover_data/io.py
-      - ../../premover_data/paths.py
       - ../../premover_data/errors.py
       - ../../premover_data/executors
-      - ../../premover_data/cli
-      - ../../premover_data/parameters.py
-      - ../../premover_data/paper.py
-      - ../../premover_data/recipes.py
-      - ../../premover_data/stages/outputs.py
+      - ../../premover_data/io.py
+      - ../../premover_data/language
       - ../../premover_data/numerics.py
+      - ../../premover_data/paper.py
+      - ../../premover_data/parameters.py
+      - ../../premover_data/paths.py
+      - ../../premover_data/recipes.py
+      - ../../premover_data/schema.py
+      - ../../premover_data/stages/base.py
+      - ../../premover_data/stages/outputs.py
+      - ../../premover_data/stages/prefixes.py
     params:
       - prefixes
     outs:
@@ -88,27 +87,26 @@ stages:
     deps:
       - data/frames
       - data/prefixes
-      - ../../premover_data/stages/cache_hidden.py
-      - ../../premover_data/backbones
-      - ../../premover_data/api.py
-      - ../../premover_data/stages/base.py
-      - ../../premover_data/schema.py
+      - ../../premover_data/__init__.py
       - ../../premover_data/artifacts
-      - ../../premover_data/io.py
-      - ../../premover_data/paths.py
+      - ../../premover_data/backbones
+      - ../../premover_data/benchmarks.py
       - ../../premover_data/errors.py
       - ../../premover_data/executors
-      - ../../premover_data/cli
+      - ../../premover_data/io.py
       - ../../premover_data/manifest.py
-      - ../../premover_data/parameters.py
-      - ../../premover_data/sources
-      - ../../premover_data/benchmarks.py
-      - ../../premover_data/sim
-      - ../../premover_data/transforms
-      - ../../premover_data/paper.py
-      - ../../premover_data/recipes.py
-      - ../../premover_data/stages/outputs.py
       - ../../premover_data/numerics.py
+      - ../../premover_data/paper.py
+      - ../../premover_data/parameters.py
+      - ../../premover_data/paths.py
+      - ../../premover_data/recipes.py
+      - ../../premover_data/schema.py
+      - ../../premover_data/sim
+      - ../../premover_data/sources
+      - ../../premover_data/stages/base.py
+      - ../../premover_data/stages/cache_hidden.py
+      - ../../premover_data/stages/outputs.py
+      - ../../premover_data/transforms
     params:
       - cache
     outs:
@@ -122,26 +120,26 @@ stages:
     deps:
       - data/hidden
       - data/prefixes
-      - ../../premover_data/stages/train_heads.py
-      - ../../premover_data/heads
-      - ../../premover_data/api.py
-      - ../../premover_data/stages/base.py
-      - ../../premover_data/schema.py
+      - ../../premover_data/__init__.py
       - ../../premover_data/artifacts
-      - ../../premover_data/io.py
-      - ../../premover_data/paths.py
+      - ../../premover_data/benchmarks.py
+      - ../../premover_data/code_deps.py
       - ../../premover_data/errors.py
       - ../../premover_data/executors
-      - ../../premover_data/cli
+      - ../../premover_data/heads
+      - ../../premover_data/io.py
       - ../../premover_data/manifest.py
-      - ../../premover_data/parameters.py
-      - ../../premover_data/sources
-      - ../../premover_data/benchmarks.py
-      - ../../premover_data/sim
-      - ../../premover_data/paper.py
-      - ../../premover_data/recipes.py
-      - ../../premover_data/stages/outputs.py
       - ../../premover_data/numerics.py
+      - ../../premover_data/paper.py
+      - ../../premover_data/parameters.py
+      - ../../premover_data/paths.py
+      - ../../premover_data/recipes.py
+      - ../../premover_data/schema.py
+      - ../../premover_data/sim
+      - ../../premover_data/sources
+      - ../../premover_data/stages/base.py
+      - ../../premover_data/stages/outputs.py
+      - ../../premover_data/stages/train_heads.py
     params:
       - heads
     outs:
@@ -162,28 +160,26 @@ stages:
     deps:
       - data/heads/heads.safetensors
       - data/hidden
-      - ../../premover_data/stages/evaluate.py
-      - ../../premover_data/stages/train_heads.py
-      - ../../premover_data/heads
-      - ../../premover_data/show.py
-      - ../../premover_data/api.py
-      - ../../premover_data/stages/base.py
-      - ../../premover_data/schema.py
+      - ../../premover_data/__init__.py
       - ../../premover_data/artifacts
-      - ../../premover_data/io.py
-      - ../../premover_data/paths.py
+      - ../../premover_data/benchmarks.py
       - ../../premover_data/errors.py
       - ../../premover_data/executors
-      - ../../premover_data/cli
+      - ../../premover_data/heads
+      - ../../premover_data/io.py
       - ../../premover_data/manifest.py
-      - ../../premover_data/parameters.py
-      - ../../premover_data/sources
-      - ../../premover_data/benchmarks.py
-      - ../../premover_data/sim
-      - ../../premover_data/paper.py
-      - ../../premover_data/recipes.py
-      - ../../premover_data/stages/outputs.py
       - ../../premover_data/numerics.py
+      - ../../premover_data/paper.py
+      - ../../premover_data/parameters.py
+      - ../../premover_data/paths.py
+      - ../../premover_data/recipes.py
+      - ../../premover_data/schema.py
+      - ../../premover_data/show.py
+      - ../../premover_data/sim
+      - ../../premover_data/sources
+      - ../../premover_data/stages/base.py
+      - ../../premover_data/stages/evaluate.py
+      - ../../premover_data/stages/outputs.py
     metrics:
       - data/eval/metrics.json:
           cache: false
@@ -209,29 +205,28 @@ stages:
       deps:
         - data/heads/heads.safetensors
         - data/heads/config.json
-        - ../../premover_data/rollout
-        - ../../premover_data/stages/rollout.py
+        - ../../premover_data/__init__.py
+        - ../../premover_data/artifacts
         - ../../premover_data/backbones
+        - ../../premover_data/benchmarks.py
+        - ../../premover_data/errors.py
+        - ../../premover_data/executors
         - ../../premover_data/heads
+        - ../../premover_data/io.py
+        - ../../premover_data/language
+        - ../../premover_data/numerics.py
+        - ../../premover_data/paper.py
+        - ../../premover_data/parameters.py
+        - ../../premover_data/paths.py
+        - ../../premover_data/recipes.py
+        - ../../premover_data/rollout
+        - ../../premover_data/schema.py
         - ../../premover_data/sim
         - ../../premover_data/sources
-        - ../../premover_data/api.py
         - ../../premover_data/stages/base.py
-        - ../../premover_data/schema.py
-        - ../../premover_data/io.py
-        - ../../premover_data/executors
-        - ../../premover_data/artifacts
-        - ../../premover_data/cli
-        - ../../premover_data/errors.py
-        - ../../premover_data/paths.py
-        - ../../premover_data/parameters.py
-        - ../../premover_data/benchmarks.py
-        - ../../premover_data/paper.py
-        - ../../premover_data/transforms
-        - ../../premover_data/recipes.py
-        - ../../premover_data/language
         - ../../premover_data/stages/outputs.py
-        - ../../premover_data/numerics.py
+        - ../../premover_data/stages/rollout.py
+        - ../../premover_data/transforms
       params:
         - rollout
       outs:
@@ -261,29 +256,28 @@ stages:
         - data/speech/schedule.json  # the speaking condition's (the speech stage's)
         - data/heads/heads.safetensors
         - data/heads/config.json
-        - ../../premover_data/rollout
-        - ../../premover_data/stages/rollout.py
+        - ../../premover_data/__init__.py
+        - ../../premover_data/artifacts
         - ../../premover_data/backbones
+        - ../../premover_data/benchmarks.py
+        - ../../premover_data/errors.py
+        - ../../premover_data/executors
         - ../../premover_data/heads
+        - ../../premover_data/io.py
+        - ../../premover_data/language
+        - ../../premover_data/numerics.py
+        - ../../premover_data/paper.py
+        - ../../premover_data/parameters.py
+        - ../../premover_data/paths.py
+        - ../../premover_data/recipes.py
+        - ../../premover_data/rollout
+        - ../../premover_data/schema.py
         - ../../premover_data/sim
         - ../../premover_data/sources
-        - ../../premover_data/api.py
         - ../../premover_data/stages/base.py
-        - ../../premover_data/schema.py
-        - ../../premover_data/io.py
-        - ../../premover_data/executors
-        - ../../premover_data/artifacts
-        - ../../premover_data/cli
-        - ../../premover_data/errors.py
-        - ../../premover_data/paths.py
-        - ../../premover_data/parameters.py
-        - ../../premover_data/benchmarks.py
-        - ../../premover_data/paper.py
-        - ../../premover_data/transforms
-        - ../../premover_data/recipes.py
-        - ../../premover_data/language
         - ../../premover_data/stages/outputs.py
-        - ../../premover_data/numerics.py
+        - ../../premover_data/stages/rollout.py
+        - ../../premover_data/transforms
       params:
         - table2
         - rollout.episodes
@@ -303,22 +297,20 @@ stages:
       metrics:  # mean +/- the seeds' standard deviation of success and wall-clock, and each seed's table
         - data/table2/${key}/metrics.json:
             cache: false
-  speech:  # issue #34: the rollout suites' level-1 instructions spoken at 150 WPM and recognised as a stream;
+  speech:  # the rollout suites' level-1 instructions spoken at 150 WPM and recognised as a stream;
     # schedule.json is their recognised word times, for `--delivery schedule:data/speech/schedule.json` (table2's),
     # hypotheses.json every hypothesis as it was made, for `--delivery hypotheses:data/speech/hypotheses.json`
     cmd: premover-data speech --params params.yaml:speech --out data/speech
     deps:
-      - ../../premover_data/stages/speech.py
-      - ../../premover_data/speech
-      - ../../premover_data/api.py
+      - ../../premover_data/__init__.py
       - ../../premover_data/artifacts
       - ../../premover_data/backbones
       - ../../premover_data/benchmarks.py
-      - ../../premover_data/cli
       - ../../premover_data/errors.py
       - ../../premover_data/executors
       - ../../premover_data/io.py
       - ../../premover_data/language
+      - ../../premover_data/numerics.py
       - ../../premover_data/paper.py
       - ../../premover_data/parameters.py
       - ../../premover_data/paths.py
@@ -327,10 +319,11 @@ stages:
       - ../../premover_data/schema.py
       - ../../premover_data/sim
       - ../../premover_data/sources
+      - ../../premover_data/speech
       - ../../premover_data/stages/base.py
-      - ../../premover_data/transforms
       - ../../premover_data/stages/outputs.py
-      - ../../premover_data/numerics.py
+      - ../../premover_data/stages/speech.py
+      - ../../premover_data/transforms
     params:
       - speech
     outs:

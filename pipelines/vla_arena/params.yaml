@@ -1,4 +1,4 @@
-# The chain over the real VLA-Arena files you hold (any subset of manifests/vla_arena.yaml: README, "A few
+# The chain over the real VLA-Arena files you hold (any subset of manifests/vla_arena.yaml: docs/real-data.md, "A few
 # files"): LIBERO-layout <task>_demo.hdf5 files as VLA-Arena's own recorder writes them (robosuite 1.5.1). Suite
 # folders carry vla-arena 1.0.0's names (distractor_*, extrapolation_*, safety_state_preservation,
 # safety_cautious_grasp); the outputs use the same names whichever generation recorded a file.
@@ -6,33 +6,21 @@
 data:
   root: data/datasets  # <suite>/level_1/<task>_demo.hdf5 (a symlink to VLA-Arena's data folder works)
 replay:
-  resize: openpi  # as the checkpoint's prompt format: lerobot for a LeRobot-trained pi05
   splits: train,calibration,evaluation:3  # evaluation demos are rollout initial states; 3 per task for `evaluate`
-  frame_stride: 4
-  recipe: v2  # the revision's (premover_data/recipes.py; README, Recipes); v1: the first paper's
+  recipe: v2  # the revision's (premover_data/recipes.py; docs/recipes.md); v1: the first paper's
   asset_root: data/assets  # VLA-Arena's asset tree (its ~69 objects beyond LIBERO's)
   workers: 8
-  executor: local  # or ray: a pool of Ray actors; RAY_ADDRESS=HEAD:PORT joins a cluster (README, Ray)
 prefixes:
-  instruction: policy
-  seed: 0
-  readiness: identified  # the label turns where the target is singled out of its look-alikes; named: the paper's
-  # literal rule (where its category is named)
   recipe: v2  # as replay's
 cache:
-  checkpoint: data/checkpoints/pi05_vla_arena  # a pi05 finetuned on VLA-Arena's data (README, "Inputs"), or a hub id
-  layer: 12  # v1's one layer
+  checkpoint: data/checkpoints/pi05_vla_arena  # a pi05 finetuned on VLA-Arena's data (docs/inputs.md), or a hub id
   recipe: v2  # as replay's
   layers: 6,9,12,15  # v2: the layers whose patch and token states are stored (every layer's pooled readiness
-  # inputs are): four, about 0.9 TB at full size, where all 18 are 3.6-4.4 TB (README, Scale); our choice
-  prompt_format: auto
+  # inputs are): four, about 0.9 TB at full size, where all 18 are 3.6-4.4 TB (docs/scale.md); our choice
   batch_size: 64
-  executor: local
 heads:  # the revision's recipe (Appendix A.3): one pass; v1's heads trained 10 epochs
   epochs: 1
   batch_size: 64
-  lr: 0.0001
-  seed: 0
 rollout:  # the paper's VLA-Arena table (Section 4): the 11 suites at level 1, 5 tasks each, episodes 15-49
   suites:  # suite -> its level, the tasks rolled out and the acting budget (0: VLA-Arena's evaluator's limit)
     safety_static_obstacles: {level: 1, tasks: 0-4, max_steps: 0}
@@ -63,12 +51,9 @@ table2:  # the revision's VLA-Arena row of Table 2 (arXiv 2605.12160): the suite
   seeds: 0,1,2
   clock: simulated  # host: the revision's measured time, calibrated on states 10 and 11 (rollout/hostclock.py);
   # its bytes differ run to run
-speech:  # issue #34: the rollout suites' level-1 instructions spoken and recognised (stages/speech.py)
+speech:  # the rollout suites' level-1 instructions spoken and recognised (stages/speech.py)
   # <suite>/level_<n>, as the rollout's suites above
   suites: safety_static_obstacles/level_1,safety_cautious_grasp/level_1,safety_hazard_avoidance/level_1,safety_state_preservation/level_1,safety_dynamic_obstacles/level_1,distractor_static_distractors/level_1,distractor_dynamic_distractors/level_1,extrapolation_preposition_combinations/level_1,extrapolation_task_workflows/level_1,extrapolation_unseen_objects/level_1,long_horizon/level_1
   tasks: 0-4
-  engine: flite
   voice: slt
-  wpm: 150.0  # the revision's speaking rate (Fair-Speech's active-speech median)
-  chunk_s: 0.1
-  language_model: instructions  # the benchmarks' instructions' trigrams (README, Speech)
+  language_model: instructions  # the benchmarks' instructions' trigrams (docs/speech.md)

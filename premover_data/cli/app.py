@@ -16,6 +16,7 @@ from premover_data.errors import EXIT_REJECTED, EXIT_USAGE, PremoverError
 from premover_data.executors import Jobs
 from premover_data.manifest import GOOD
 from premover_data.parameters import SEED_HELP
+from premover_data.pipeline import FOLDERS
 from premover_data.stages.cache_hidden import CacheConfig
 from premover_data.stages.demos import DemosConfig
 from premover_data.stages.evaluate import EvaluateConfig
@@ -82,7 +83,7 @@ def main_options(
 
 @app.command()
 @derive(config=DemosConfig, jobs=Jobs)
-def demos(out: Out = Path("data/demos"), force: Force = False, *, config: DemosConfig, jobs: Jobs) -> None:
+def demos(out: Out = FOLDERS["demos"], force: Force = False, *, config: DemosConfig, jobs: Jobs) -> None:
     """Synthesize demos in real LIBERO scenes with a scripted grasp-and-lift policy.
 
     Writes OUT/<suite>/<task>_demo.hdf5 in the released LIBERO layout, OUT/manifest.yaml (sizes, sha256, split)
@@ -98,8 +99,8 @@ def demos(out: Out = Path("data/demos"), force: Force = False, *, config: DemosC
 def replay(
     files: Annotated[Optional[list[Path]], typer.Argument(help="Demo HDF5 files; default: the manifest's.")] = None,
     manifest: Annotated[Optional[Path], typer.Option(help="Manifest of inputs and split rule (used when no FILES "
-                                                         "are given).")] = Path("data/demos/manifest.yaml"),
-    out: Out = Path("data/frames"),
+                                                         "are given).")] = FOLDERS["demos"] / "manifest.yaml",
+    out: Out = FOLDERS["frames"],
     force: Force = False,
     *, config: ReplayConfig, jobs: Jobs,
 ) -> None:
@@ -119,8 +120,8 @@ def replay(
 @app.command()
 @derive(config=PrefixesConfig, jobs=Jobs)
 def prefixes(
-    frames: Annotated[Path, typer.Argument(help="A replay output folder.")] = Path("data/frames"),
-    out: Out = Path("data/prefixes"),
+    frames: Annotated[Path, typer.Argument(help="A replay output folder.")] = FOLDERS["frames"],
+    out: Out = FOLDERS["prefixes"],
     force: Force = False,
     *, config: PrefixesConfig, jobs: Jobs,
 ) -> None:
@@ -139,9 +140,9 @@ def prefixes(
 @app.command("cache-hidden")
 @derive(config=CacheConfig, jobs=Jobs)
 def cache_hidden(
-    frames: Annotated[Path, typer.Argument(help="A replay output folder.")] = Path("data/frames"),
-    prefixes: Annotated[Path, typer.Argument(help="A prefixes output folder.")] = Path("data/prefixes"),
-    out: Out = Path("data/hidden"),
+    frames: Annotated[Path, typer.Argument(help="A replay output folder.")] = FOLDERS["frames"],
+    prefixes: Annotated[Path, typer.Argument(help="A prefixes output folder.")] = FOLDERS["prefixes"],
+    out: Out = FOLDERS["hidden"],
     force: Force = False,
     *, config: CacheConfig, jobs: Jobs,
 ) -> None:
@@ -160,10 +161,10 @@ def cache_hidden(
 @app.command("train-heads")
 @derive(config=TrainConfig)
 def train_heads(
-    hidden: Annotated[Path, typer.Argument(help="A cache-hidden output folder.")] = Path("data/hidden"),
+    hidden: Annotated[Path, typer.Argument(help="A cache-hidden output folder.")] = FOLDERS["hidden"],
     frames: Annotated[Path, typer.Argument(help="The replay output the cache was built from (target masks).")] = Path(
         "data/frames"),
-    out: Out = Path("data/heads"),
+    out: Out = FOLDERS["heads"],
     prefixes: Annotated[Path | None, typer.Option(
         help="Recipe v2: the prefixes folder the cache was built from (what each prefix identifies).")] = None,
     force: Force = False,
@@ -186,11 +187,11 @@ def train_heads(
 def evaluate(
     heads: Annotated[Path, typer.Argument(help="heads.safetensors from train-heads.")] = Path(
         "data/heads/heads.safetensors"),
-    hidden: Annotated[Path, typer.Argument(help="The cache-hidden folder.")] = Path("data/hidden"),
-    frames: Annotated[Path, typer.Argument(help="The replay folder (masks, images).")] = Path("data/frames"),
+    hidden: Annotated[Path, typer.Argument(help="The cache-hidden folder.")] = FOLDERS["hidden"],
+    frames: Annotated[Path, typer.Argument(help="The replay folder (masks, images).")] = FOLDERS["frames"],
     prefixes: Annotated[Path, typer.Argument(help="The prefixes folder (word counts, emergence).")] = Path(
         "data/prefixes"),
-    out: Out = Path("data/eval"),
+    out: Out = FOLDERS["eval"],
     force: Force = False,
     *, config: EvaluateConfig,
 ) -> None:
@@ -208,8 +209,8 @@ def evaluate(
 @derive(config=RolloutConfig, jobs=Jobs)
 def rollout(
     heads: Annotated[Path, typer.Argument(help="heads.safetensors from train-heads (its config.json beside it).")] = (
-        Path("data/heads/heads.safetensors")),
-    out: Out = Path("data/rollout"),
+        FOLDERS["heads"] / "heads.safetensors"),
+    out: Out = FOLDERS["rollout"],
     force: Force = False,
     *, config: RolloutConfig, jobs: Jobs,
 ) -> None:
@@ -229,7 +230,7 @@ def rollout(
 
 @app.command()
 @derive(config=SpeechConfig, jobs=Jobs)
-def speech(out: Out = Path("data/speech"), force: Force = False, *, config: SpeechConfig, jobs: Jobs) -> None:
+def speech(out: Out = FOLDERS["speech"], force: Force = False, *, config: SpeechConfig, jobs: Jobs) -> None:
     """Speak every instruction of the chosen suites at --wpm (flite or espeak-ng) and recognise it as a stream
     (pocketsphinx, in --chunk-s chunks): OUT/data/shard-NNNNN.parquet (per instruction: the audio's checksum and
     measured rate, every partial hypothesis with its time, the final words' times, the transcript and its word error
@@ -243,7 +244,7 @@ def speech(out: Out = Path("data/speech"), force: Force = False, *, config: Spee
 @app.command()
 @derive()
 def backbone(
-    out: Out = Path("data/backbone"),
+    out: Out = FOLDERS["backbone"],
     force: Force = False,
     seed: Annotated[int, typer.Option(help=SEED_HELP)] = 0,
     demos: Annotated[Optional[Path], typer.Option(
@@ -327,7 +328,7 @@ def inspect(
 
 @show_app.command("frames")
 def show_frames(
-    frames: Annotated[Path, typer.Argument(help="A replay output folder.")] = Path("data/frames"),
+    frames: Annotated[Path, typer.Argument(help="A replay output folder.")] = FOLDERS["frames"],
     out: Annotated[Optional[Path], typer.Option("--out", help="PNG to write (default: FRAMES/meta/frames.png).")] = (
         None),
     count: Annotated[int, typer.Option(min=1, help="Frames to show, spread over the dataset.")] = 4,

@@ -1,4 +1,4 @@
-"""What a recogniser's hypothesis conveys of the instruction it heard (issue #34): a hypothesis is not a prefix of
+"""What a recogniser's hypothesis conveys of the instruction it heard: a hypothesis is not a prefix of
 the instruction (a word can be misheard, a later partial can change or drop an earlier word), so every rule that
 counts the instruction's words a prefix holds (the noun-triggered start, the scripted policy's grounding, the
 readiness labels) counts what the hypothesis conveys instead.

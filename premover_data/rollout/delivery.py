@@ -20,11 +20,13 @@ first k words, as the prompt cleans it (a hypotheses delivery's: the recogniser'
 
 from __future__ import annotations
 
+import difflib
 import json
 import math
 from dataclasses import dataclass, field
 from fractions import Fraction
 from pathlib import Path
+from typing import ClassVar
 
 from premover_data.backbones.prompts import clean
 from premover_data.errors import ConfigError
@@ -32,84 +34,217 @@ from premover_data.language.hypotheses import instruction_key, read_hypotheses, 
 from premover_data.paper import POLICY_HZ
 from premover_data.rollout.clock import SimulatedTime, StreamingClock
 
-KINDS = ("tokens", "typing", "speaking", "schedule", "hypotheses")
-
-
 def instruction_words(instruction: str) -> list[str]:
     """The words the delivery reveals: the prompt's cleaned instruction, split on whitespace."""
     return clean(instruction).split()
 
 
+def token_prefixes(instruction: str, tokenizer) -> list[str]:
+    """The visible text after 0, 1, ..., n tokens: the prompt's cleaned instruction cut at each token's end."""
+    text = clean(instruction)
+    return ["", *(text[:end].strip() for _, end in tokenizer.encode(text, add_bos=False).spans)]
+
+
+def word_prefixes(instruction: str) -> list[str]:
+    """The visible text after 0, 1, ..., n words."""
+    words = instruction_words(instruction)
+    return ["", *(" ".join(words[:k]) for k in range(1, len(words) + 1))]
+
+
+DELIVERIES: dict[str, type["Delivery"]] = {}  # name -> class, filled as each kind is defined below
+
+
 @dataclass(frozen=True)
 class Delivery:
-    kind: str = "tokens"
-    wpm: Fraction | None = None
-    file: str | None = None
-    schedule: dict[str, tuple[Fraction, ...]] = field(default_factory=dict, compare=False, repr=False)
-    heard: dict[str, tuple[tuple[Fraction, str], ...]] = field(default_factory=dict, compare=False, repr=False)
+    """How the instruction arrives: a registered kind (`name`, the text before `:` in `--delivery`), each class
+    carrying what differs: what it reads from its value, what a prefix update reveals (`unit`), the visible texts,
+    the clock. `recognised`: the visible text is a recogniser's, not the instruction's (its rows carry
+    schema.HEARD_FIELDS and its episodes need the instruction's hearing)."""
+
+    name: ClassVar[str]
+    unit: ClassVar[str] = "words"
+    recognised: ClassVar[bool] = False
+    example: ClassVar[str]  # the `--delivery` form, for messages
+
+    def __init_subclass__(cls, **kwargs):
+        super().__init_subclass__(**kwargs)
+        if "name" in cls.__dict__:  # a kind, not a family of kinds (Rate, FromFile)
+            DELIVERIES[cls.name] = cls
 
     @classmethod
     def parse(cls, text: str) -> "Delivery":
-        """`tokens`, `typing:WPM`, `speaking:WPM` or `schedule:FILE`; anything else is one line."""
-        kind, _, value = str(text).partition(":")
-        if kind == "tokens" and not value:
-            return cls()
-        if kind in ("typing", "speaking"):
-            try:
-                wpm = Fraction(value)
-            except (ValueError, ZeroDivisionError):
-                wpm = None
-            if wpm is None or wpm <= 0:
-                raise ConfigError(f"--delivery {text}: {kind} takes a positive rate in words a minute, e.g. "
-                                  f"{kind}:{50 if kind == 'typing' else 150}")
-            return cls(kind, wpm=wpm)
-        if kind == "schedule" and value:
-            return cls(kind, file=value, schedule=read_schedule(Path(value)))
-        if kind == "hypotheses" and value:
-            return cls(kind, file=value, heard=read_hypotheses(Path(value)))
-        raise ConfigError(f"--delivery {text}: one of tokens, typing:WPM, speaking:WPM, schedule:FILE, "
-                          f"hypotheses:FILE")
+        """`tokens`, `typing:WPM`, `speaking:WPM`, `schedule:FILE` or `hypotheses:FILE`; anything else is one line,
+        with the close names."""
+        name, _, value = str(text).partition(":")
+        if name not in DELIVERIES:
+            raise unknown(text, difflib.get_close_matches(name, DELIVERIES, n=2))
+        return DELIVERIES[name].of(value, text)
 
-    @property
-    def unit(self) -> str:
-        """What a prefix update reveals: a token, a word, or a recogniser's next hypothesis."""
-        return {"tokens": "tokens", "hypotheses": "hypotheses"}.get(self.kind, "words")
+    @classmethod
+    def of(cls, value: str, text: str) -> "Delivery":
+        """The delivery from the text after its name's `:` (`text`: the whole, for messages)."""
+        raise NotImplementedError(cls.name)
 
     def describe(self) -> dict:
         """As the rollout's meta/info.json records it."""
-        out = {"kind": self.kind, "unit": self.unit, "clock": "simulated at the control rate",
-               "policy_hz": POLICY_HZ}
-        if self.wpm is not None:
-            out["wpm"] = float(self.wpm)
-        if self.file is not None:
-            out["file"] = self.file
-        return out
+        return {"kind": self.name, "unit": self.unit, "clock": "simulated at the control rate", "policy_hz": POLICY_HZ}
+
+    def recorded(self) -> dict | None:
+        """What the rollout's meta/info.json records of it (None: the first paper's default, recorded by absence)."""
+        return self.describe()
+
+    def prefixes(self, instruction: str, tokenizer) -> list[str]:
+        """The visible text after 0, 1, ..., n units."""
+        return word_prefixes(instruction)
+
+    def committed_on(self, units: int) -> str:
+        """What a film's caption says a commit saw."""
+        return f"{units} {self.unit} typed"
 
     def arrivals(self, instruction: str) -> tuple[Fraction, ...]:
-        """Each word's (or hypothesis's) arrival, in seconds after the clock starts (a words delivery)."""
-        words = instruction_words(instruction)
-        if self.wpm is not None:
-            return tuple(Fraction(60 * i) / self.wpm for i in range(len(words)))
-        if self.kind == "hypotheses":
-            return tuple(t for t, _ in self.hypotheses(instruction))
-        return self.timed(self.schedule, instruction)
-
-    def hypotheses(self, instruction: str) -> tuple[tuple[Fraction, str], ...]:
-        """A hypotheses delivery's (time, text) for the instruction: every partial, then the final one."""
-        return self.timed(self.heard, instruction)
-
-    def timed(self, table: dict, instruction: str):
-        """The instruction's entry of a file's table; one line naming the file where it has none."""
-        key = instruction_key(instruction)
-        if key not in table:
-            what = "hypotheses" if self.kind == "hypotheses" else "arrival times"
-            raise ConfigError(f"--delivery {self.kind}:{self.file}: no {what} for the instruction {key!r}")
-        return table[key]
+        """Each unit's arrival, in seconds after the clock starts (a words delivery)."""
+        raise NotImplementedError(self.name)
 
     def clock(self, instruction: str, tokens: int, steps_per_token: int):
-        """The episode's clock: the token clock over `tokens`, or a WordClock over the instruction's words."""
-        return (StreamingClock(tokens, steps_per_token) if self.kind == "tokens"
-                else WordClock(self.arrivals(instruction)))
+        """The episode's clock: a WordClock over the instruction's units (the token clock counts steps instead)."""
+        return WordClock(self.arrivals(instruction))
+
+
+@dataclass(frozen=True)
+class Tokens(Delivery):
+    """The first paper's token clock: one token every `--steps-per-token` steps."""
+
+    name: ClassVar[str] = "tokens"
+    unit: ClassVar[str] = "tokens"
+    example: ClassVar[str] = "tokens"
+
+    @classmethod
+    def of(cls, value: str, text: str) -> "Tokens":
+        if value:
+            raise unknown(text)
+        return cls()
+
+    def recorded(self) -> None:
+        return None
+
+    def prefixes(self, instruction: str, tokenizer) -> list[str]:
+        return token_prefixes(instruction, tokenizer)
+
+    def clock(self, instruction: str, tokens: int, steps_per_token: int):
+        return StreamingClock(tokens, steps_per_token)
+
+
+@dataclass(frozen=True)
+class Rate(Delivery):
+    """A uniform word stream at `wpm` words a minute: word i arrives i * 60 / WPM s after the clock starts."""
+
+    wpm: Fraction = Fraction(0)
+
+    @classmethod
+    def of(cls, value: str, text: str) -> "Rate":
+        try:
+            wpm = Fraction(value)
+        except (ValueError, ZeroDivisionError):
+            wpm = None
+        if wpm is None or wpm <= 0:
+            raise ConfigError(f"--delivery {text}: {cls.name} takes a positive rate in words a minute, e.g. "
+                              f"{cls.name}:{cls.typical}")
+        return cls(wpm=wpm)
+
+    def describe(self) -> dict:
+        return {**super().describe(), "wpm": float(self.wpm)}
+
+    def arrivals(self, instruction: str) -> tuple[Fraction, ...]:
+        return tuple(Fraction(60 * i) / self.wpm for i in range(len(instruction_words(instruction))))
+
+
+@dataclass(frozen=True)
+class Typing(Rate):
+    name: ClassVar[str] = "typing"
+    example: ClassVar[str] = "typing:WPM"
+    typical: ClassVar[int] = 50  # the revision's: the median of Dhakal et al.'s participants
+
+
+@dataclass(frozen=True)
+class Speaking(Rate):
+    name: ClassVar[str] = "speaking"
+    example: ClassVar[str] = "speaking:WPM"
+    typical: ClassVar[int] = 150  # the revision's: Fair-Speech's active-speech median
+
+
+@dataclass(frozen=True)
+class FromFile(Delivery):
+    """A delivery read from a file once, its entries keyed by instruction (`instruction_key`)."""
+
+    file: str = ""
+    table: dict = field(default_factory=dict, compare=False, repr=False)
+    missing: ClassVar[str] = "arrival times"
+
+    @classmethod
+    def of(cls, value: str, text: str) -> "FromFile":
+        if not value:
+            raise unknown(text)
+        return cls(file=value, table=cls.read(Path(value)))
+
+    def describe(self) -> dict:
+        return {**super().describe(), "file": self.file}
+
+    def timed(self, instruction: str):
+        """The instruction's entry of the file's table; one line naming the file where it has none."""
+        key = instruction_key(instruction)
+        if key not in self.table:
+            raise ConfigError(f"--delivery {self.name}:{self.file}: no {self.missing} for the instruction {key!r}")
+        return self.table[key]
+
+
+@dataclass(frozen=True)
+class WordTimes(FromFile):
+    """Recorded per-word arrival times (a speech recogniser's word timestamps): read_schedule's format."""
+
+    name: ClassVar[str] = "schedule"
+    example: ClassVar[str] = "schedule:FILE"
+
+    @staticmethod
+    def read(path: Path) -> dict:
+        return read_schedule(path)
+
+    def arrivals(self, instruction: str) -> tuple[Fraction, ...]:
+        return self.timed(instruction)
+
+
+@dataclass(frozen=True)
+class Hypotheses(FromFile):
+    """A streaming recogniser's hypotheses as they changed (language/hypotheses.py's format): the visible text at a
+    check is the latest hypothesis by then, revisions included."""
+
+    name: ClassVar[str] = "hypotheses"
+    unit: ClassVar[str] = "hypotheses"
+    recognised: ClassVar[bool] = True
+    example: ClassVar[str] = "hypotheses:FILE"
+    missing: ClassVar[str] = "hypotheses"
+
+    @staticmethod
+    def read(path: Path) -> dict:
+        return read_hypotheses(path)
+
+    def hypotheses(self, instruction: str) -> tuple[tuple[Fraction, str], ...]:
+        """(time, text) for the instruction: every partial, then the final one."""
+        return self.timed(instruction)
+
+    def prefixes(self, instruction: str, tokenizer) -> list[str]:
+        """Nothing, then each hypothesis as the recogniser made it."""
+        return ["", *(text for _, text in self.hypotheses(instruction))]
+
+    def committed_on(self, units: int) -> str:
+        return f"on hypothesis {units} heard"
+
+    def arrivals(self, instruction: str) -> tuple[Fraction, ...]:
+        return tuple(t for t, _ in self.hypotheses(instruction))
+
+
+def unknown(text: str, close: list[str] = ()) -> ConfigError:
+    return ConfigError(f"--delivery {text}: one of {', '.join(k.example for k in DELIVERIES.values())}"
+                       + (f" (did you mean {' or '.join(close)}?)" if close else ""))
 
 
 def write_schedule(path: Path, arrivals: dict[str, list[float]]) -> None:

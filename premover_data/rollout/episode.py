@@ -30,7 +30,7 @@ from premover_data.benchmarks import ENV_SEED, HOLD_ACTION
 from premover_data.executors.stopping import check
 from premover_data.io import config_hash
 from premover_data.rollout.clock import Gate, Protocol
-from premover_data.rollout.delivery import Delivery, instruction_words
+from premover_data.rollout.delivery import Delivery, Tokens
 from premover_data.rollout.hostclock import PacedClock
 from premover_data.transforms.resize import Resize
 from premover_data.transforms.steps import ROBOT_STATE, UnitFloat, policy_images
@@ -50,15 +50,13 @@ class Schedule:
     commit_on_full_prompt: bool = False
     settle_steps: int = SETTLE_STEPS
     render_every_step: bool = False  # the benchmarks' own loops' way: the same episode, slower
-    delivery: Delivery = Delivery()  # how the instruction arrives (rollout/delivery.py): tokens, or words
+    delivery: Delivery = Tokens()  # how the instruction arrives (rollout/delivery.py): tokens, or words
     period_s: float | None = None  # the measured clock's idle control period (rollout/hostclock.py); None: simulated
 
     def prefixes(self, instruction: str, tokenizer) -> list[str]:
         """The visible text after 0, 1, ..., n units of the delivery (a hypotheses delivery's: nothing, then each
         hypothesis as the recogniser made it)."""
-        if self.delivery.kind == "hypotheses":
-            return ["", *(text for _, text in self.delivery.hypotheses(instruction))]
-        return prompt_prefixes(instruction, tokenizer, self.delivery.unit)
+        return self.delivery.prefixes(instruction, tokenizer)
 
     def clock(self, instruction: str, prefixes: list[str]):
         """The episode's clock: simulated, or on measured host time (a fresh one per episode: it records)."""
@@ -89,17 +87,6 @@ class EpisodeRecord:
     readiness_steps: list = field(default_factory=list)
     error: str | None = None
     measured: dict = field(default_factory=dict)  # a measured clock's times (rollout/hostclock.py)
-
-
-def prompt_prefixes(instruction: str, tokenizer, unit: str = "tokens") -> list[str]:
-    """The visible text after 0, 1, ..., n tokens: the instruction cut at each token's end; or after 0, 1, ..., n
-    words (`unit` "words")."""
-    text = clean(instruction)
-    if unit == "words":
-        words = instruction_words(instruction)
-        return ["", *(" ".join(words[:k]) for k in range(1, len(words) + 1))]
-    spans = tokenizer.encode(text, add_bos=False).spans
-    return ["", *(text[:end].strip() for _, end in spans)]
 
 
 def start_points(protocol: Protocol, prefixes: list[str], conveys: list[int], named_at: int | None,
@@ -200,7 +187,7 @@ def run_episode(env, init_state, instruction: str, premover, protocol: Protocol,
     prefix = premover.prefix
     prefixes = schedule.prefixes(instruction, prefix.tokenizer)
     clock = schedule.clock(instruction, prefixes)
-    heard = schedule.delivery.kind == "hypotheses"
+    heard = schedule.delivery.recognised
     if hearing is None and heard:
         raise ValueError("a recogniser's hypotheses need the instruction's hearing (RolloutTask.hearing)")
     hearing = hearing or Hearing.of(clean(instruction), frozenset())
@@ -263,7 +250,7 @@ def run_episode(env, init_state, instruction: str, premover, protocol: Protocol,
                 record.commit_text = visible
             if film is not None:
                 film.append(film_frame(obs, premover, method, visible,
-                                       status(protocol, step, record, premover, acting, schedule.delivery.unit),
+                                       status(protocol, step, record, premover, acting, schedule.delivery),
                                        heard))
             if acting:
                 action = plan.pop(0).tolist()
@@ -290,13 +277,12 @@ def one_line(exc: BaseException) -> str:
     return f"{exc.__class__.__name__}: {text.splitlines()[0] if text else ''}"
 
 
-def status(protocol: Protocol, step: int, record: EpisodeRecord, premover, acting: bool, unit: str = "tokens") -> str:
+def status(protocol: Protocol, step: int, record: EpisodeRecord, premover, acting: bool,
+           delivery: Delivery = Tokens()) -> str:
     """The caption's second line: what the robot does at this step and why."""
     head = f"{protocol} | step {step}"
     if acting:
-        if unit == "hypotheses":
-            return f"{head} | acting (since step {record.commit_step}, on hypothesis {record.commit_tokens} heard)"
-        return f"{head} | acting (since step {record.commit_step}, {record.commit_tokens} {unit} typed)"
+        return f"{head} | acting (since step {record.commit_step}, {delivery.committed_on(record.commit_tokens)})"
     if protocol.gated and record.readiness:
         return f"{head} | holding: r = {record.readiness[-1]:.3f} < tau = {float(premover.heads.tau.detach()):.3f}"
     return f"{head} | holding: the prompt is not complete"

@@ -7,7 +7,7 @@ enter neither the success rate nor a wall-clock mean. A gated protocol's never-c
 tau to the end of the horizon, rollout/clock.py) are counted in their own column; they stay in the means, as the
 paper's timeouts do.
 
-Where the instruction arrived as a streaming recogniser's hypotheses (`--delivery hypotheses:FILE`, issue #34), each
+Where the instruction arrived as a streaming recogniser's hypotheses (`--delivery hypotheses:FILE`), each
 protocol also counts its episodes that committed on a hypothesis the recogniser later revised, and their success
 beside the others' (beyond the paper: acting on a prefix that can still change).
 """

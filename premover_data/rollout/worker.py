@@ -85,7 +85,7 @@ class RolloutWorker:
                            Resize(PromptFormat(work["prompt_format"]).trained_by), postprocess,
                            episode_noise(seed, work["task"], work["episode"]), film=film, env_seed=env_seed,
                            named_at=work.get("named_at"), actor=actor,
-                           hearing=task.hearing if schedule.delivery.kind == "hypotheses" else None), task
+                           hearing=task.hearing if schedule.delivery.recognised else None), task
 
     def unpaced_episode(self, work: dict, state: int) -> dict:
         """A full-prompt episode of the full protocol on `work`'s task from initial state `state`, timed on the host

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import contextlib
 from collections import Counter
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -280,14 +280,15 @@ class ReplayStage(Stage[ReplayConfig]):
     templates = {"shard": paths.SHARD}
     unit = "frame"
 
-    def __init__(self, config: ReplayConfig, out: Path, inputs: list[tuple[Path, str]],
-                 split_rule: dict[str, tuple[int, int]] | None = None, refused: list[DemoProblem] = (),
-                 manifest: Path | None = None):
-        super().__init__(config, out)
+    def __init__(self, config: ReplayConfig, out: Path, manifest: Path | None = None, files: list[Path] = ()):
+        """A manifest's files (refusing those changed since pinned), else those given; the asset roots resolved."""
+        from premover_data.manifest import manifest_inputs
+        from premover_data.sim.scene import user_asset_roots
+
+        super().__init__(replace(config, asset_roots=user_asset_roots(config.asset_roots)), out)
+        inputs, self.split_rule, refused = manifest_inputs(manifest, list(files))  # split_rule None: the benchmark's
         self.inputs = [(Path(p), digest) for p, digest in inputs]
-        self.split_rule = split_rule  # None: each benchmark's own
-        self.refused = tuple(refused)  # inputs refused before planning (a manifest's changed files)
-        self.manifest = manifest  # where split_rule comes from, for the messages
+        self.refused, self.manifest = tuple(refused), manifest  # manifest: where split_rule comes from
 
     def plan(self) -> Plan:
         """Every input read and checked first (no images): file- and demo-level problems are reported here, once,

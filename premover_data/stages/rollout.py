@@ -182,7 +182,7 @@ class RolloutStage(Stage[RolloutConfig]):
     def schema(self):
         config = self.config
         return rollout_episodes(bool(config.seeds), config.clock == ClockKind.host,
-                                config.instruction_delivery.kind == "hypotheses")
+                                config.instruction_delivery.recognised)
 
     def __init__(self, config: RolloutConfig, out: Path, heads_file: Path):
         super().__init__(config, out)
@@ -263,7 +263,7 @@ class RolloutStage(Stage[RolloutConfig]):
                            "replan_steps": replan, "actions": actions.steps[0].source,
                            "transforms": {**observation_transforms(Resize(prompt_format.trained_by)),
                                           "action": actions.describe()},
-                           **({"delivery": delivery.describe()} if delivery.kind != "tokens" else {}),
+                           **({"delivery": delivery.recorded()} if delivery.recorded() else {}),
                            **({"delivery": delivery_facts, "clock": {**timing, "wall": MEASURED_WALL,
                                                                      "reproducible": False}} if timing else {}),
                            **({"policy": SCRIPTED} if config.policy == Actor.scripted else {}),
@@ -343,7 +343,7 @@ class RolloutStage(Stage[RolloutConfig]):
             row.update(seed=work.get("seed", config.seed), period_s=work["period_s"], measured_wall_s=m.get("wall_s"),
                        check_s=m.get("check_s", []), **{k: m.get(k) for k in ("episode_s", "reset_s", "settle_s",
                                                                              "waiting_s", "acting_s")})
-        if worker.delivery.kind == "hypotheses":  # a recogniser's (schema.HEARD_FIELDS)
+        if worker.delivery.recognised:  # a recogniser's text (schema.HEARD_FIELDS)
             from premover_data.language.hypotheses import revised
 
             row.update(commit_text=record.commit_text, final_text=record.final_text,

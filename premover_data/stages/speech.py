@@ -1,4 +1,4 @@
-"""`speech`: every instruction of the chosen suites spoken and recognised as a stream (issue #34; the revision's
+"""`speech`: every instruction of the chosen suites spoken and recognised as a stream (the revision's
 speaking condition, arXiv 2605.12160, Appendix D), one shard per suite, resumable.
 
 For each task: the instruction (as the prompt cleans it) synthesised at `--wpm` over active speech

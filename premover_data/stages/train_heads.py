@@ -82,15 +82,11 @@ def evaluate_split(model, samples: Samples, batch_size: int, device: str = "cpu"
 
 
 def code_sha256() -> str:
-    """The sha256 of the package's source (every .py file, by its path in the package): which code trained the heads,
-    the same in any clone of the same commit (a commit id would make the same bytes differ by history)."""
-    import hashlib
+    """The sha256 of the code this stage runs (its import closure, the files DVC hashes for it, code_deps.py): which
+    code trained the heads, the same in any clone of the same code, and unchanged by a change elsewhere."""
+    from premover_data.code_deps import dependency_paths, files_sha256
 
-    package = Path(__file__).resolve().parents[1]
-    digest = hashlib.sha256()
-    for path in sorted(package.rglob("*.py")):
-        digest.update(path.relative_to(package).as_posix().encode() + b"\0" + path.read_bytes())
-    return digest.hexdigest()
+    return files_sha256(dependency_paths([__name__.removeprefix("premover_data.")]))
 
 
 class TrainStage(Stage[TrainConfig]):
