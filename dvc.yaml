@@ -19,6 +19,7 @@ stages:
       - premover_data/parameters.py
       - premover_data/paths.py
       - premover_data/recipes.py
+      - premover_data/schema.py
       - premover_data/sim
       - premover_data/sources
       - premover_data/stages/base.py

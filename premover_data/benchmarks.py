@@ -36,8 +36,12 @@ POSITION_GAIN = 10.0  # a scripted arm's action units per metre of error; OSC_PO
 
 @dataclass(frozen=True)
 class TaskSpec:
-    """A task as its benchmark lists it; rollout/tasks.py makes a RolloutTask of it."""
+    """A task as its benchmark lists it: the one task record (rollout/tasks.py's RolloutTask is one, with what a
+    rollout asks of it)."""
 
+    benchmark: str
+    suite: str  # the suite's canonical name
+    index: int  # in the benchmark's order
     name: str
     bddl: Path
     instruction: str
@@ -105,8 +109,8 @@ class Benchmark:
     def has_suite(self, suite: str) -> bool:
         raise NotImplementedError
 
-    def tasks(self, suite: str) -> tuple[str, list[TaskSpec]]:
-        """(the suite's canonical name, its tasks in the benchmark's order)."""
+    def tasks(self, suite: str) -> list[TaskSpec]:
+        """The suite's tasks in the benchmark's order, under its canonical name."""
         raise NotImplementedError
 
     def init_states(self, task) -> list:
@@ -141,12 +145,12 @@ class Libero(Benchmark):
     def has_suite(self, suite: str) -> bool:
         return suite in self.MAX_STEPS
 
-    def tasks(self, suite: str) -> tuple[str, list[TaskSpec]]:
+    def tasks(self, suite: str) -> list[TaskSpec]:
         from premover_data.sources import libero
         from premover_data.sources.bddl import instruction_from_task_name
 
-        return suite, [TaskSpec(name, libero.bddl_path(suite, name), instruction_from_task_name(name),
-                                self.MAX_STEPS[suite]) for name in libero.suite_tasks(suite)]
+        return [TaskSpec(self.name, suite, i, name, libero.bddl_path(suite, name), instruction_from_task_name(name),
+                         self.MAX_STEPS[suite]) for i, name in enumerate(libero.suite_tasks(suite))]
 
     def init_states(self, task) -> list:
         from premover_data.sources import libero
@@ -180,7 +184,7 @@ class VlaArena(Benchmark):
     def has_suite(self, suite: str) -> bool:
         return True  # the last entry: an unknown suite is refused by `tasks`, naming every benchmark's
 
-    def tasks(self, suite: str) -> tuple[str, list[TaskSpec]]:
+    def tasks(self, suite: str) -> list[TaskSpec]:
         from premover_data.sources import vla_arena
         from premover_data.sources.bddl import parse_bddl
 
@@ -192,8 +196,8 @@ class VlaArena(Benchmark):
         level = int(files[0].parent.name.removeprefix("level_"))
         limit = (self.LONG_HORIZON_MAX_STEPS if canonical.startswith("long_horizon") and level >= 1
                  else self.MAX_STEPS)
-        return canonical, [TaskSpec(f.stem, f, self.instruction(f.stem, parse_bddl(f.read_text(
-            encoding="utf-8")).language), limit) for f in files]
+        return [TaskSpec(self.name, canonical, i, f.stem, f, self.instruction(f.stem, parse_bddl(f.read_text(
+            encoding="utf-8")).language), limit) for i, f in enumerate(files)]
 
     def init_states(self, task) -> list:
         from premover_data.sources import vla_arena

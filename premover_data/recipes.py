@@ -23,8 +23,40 @@ from premover_data.paper import V2_FRAMES_AFTER_GRASP
 
 
 class Recipe(StrEnum):
+    """A recipe answers what its stages ask of it; nothing outside this class tests which one it is."""
+
     v1 = "v1"  # the first paper's: target-union masks at coverage >= 0.25, four prefixes per frame, one layer
     v2 = "v2"  # the revision's: phase-following regions, every object's coverage, prefixes around the cutoff
+
+    @property
+    def regions(self) -> bool:
+        """The frames carry every scene instance's coverage and each frame's phase (replay: schema FRAMES_V2), and
+        the prefixes sample at most 16 frames a demo, 8 prefixes each around the cutoff, reading the destination."""
+        return self is Recipe.v2
+
+    @property
+    def mixes_layers(self) -> bool:
+        """The heads mix several layers' states: cache-hidden stores them (`--layers`), the rollout reads every
+        layer, evaluate draws the cutoff curve (Figure 5); v1's heads read one layer (`--layer`)."""
+        return self is Recipe.v2
+
+    @property
+    def recorded(self) -> str | None:
+        """How an output names it: v1, the default, by absence (its outputs keep the bytes they had before the
+        choice existed)."""
+        return None if self is Recipe.v1 else self.value
+
+    def frames_schema(self):
+        from premover_data.schema import FRAMES, FRAMES_V2
+
+        return FRAMES_V2 if self.regions else FRAMES
+
+    def prefixes_schema(self, heard: bool):
+        """`heard`: prefixes drawn from a recogniser's hypotheses (`prefixes --hypotheses`)."""
+        from premover_data.schema import PREFIXES, PREFIXES_HEARD, PREFIXES_V2, PREFIXES_V2_HEARD
+
+        return {(False, False): PREFIXES, (False, True): PREFIXES_HEARD, (True, False): PREFIXES_V2,
+                (True, True): PREFIXES_V2_HEARD}[self.regions, heard]
 
 
 TARGET, DESTINATION = "target", "destination"  # a frame's phase: whose region is supervised

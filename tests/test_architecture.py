@@ -130,6 +130,18 @@ def test_no_test_of_a_delivery_kind_outside_its_class():
                                                                           "schedule", "hypotheses"}
 
 
+def test_no_test_of_a_recipe_outside_its_class():
+    """What differs between the recipes is asked of the recipe (recipes.py: `regions`, `mixes_layers`, its schemas,
+    how an output records it), never by comparing it with v1 or v2."""
+    import re
+
+    test = re.compile(r"""(\bis|is not|==|!=) *Recipe\.v[12]\b|Recipe\.v[12] *(==|!=)|[!=]= *["']v[12]["']""")
+    found = [f"{p.relative_to(PACKAGE)}:{n}" for p in PACKAGE.rglob("*.py") if p.name != "recipes.py"
+             for n, line in enumerate(p.read_text().splitlines(), 1) if test.search(line.split("#")[0])]
+    assert found == []
+    assert test.search("if config.recipe is Recipe.v2:") and test.search('if heads.recipe == "v2":')
+
+
 def test_every_benchmark_entry_answers_for_its_suites():
     from premover_data.benchmarks import BENCHMARKS, SIMULATORS, benchmark_of_suite
 

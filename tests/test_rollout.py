@@ -339,13 +339,13 @@ def test_a_calibration_file_sets_alpha_and_k_and_a_bad_one_is_one_line(tmp_path)
 
     good = tmp_path / "calibration.json"
     good.write_text(json.dumps({"premover": {"settings": [], "chosen": {"alpha": 0.3, "top_k": 5}}}))
-    config = RolloutConfig(alpha=(0.0, 1.0), calibration=str(good))
+    config = RolloutConfig(alpha=(0.0, 1.0), calibration=str(good)).calibrated()  # as the stage resolves it
     assert (config.alpha, config.top_k) == ((0.3,), (5,))
     bad = tmp_path / "table.md"
     bad.write_text("| Protocol |")
     with pytest.raises(ConfigError, match=r"^--calibration .*table.md: not a rollout calibration.json with a "
                                           r"chosen setting \(JSONDecodeError\)$"):
-        RolloutConfig(calibration=str(bad))
+        RolloutConfig(calibration=str(bad)).calibrated()
 
 
 class ScriptedEnv:

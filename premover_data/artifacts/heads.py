@@ -20,7 +20,7 @@ def save_heads(model, path: Path) -> Path:
     with atomic_path(path) as tmp:
         save_file({k: v.contiguous() for k, v in model.state_dict().items()}, str(tmp),
                   metadata={"premover": canonical_json({"heads": asdict(model.config),
-                                                        **({} if model.recipe == "v1" else {"recipe": model.recipe})})})
+                                                        **({"recipe": model.recipe.recorded} if model.recipe.recorded else {})})})
     return Path(path)
 
 

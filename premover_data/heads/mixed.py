@@ -27,6 +27,7 @@ from torch import nn
 
 from premover_data.heads.model import RunTimeAPI, focus_loss, projection
 from premover_data.paper import PAPER_ALPHA, V2_READY_FRACTION_CLIP, V2_READY_HIDDEN, V2_START_UPDATES, V2_TAU_INIT
+from premover_data.recipes import Recipe
 
 
 @dataclass(frozen=True)
@@ -58,7 +59,7 @@ def clipped_ready_fraction(labels) -> float:
 
 
 class MixedHeads(RunTimeAPI, nn.Module):
-    recipe = "v2"
+    recipe = Recipe.v2
     start_updates = V2_START_UPDATES  # the revision's start: ready at two consecutive prefix updates
 
     def __init__(self, config: MixedHeadsConfig):

@@ -19,6 +19,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from premover_data.paper import PAPER_ALPHA, TOP_K
+from premover_data.recipes import Recipe
 
 
 @dataclass(frozen=True)
@@ -57,7 +58,7 @@ class RunTimeAPI:
 
 
 class PremoverHeads(RunTimeAPI, nn.Module):
-    recipe = "v1"
+    recipe = Recipe.v1
     start_updates = 1  # the first paper's start: the first ready step
 
     def __init__(self, config: HeadsConfig):

@@ -65,11 +65,28 @@ class Protocol(StrEnum):
         return self in (Protocol.premover, Protocol.inject)
 
 
-class SimulatedTime:
-    """The deterministic clock's timing: a step lasts 1 / POLICY_HZ s by definition, so nothing is measured and no
-    tick is paced (rollout/hostclock.py's PacedClock measures and paces them)."""
+class Clock:
+    """What every clock answers, whichever kind (`--clock`) and delivery: the units it reveals (`units`: tokens,
+    words or hypotheses), how many are visible at a step (`visible`), the first step at which all are
+    (`complete_at`: the typing window), the episode's step limit (`horizon`), a step count in seconds, and the
+    hooks the loop calls around the resets and each tick (`begin`, `tick`, `tock`, `end`), which a measured clock
+    times (`measured`, `measures()`: rollout/hostclock.py's PacedClock)."""
 
     measured = False
+    units: int
+    complete_at: int
+
+    def visible(self, step: int) -> int:
+        raise NotImplementedError
+
+    def horizon(self, acting_budget: int) -> int:
+        """The episode's step limit under every protocol: the typing window plus the suite's acting budget."""
+        return self.complete_at + acting_budget
+
+    @staticmethod
+    def seconds(steps: int) -> float:
+        """Steps at the control rate, in seconds: the simulated wall-clock."""
+        return steps / POLICY_HZ
 
     def begin(self) -> None:
         """Before the resets."""
@@ -82,6 +99,15 @@ class SimulatedTime:
 
     def end(self) -> None:
         """The loop ends."""
+
+    def measures(self) -> dict:
+        """A measured clock's times of the episode; a simulated one measures nothing."""
+        return {}
+
+
+class SimulatedTime(Clock):
+    """The deterministic clock's timing: a step lasts 1 / POLICY_HZ s by definition, so nothing is measured and no
+    tick is paced (rollout/hostclock.py's PacedClock measures and paces them)."""
 
     def visible_at(self, seconds: float) -> int:
         """Units arrived by `seconds` after the clock starts."""
@@ -114,14 +140,6 @@ class StreamingClock(SimulatedTime):
         """The first step at which the whole prompt is visible: the typing window, the full protocol's idle one."""
         return max(self.tokens - 1, 0) * self.steps_per_token
 
-    def horizon(self, acting_budget: int) -> int:
-        """The episode's step limit under every protocol: the typing window plus the suite's acting budget."""
-        return self.complete_at + acting_budget
-
-    @staticmethod
-    def seconds(steps: int) -> float:
-        return steps / POLICY_HZ
-
 
 @dataclass
 class Gate:
@@ -130,7 +148,7 @@ class Gate:
     updates with distinct visible counts (the revision's, 2): re-evaluating an unchanged prefix does not count."""
 
     protocol: Protocol
-    clock: StreamingClock
+    clock: Clock
     commit_on_full_prompt: bool = False
     committed_at: int | None = None
     start_updates: int = 1

@@ -306,10 +306,3 @@ class WordClock(SimulatedTime):
     def complete_at(self) -> int:
         """The first step whose check sees every word: the typing window."""
         return math.ceil(self.arrival_s[-1] * Fraction(POLICY_HZ)) if self.arrival_s else 0
-
-    def horizon(self, acting_budget: int) -> int:
-        return self.complete_at + acting_budget
-
-    @staticmethod
-    def seconds(steps: int) -> float:
-        return steps / POLICY_HZ

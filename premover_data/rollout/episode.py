@@ -172,6 +172,143 @@ def film_frame(obs: dict, premover, method: Resize, visible: str, status: str,
     return compose([policy_image(obs, v, method) for v in views], list(focus), caption, status)
 
 
+@dataclass
+class Episode:
+    """One episode between its steps: what a loop over many episodes in lockstep needs of each. Its named steps,
+    in order: `reset` (seed, reset, the initial state), `settle` (the settle steps), then per step `decide` (the
+    visible prefix, the gate, a policy forward where the protocol needs one: hold or act) and `move` (the film's
+    frame, the action or the hold, the simulator step, the record), and `finish` (the clock's end, its measures).
+    Built by `Episode.of`; `run_episode` runs one alone."""
+
+    env: object
+    init_state: object
+    premover: object
+    protocol: Protocol
+    schedule: Schedule
+    method: Resize
+    postprocess: object
+    generator: torch.Generator
+    film: list | None
+    env_seed: int
+    actor: object
+    prefixes: list[str]
+    conveys: list[int]
+    clock: object
+    gate: Gate
+    record: EpisodeRecord
+    heard: bool
+    every_step: bool  # a measured clock renders every step, as the benchmarks' loops do: the next tick's prefix
+    # is not known before it
+    slots: list  # (the checkpoint's image feature, its camera) pairs, as `observation` reads them
+    plan: list = field(default_factory=list)
+    obs: dict | None = None
+
+    @classmethod
+    def of(cls, env, init_state, instruction: str, premover, protocol: Protocol, schedule: Schedule, method: Resize,
+           postprocess, generator: torch.Generator, film: list | None = None, env_seed: int = ENV_SEED,
+           named_at: int | None = None, actor=None, hearing=None) -> "Episode":
+        """An episode ready to reset (run_episode says what each argument is); the premover's state is reset."""
+        from premover_data.language.hypotheses import Hearing
+
+        prefixes = schedule.prefixes(instruction, premover.prefix.tokenizer)
+        clock = schedule.clock(instruction, prefixes)
+        heard = schedule.delivery.recognised
+        if hearing is None and heard:
+            raise ValueError("a recogniser's hypotheses need the instruction's hearing (RolloutTask.hearing)")
+        hearing = hearing or Hearing.of(clean(instruction), frozenset())
+        conveys = [hearing.conveyed(text) for text in prefixes]
+        gate = Gate(protocol, clock, schedule.commit_on_full_prompt, start_updates=premover.heads.start_updates,
+                    starts=start_points(protocol, prefixes, conveys, named_at,
+                                        len(hearing.words) if heard else None))
+        record = EpisodeRecord(prompt_tokens=clock.units, horizon=clock.horizon(schedule.acting_budget),
+                               final_text=prefixes[-1])
+        premover.reset()
+        return cls(env, init_state, premover, protocol, schedule, method, postprocess, generator, film, env_seed,
+                   actor, prefixes, conveys, clock, gate, record, heard, schedule.render_every_step or clock.measured,
+                   list(zip(premover.prefix.config.image_features, premover.prefix.slots)))
+
+    def forwards(self, acts: bool) -> bool:
+        """Whether the policy runs a forward at a step where the gate `acts` or not: every step while a gated
+        protocol holds, else once acting and the plan is spent."""
+        return (self.protocol.gated and self.gate.committed_at is None) or (self.actor is None and acts
+                                                                             and not self.plan)
+
+    def reads(self, step: int) -> bool:
+        """Whether the loop reads the observation it has at the start of `step` (what the step before returns)."""
+        return self.every_step or (step < self.record.horizon and (self.film is not None
+                                                                   or self.forwards(self.gate.would_act(step))))
+
+    def advance(self, action, render: bool):
+        start = time.perf_counter()
+        out = self.env.step(action, render=render)
+        self.record.simulator_seconds += time.perf_counter() - start
+        self.record.rendered_steps += render
+        return out
+
+    def reset(self) -> None:
+        self.clock.begin()
+        self.env.seed(self.env_seed)  # numpy's global seed, in the simulator's process: per episode, so none
+        self.env.reset()  # depends on the last
+        self.obs = self.env.set_init_state(self.init_state)
+
+    def settle(self) -> None:
+        last = self.schedule.settle_steps - 1
+        for i in range(self.schedule.settle_steps):
+            check()  # a Ctrl-C that a GL context's __del__ swallowed (executors/stopping.py)
+            self.clock.tick()
+            self.obs, _, _, _ = self.advance(HOLD_ACTION, self.every_step or (i == last and self.reads(0)))
+            self.clock.tock(held=True)
+
+    def decide(self, step: int) -> tuple[str, bool]:
+        """The step's visible prefix and whether it acts: the gate asked, the policy forwarded where the protocol
+        needs it (its readiness recorded, its chunk planned), the scripted actor asked where it acts."""
+        check()
+        self.clock.tick()
+        clock, gate, record = self.clock, self.gate, self.record
+        visible = self.prefixes[clock.visible(step)]
+        if self.forwards(gate.acts(step)):
+            batch, state = observation(self.obs, self.slots, self.method)
+            out, seconds = policy_forward(self.premover, batch, visible, state, self.generator)
+            record.forward_seconds += seconds
+            record.forwards += 1
+            record.readiness.append(float(out.readiness[0]))
+            record.readiness_steps.append(step)
+            if gate.acts(step, bool(out.ready[0]), clock.visible(step)) and not self.plan and self.actor is None:
+                self.plan = list(self.postprocess(out.actions)[0, :self.schedule.replan_steps])
+        if self.actor is not None and gate.acts(step) and not self.plan:
+            self.plan = [np.asarray(self.actor.act(self.obs, self.conveys[clock.visible(step)]))]
+        acting = gate.committed_at is not None and bool(self.plan)
+        if acting and record.commit_step < 0:
+            record.commit_step, record.commit_tokens = step, clock.visible(step)
+            record.commit_text = visible
+        return visible, acting
+
+    def move(self, step: int, visible: str, acting: bool) -> bool:
+        """The step's film frame, its action (the plan's next, or the hold), the simulator step and the record;
+        whether the episode succeeded."""
+        record = self.record
+        if self.film is not None:
+            self.film.append(film_frame(self.obs, self.premover, self.method, visible,
+                                        status(self.protocol, step, record, self.premover, acting,
+                                               self.schedule.delivery), self.heard))
+        if acting:
+            action = self.plan.pop(0).tolist()
+        else:
+            record.held_steps += 1
+            action = HOLD_ACTION
+        self.obs, _, done, _ = self.advance(action, self.reads(step + 1))
+        record.steps = step + 1
+        self.clock.tock(held=not acting)
+        record.success = bool(done)
+        return record.success
+
+    def finish(self) -> EpisodeRecord:
+        self.clock.end()
+        if self.clock.measured:
+            self.record.measured = self.clock.measures()
+        return self.record
+
+
 def run_episode(env, init_state, instruction: str, premover, protocol: Protocol, schedule: Schedule,
                 method: Resize, postprocess, generator: torch.Generator, film: list | None = None,
                 env_seed: int = ENV_SEED, named_at: int | None = None, actor=None, hearing=None) -> EpisodeRecord:
@@ -182,93 +319,17 @@ def run_episode(env, init_state, instruction: str, premover, protocol: Protocol,
     robot command in place of pi05's chunks (rollout/scripted.py); pi05 then runs only for a gated protocol's
     readiness while it holds. `hearing`: what each prefix conveys of the instruction (rollout/tasks.py's
     `RolloutTask.hearing`; language/hypotheses.py), needed where the prefixes are a recogniser's hypotheses."""
-    from premover_data.language.hypotheses import Hearing
-
-    prefix = premover.prefix
-    prefixes = schedule.prefixes(instruction, prefix.tokenizer)
-    clock = schedule.clock(instruction, prefixes)
-    heard = schedule.delivery.recognised
-    if hearing is None and heard:
-        raise ValueError("a recogniser's hypotheses need the instruction's hearing (RolloutTask.hearing)")
-    hearing = hearing or Hearing.of(clean(instruction), frozenset())
-    conveys = [hearing.conveyed(text) for text in prefixes]
-    # a measured clock renders every step, as the benchmarks' loops do: the next tick's prefix is not known before it
-    every_step = schedule.render_every_step or clock.measured
-    gate = Gate(protocol, clock, schedule.commit_on_full_prompt, start_updates=premover.heads.start_updates,
-                starts=start_points(protocol, prefixes, conveys, named_at,
-                                    len(hearing.words) if heard else None))
-    record = EpisodeRecord(prompt_tokens=clock.units, horizon=clock.horizon(schedule.acting_budget),
-                           final_text=prefixes[-1])
-    slots = list(zip(prefix.config.image_features, prefix.slots))
-    premover.reset()
-    plan: list = []
-
-    def forwards(acts: bool) -> bool:
-        """Whether the policy runs a forward at a step where the gate `acts` or not: every step while a gated
-        protocol holds, else once acting and the plan is spent."""
-        return (protocol.gated and gate.committed_at is None) or (actor is None and acts and not plan)
-
-    def reads(step: int) -> bool:
-        """Whether the loop reads the observation it has at the start of `step` (what the step before returns)."""
-        return every_step or (step < record.horizon and (film is not None or forwards(gate.would_act(step))))
-
-    def advance(action, render: bool):
-        start = time.perf_counter()
-        out = env.step(action, render=render)
-        record.simulator_seconds += time.perf_counter() - start
-        record.rendered_steps += render
-        return out
-
+    episode = Episode.of(env, init_state, instruction, premover, protocol, schedule, method, postprocess, generator,
+                         film, env_seed, named_at, actor, hearing)
     try:
-        clock.begin()
-        env.seed(env_seed)  # numpy's global seed, in the simulator's process: per episode, so none depends on the last
-        env.reset()
-        obs = env.set_init_state(init_state)
-        for i in range(schedule.settle_steps):
-            check()  # a Ctrl-C that a GL context's __del__ swallowed (executors/stopping.py)
-            clock.tick()
-            obs, _, _, _ = advance(HOLD_ACTION, every_step or (i == schedule.settle_steps - 1 and reads(0)))
-            clock.tock(held=True)
-        for step in range(record.horizon):
-            check()
-            clock.tick()
-            visible = prefixes[clock.visible(step)]
-            if forwards(gate.acts(step)):
-                batch, state = observation(obs, slots, method)
-                out, seconds = policy_forward(premover, batch, visible, state, generator)
-                record.forward_seconds += seconds
-                record.forwards += 1
-                record.readiness.append(float(out.readiness[0]))
-                record.readiness_steps.append(step)
-                if gate.acts(step, bool(out.ready[0]), clock.visible(step)) and not plan and actor is None:
-                    plan = list(postprocess(out.actions)[0, :schedule.replan_steps])
-            if actor is not None and gate.acts(step) and not plan:
-                plan = [np.asarray(actor.act(obs, conveys[clock.visible(step)]))]
-            acting = gate.committed_at is not None and bool(plan)
-            if acting and record.commit_step < 0:
-                record.commit_step, record.commit_tokens = step, clock.visible(step)
-                record.commit_text = visible
-            if film is not None:
-                film.append(film_frame(obs, premover, method, visible,
-                                       status(protocol, step, record, premover, acting, schedule.delivery),
-                                       heard))
-            if acting:
-                action = plan.pop(0).tolist()
-            else:
-                record.held_steps += 1
-                action = HOLD_ACTION
-            obs, _, done, _ = advance(action, reads(step + 1))
-            record.steps = step + 1
-            clock.tock(held=not acting)
-            if done:
-                record.success = True
+        episode.reset()
+        episode.settle()
+        for step in range(episode.record.horizon):
+            if episode.move(step, *episode.decide(step)):
                 break
     except Exception as exc:  # noqa: BLE001 - recorded; the other episodes go on
-        record.error = one_line(exc)
-    clock.end()
-    if clock.measured:
-        record.measured = clock.measures()
-    return record
+        episode.record.error = one_line(exc)
+    return episode.finish()
 
 
 def one_line(exc: BaseException) -> str:

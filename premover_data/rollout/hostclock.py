@@ -24,6 +24,8 @@ import time
 from dataclasses import dataclass, field
 from enum import StrEnum
 
+from premover_data.rollout.clock import Clock
+
 CALIBRATION_STATES = (10, 11)  # the validation initial states the revision calibrates on
 WARM_UP_STATE = 10
 ENV_STEPS = 100_000  # a measured clock's robosuite horizon: its step budget is known only after the calibration
@@ -38,7 +40,7 @@ class ClockKind(StrEnum):
 
 
 @dataclass
-class PacedClock:
+class PacedClock(Clock):
     """A simulated clock's arrival times (`base`: rollout/clock.py's StreamingClock or delivery.py's WordClock)
     read against elapsed host time, its held ticks paced to `period_s`, every tick's start recorded."""
 
@@ -62,9 +64,6 @@ class PacedClock:
         that): the typing window in steps, the settle ticks (on the clock already) subtracted."""
         last = float(self.base.arrival_s[-1]) if self.base.units else 0.0
         return max(math.ceil(last / self.period_s) - self.settle_steps, 0) if self.period_s > 0 else 0
-
-    def horizon(self, acting_budget: int) -> int:
-        return self.complete_at + acting_budget
 
     def begin(self) -> None:
         self.before_reset = time.perf_counter()

@@ -68,7 +68,7 @@ class PremoverPolicy:
     def hooks(self, captured: dict):
         """`captured["hidden"]`: the heads' layer's states (v1), or by layer every layer's (v2)."""
         model = self.policy.model
-        layers = (range(len(self.prefix.lm.layers)) if self.heads.recipe == "v2" else [self.prefix.layer])
+        layers = (range(len(self.prefix.lm.layers)) if self.heads.recipe.mixes_layers else [self.prefix.layer])
         w = self.weights()
 
         def grab(layer):
@@ -119,7 +119,7 @@ class PremoverPolicy:
         lang_mask = torch.zeros((len(tokens.spans), longest), dtype=torch.bool, device=tokens.ids.device)
         for i, (a, e) in enumerate(tokens.spans):
             lang_mask[i, :e - a] = True
-        if self.heads.recipe == "v2":
+        if self.heads.recipe.mixes_layers:
             stored = [states(every[k]) for k in self.heads.config.layers]
             h_img, h_lang = torch.stack([s[0] for s in stored], 1), torch.stack([s[1] for s in stored], 1)
             layers = {k: every[k] for k in range(len(every))}  # in layer order, as the cache pools them

@@ -7,9 +7,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from enum import StrEnum
 from functools import cached_property
-from pathlib import Path
 
-from premover_data.benchmarks import BENCHMARKS, SIMULATORS, benchmark_of_suite
+from premover_data.benchmarks import BENCHMARKS, SIMULATORS, TaskSpec, benchmark_of_suite
 from premover_data.errors import ConfigError
 
 
@@ -20,14 +19,9 @@ class Simulator(StrEnum):
 
 
 @dataclass(frozen=True)
-class RolloutTask:
-    benchmark: str
-    suite: str
-    index: int
-    name: str
-    bddl: Path
-    instruction: str
-    max_steps: int  # the acting budget after the typing window (openpi's max_steps)
+class RolloutTask(TaskSpec):
+    """A benchmark's task record (benchmarks.py's TaskSpec: its fields), with what a rollout asks of it: its initial
+    states, an episode's start, its referents, its hearing and the simulator it runs in."""
 
     @cached_property
     def states(self) -> list:
@@ -83,7 +77,4 @@ def evaluation_env_seed(env_seed: int, seed: int) -> int:
 
 def suite_tasks(suite: str) -> list[RolloutTask]:
     """A suite's tasks in the benchmark's order: a LIBERO suite, or a VLA-Arena `<suite>/level_<n>`."""
-    entry = benchmark_of_suite(suite)
-    canonical, specs = entry.tasks(suite)
-    return [RolloutTask(entry.name, canonical, i, s.name, s.bddl, s.instruction, s.max_steps)
-            for i, s in enumerate(specs)]
+    return [RolloutTask(**vars(spec)) for spec in benchmark_of_suite(suite).tasks(suite)]

@@ -71,7 +71,7 @@ class CacheConfig:
 
     def __post_init__(self):
         parameters.check(self)
-        if self.layers and self.recipe is not Recipe.v2:
+        if self.layers and not self.recipe.mixes_layers:
             raise ConfigError("--layers is recipe v2's (every layer mixed): v1 caches --layer")
         parse_splits(self.splits)
         if self.dtype not in DTYPES:
@@ -241,7 +241,7 @@ class CacheStage(Stage[CacheConfig]):
 
     def stored_layers(self) -> tuple[int, ...]:
         """Recipe v2's stored layers (every one unless --layers names some); () under v1, which stores --layer."""
-        if self.config.recipe is not Recipe.v2:
+        if not self.config.recipe.mixes_layers:
             return ()
         depth = self.checkpoint.facts.depth
         outside = [k for k in self.config.layers if not 0 <= k < depth]

@@ -136,7 +136,7 @@ class EvaluateStage(Stage[EvaluateConfig]):
         heads = self.inputs[0]
         metrics, drew = measure(*self.inputs, Prefixes(self.prefixes_dir), self.out, self.config)
         files = [self.out / "metrics.json", *([self.out / "focus.png"] if drew else []),
-                 *([self.out / CUTOFF, self.out / CUTOFF_PLOT] if heads.recipe == "v2" else [])]
+                 *([self.out / CUTOFF, self.out / CUTOFF_PLOT] if heads.recipe.mixes_layers else [])]
         return self.result(job, metrics.pairs, files, metrics=asdict(metrics))
 
     def finish(self, results: list[ShardResult], run: Run) -> Report:
@@ -169,7 +169,7 @@ def measure(heads, frames: Frames, samples, prefixes: Prefixes, out: Path,
         for i, row in enumerate(rows):
             pi, mi = p[i], masks[i]
             info = words[(row["frame_key"], row["prefix_id"])]
-            if model.recipe == "v2":  # Figure 5's inputs: only v2's heads draw it
+            if model.recipe.mixes_layers:  # Figure 5's inputs: only v2's heads draw it
                 by_position[info["prefix_words"] - cutoff_words(info)].append(
                     (float(scored.r[i]), bool(decision[i]), focus_gap(pi, len(samples.views))))
             if scored.applies[i]:
@@ -217,7 +217,7 @@ def measure(heads, frames: Frames, samples, prefixes: Prefixes, out: Path,
         first_frame_seconds_saved=mean_or_none([saved[k] for k in firsts]),
         seconds_per_token=round(seconds_for(1), 4), config=asdict(config))
     write_json_atomic(out / "metrics.json", asdict(metrics))
-    if model.recipe == "v2":
+    if model.recipe.mixes_layers:
         curve = cutoff_curve(by_position)
         write_json_atomic(out / CUTOFF, curve)
         cutoff_plot(curve, out / CUTOFF_PLOT)

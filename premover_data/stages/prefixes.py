@@ -22,7 +22,6 @@ from premover_data.language.referents import (ReferentWarning, destination_ident
                                               task_referents)
 from premover_data.parameters import param
 from premover_data.recipes import Recipe, check_recipe
-from premover_data.schema import PREFIXES, PREFIXES_HEARD, PREFIXES_V2, PREFIXES_V2_HEARD
 from premover_data.stages.base import Job, Plan, Report, Run, ShardResult, Stage
 
 
@@ -71,7 +70,7 @@ def prefix_rows(frames: list[dict], config: PrefixesConfig, heard: dict | None =
     """The prefix rows of one shard's frames, and the shard's stats (referents per task, warnings, label counts,
     word counts seen). `heard`: a recogniser's hypotheses by instruction (language/hypotheses.py's read_hypotheses),
     the prefixes' source (`--hypotheses`)."""
-    v2 = config.recipe is Recipe.v2
+    v2 = config.recipe.regions
     ranks: dict[str, list[int]] = defaultdict(list)
     for row in frames:
         ranks[row["episode"]].append(row["frame_index"])
@@ -166,9 +165,7 @@ class PrefixesStage(Stage[PrefixesConfig]):
 
     @property
     def schema(self):
-        if self.config.hypotheses:
-            return PREFIXES_V2_HEARD if self.config.recipe is Recipe.v2 else PREFIXES_HEARD
-        return PREFIXES_V2 if self.config.recipe is Recipe.v2 else PREFIXES
+        return self.config.recipe.prefixes_schema(heard=bool(self.config.hypotheses))
 
     def input_folders(self) -> list[Path]:
         return [self.frames_dir]
@@ -210,7 +207,7 @@ class PrefixesStage(Stage[PrefixesConfig]):
         import pyarrow.parquet as pq
 
         path = next(iter(job.inputs))  # the frames shard (then the hypotheses file)
-        columns = FRAME_COLUMNS + (["destination"] if self.config.recipe is Recipe.v2 else [])
+        columns = FRAME_COLUMNS + (["destination"] if self.config.recipe.regions else [])
         rows, stats = prefix_rows(pq.read_table(path, columns=columns).to_pylist(), self.config, self.heard)
         return self.result(job, len(rows), [self.write_rows(job, rows)], **stats)
 

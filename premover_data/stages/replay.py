@@ -30,7 +30,7 @@ from premover_data.manifest import (LIBERO_SPLIT, SPLITS, UNASSIGNED, VLA_ARENA_
                                     rule_text, select, split_of)
 from premover_data.parameters import param
 from premover_data.recipes import Recipe, frame_phase, grasp_step
-from premover_data.schema import BYTES_PER_ELEMENT, FRAMES, FRAMES_V2, GRID, PATCHES, VIEWS
+from premover_data.schema import BYTES_PER_ELEMENT, GRID, PATCHES, VIEWS
 from premover_data.stages.base import Job, Plan, Report, Run, ShardResult, Stage
 from premover_data.transforms.orientation import Orientation
 from premover_data.transforms.resize import DESCRIPTIONS, Resize
@@ -216,7 +216,7 @@ def replay_demo(worker: WorkerScene, demo, scene, config: ReplayConfig, split_ru
     to_policy, mask_frame = transforms(config)
     split = demo_split(demo, split_rule)
     rows, empty = [], {view: 0 for view in VIEWS}
-    v2 = config.recipe is Recipe.v2  # recipes.py: every instance's coverage, the phase of each frame
+    v2 = config.recipe.regions  # recipes.py: every instance's coverage, the phase of each frame
     if v2:
         every = geom_instance_lookup(scene.model, list(spec.instances))
         grasp, destination = grasp_step(demo.actions), spec.destination
@@ -276,7 +276,7 @@ class ReplayStage(Stage[ReplayConfig]):
 
     @property
     def schema(self):
-        return FRAMES_V2 if self.config.recipe is Recipe.v2 else FRAMES
+        return self.config.recipe.frames_schema()
     templates = {"shard": paths.SHARD}
     unit = "frame"
 
@@ -327,7 +327,7 @@ class ReplayStage(Stage[ReplayConfig]):
         demos, frames = sum(len(j.work["keys"]) for j in jobs), sum(j.size for j in jobs)
         kept = f" of {found} (--splits {','.join(self.config.splits)})" if splits else ""
         return Plan(jobs, tuple(problems), notes=(projection(demos, kept, frames,
-                                                             sampled if self.config.recipe is Recipe.v2 else None),
+                                                             sampled if self.config.recipe.regions else None),
                                                   self.split_note(per_split, splits, found)))
 
     def split_note(self, per_split: dict[str, int], splits: dict, found: int) -> str:

@@ -143,10 +143,6 @@ class RolloutConfig:
 
     def __post_init__(self):
         parameters.check(self)
-        if self.calibration:
-            chosen = calibrated(Path(self.calibration))
-            object.__setattr__(self, "alpha", (chosen["alpha"],))
-            object.__setattr__(self, "top_k", (chosen["top_k"],) if chosen["top_k"] else ())  # 0: v2's, no K
         for p in self.protocols:
             if p not in PROTOCOLS:
                 raise ConfigError(f"protocol {p!r} is not one of {', '.join(PROTOCOLS)}")
@@ -159,6 +155,14 @@ class RolloutConfig:
         self.instruction_delivery  # noqa: B018 - a bad --delivery (or schedule file) is one line here
         if any(s < 0 for s in self.seeds):
             raise ConfigError(f"--seeds {','.join(map(str, self.seeds))}: none negative")
+
+    def calibrated(self) -> "RolloutConfig":
+        """This config with a calibration sweep's chosen alpha and K (`--calibration`) in place of --alpha and
+        --top-k: the file is an input, which the stage resolves once (itself without one)."""
+        if not self.calibration:
+            return self
+        chosen = calibrated(Path(self.calibration))
+        return replace(self, alpha=(chosen["alpha"],), top_k=(chosen["top_k"],) if chosen["top_k"] else ())  # 0: v2's
 
     @cached_property
     def instruction_delivery(self) -> Delivery:
@@ -185,7 +189,7 @@ class RolloutStage(Stage[RolloutConfig]):
                                 config.instruction_delivery.recognised)
 
     def __init__(self, config: RolloutConfig, out: Path, heads_file: Path):
-        super().__init__(config, out)
+        super().__init__(config.calibrated(), out)
         self.heads_file = Path(heads_file)
         self.checkpoint = resolve(config.checkpoint)  # resolved once: plan() and every worker's load() use it
         self.device = pick_device(config.device)
