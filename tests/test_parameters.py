@@ -134,14 +134,15 @@ def test_no_params_key_restates_the_default_of_its_option(folder, command, args,
     monkeypatch.chdir(folder)
     file, section = args[args.index("--params") + 1].split(":")
     interpolated = set(re.findall(r"\$\{(\w+)\.(\w+)", Path("dvc.yaml").read_text()))
+    defaults = parse(command, [])
     same = {key: value for key, value in yaml.safe_load(Path(file).read_text())[section].items()
-            if (section, key) not in interpolated and given_alone(command, section, key, value, tmp_path) is None}
+            if (section, key) not in interpolated
+            and given_alone(command, section, key, value, defaults, tmp_path) is None}
     assert same == {}, f"{folder.name}/{file}: {section}: the defaults restated"
 
 
-def given_alone(command: str, section: str, key: str, value, tmp_path: Path):
-    """The options a params.yaml section holding only `key` changes from the command's defaults (None: none)."""
+def given_alone(command: str, section: str, key: str, value, defaults: dict, tmp_path: Path):
+    """The options a params.yaml section holding only `key` changes from the command's `defaults` (None: none)."""
     (tmp_path / "one.yaml").write_text(yaml.safe_dump({section: {key: value}}))
-    base = parse(command, [])
     one = parse(command, ["--params", f"{tmp_path / 'one.yaml'}:{section}"])
-    return {k: v for k, v in one.items() if k != "params" and v != base[k]} or None
+    return {k: v for k, v in one.items() if k != "params" and v != defaults[k]} or None
