@@ -2,10 +2,10 @@
 # random-init pi05 -> train-heads -> evaluate (on the evaluation split). Outputs are whole folders (DVC slows down
 # with many tracked files); the stages are resumable (their completion markers decide what is redone), so outputs
 # persist between runs. The heads train with lr 1e-3 here (the paper's 1e-4 needs far more steps than 2 cores give).
+# Written by scripts/dvc_yaml.py from premover_data/graphs.py: edit there.
 stages:
   demos:
-    cmd: >-
-      premover-data demos --params params.yaml:demos --out data/demos
+    cmd: premover-data demos --params params.yaml:demos --out data/demos
     deps:
       - premover_data/__init__.py
       - premover_data/artifacts
@@ -63,8 +63,7 @@ stages:
       - data/frames:
           persist: true
   prefixes:
-    cmd: >-
-      premover-data prefixes data/frames --params params.yaml:prefixes --out data/prefixes
+    cmd: premover-data prefixes data/frames --params params.yaml:prefixes --out data/prefixes
     deps:
       - data/frames
       - premover_data/__init__.py
@@ -88,7 +87,7 @@ stages:
       - data/prefixes:
           persist: true
   backbone:
-    cmd: premover-data backbone --params params.yaml:backbone --out data/backbone --demos data/demos
+    cmd: premover-data backbone --params params.yaml:backbone --demos data/demos --out data/backbone
     deps:
       - data/demos
       - premover_data/__init__.py
@@ -141,10 +140,10 @@ stages:
       - data/hidden:
           persist: true
   train-heads:
-    cmd: >-
-      premover-data train-heads data/hidden data/frames --params params.yaml:heads --out data/heads
+    cmd: premover-data train-heads data/hidden data/frames --params params.yaml:heads --out data/heads
     deps:
       - data/hidden
+      - data/frames
       - premover_data/__init__.py
       - premover_data/artifacts
       - premover_data/benchmarks.py
@@ -183,6 +182,8 @@ stages:
     deps:
       - data/heads/heads.safetensors
       - data/hidden
+      - data/frames
+      - data/prefixes
       - premover_data/__init__.py
       - premover_data/artifacts
       - premover_data/benchmarks.py
@@ -203,12 +204,13 @@ stages:
       - premover_data/stages/base.py
       - premover_data/stages/evaluate.py
       - premover_data/stages/outputs.py
+    outs:
+      - data/eval/focus.png
     metrics:
       - data/eval/metrics.json:
           cache: false
-    outs:
-      - data/eval/focus.png
-  rollout:  # a scripted policy (rollout/scripted.py) at the paper's 12 steps per token: 160 acting steps, episodes 15-16
+  rollout:  # a scripted policy (rollout/scripted.py) at the paper's 12 steps per token: 160 acting steps, episodes
+    # 15-16
     cmd: >-
       premover-data rollout data/heads/heads.safetensors --params params.yaml:rollout --checkpoint data/backbone
       --out data/rollout
@@ -250,6 +252,6 @@ stages:
       - data/rollout/table.md
       - data/rollout/table.png
       - data/rollout/split.png
-    metrics:  # Table 1: success and wall-clock per protocol
-      - data/rollout/metrics.json:
+    metrics:
+      - data/rollout/metrics.json:  # Table 1: success and wall-clock per protocol
           cache: false

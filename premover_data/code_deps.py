@@ -1,13 +1,14 @@
 """The package code a command runs, read from the import statements (no module is imported): the modules its entry
 modules import, anywhere in their text (an import inside a function runs as surely as one at the top), and so on.
 
-One definition serves three readers: every DVC stage's code dependencies (`scripts/dvc_deps.py` writes them, a
-test checks them), the import-circle test, and the heads' `code_sha256` (`files_sha256` of train-heads' own code:
-the same files DVC hashes for that stage, so a change elsewhere leaves the heads' bytes as they are)."""
+One definition serves three readers: every DVC stage's code dependencies (graphs.py writes them into the dvc.yaml
+files), the import-circle test, and the heads' `code_sha256` (`files_sha256` of train-heads' own code: the same
+files DVC hashes for that stage, so a change elsewhere leaves the heads' bytes as they are)."""
 
 from __future__ import annotations
 
 import ast
+import functools
 import hashlib
 from pathlib import Path
 from typing import Iterable
@@ -24,10 +25,11 @@ def module_name(path: Path) -> str:
     return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
 
 
+@functools.cache
 def import_graph() -> dict[str, set[str]]:
     """module -> the package modules it imports anywhere in its text (`from a import b` counts a.b when b is a
     module). The package root (its version and the numeric floor's pin, run by every process) is not a node: every
-    closure holds it."""
+    closure holds it. Read once per process (the code does not change under it); not to be modified."""
     modules = {module_name(p): p for p in PACKAGE.rglob("*.py")}
     graph: dict[str, set[str]] = {}
     for name, path in modules.items():

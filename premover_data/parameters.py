@@ -9,6 +9,7 @@ text: "0,2,5-7" for integers, "a,b" for names, "0,0.1" for numbers (`parse`)."""
 
 from __future__ import annotations
 
+import difflib
 import math
 import typing
 from dataclasses import MISSING, asdict, field, fields
@@ -131,8 +132,10 @@ def check(config) -> None:
             try:
                 object.__setattr__(config, f.name, kind(value))
             except ValueError:
+                close = difflib.get_close_matches(str(value), [m.value for m in kind], n=2)
                 raise ConfigError(f"{f.name.replace('_', '-')} must be one of {', '.join(m.value for m in kind)}, "
-                                  f"not {value!r}") from None
+                                  f"not {value!r}" + (f" (did you mean {' or '.join(close)}?)" if close else "")
+                                  ) from None
         elif kind in (int, float):
             whole = isinstance(value, int) and not isinstance(value, bool)
             if not (whole or kind is float and isinstance(value, float)):

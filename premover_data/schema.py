@@ -254,17 +254,24 @@ ROLLOUT_EPISODES = TableSchema("rollout_episodes", 2, (
     Field("error", pa.string(), "why the episode failed inside the simulator or policy", nullable=True),
 ))
 
-# The rollout's episodes under a list of evaluation seeds (`--seeds`, the revision's three): ROLLOUT_EPISODES and
-# the seed each episode ran under.
-ROLLOUT_EPISODES_SEEDED = TableSchema("rollout_episodes_seeded", 1, (
-    *ROLLOUT_EPISODES.fields,
-    Field("seed", pa.int32(), "the evaluation seed: the episode's policy noise and simulator seed (rollout/tasks.py)"),
-))
+@dataclass(frozen=True)
+class Columns:
+    """Columns a variant of a run adds to a table (its seeds, its clock's, its delivery's) and the suffix they add
+    to the table's name."""
 
-# The rollout's episodes on the measured clock (`--clock host`, rollout/hostclock.py): ROLLOUT_EPISODES_SEEDED (the
-# seed: --seed without --seeds) and the measured times, in seconds; `wall_clock_s` stays steps / POLICY_HZ.
-ROLLOUT_EPISODES_MEASURED = TableSchema("rollout_episodes_measured", 1, (
-    *ROLLOUT_EPISODES_SEEDED.fields,
+    suffix: str
+    fields: tuple[Field, ...]
+
+
+SEED = Field("seed", pa.int32(), "the evaluation seed: the episode's policy noise and simulator seed (rollout/tasks.py)")
+
+# Evaluation seeds (`--seeds`, the revision's three): the seed each episode ran under.
+SEEDED = Columns("seeded", (SEED,))
+
+# The measured clock (`--clock host`, rollout/clocks.py): its seed (--seed without --seeds) and the measured times,
+# in seconds; `wall_clock_s` stays steps / POLICY_HZ.
+MEASURED = Columns("measured", (
+    SEED,
     Field("period_s", pa.float64(), "the calibrated idle control period: held and settle ticks last at least this"),
     *(Field(name, pa.float64(), doc, nullable=True) for name, doc in (  # null: the episode's scene was not built
         ("measured_wall_s", "the revision's Wall: episode_s - reset_s - settle_s (= waiting_s + acting_s)"),
@@ -277,21 +284,24 @@ ROLLOUT_EPISODES_MEASURED = TableSchema("rollout_episodes_measured", 1, (
                                              "step's tick): the visible prefix is what had arrived by then"),
 ))
 
-# A streaming recogniser's hypotheses as the delivery (`--delivery hypotheses:FILE`): what the gate
-# committed on, and whether the recogniser took it back.
-HEARD_FIELDS = (
+# A streaming recogniser's hypotheses as the delivery (`--delivery hypotheses:FILE`): what the gate committed on,
+# and whether the recogniser took it back.
+HEARD = Columns("heard", (
     Field("commit_text", pa.string(), "the hypothesis visible at the commit step ('': never committed)"),
     Field("final_text", pa.string(), "the recogniser's final hypothesis"),
     Field("commit_revised", pa.bool_(), "a word of the hypothesis committed on was later revised: the final "
                                         "hypothesis does not begin with its words (false: never committed)"),
-)
+))
 
 
-def rollout_episodes(seeded: bool = False, measured: bool = False, heard: bool = False) -> TableSchema:
-    """The rollout's episodes: ROLLOUT_EPISODES, with the seeds (`--seeds`) or the measured clock's times (`--clock
-    host`), and the hypotheses' commit record (HEARD_FIELDS, `_heard`) where a recogniser's hypotheses arrive."""
-    base = ROLLOUT_EPISODES_MEASURED if measured else ROLLOUT_EPISODES_SEEDED if seeded else ROLLOUT_EPISODES
-    return TableSchema(f"{base.name}_heard", 1, (*base.fields, *HEARD_FIELDS)) if heard else base
+def rollout_episodes(*parts: Columns) -> TableSchema:
+    """The rollout's episodes: ROLLOUT_EPISODES and the columns of the variants the run uses, in order (its seeds or
+    its clock's, its delivery's), named by them (rollout_episodes_seeded, _measured, _seeded_heard, ...). A
+    composition is version 1 of its name."""
+    if not parts:
+        return ROLLOUT_EPISODES
+    return TableSchema("_".join((ROLLOUT_EPISODES.name, *(p.suffix for p in parts))), 1,
+                       (*ROLLOUT_EPISODES.fields, *(f for p in parts for f in p.fields)))
 
 # The speech stage's instructions (stages/speech.py): one row per task, its instruction spoken and recognised.
 SPEECH_INSTRUCTIONS = TableSchema("speech_instructions", 1, (

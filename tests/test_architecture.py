@@ -51,15 +51,21 @@ def test_no_module_over_400_lines():
     assert long == {}
 
 
-def test_every_dvc_stage_depends_on_exactly_the_code_its_commands_run():
-    """A stage's code dependencies are the import closure of the commands on its cmd line (pipeline.py), no more and
-    no less: a change anywhere in that code re-runs it, a change elsewhere (cli/, api.py, another stage) does not."""
-    from premover_data.pipeline import code_dependencies, dvc_files, dvc_stages
+def test_every_dvc_yaml_is_what_its_declaration_writes():
+    """The three dvc.yaml files are generated (graphs.py over the registry of pipeline.py): each stage's code
+    dependencies are the import closure of the commands on its cmd line, no more and no less, so a change anywhere
+    in that code re-runs it and a change elsewhere (cli/, api.py, another stage) does not."""
+    import yaml
 
-    for dvc_file in dvc_files(PACKAGE.parent):
-        for name, commands, deps in dvc_stages(dvc_file):
-            assert deps == code_dependencies(commands), (dvc_file, name, "scripts/dvc_deps.py writes them")
-            assert not {"premover_data/cli", "premover_data/api.py"} & set(deps)
+    from premover_data.graphs import GRAPHS
+
+    for graph in GRAPHS:
+        assert (PACKAGE.parent / graph.path).read_text() == graph.text(), f"{graph.path}: run scripts/dvc_yaml.py"
+        for name, stage in yaml.safe_load(graph.text())["stages"].items():
+            deps = stage.get("do", stage)["deps"]
+            assert not {f"{graph.prefix}premover_data/cli", f"{graph.prefix}premover_data/api.py"} & set(deps), name
+    assert [g.path for g in GRAPHS] == ["dvc.yaml", *sorted(p.relative_to(PACKAGE.parent).as_posix()
+                                                            for p in PACKAGE.parent.glob("pipelines/*/dvc.yaml"))]
 
 
 def test_code_dependencies_follow_imports_inside_functions_and_name_folders():
@@ -113,33 +119,45 @@ def test_no_branch_on_a_benchmarks_name_outside_the_registry():
     assert branch.search('if demo.benchmark == "libero":') and branch.search("if simulator == Simulator.vla_arena:")
 
 
-def test_no_test_of_a_delivery_kind_outside_its_class():
-    """What differs between deliveries is asked of the delivery (rollout/delivery.py's registered classes), never
-    by comparing its name or unit."""
-    import re
-
+def variant_tests() -> dict[str, tuple[str, str, str]]:
+    """Per variant registry: (the module that holds its classes, a pattern of a test of one of its names, a line
+    the pattern must find)."""
+    from premover_data.rollout.clocks import CLOCKS
     from premover_data.rollout.delivery import DELIVERIES
 
-    names = "|".join(DELIVERIES)
-    test = re.compile(rf"""(==|!=|\bin\b) *[(\[]?["']({names})["']|["']({names})["'] *(==|!=|\bin\b)""")
-    found = [f"{p.relative_to(PACKAGE)}:{n}" for p in PACKAGE.rglob("*.py")
-             if p.relative_to(PACKAGE).as_posix() != "rollout/delivery.py"
-             for n, line in enumerate(p.read_text().splitlines(), 1) if test.search(line.split("#")[0])]
-    assert found == []
-    assert test.search('if kind == "hypotheses":') and set(DELIVERIES) == {"tokens", "typing", "speaking",
-                                                                          "schedule", "hypotheses"}
+    def named(names) -> str:
+        names = "|".join(map(str, names))
+        return rf"""(==|!=|\bin\b) *[(\[]?["']({names})["']|["']({names})["'] *(==|!=|\bin\b)"""
+
+    return {
+        "delivery": ("rollout/delivery.py", named(DELIVERIES), 'if kind == "hypotheses":'),
+        "clock": ("rollout/clocks.py", named(CLOCKS) + r"|(\bis|is not|==|!=) *ClockKind\.\w+|ClockKind\.\w+ *(==|!=)",
+                  "if config.clock == ClockKind.host else None"),
+        "recipe": ("recipes.py", r"""(\bis|is not|==|!=) *Recipe\.v[12]\b|Recipe\.v[12] *(==|!=)|[!=]= *["']v[12]["']""",
+                   "if config.recipe is Recipe.v2:"),
+    }
 
 
-def test_no_test_of_a_recipe_outside_its_class():
-    """What differs between the recipes is asked of the recipe (recipes.py: `regions`, `mixes_layers`, its schemas,
-    how an output records it), never by comparing it with v1 or v2."""
+@pytest.mark.parametrize("variant", ["delivery", "clock", "recipe"])
+def test_no_test_of_a_variant_outside_its_class(variant):
+    """What differs between a variant's kinds (deliveries, clocks, recipes) is asked of the kind (its registered
+    class: rollout/delivery.py, rollout/clocks.py, recipes.py), never by comparing its name or identity."""
     import re
 
-    test = re.compile(r"""(\bis|is not|==|!=) *Recipe\.v[12]\b|Recipe\.v[12] *(==|!=)|[!=]= *["']v[12]["']""")
-    found = [f"{p.relative_to(PACKAGE)}:{n}" for p in PACKAGE.rglob("*.py") if p.name != "recipes.py"
+    home, pattern, example = variant_tests()[variant]
+    test = re.compile(pattern)
+    found = [f"{p.relative_to(PACKAGE)}:{n}" for p in PACKAGE.rglob("*.py") if p.relative_to(PACKAGE).as_posix() != home
              for n, line in enumerate(p.read_text().splitlines(), 1) if test.search(line.split("#")[0])]
     assert found == []
-    assert test.search("if config.recipe is Recipe.v2:") and test.search('if heads.recipe == "v2":')
+    assert test.search(example)
+
+
+def test_the_variant_registries_hold_their_kinds():
+    from premover_data.rollout.clocks import CLOCKS
+    from premover_data.rollout.delivery import DELIVERIES
+
+    assert set(DELIVERIES) == {"tokens", "typing", "speaking", "schedule", "hypotheses"}
+    assert set(CLOCKS) == {"simulated", "host"}
 
 
 def test_every_benchmark_entry_answers_for_its_suites():

@@ -19,6 +19,24 @@ def test_every_command_has_help(command):
     assert "--help" in result.output and len(result.output.splitlines()) > 5
 
 
+def test_every_registered_command_reads_and_writes_the_registry_folders_by_default():
+    """The commands' default inputs and --out are the registry's (pipeline.py), the ones the dvc.yaml files pass."""
+    import click
+    import typer
+
+    from premover_data.graphs import under_data
+    from premover_data.pipeline import COMMANDS, FOLDERS
+
+    group = typer.main.get_command(app)
+    for entry in COMMANDS.values():
+        command = group.commands[entry.name]
+        params = command.get_params(click.Context(command))
+        arguments = [str(p.default) for p in params if p.param_type_name == "argument"]
+        assert arguments[:len(entry.reads)] == [under_data(r) for r in entry.reads], entry.name
+        if entry.writes:
+            assert next(p.default for p in params if p.name == "out") == FOLDERS[entry.writes], entry.name
+
+
 def test_inspect_reports_bad_demo_as_one_line(demo_file, tmp_path):
     import h5py
 

@@ -4,8 +4,7 @@
 #   cd pipelines/libero && dvc repro          (paths here and in params.yaml are relative to this folder)
 stages:
   verify:  # the files present under data.root, pinned (size, sha256): data/manifest.yaml; the tracked list stays
-    cmd: >-
-      premover-data verify ../../manifests/libero.yaml --root ${data.root} --out data/manifest.yaml
+    cmd: premover-data verify ../../manifests/libero.yaml --root ${data.root} --out data/manifest.yaml
     deps:
       - ../../manifests/libero.yaml
       - ${data.root}
@@ -26,8 +25,7 @@ stages:
       - data/manifest.yaml:
           cache: false
   replay:
-    cmd: >-
-      premover-data replay --params params.yaml:replay --manifest data/manifest.yaml --out data/frames
+    cmd: premover-data replay --params params.yaml:replay --manifest data/manifest.yaml --out data/frames
     deps:
       - data/manifest.yaml
       - ../../premover_data/__init__.py
@@ -57,8 +55,7 @@ stages:
           persist: true
           cache: false
   prefixes:
-    cmd: >-
-      premover-data prefixes data/frames --params params.yaml:prefixes --out data/prefixes
+    cmd: premover-data prefixes data/frames --params params.yaml:prefixes --out data/prefixes
     deps:
       - data/frames
       - ../../premover_data/__init__.py
@@ -82,8 +79,7 @@ stages:
       - data/prefixes:
           persist: true
   cache-hidden:
-    cmd: >-
-      premover-data cache-hidden data/frames data/prefixes --params params.yaml:cache --out data/hidden
+    cmd: premover-data cache-hidden data/frames data/prefixes --params params.yaml:cache --out data/hidden
     deps:
       - data/frames
       - data/prefixes
@@ -115,10 +111,11 @@ stages:
           cache: false
   train-heads:
     cmd: >-
-      premover-data train-heads data/hidden data/frames --prefixes data/prefixes --params params.yaml:heads
+      premover-data train-heads data/hidden data/frames --params params.yaml:heads --prefixes data/prefixes
       --out data/heads
     deps:
       - data/hidden
+      - data/frames
       - data/prefixes
       - ../../premover_data/__init__.py
       - ../../premover_data/artifacts
@@ -154,12 +151,12 @@ stages:
           x: epoch
           y: eval_loss
   evaluate:
-    cmd: >-
-      premover-data evaluate data/heads/heads.safetensors data/hidden data/frames
-      data/prefixes --out data/eval
+    cmd: premover-data evaluate data/heads/heads.safetensors data/hidden data/frames data/prefixes --out data/eval
     deps:
       - data/heads/heads.safetensors
       - data/hidden
+      - data/frames
+      - data/prefixes
       - ../../premover_data/__init__.py
       - ../../premover_data/artifacts
       - ../../premover_data/benchmarks.py
@@ -180,12 +177,12 @@ stages:
       - ../../premover_data/stages/base.py
       - ../../premover_data/stages/evaluate.py
       - ../../premover_data/stages/outputs.py
-    metrics:
-      - data/eval/metrics.json:
-          cache: false
     outs:
       - data/eval/focus.png
       - data/eval/plots/cutoff.png  # recipe v2's heads only (the revision's Figure 5): drop both for v1's
+    metrics:
+      - data/eval/metrics.json:
+          cache: false
     plots:
       - data/eval/cutoff.json:
           cache: false
@@ -195,11 +192,10 @@ stages:
     foreach: ${rollout.suites}  # suite -> its tasks and acting budget
     do:
       cmd: >-
-        premover-data rollout data/heads/heads.safetensors --checkpoint ${cache.checkpoint}
-        --out data/calibrate/${key} --suite ${key} --tasks ${item.tasks} --max-steps ${item.max_steps}
-        --steps-per-token ${rollout.steps_per_token} --delivery ${rollout.delivery}
-        --episodes ${calibrate.episodes} --protocol premover --alpha ${calibrate.alpha}
-        --workers ${rollout.workers} --executor ${rollout.executor}
+        premover-data rollout data/heads/heads.safetensors --checkpoint ${cache.checkpoint} --suite ${key}
+        --tasks ${item.tasks} --max-steps ${item.max_steps} --steps-per-token ${rollout.steps_per_token}
+        --delivery ${rollout.delivery} --episodes ${calibrate.episodes} --protocol premover --alpha ${calibrate.alpha}
+        --workers ${rollout.workers} --executor ${rollout.executor} --out data/calibrate/${key}
       deps:
         - data/heads/heads.safetensors
         - data/heads/config.json
@@ -233,16 +229,18 @@ stages:
             persist: true
         - data/calibrate/${key}/meta:
             persist: true
+        - data/calibrate/${key}/videos:
+            persist: true
         - data/calibrate/${key}/table.md
         - data/calibrate/${key}/table.png
         - data/calibrate/${key}/split.png
         - data/calibrate/${key}/calibration.json
         - data/calibrate/${key}/calibration.png
-      metrics:  # Table 1: success and wall-clock per protocol
-        - data/calibrate/${key}/metrics.json:
+      metrics:
+        - data/calibrate/${key}/metrics.json:  # Table 1: success and wall-clock per protocol
             cache: false
-      plots:  # the calibration curve: success against alpha
-        - data/calibrate/${key}/plots/calibration.json:
+      plots:
+        - data/calibrate/${key}/plots/calibration.json:  # the calibration curve: success against alpha
             cache: false
             x: alpha
             y: success
@@ -251,15 +249,14 @@ stages:
     foreach: ${rollout.suites}  # suite -> its tasks and acting budget
     do:
       cmd: >-
-        premover-data rollout data/heads/heads.safetensors --checkpoint ${cache.checkpoint}
-        --out data/rollout/${key} --suite ${key} --tasks ${item.tasks} --max-steps ${item.max_steps}
-        --steps-per-token ${rollout.steps_per_token} --delivery ${rollout.delivery}
-        --episodes ${rollout.episodes} --protocol ${rollout.protocols}
+        premover-data rollout data/heads/heads.safetensors --checkpoint ${cache.checkpoint} --suite ${key}
+        --tasks ${item.tasks} --max-steps ${item.max_steps} --steps-per-token ${rollout.steps_per_token}
+        --delivery ${rollout.delivery} --episodes ${rollout.episodes} --protocol ${rollout.protocols}
         --calibration data/calibrate/${key}/calibration.json --videos ${rollout.videos} --workers ${rollout.workers}
-        --executor ${rollout.executor}
+        --executor ${rollout.executor} --out data/rollout/${key}
       deps:
-        - data/calibrate/${key}/calibration.json
         - data/heads/heads.safetensors
+        - data/calibrate/${key}/calibration.json
         - data/heads/config.json
         - ../../premover_data/__init__.py
         - ../../premover_data/artifacts
@@ -295,26 +292,26 @@ stages:
         - data/rollout/${key}/table.md
         - data/rollout/${key}/table.png
         - data/rollout/${key}/split.png
-      metrics:  # Table 1: success and wall-clock per protocol
-        - data/rollout/${key}/metrics.json:
+      metrics:
+        - data/rollout/${key}/metrics.json:  # Table 1: success and wall-clock per protocol
             cache: false
   table2:  # the revision's Table 2 (arXiv 2605.12160, Section 4): typing and speaking, its four methods, three
-    # evaluation seeds, the episodes matched by (seed, task, initial state); premover at its suite's calibrated alpha
+    # evaluation seeds, the episodes matched by (seed, task, initial state); premover at its suite's calibrated alpha;
+    # the speaking conditions read the speech stage's files
     matrix:
       suite: ${table2.suites}
       condition: ${table2.conditions}  # {name, delivery}: data/table2/<suite>/<name>
     cmd: >-
-      premover-data rollout data/heads/heads.safetensors --checkpoint ${cache.checkpoint}
-      --out data/table2/${item.suite}/${item.condition.name} --suite ${item.suite} --tasks ${table2.tasks}
-      --max-steps ${table2.max_steps} --delivery ${item.condition.delivery} --clock ${table2.clock}
-      --seeds ${table2.seeds} --episodes ${table2.episodes} --protocol ${table2.protocols}
+      premover-data rollout data/heads/heads.safetensors --checkpoint ${cache.checkpoint} --suite ${item.suite}
+      --tasks ${table2.tasks} --max-steps ${table2.max_steps} --delivery ${item.condition.delivery}
+      --clock ${table2.clock} --seeds ${table2.seeds} --episodes ${table2.episodes} --protocol ${table2.protocols}
       --calibration data/calibrate/${item.suite}/calibration.json --videos 0 --workers ${rollout.workers}
-      --executor ${rollout.executor}
+      --executor ${rollout.executor} --out data/table2/${item.suite}/${item.condition.name}
     deps:
-      - data/calibrate/${item.suite}/calibration.json
-      - data/speech/schedule.json  # the speaking conditions' (the speech stage's)
-      - data/speech/hypotheses.json
       - data/heads/heads.safetensors
+      - data/calibrate/${item.suite}/calibration.json
+      - data/speech/schedule.json
+      - data/speech/hypotheses.json
       - data/heads/config.json
       - ../../premover_data/__init__.py
       - ../../premover_data/artifacts
@@ -352,22 +349,23 @@ stages:
       - data/table2/${item.suite}/${item.condition.name}/table.md
       - data/table2/${item.suite}/${item.condition.name}/table.png
       - data/table2/${item.suite}/${item.condition.name}/split.png
-    metrics:  # mean +/- the seeds' standard deviation of success and wall-clock, and each seed's table
-      - data/table2/${item.suite}/${item.condition.name}/metrics.json:
+    metrics:
+      - data/table2/${item.suite}/${item.condition.name}/metrics.json:  # mean +/- the seeds' standard deviation of
+        # success and wall-clock, and each seed's table
           cache: false
   sweep:  # the revision's rate sweep (Figure 6): Full-prompt and Premover under uniform text at 25..200 words a
     # minute on one suite, three seeds; `sweep-plot` joins them
     foreach: ${sweep.rates}
     do:
       cmd: >-
-        premover-data rollout data/heads/heads.safetensors --checkpoint ${cache.checkpoint}
-        --out data/sweep/runs/${item} --suite ${sweep.suite} --tasks ${sweep.tasks} --max-steps ${sweep.max_steps}
-        --delivery ${sweep.delivery}:${item} --seeds ${sweep.seeds} --episodes ${rollout.episodes}
-        --protocol ${sweep.protocols} --calibration data/calibrate/${sweep.suite}/calibration.json --videos 0
-        --workers ${rollout.workers} --executor ${rollout.executor}
+        premover-data rollout data/heads/heads.safetensors --checkpoint ${cache.checkpoint} --suite ${sweep.suite}
+        --tasks ${sweep.tasks} --max-steps ${sweep.max_steps} --delivery ${sweep.delivery}:${item}
+        --seeds ${sweep.seeds} --episodes ${rollout.episodes} --protocol ${sweep.protocols}
+        --calibration data/calibrate/${sweep.suite}/calibration.json --videos 0 --workers ${rollout.workers}
+        --executor ${rollout.executor} --out data/sweep/runs/${item}
       deps:
-        - data/calibrate/${sweep.suite}/calibration.json
         - data/heads/heads.safetensors
+        - data/calibrate/${sweep.suite}/calibration.json
         - data/heads/config.json
         - ../../premover_data/__init__.py
         - ../../premover_data/artifacts
@@ -407,7 +405,8 @@ stages:
         - data/sweep/runs/${item}/table.png
         - data/sweep/runs/${item}/split.png
       metrics:
-        - data/sweep/runs/${item}/metrics.json:
+        - data/sweep/runs/${item}/metrics.json:  # mean +/- the seeds' standard deviation of success and wall-clock,
+          # and each seed's table
             cache: false
   sweep-plot:  # Figure 6: success and wall-clock against words a minute, a line per method
     cmd: premover-data show rates data/sweep/runs --out data/sweep
@@ -429,9 +428,9 @@ stages:
       - data/sweep/rates.png
       - data/sweep/rates.json:
           cache: false
-  speech:  # LIBERO's 130 instructions spoken at 150 WPM and recognised as a stream; schedule.json is
-    # their recognised word times, for `--delivery schedule:data/speech/schedule.json`, hypotheses.json every
-    # hypothesis as it was made, for `--delivery hypotheses:data/speech/hypotheses.json` (table2's conditions)
+  speech:  # LIBERO's 130 instructions spoken at 150 WPM and recognised as a stream; schedule.json is their recognised
+    # word times, for `--delivery schedule:data/speech/schedule.json`, hypotheses.json every hypothesis as it was
+    # made, for `--delivery hypotheses:data/speech/hypotheses.json` (table2's conditions)
     cmd: premover-data speech --params params.yaml:speech --out data/speech
     deps:
       - ../../premover_data/__init__.py

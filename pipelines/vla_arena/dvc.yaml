@@ -4,8 +4,7 @@
 #   cd pipelines/vla_arena && dvc repro          (paths here and in params.yaml are relative to this folder)
 stages:
   verify:  # the files present under data.root, pinned (size, sha256): data/manifest.yaml; the tracked list stays
-    cmd: >-
-      premover-data verify ../../manifests/vla_arena.yaml --root ${data.root} --out data/manifest.yaml
+    cmd: premover-data verify ../../manifests/vla_arena.yaml --root ${data.root} --out data/manifest.yaml
     deps:
       - ../../manifests/vla_arena.yaml
       - ${data.root}
@@ -26,8 +25,7 @@ stages:
       - data/manifest.yaml:
           cache: false
   replay:
-    cmd: >-
-      premover-data replay --params params.yaml:replay --manifest data/manifest.yaml --out data/frames
+    cmd: premover-data replay --params params.yaml:replay --manifest data/manifest.yaml --out data/frames
     deps:
       - data/manifest.yaml
       - ../../premover_data/__init__.py
@@ -57,8 +55,7 @@ stages:
           persist: true
           cache: false
   prefixes:
-    cmd: >-
-      premover-data prefixes data/frames --params params.yaml:prefixes --out data/prefixes
+    cmd: premover-data prefixes data/frames --params params.yaml:prefixes --out data/prefixes
     deps:
       - data/frames
       - ../../premover_data/__init__.py
@@ -82,8 +79,7 @@ stages:
       - data/prefixes:
           persist: true
   cache-hidden:
-    cmd: >-
-      premover-data cache-hidden data/frames data/prefixes --params params.yaml:cache --out data/hidden
+    cmd: premover-data cache-hidden data/frames data/prefixes --params params.yaml:cache --out data/hidden
     deps:
       - data/frames
       - data/prefixes
@@ -115,10 +111,11 @@ stages:
           cache: false
   train-heads:
     cmd: >-
-      premover-data train-heads data/hidden data/frames --prefixes data/prefixes --params params.yaml:heads
+      premover-data train-heads data/hidden data/frames --params params.yaml:heads --prefixes data/prefixes
       --out data/heads
     deps:
       - data/hidden
+      - data/frames
       - data/prefixes
       - ../../premover_data/__init__.py
       - ../../premover_data/artifacts
@@ -154,12 +151,12 @@ stages:
           x: epoch
           y: eval_loss
   evaluate:
-    cmd: >-
-      premover-data evaluate data/heads/heads.safetensors data/hidden data/frames
-      data/prefixes --out data/eval
+    cmd: premover-data evaluate data/heads/heads.safetensors data/hidden data/frames data/prefixes --out data/eval
     deps:
       - data/heads/heads.safetensors
       - data/hidden
+      - data/frames
+      - data/prefixes
       - ../../premover_data/__init__.py
       - ../../premover_data/artifacts
       - ../../premover_data/benchmarks.py
@@ -180,28 +177,28 @@ stages:
       - ../../premover_data/stages/base.py
       - ../../premover_data/stages/evaluate.py
       - ../../premover_data/stages/outputs.py
-    metrics:
-      - data/eval/metrics.json:
-          cache: false
     outs:
       - data/eval/focus.png
       - data/eval/plots/cutoff.png  # recipe v2's heads only (the revision's Figure 5): drop both for v1's
+    metrics:
+      - data/eval/metrics.json:
+          cache: false
     plots:
       - data/eval/cutoff.json:
           cache: false
           x: position
           y: readiness
-  rollout:  # the paper's VLA-Arena table: level 1, 5 tasks per suite, evaluation episodes 15-49, three protocols,
-    # in VLA-Arena's own simulator (.venv-arena: link the asset tree into it with
+  rollout:  # the paper's VLA-Arena table: level 1, 5 tasks per suite, evaluation episodes 15-49, three protocols, in
+    # VLA-Arena's own simulator (.venv-arena: link the asset tree into it with
     # VLA_ARENA_ASSETS=pipelines/vla_arena/data/assets bash scripts/setup-vla-arena.sh, from the repository root)
     foreach: ${rollout.suites}  # suite -> its tasks and acting budget
     do:
       cmd: >-
         premover-data rollout data/heads/heads.safetensors --checkpoint ${cache.checkpoint}
-        --out data/rollout/${key} --suite ${key}/level_${item.level} --tasks ${item.tasks} --max-steps ${item.max_steps}
-        --steps-per-token ${rollout.steps_per_token} --delivery ${rollout.delivery}
-        --episodes ${rollout.episodes} --protocol ${rollout.protocols} --alpha ${rollout.alpha}
-        --videos ${rollout.videos} --workers ${rollout.workers} --executor ${rollout.executor}
+        --suite ${key}/level_${item.level} --tasks ${item.tasks} --max-steps ${item.max_steps}
+        --steps-per-token ${rollout.steps_per_token} --delivery ${rollout.delivery} --episodes ${rollout.episodes}
+        --protocol ${rollout.protocols} --alpha ${rollout.alpha} --videos ${rollout.videos}
+        --workers ${rollout.workers} --executor ${rollout.executor} --out data/rollout/${key}
       deps:
         - data/heads/heads.safetensors
         - data/heads/config.json
@@ -239,22 +236,23 @@ stages:
         - data/rollout/${key}/table.md
         - data/rollout/${key}/table.png
         - data/rollout/${key}/split.png
-      metrics:  # Table 1: success and wall-clock per protocol
-        - data/rollout/${key}/metrics.json:
+      metrics:
+        - data/rollout/${key}/metrics.json:  # Table 1: success and wall-clock per protocol
             cache: false
-  table2:  # the revision's VLA-Arena row of Table 2 (arXiv 2605.12160, Section 4): speaking, its four methods,
-    # three evaluation seeds, the episodes matched by (seed, task, episode)
+  table2:  # the revision's VLA-Arena row of Table 2 (arXiv 2605.12160, Section 4): speaking, its four methods, three
+    # evaluation seeds, the episodes matched by (seed, task, episode); the speaking condition reads the speech stage's
+    # schedule
     foreach: ${rollout.suites}
     do:
       cmd: >-
         premover-data rollout data/heads/heads.safetensors --checkpoint ${cache.checkpoint}
-        --out data/table2/${key} --suite ${key}/level_${item.level} --tasks ${item.tasks} --max-steps ${item.max_steps}
+        --suite ${key}/level_${item.level} --tasks ${item.tasks} --max-steps ${item.max_steps}
         --delivery ${table2.delivery} --clock ${table2.clock} --seeds ${table2.seeds} --episodes ${rollout.episodes}
         --protocol ${table2.protocols} --alpha ${rollout.alpha} --videos 0 --workers ${rollout.workers}
-        --executor ${rollout.executor}
+        --executor ${rollout.executor} --out data/table2/${key}
       deps:
-        - data/speech/schedule.json  # the speaking condition's (the speech stage's)
         - data/heads/heads.safetensors
+        - data/speech/schedule.json
         - data/heads/config.json
         - ../../premover_data/__init__.py
         - ../../premover_data/artifacts
@@ -294,12 +292,13 @@ stages:
         - data/table2/${key}/table.md
         - data/table2/${key}/table.png
         - data/table2/${key}/split.png
-      metrics:  # mean +/- the seeds' standard deviation of success and wall-clock, and each seed's table
-        - data/table2/${key}/metrics.json:
+      metrics:
+        - data/table2/${key}/metrics.json:  # mean +/- the seeds' standard deviation of success and wall-clock, and
+          # each seed's table
             cache: false
-  speech:  # the rollout suites' level-1 instructions spoken at 150 WPM and recognised as a stream;
-    # schedule.json is their recognised word times, for `--delivery schedule:data/speech/schedule.json` (table2's),
-    # hypotheses.json every hypothesis as it was made, for `--delivery hypotheses:data/speech/hypotheses.json`
+  speech:  # the rollout suites' level-1 instructions spoken at 150 WPM and recognised as a stream; schedule.json is
+    # their recognised word times, for `--delivery schedule:data/speech/schedule.json` (table2's), hypotheses.json
+    # every hypothesis as it was made, for `--delivery hypotheses:data/speech/hypotheses.json`
     cmd: premover-data speech --params params.yaml:speech --out data/speech
     deps:
       - ../../premover_data/__init__.py

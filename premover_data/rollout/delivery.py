@@ -30,9 +30,10 @@ from typing import ClassVar
 
 from premover_data.backbones.prompts import clean
 from premover_data.errors import ConfigError
-from premover_data.language.hypotheses import instruction_key, read_hypotheses, word_key
+from premover_data.language.hypotheses import instruction_key, read_hypotheses, revised, word_key
 from premover_data.paper import POLICY_HZ
 from premover_data.rollout.clock import SimulatedTime, StreamingClock
+from premover_data.schema import HEARD, Columns
 
 def instruction_words(instruction: str) -> list[str]:
     """The words the delivery reveals: the prompt's cleaned instruction, split on whitespace."""
@@ -59,11 +60,12 @@ class Delivery:
     """How the instruction arrives: a registered kind (`name`, the text before `:` in `--delivery`), each class
     carrying what differs: what it reads from its value, what a prefix update reveals (`unit`), the visible texts,
     the clock. `recognised`: the visible text is a recogniser's, not the instruction's (its rows carry
-    schema.HEARD_FIELDS and its episodes need the instruction's hearing)."""
+    schema.HEARD, `columns`, and its episodes need the instruction's hearing)."""
 
     name: ClassVar[str]
     unit: ClassVar[str] = "words"
     recognised: ClassVar[bool] = False
+    columns: ClassVar[tuple[Columns, ...]] = ()  # what its episodes add to schema.ROLLOUT_EPISODES
     example: ClassVar[str]  # the `--delivery` form, for messages
 
     def __init_subclass__(cls, **kwargs):
@@ -72,18 +74,34 @@ class Delivery:
             DELIVERIES[cls.name] = cls
 
     @classmethod
-    def parse(cls, text: str) -> "Delivery":
-        """`tokens`, `typing:WPM`, `speaking:WPM`, `schedule:FILE` or `hypotheses:FILE`; anything else is one line,
-        with the close names."""
+    def kind(cls, text: str) -> type["Delivery"]:
+        """The kind `text` names (`tokens`, `typing:WPM`, `speaking:WPM`, `schedule:FILE` or `hypotheses:FILE`),
+        its value checked as far as it can be without reading a file; anything else is one line, with the close
+        names."""
         name, _, value = str(text).partition(":")
         if name not in DELIVERIES:
             raise unknown(text, difflib.get_close_matches(name, DELIVERIES, n=2))
-        return DELIVERIES[name].of(value, text)
+        DELIVERIES[name].check(value, text)
+        return DELIVERIES[name]
+
+    @classmethod
+    def parse(cls, text: str) -> "Delivery":
+        """The delivery `text` names, its file (if it has one) read."""
+        return cls.kind(text).of(str(text).partition(":")[2], text)
+
+    @classmethod
+    def check(cls, value: str, text: str) -> None:
+        """Refuse a bad value (the text after the name's `:`; `text`: the whole, for messages) in one line."""
+        cls.of(value, text)
 
     @classmethod
     def of(cls, value: str, text: str) -> "Delivery":
-        """The delivery from the text after its name's `:` (`text`: the whole, for messages)."""
+        """The delivery from the text after its name's `:`."""
         raise NotImplementedError(cls.name)
+
+    def row(self, record) -> dict:
+        """What an episode's row adds (`columns`; `record`: its EpisodeRecord)."""
+        return {}
 
     def describe(self) -> dict:
         """As the rollout's meta/info.json records it."""
@@ -181,9 +199,13 @@ class FromFile(Delivery):
     missing: ClassVar[str] = "arrival times"
 
     @classmethod
-    def of(cls, value: str, text: str) -> "FromFile":
+    def check(cls, value: str, text: str) -> None:
         if not value:
             raise unknown(text)
+
+    @classmethod
+    def of(cls, value: str, text: str) -> "FromFile":
+        cls.check(value, text)
         return cls(file=value, table=cls.read(Path(value)))
 
     def describe(self) -> dict:
@@ -220,6 +242,7 @@ class Hypotheses(FromFile):
     name: ClassVar[str] = "hypotheses"
     unit: ClassVar[str] = "hypotheses"
     recognised: ClassVar[bool] = True
+    columns: ClassVar[tuple[Columns, ...]] = (HEARD,)
     example: ClassVar[str] = "hypotheses:FILE"
     missing: ClassVar[str] = "hypotheses"
 
@@ -237,6 +260,11 @@ class Hypotheses(FromFile):
 
     def committed_on(self, units: int) -> str:
         return f"on hypothesis {units} heard"
+
+    def row(self, record) -> dict:
+        committed = record.commit_step >= 0
+        return {"commit_text": record.commit_text, "final_text": record.final_text,
+                "commit_revised": committed and revised(record.commit_text, record.final_text)}
 
     def arrivals(self, instruction: str) -> tuple[Fraction, ...]:
         return tuple(t for t, _ in self.hypotheses(instruction))

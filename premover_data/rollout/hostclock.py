@@ -22,7 +22,6 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field
-from enum import StrEnum
 
 from premover_data.rollout.clock import Clock
 
@@ -32,11 +31,6 @@ ENV_STEPS = 100_000  # a measured clock's robosuite horizon: its step budget is 
 SIMULATED_WALL = "steps / 13 Hz: simulated time at the control rate, from the first revealed unit, holds included"
 MEASURED_WALL = ("measured host time (time.perf_counter) from before the resets to the end of the loop, minus the "
                  "reset and the settle steps: the revision's Wall")
-
-
-class ClockKind(StrEnum):
-    simulated = "simulated"  # steps at POLICY_HZ, deterministic (rollout/clock.py)
-    host = "host"  # measured host time, calibrated and paced (this module)
 
 
 @dataclass

@@ -32,7 +32,7 @@ def table1(rows: list[dict]) -> dict:
     import numpy as np
 
     measured = any("measured_wall_s" in r for r in rows)  # the host clock's (rollout/hostclock.py)
-    heard = any("commit_revised" in r for r in rows)  # a recogniser's hypotheses (schema.HEARD_FIELDS)
+    heard = any("commit_revised" in r for r in rows)  # a recogniser's hypotheses (schema.HEARD)
 
     def mean(values):
         return float(np.mean(values)) if values else None

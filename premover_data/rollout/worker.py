@@ -48,7 +48,6 @@ class RolloutWorker:
 
     def __post_init__(self):
         self.threads = torch_threads(self.stage.config.threads)
-        self.delivery = self.stage.config.instruction_delivery
 
     def __enter__(self):
         self.threads.__enter__()

@@ -17,12 +17,12 @@ postprocessor, or openpi's un-normalisation from norm_stats.json; LIBERO's 7 dim
 the checkpoint's own replan interval (openpi's 5, LeRobot's `n_action_steps`) unless `replan_steps` says otherwise.
 
 `--policy scripted` acts with a pick-and-place script in pi05's place (rollout/scripted.py), so that episodes succeed;
-its tables say so. `--clock host` times the instruction's arrival on measured host time (rollout/hostclock.py): a
+its tables say so. `--clock host` times the instruction's arrival on measured host time (rollout/clocks.py): a
 calibration on initial states 10 and 11 first (`clock.json`), a warm-up per worker and task, the revision's Wall.
 
-Outputs: `data/shard-NNNNN.parquet` (one episode each, `ROLLOUT_EPISODES`; `_SEEDED` with --seeds, `_MEASURED` with
---clock host; `_heard` besides with --delivery hypotheses:FILE: the hypothesis committed on, and whether the
-recogniser revised it), `metrics.json`, `table.md` and `table.png` (rollout/report.py: Table 1's layout, its
+Outputs: `data/shard-NNNNN.parquet` (one episode each, `ROLLOUT_EPISODES` and the columns of the clock and the
+delivery the run uses (schema.rollout_episodes): the seed with --seeds, the measured times with --clock host, the
+hypothesis committed on, and whether the recogniser revised it, with --delivery hypotheses:FILE), `metrics.json`, `table.md` and `table.png` (rollout/report.py: Table 1's layout, its
 wall-clock's definition above it), `split.png` (each protocol's wall-clock, waiting and acting: the revision's
 Figure 1); `videos/shard-NNNNN.mp4` for the filmed episodes. Several alphas or Ks make a calibration sweep (App.
 A): `calibration.json` (each setting's success and wall-clock, the chosen one), `plots/calibration.json` (the same
@@ -32,7 +32,6 @@ settings as one list, for `dvc plots`) and `calibration.png`, and Table 1 report
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
-from functools import cached_property
 from itertools import product
 from pathlib import Path
 
@@ -47,7 +46,7 @@ from premover_data.paper import PAPER_ALPHA, STEPS_PER_TOKEN, V2_START_UPDATES
 from premover_data.parameters import param
 from premover_data.rollout.clock import Protocol, StreamingClock
 from premover_data.rollout.delivery import Delivery, instruction_words
-from premover_data.rollout.hostclock import CALIBRATION_STATES, MEASURED_WALL, WARM_UP_STATE, ClockKind, calibrate
+from premover_data.rollout.clocks import ClockKind, RunClock
 from premover_data.rollout.report import PROTOCOLS, calibrated, write_report
 from premover_data.rollout.scripted import Actor
 from premover_data.rollout.tasks import Simulator, suite_tasks
@@ -152,7 +151,7 @@ class RolloutConfig:
                 raise ConfigError(f"alpha {a} outside [0, 1]")
         if any(k < 1 for k in self.top_k):
             raise ConfigError(f"--top-k {','.join(map(str, self.top_k))}: K must be at least 1")
-        self.instruction_delivery  # noqa: B018 - a bad --delivery (or schedule file) is one line here
+        Delivery.kind(self.delivery)  # a bad --delivery is one line here (its file, if it has one: the stage's)
         if any(s < 0 for s in self.seeds):
             raise ConfigError(f"--seeds {','.join(map(str, self.seeds))}: none negative")
 
@@ -163,11 +162,6 @@ class RolloutConfig:
             return self
         chosen = calibrated(Path(self.calibration))
         return replace(self, alpha=(chosen["alpha"],), top_k=(chosen["top_k"],) if chosen["top_k"] else ())  # 0: v2's
-
-    @cached_property
-    def instruction_delivery(self) -> Delivery:
-        """`delivery`, parsed (a schedule or hypotheses file read once)."""
-        return Delivery.parse(self.delivery)
 
     def settings(self, protocol: Protocol) -> list[tuple[float, int | None]]:
         """The (alpha, K) pairs a protocol runs: alpha matters only where it injects, K only where it gates
@@ -184,12 +178,12 @@ class RolloutStage(Stage[RolloutConfig]):
 
     @property
     def schema(self):
-        config = self.config
-        return rollout_episodes(bool(config.seeds), config.clock == ClockKind.host,
-                                config.instruction_delivery.recognised)
+        return rollout_episodes(*self.clock.columns(bool(self.config.seeds)), *self.delivery.columns)
 
     def __init__(self, config: RolloutConfig, out: Path, heads_file: Path):
         super().__init__(config.calibrated(), out)
+        self.delivery = Delivery.parse(config.delivery)  # its file (schedule, hypotheses) read once, here
+        self.clock = RunClock.of(config.clock)
         self.heads_file = Path(heads_file)
         self.checkpoint = resolve(config.checkpoint)  # resolved once: plan() and every worker's load() use it
         self.device = pick_device(config.device)
@@ -231,7 +225,6 @@ class RolloutStage(Stage[RolloutConfig]):
         replan, notes = replan_interval(checkpoint, checkpoint.trained_by, config.chunk_mismatch)
         replan = 1 if config.policy == Actor.scripted else config.replan_steps or replan  # a script acts per step
         tasks = suite_tasks(config.suite)
-        delivery = config.instruction_delivery
         works = []
         inputs = {str(self.heads_file): sha256_file(self.heads_file), f"{config.checkpoint}#backbone": backbone}
         if config.norm_stats:
@@ -256,20 +249,16 @@ class RolloutStage(Stage[RolloutConfig]):
                             "layer": identity["layer"], "prompt_format": str(prompt_format), "replan_steps": replan,
                             **({"named_at": task.named_at} if protocol == Protocol.noun else {}),
                             **({"seed": seed} if seed is not None else {})})
-        timing = self.calibrate_clock(works, inputs) if config.clock == ClockKind.host else None
+        timing = self.clock.timing(self, works, inputs)
         jobs = [self.job(i, inputs, {**work, **({"period_s": timing["period_s"]} if timing else {})})
                 for i, work in enumerate(works)]
-        if timing:
-            delivery_facts = {**delivery.describe(), "clock": "measured host time (rollout/hostclock.py)"}
         return Plan(jobs, notes=tuple(notes),
                     facts={"backbone": backbone, "precision": precision, "layer": identity["layer"],
                            "prompt_format": str(prompt_format), "benchmark": tasks[0].benchmark,
                            "replan_steps": replan, "actions": actions.steps[0].source,
                            "transforms": {**observation_transforms(Resize(prompt_format.trained_by)),
                                           "action": actions.describe()},
-                           **({"delivery": delivery.recorded()} if delivery.recorded() else {}),
-                           **({"delivery": delivery_facts, "clock": {**timing, "wall": MEASURED_WALL,
-                                                                     "reproducible": False}} if timing else {}),
+                           **self.clock.facts(self.delivery, timing),
                            **({"policy": SCRIPTED} if config.policy == Actor.scripted else {}),
                            **({"heads": {"recipe": "v2", "layers": identity["layers"],
                                          "start": f"ready at {V2_START_UPDATES} consecutive prefix updates with "
@@ -279,8 +268,7 @@ class RolloutStage(Stage[RolloutConfig]):
         """Refuse a typing window beyond --max-window-s. The token clock's is bounded below by the instruction's
         words (every word at least one token), so a window this refuses is never one the episode would have."""
         config = self.config
-        clock = config.instruction_delivery.clock(instruction, len(instruction_words(instruction)),
-                                                  config.steps_per_token)
+        clock = self.delivery.clock(instruction, len(instruction_words(instruction)), config.steps_per_token)
         window = clock.seconds(clock.complete_at)
         if window > config.max_window_s:
             raise ConfigError(f"--delivery {config.delivery}: task {index}'s instruction would take {window:.0f} s to "
@@ -295,39 +283,15 @@ class RolloutStage(Stage[RolloutConfig]):
     def worker(self) -> RolloutWorker:
         return RolloutWorker(self)
 
-    def calibrate_clock(self, works: list[dict], inputs: dict) -> dict:
-        """The measured clock's idle control period: OUT/clock.json where a run with these parameters and inputs
-        made it (a resumed run keeps its jobs), else from calibration episodes on states 10 and 11 of every task."""
-        import json
-
-        from tqdm import tqdm
-
-        from premover_data.io import config_hash, write_json_atomic
-        from premover_data.parameters import recorded
-
-        path, key = self.out / "clock.json", config_hash({"config": recorded(self.config), "inputs": inputs})
-        if path.is_file() and json.loads(path.read_text()).get("key") == key:
-            return json.loads(path.read_text())
-        first = {w["task_index"]: w for w in reversed(works)}  # each task's first job
-        episodes = [(t, s) for t in sorted(first) for s in CALIBRATION_STATES]
-        with self.worker() as worker:
-            measured = [worker.unpaced_episode(first[t], s)
-                        for t, s in tqdm(episodes, desc="rollout: calibrating the clock", disable=not self.bar)]
-        timing = {"key": key, **calibrate(measured, episodes)}
-        write_json_atomic(path, timing)
-        return timing
-
     def run_one(self, job: Job, worker: RolloutWorker) -> ShardResult:
         from premover_data.rollout.episode import Schedule
 
         config, work = self.config, job.work
-        if "period_s" in work and work["task_index"] not in worker.warmed:  # untimed: before the first timed one
-            worker.unpaced_episode(work, WARM_UP_STATE)
-            worker.warmed.add(work["task_index"])
+        self.clock.before(worker, work)
         task = worker.task(config.suite, work["task_index"])
         schedule = Schedule(config.steps_per_token, config.max_steps or task.max_steps, work["replan_steps"],
                             config.commit_on_full_prompt, render_every_step=config.render_every_step,
-                            delivery=worker.delivery, period_s=work.get("period_s"))
+                            delivery=self.delivery, period_s=work.get("period_s"))
         film = [] if work["film"] else None
         record, task = worker.play(work, schedule, film)
         protocol, instruction = Protocol(work["protocol"]), task.instruction
@@ -342,16 +306,7 @@ class RolloutStage(Stage[RolloutConfig]):
                "wall_clock_s": StreamingClock.seconds(record.steps), "forwards": record.forwards,
                "readiness": record.readiness, "readiness_steps": record.readiness_steps, "error": record.error,
                **({"seed": work["seed"]} if "seed" in work else {})}
-        if "period_s" in work:  # the measured clock's times (rollout/hostclock.py)
-            m = record.measured
-            row.update(seed=work.get("seed", config.seed), period_s=work["period_s"], measured_wall_s=m.get("wall_s"),
-                       check_s=m.get("check_s", []), **{k: m.get(k) for k in ("episode_s", "reset_s", "settle_s",
-                                                                             "waiting_s", "acting_s")})
-        if worker.delivery.recognised:  # a recogniser's text (schema.HEARD_FIELDS)
-            from premover_data.language.hypotheses import revised
-
-            row.update(commit_text=record.commit_text, final_text=record.final_text,
-                       commit_revised=record.commit_step >= 0 and revised(record.commit_text, record.final_text))
+        row.update(**self.clock.row(work, record, config.seed), **self.delivery.row(record))
         problems = ()
         if record.error:
             from premover_data.errors import DemoProblem
