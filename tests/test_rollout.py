@@ -380,7 +380,7 @@ def scripted(premover, monkeypatch, ready_at: int):
 
     forwards = []
 
-    def step(batch, tokens, noise=None):
+    def step(batch, tokens, noise=None, **rows):  # rows: the memories and settings of a batched forward
         i = len(forwards)
         forwards.append(tokens.ids.shape[1])
         chunk = torch.zeros((1, premover.policy.config.chunk_size, 32))

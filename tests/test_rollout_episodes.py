@@ -84,6 +84,35 @@ def test_rerun_skips_and_bytes_repeat(rolled, heads_file, backbone_dir, tmp_path
     assert fresh.rows == 1 and rows_new == rows_old
 
 
+@ROLLED
+@pytest.mark.slow(seconds=150)
+def test_episodes_in_lockstep_batch_their_forwards_and_resume_to_the_same_bytes(rolled, heads_file, backbone_dir,
+                                                                                 tmp_path):
+    """--envs-per-worker 3: the three protocols' episodes in lockstep, each in its own environment, every forward
+    they need at a step (full's and naive's replans, premover's held steps and its injection) one of three rows.
+    The episodes are those run alone but for the forwards' last bits (a row's rounding depends on the batch: a
+    recorded parameter); with a shard lost, the rerun remakes it byte for byte (its slot kept, the others' rows
+    filled)."""
+    _, alone = rolled
+    report = api.rollout(heads_file, tmp_path, config(backbone_dir, envs_per_worker=3))
+    by = {r["protocol"]: r for r in ds.dataset(tmp_path / "data", format="parquet").to_table().to_pylist()}
+    before = {r["protocol"]: r for r in ds.dataset(alone / "data", format="parquet").to_table().to_pylist()}
+    assert report.rows == 3 and set(by) == set(before) == {"full", "naive", "premover"}
+    for protocol, row in by.items():
+        assert {k: v for k, v in row.items() if k != "readiness"} == {
+            k: v for k, v in before[protocol].items() if k != "readiness"}, protocol
+        assert row["readiness"] == pytest.approx(before[protocol]["readiness"], abs=1e-6)
+    assert by["premover"]["forwards"] > by["full"]["forwards"] > 0  # batched with the others' replans
+    assert json.loads((tmp_path / "meta" / "info.json").read_text())["config"]["envs_per_worker"] == 3
+    shard = tmp_path / "data" / "shard-00001.parquet"
+    made = shard.read_bytes()
+    shard.unlink()
+    again = api.rollout(heads_file, tmp_path, config(backbone_dir, envs_per_worker=3))
+    assert again.skipped == 2 and shard.read_bytes() == made
+    with pytest.raises(ConfigError, match="--envs-per-worker 2: the measured clock .* run it with 1"):
+        config(backbone_dir, envs_per_worker=2, clock="host")
+
+
 def test_bad_requests_are_refused_before_any_episode(heads_file, backbone_dir, tmp_path):
     with pytest.raises(ConfigError, match="task 0 of libero_spatial has initial states 0-49"):
         api.rollout(heads_file, tmp_path, config(backbone_dir, episodes=(50,)))

@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 import torch
@@ -32,6 +32,7 @@ from premover_data.io import config_hash
 from premover_data.rollout.clock import Gate, Protocol
 from premover_data.rollout.delivery import Delivery, Tokens
 from premover_data.rollout.hostclock import PacedClock
+from premover_data.rollout.policy import Memory, Request, batched_forward
 from premover_data.transforms.resize import Resize
 from premover_data.transforms.steps import ROBOT_STATE, UnitFloat, policy_images
 
@@ -144,30 +145,16 @@ def episode_noise(seed: int, task: str, episode: int) -> torch.Generator:
     return torch.Generator().manual_seed(int(config_hash([seed, task, episode])[:8], 16))
 
 
-def policy_forward(premover, batch: dict, visible: str, state: np.ndarray, generator: torch.Generator):
-    """One action forward of `premover` on the visible prompt, its noise drawn from `generator`; (Step, seconds).
-    The prompt is padded to the checkpoint's `tokenizer_max_length` (pi05: 200), as LeRobot's tokenizer step and
-    openpi's tokenizer pad it: the padding is masked, but it changes the float rounding of the action expert's
-    attention (7e-7 on one chunk of the tiny pi05), so the actions equal the benchmarks' own loops' only with it."""
-    prefix = premover.prefix
-    config = premover.policy.config
-    tokens = prefix.tokenize([visible], [state], pad_to=config.tokenizer_max_length)
-    noise = torch.randn((1, config.chunk_size, config.max_action_dim), generator=generator).to(prefix.device)
-    start = time.perf_counter()
-    out = premover.step({k: v.to(prefix.device) for k, v in batch.items()}, tokens, noise=noise)
-    return out, time.perf_counter() - start
-
-
 def film_frame(obs: dict, premover, method: Resize, visible: str, status: str,
-               heard: bool = False) -> np.ndarray:
-    """The video frame of a step: the checkpoint's views with the last forward's focus map, and the caption (what
-    has been typed, or what the recogniser has heard: `heard`)."""
+               heard: bool = False, previous: torch.Tensor | None = None) -> np.ndarray:
+    """The video frame of a step: the checkpoint's views with the last forward's focus map (`previous`), and the
+    caption (what has been typed, or what the recogniser has heard: `heard`)."""
     from premover_data.rollout.video import compose
     from premover_data.schema import PATCHES
 
     views = premover.prefix.views
-    focus = (premover.previous[0].float().cpu().numpy().reshape(len(views), PATCHES)
-             if premover.previous is not None else [None] * len(views))
+    focus = (previous[0].float().cpu().numpy().reshape(len(views), PATCHES)
+             if previous is not None else [None] * len(views))
     caption = f'{"heard" if heard else "typed"}: "{visible}"'
     return compose([policy_image(obs, v, method) for v in views], list(focus), caption, status)
 
@@ -200,14 +187,19 @@ class Episode:
     every_step: bool  # a measured clock renders every step, as the benchmarks' loops do: the next tick's prefix
     # is not known before it
     slots: list  # (the checkpoint's image feature, its camera) pairs, as `observation` reads them
+    setting: tuple[float, int] | None = None  # the (alpha, K) its forwards run with (None: the premover's own)
+    slot: int = 0  # its row in a batched forward of episodes run together (rollout/lockstep.py)
+    memory: Memory = field(default_factory=Memory)  # its last forward's focus map (policy.py)
     plan: list = field(default_factory=list)
     obs: dict | None = None
+    visible: str = ""  # the step's visible prefix, between `ask` and `answer`
 
     @classmethod
     def of(cls, env, init_state, instruction: str, premover, protocol: Protocol, schedule: Schedule, method: Resize,
            postprocess, generator: torch.Generator, film: list | None = None, env_seed: int = ENV_SEED,
-           named_at: int | None = None, actor=None, hearing=None) -> "Episode":
-        """An episode ready to reset (run_episode says what each argument is); the premover's state is reset."""
+           named_at: int | None = None, actor=None, hearing=None,
+           setting: tuple[float, int] | None = None, slot: int = 0) -> "Episode":
+        """An episode ready to reset (run_episode says what each argument is), with a memory of its own."""
         from premover_data.language.hypotheses import Hearing
 
         prefixes = schedule.prefixes(instruction, premover.prefix.tokenizer)
@@ -222,10 +214,9 @@ class Episode:
                                         len(hearing.words) if heard else None))
         record = EpisodeRecord(prompt_tokens=clock.units, horizon=clock.horizon(schedule.acting_budget),
                                final_text=prefixes[-1])
-        premover.reset()
         return cls(env, init_state, premover, protocol, schedule, method, postprocess, generator, film, env_seed,
                    actor, prefixes, conveys, clock, gate, record, heard, schedule.render_every_step or clock.measured,
-                   list(zip(premover.prefix.config.image_features, premover.prefix.slots)))
+                   list(zip(premover.prefix.config.image_features, premover.prefix.slots)), setting, slot)
 
     def forwards(self, acts: bool) -> bool:
         """Whether the policy runs a forward at a step where the gate `acts` or not: every step while a gated
@@ -260,21 +251,33 @@ class Episode:
             self.clock.tock(held=True)
 
     def decide(self, step: int) -> tuple[str, bool]:
-        """The step's visible prefix and whether it acts: the gate asked, the policy forwarded where the protocol
-        needs it (its readiness recorded, its chunk planned), the scripted actor asked where it acts."""
+        """The step's visible prefix and whether it acts: `ask`, the forward it asks for, `answer`."""
+        request = self.ask(step)
+        return self.answer(step, forward([self], [request])[0] if request else None)
+
+    def ask(self, step: int) -> Request | None:
+        """The step begins: its tick, its visible prefix; the forward the protocol needs of it (None: none)."""
         check()
         self.clock.tick()
-        clock, gate, record = self.clock, self.gate, self.record
-        visible = self.prefixes[clock.visible(step)]
-        if self.forwards(gate.acts(step)):
-            batch, state = observation(self.obs, self.slots, self.method)
-            out, seconds = policy_forward(self.premover, batch, visible, state, self.generator)
+        self.visible = self.prefixes[self.clock.visible(step)]
+        if not self.forwards(self.gate.acts(step)):
+            return None
+        batch, state = observation(self.obs, self.slots, self.method)
+        return Request(batch, self.visible, state, self.generator)
+
+    def answer(self, step: int, row: tuple | None) -> tuple[str, bool]:
+        """The step's visible prefix and whether it acts, from its forward's `row` (its Step, row index and share
+        of the seconds; None: no forward): the gate asked, the readiness recorded, the chunk planned, the scripted
+        actor asked where it acts."""
+        clock, gate, record, visible = self.clock, self.gate, self.record, self.visible
+        if row is not None:
+            out, i, seconds = row
             record.forward_seconds += seconds
             record.forwards += 1
-            record.readiness.append(float(out.readiness[0]))
+            record.readiness.append(float(out.readiness[i]))
             record.readiness_steps.append(step)
-            if gate.acts(step, bool(out.ready[0]), clock.visible(step)) and not self.plan and self.actor is None:
-                self.plan = list(self.postprocess(out.actions)[0, :self.schedule.replan_steps])
+            if gate.acts(step, bool(out.ready[i]), clock.visible(step)) and not self.plan and self.actor is None:
+                self.plan = list(self.postprocess(out.actions[i:i + 1])[0, :self.schedule.replan_steps])
         if self.actor is not None and gate.acts(step) and not self.plan:
             self.plan = [np.asarray(self.actor.act(self.obs, self.conveys[clock.visible(step)]))]
         acting = gate.committed_at is not None and bool(self.plan)
@@ -290,7 +293,7 @@ class Episode:
         if self.film is not None:
             self.film.append(film_frame(self.obs, self.premover, self.method, visible,
                                         status(self.protocol, step, record, self.premover, acting,
-                                               self.schedule.delivery), self.heard))
+                                               self.schedule.delivery), self.heard, self.memory.previous))
         if acting:
             action = self.plan.pop(0).tolist()
         else:
@@ -302,11 +305,45 @@ class Episode:
         record.success = bool(done)
         return record.success
 
+    def run(self) -> EpisodeRecord:
+        """The episode alone: its steps in order, to success, its horizon or an error (recorded)."""
+        try:
+            self.reset()
+            self.settle()
+            for step in range(self.record.horizon):
+                if self.move(step, *self.decide(step)):
+                    break
+        except Exception as exc:  # noqa: BLE001 - recorded; the other episodes go on
+            self.record.error = one_line(exc)
+        return self.finish()
+
     def finish(self) -> EpisodeRecord:
         self.clock.end()
         if self.clock.measured:
             self.record.measured = self.clock.measures()
         return self.record
+
+
+def forward(episodes: list[Episode], requests: list[Request], size: int = 1) -> list[tuple]:
+    """The forwards of episodes that share a policy, asked at one step: one forward of `size` rows, each episode's
+    at its `slot` with its own memory and (alpha, K), the rest filled with a copy of one request (their results
+    dropped); each episode's row as `Episode.answer` takes it. A CPU kernel's float rounding of a row can depend
+    on the batch's size and the row's place in it (measured: 5e-9 in a readiness at 4 rows), so with both fixed an
+    episode's bytes do not depend on which others forward with it, nor on a resumed run's missing ones. One row
+    alone runs at the policy's own (alpha, K), as it always did."""
+    premover = episodes[0].premover
+    if size == 1:
+        if episodes[0].setting is not None:
+            premover.alpha, premover.top_k = episodes[0].setting
+        out, seconds = batched_forward(premover, requests, [episodes[0].memory])
+        return [(out, 0, seconds)]
+    at = {e.slot: i for i, e in enumerate(episodes)}
+    filler = replace(requests[0], generator=torch.Generator())
+    rows = [at.get(s) for s in range(size)]
+    out, seconds = batched_forward(premover, [filler if i is None else requests[i] for i in rows],
+                                   [Memory() if i is None else episodes[i].memory for i in rows],
+                                   [episodes[0 if i is None else i].setting for i in rows])
+    return [(out, e.slot, seconds / len(episodes)) for e in episodes]
 
 
 def run_episode(env, init_state, instruction: str, premover, protocol: Protocol, schedule: Schedule,
@@ -319,17 +356,8 @@ def run_episode(env, init_state, instruction: str, premover, protocol: Protocol,
     robot command in place of pi05's chunks (rollout/scripted.py); pi05 then runs only for a gated protocol's
     readiness while it holds. `hearing`: what each prefix conveys of the instruction (rollout/tasks.py's
     `RolloutTask.hearing`; language/hypotheses.py), needed where the prefixes are a recogniser's hypotheses."""
-    episode = Episode.of(env, init_state, instruction, premover, protocol, schedule, method, postprocess, generator,
-                         film, env_seed, named_at, actor, hearing)
-    try:
-        episode.reset()
-        episode.settle()
-        for step in range(episode.record.horizon):
-            if episode.move(step, *episode.decide(step)):
-                break
-    except Exception as exc:  # noqa: BLE001 - recorded; the other episodes go on
-        episode.record.error = one_line(exc)
-    return episode.finish()
+    return Episode.of(env, init_state, instruction, premover, protocol, schedule, method, postprocess, generator,
+                      film, env_seed, named_at, actor, hearing).run()
 
 
 def one_line(exc: BaseException) -> str:

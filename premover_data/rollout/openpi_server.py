@@ -7,8 +7,8 @@ action dict, `{"actions": (chunk, 7)}`; a reply that is a string is an error, wh
 observation is openpi's LIBERO one: `observation/image` and `observation/wrist_image` (uint8, already resized by
 the client with openpi_client's `image_tools.resize_with_pad`), `observation/state` (8-d), `prompt`.
 
-Each request is one forward of the rollout's own policy path (rollout/episode.py: `policy_batch`,
-`policy_forward`; backbones/actions.py), on the whole prompt, with the noise of `episode_noise(seed, task,
+Each request is one forward of the rollout's own policy path (rollout/episode.py's `policy_batch`,
+rollout/policy.py's `policy_forward`; backbones/actions.py), on the whole prompt, with the noise of `episode_noise(seed, task,
 episode)`: the forwards the rollout's `full` protocol runs for that episode with the prompt visible from the first
 step (`--steps-per-token 0`). `alpha` < 1 serves Premover's injection too.
 
@@ -37,7 +37,8 @@ OPENPI_VIEWS = {"observation/image": "agentview", "observation/wrist_image": "ey
 def make_handler(premover, postprocess, generator, max_requests: int, served: list):
     from openpi_client import msgpack_numpy
 
-    from premover_data.rollout.episode import policy_batch, policy_forward
+    from premover_data.rollout.episode import policy_batch
+    from premover_data.rollout.policy import policy_forward
 
     packer = msgpack_numpy.Packer()
     slots = list(zip(premover.prefix.config.image_features, premover.prefix.slots))

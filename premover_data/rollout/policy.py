@@ -18,9 +18,11 @@ from __future__ import annotations
 
 import contextlib
 import json
+import time
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
 import torch
 
 from premover_data.backbones.checkpoint import Checkpoint, resolve
@@ -37,27 +39,66 @@ class Step:
     ready: torch.Tensor  # r_t >= tau: (B,) bool
 
 
+@dataclass
+class Memory:
+    """What an episode's forward leaves for its next: the focus map p, which reweights the next forward's image
+    tokens, and whether its prefix had any instruction token (a row per batch row)."""
+
+    previous: torch.Tensor | None = None  # (B, views * patches)
+    named: torch.Tensor | None = None  # (B,) bool
+
+    @staticmethod
+    def stack(memories: list["Memory"]) -> "Memory":
+        """One memory of several episodes' (one row each), in their order; an episode with no forward yet names
+        nothing (its image tokens keep weight 1)."""
+        if all(m.previous is None for m in memories):
+            return Memory()
+        like = next(m.previous for m in memories if m.previous is not None)
+        return Memory(torch.cat([m.previous if m.previous is not None else torch.zeros_like(like) for m in memories]),
+                      torch.cat([m.named if m.named is not None else torch.zeros(1, dtype=torch.bool,
+                                                                                  device=like.device)
+                                 for m in memories]))
+
+    def keep(self, rows: list["Memory"]) -> None:
+        """Hand each of `rows` its own row of this (a batched forward's) memory."""
+        for i, row in enumerate(rows):
+            row.previous, row.named = self.previous[i:i + 1], self.named[i:i + 1]
+
+
 class PremoverPolicy:
     """A pi05 policy with trained heads on layer `prefix.layer`. `alpha`: the injection floor (1: off); `top_k`:
-    the readiness score's K (None: the heads' trained one)."""
+    the readiness score's K (None: the heads' trained one). Its own `memory` serves a caller that forwards one
+    episode (or one batch of rows) at a time; episodes forwarded together pass theirs (`step`'s `memories`)."""
 
     def __init__(self, policy, heads, prefix: Pi05Prefix, alpha: float = 0.2, top_k: int | None = None):
         self.policy, self.heads, self.prefix, self.alpha = policy, heads, prefix, float(alpha)
         self.top_k = top_k or heads.config.top_k  # recipe v2's heads have no K (0)
-        self.previous: torch.Tensor | None = None  # p of the last forward, reweighting the next
-        self.named: torch.Tensor | None = None  # (B,) whether that forward's prefix had any instruction token
+        self.memory = Memory()
+
+    @property
+    def previous(self) -> torch.Tensor | None:
+        """p of the last forward on its own memory."""
+        return self.memory.previous
 
     def reset(self) -> None:
-        self.previous = self.named = None
+        self.memory = Memory()
 
-    def weights(self) -> torch.Tensor | None:
-        """Per image token of the prefix, in its embedding order, the injection weight from the last focus map
-        (None: no injection this step). Missing camera slots keep weight 1, and so does every image token after a
-        forward whose prefix was empty: it names nothing, so it has no focus map."""
-        if self.previous is None or self.alpha >= 1.0 or not bool(self.named.any()):
+    def weights(self, memory: Memory | None = None, alphas: list[float] | None = None) -> torch.Tensor | None:
+        """Per image token of the prefix, in its embedding order, the injection weight from the last focus map of
+        `memory` (default: its own), at `alpha` or each row's `alphas` (None: no injection this step). Missing
+        camera slots keep weight 1, and so does every image token after a forward whose prefix was empty: it names
+        nothing, so it has no focus map."""
+        memory = self.memory if memory is None else memory
+        if memory.previous is None or min(alphas or [self.alpha]) >= 1.0 or not bool(memory.named.any()):
             return None
-        w_views = self.alpha + (1.0 - self.alpha) * self.previous  # (B, views * patches), VIEWS order
-        w_views = torch.where(self.named[:, None], w_views, torch.ones_like(w_views))
+        if alphas is None:
+            w_views = self.alpha + (1.0 - self.alpha) * memory.previous  # (B, views * patches), VIEWS order
+        else:  # each row's alpha and 1 - alpha in float64, then float32: what the scalars above round to
+            previous = memory.previous
+            floor = torch.tensor(alphas, dtype=torch.float64)
+            w_views = (floor.to(previous.device, previous.dtype)[:, None]
+                       + (1.0 - floor).to(previous.device, previous.dtype)[:, None] * previous)
+        w_views = torch.where(memory.named[:, None], w_views, torch.ones_like(w_views))
         order = self.prefix.embedding_order()
         w = torch.ones((w_views.shape[0], len(order) * PATCHES), device=w_views.device)
         positions = self.prefix.view_tokens(PATCHES)
@@ -65,11 +106,11 @@ class PremoverPolicy:
         return w
 
     @contextlib.contextmanager
-    def hooks(self, captured: dict):
+    def hooks(self, captured: dict, memory: Memory, alphas: list[float] | None = None):
         """`captured["hidden"]`: the heads' layer's states (v1), or by layer every layer's (v2)."""
         model = self.policy.model
         layers = (range(len(self.prefix.lm.layers)) if self.heads.recipe.mixes_layers else [self.prefix.layer])
-        w = self.weights()
+        w = self.weights(memory, alphas)
 
         def grab(layer):
             def hook(_module, _inputs, output):
@@ -96,13 +137,17 @@ class PremoverPolicy:
             del model.embed_prefix  # the class's method again
 
     @torch.inference_mode()
-    def step(self, batch: dict, tokens: Tokens, noise: torch.Tensor | None = None) -> Step:
+    def step(self, batch: dict, tokens: Tokens, noise: torch.Tensor | None = None,
+             memories: list[Memory] | None = None, settings: list[tuple[float, int]] | None = None) -> Step:
         """One LeRobot action forward on `batch` (images and state as LeRobot's policy takes them, `tokens` the
-        prompt as `Pi05Prefix.tokenize` builds it), with the heads read off its prefix pass."""
+        prompt as `Pi05Prefix.tokenize` builds it), with the heads read off its prefix pass. `memories`: each row's
+        episode's (default: the policy's own, for the whole batch); `settings`: each row's (alpha, K) (default:
+        the policy's)."""
         batch = {**batch, "observation.language.tokens": tokens.ids,
                  "observation.language.attention_mask": tokens.mask}
+        memory = self.memory if memories is None else Memory.stack(memories)
         captured: dict = {}
-        with self.hooks(captured):
+        with self.hooks(captured, memory, [a for a, _ in settings] if settings else None):
             actions = self.policy.predict_action_chunk(batch, noise=noise)
         every = captured["hidden"]
         n_img = len(self.prefix.embedding_order()) * PATCHES
@@ -128,12 +173,55 @@ class PremoverPolicy:
             r = self.heads.readiness(torch.stack([x[0] for x in pooled]), torch.stack([x[1] for x in pooled]))
         else:
             h_img, h_lang = states(every[self.prefix.layer])
-            p, r = self.heads(h_img, h_lang, lang_mask, views=len(self.prefix.views), top_k=self.top_k)
+            views, ks = len(self.prefix.views), [k for _, k in settings] if settings else [self.top_k]
+            p = self.heads.focus(h_img, h_lang, lang_mask)
+            by_k = {k: self.heads.readiness(p, views, k) for k in dict.fromkeys(ks)}  # a row's r is its own
+            r = by_k[ks[0]] if len(by_k) == 1 else torch.stack([by_k[k][i] for i, k in enumerate(ks)])
         # a prefix with no instruction token yet names nothing: no focus, not ready
         empty = ~lang_mask.any(dim=1)
         p, r = p.masked_fill(empty[:, None], 0.0), r.masked_fill(empty, float("-inf"))
-        self.previous, self.named = p, ~empty
+        if memories is None:
+            self.memory = Memory(p, ~empty)
+        else:
+            Memory(p, ~empty).keep(memories)
         return Step(actions, p, r, self.heads.ready(r))
+
+
+def policy_forward(premover, batch: dict, visible: str, state: np.ndarray, generator: torch.Generator):
+    """One action forward of `premover` on the visible prompt, its noise drawn from `generator`, on the policy's own
+    memory; (Step, seconds)."""
+    return batched_forward(premover, [Request(batch, visible, state, generator)])
+
+
+@dataclass(frozen=True)
+class Request:
+    """What an episode's forward at a step takes: its observation batch and state, the visible prompt, the
+    generator its noise comes from."""
+
+    batch: dict
+    visible: str
+    state: np.ndarray
+    generator: torch.Generator
+
+
+def batched_forward(premover, requests: list[Request], memories: list | None = None,
+                    settings: list[tuple[float, int]] | None = None):
+    """One action forward of `premover` on every request's observation and visible prompt, a row each, each row's
+    noise drawn from its own generator (`memories`, `settings`: each row's episode's; default: the policy's own);
+    (Step, seconds). The prompt is padded to the checkpoint's `tokenizer_max_length` (pi05: 200), as LeRobot's tokenizer
+    step and openpi's tokenizer pad it: the padding is masked, but it changes the float rounding of the action
+    expert's attention (7e-7 on one chunk of the tiny pi05), so the actions equal the benchmarks' own loops' only
+    with it; and every row of a batch has one prompt length."""
+    prefix = premover.prefix
+    config = premover.policy.config
+    tokens = prefix.tokenize([r.visible for r in requests], [r.state for r in requests],
+                             pad_to=config.tokenizer_max_length)
+    noise = torch.cat([torch.randn((1, config.chunk_size, config.max_action_dim), generator=r.generator)
+                       for r in requests]).to(prefix.device)
+    batch = {k: torch.cat([r.batch[k] for r in requests]).to(prefix.device) for k in requests[0].batch}
+    start = time.perf_counter()
+    out = premover.step(batch, tokens, noise=noise, memories=memories, settings=settings)
+    return out, time.perf_counter() - start
 
 
 def heads_identity(heads_file: Path) -> dict:

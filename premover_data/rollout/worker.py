@@ -37,11 +37,11 @@ class RolloutWorker:
             self.loaded = self.stage.load()
         return self.loaded
 
-    def env(self, bddl: str, simulator: str, steps: int):
+    def env(self, bddl: str, simulator: str, steps: int, slot: int = 0):
         """The task's environment, its robosuite horizon past the `steps` an episode can take (robosuite ends an
         episode at its horizon, LIBERO's default 1000, shorter than a long VLA-Arena prompt's typing window plus
-        600 steps)."""
-        key = (bddl, simulator, steps)
+        600 steps); `slot`: which of the episodes a worker runs together (each its own environment)."""
+        key = (bddl, simulator, steps, slot)
         if key not in self.envs:
             self.envs[key] = SIMULATORS[simulator].make(bddl, camera_size=256, horizon=steps + 1)
         return self.envs[key]
@@ -62,11 +62,20 @@ class RolloutWorker:
 
     def play(self, work: dict, schedule, film: list | None = None):
         """One episode of a job's `work` on `schedule`: (its EpisodeRecord, the task)."""
-        from premover_data.rollout.episode import EpisodeRecord, episode_noise, one_line, run_episode
+        from premover_data.rollout.episode import EpisodeRecord
+
+        episode, task = self.episode(work, schedule, film)
+        return (episode if isinstance(episode, EpisodeRecord) else episode.run()), task
+
+    def episode(self, work: dict, schedule, film: list | None = None, slot: int = 0):
+        """A job's episode ready to run in environment `slot` (rollout/episode.py's Episode; where its scene cannot
+        be built, its failed EpisodeRecord), and the task."""
+        from premover_data.rollout.episode import Episode, EpisodeRecord, episode_noise, one_line
 
         config = self.stage.config
         premover, postprocess = self.policy()
-        premover.alpha, premover.top_k = work["alpha"], work["top_k"] or premover.heads.config.top_k
+        setting = (work["alpha"], work["top_k"] or premover.heads.config.top_k)
+        premover.alpha, premover.top_k = setting
         task = self.task(config.suite, work["task_index"])
         init, env_seed = task.start(work["episode"])
         seed = work.get("seed", config.seed)
@@ -77,14 +86,15 @@ class RolloutWorker:
         # the measured clock's calibration, warm-up and timed episodes share one environment per task
         steps = ENV_STEPS if schedule.period_s is not None else schedule.simulator_steps(clock)
         try:
-            env = self.env(str(task.bddl), work["simulator"], steps)
+            env = self.env(str(task.bddl), work["simulator"], steps, slot)
         except Exception as exc:  # noqa: BLE001 - a scene that cannot be built fails its episodes, one line each
             return EpisodeRecord(prompt_tokens=clock.units, error=one_line(exc)), task
-        return run_episode(env, init, task.instruction, premover, Protocol(work["protocol"]), schedule,
-                           Resize(PromptFormat(work["prompt_format"]).trained_by), postprocess,
-                           episode_noise(seed, work["task"], work["episode"]), film=film, env_seed=env_seed,
-                           named_at=work.get("named_at"), actor=actor,
-                           hearing=task.hearing if schedule.delivery.recognised else None), task
+        return Episode.of(env, init, task.instruction, premover, Protocol(work["protocol"]), schedule,
+                          Resize(PromptFormat(work["prompt_format"]).trained_by), postprocess,
+                          episode_noise(seed, work["task"], work["episode"]), film=film, env_seed=env_seed,
+                          named_at=work.get("named_at"), actor=actor,
+                          hearing=task.hearing if schedule.delivery.recognised else None, setting=setting,
+                          slot=slot), task
 
     def unpaced_episode(self, work: dict, state: int) -> dict:
         """A full-prompt episode of the full protocol on `work`'s task from initial state `state`, timed on the host

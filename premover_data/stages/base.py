@@ -123,6 +123,7 @@ class Stage(ABC, Generic[C]):
     unit: ClassVar[str] = "shard"
     bar: ClassVar[bool] = True  # run_stage's progress bar over the jobs (a one-job stage shows its own, or none)
     num_gpus: float = 0.0  # per worker, on Ray (RayOptions.gpus overrides)
+    group: int = 1  # jobs a worker runs together (`run_group`): the plan's consecutive jobs, this many at a time
 
     def __init__(self, config: C, out: Path):
         self.config = config
@@ -144,6 +145,10 @@ class Stage(ABC, Generic[C]):
 
     @abstractmethod
     def run_one(self, job: Job, state: Any) -> ShardResult: ...
+
+    def run_group(self, jobs: list[Job], state: Any) -> list[ShardResult]:
+        """Several jobs at once (`group` of them), their results in order; by default one after another."""
+        return [self.run_one(job, state) for job in jobs]
 
     @abstractmethod
     def finish(self, results: list[ShardResult], run: Run) -> Report: ...
@@ -232,20 +237,28 @@ def finished(marker: Path, fingerprint: str, root: Path) -> dict | None:
 def execute(stage: Stage, state: Any, job: Job) -> ShardResult:
     """The one per-job core every executor runs: skip a job whose marker matches, else run it and write its marker
     last. The marker also records the job's inputs, so `finish` can list every input checksum."""
+    return execute_group(stage, state, [job])[0]
+
+
+def execute_group(stage: Stage, state: Any, jobs: list[Job]) -> list[ShardResult]:
+    """`execute` for jobs a worker runs together (`Stage.group`): those whose markers match skipped, the others run
+    by `run_group` (by default one after another, `run_one`), their markers written once they all ran."""
     from premover_data.executors.stopping import check
 
     check()  # a stop a __del__ swallowed during the last job
-    marker = paths.done_path(stage.out, job.shard)
-    done = finished(marker, job.fingerprint, stage.out)
-    if done is not None:
+    results, todo = {}, []
+    for job in jobs:
+        done = finished(paths.done_path(stage.out, job.shard), job.fingerprint, stage.out)
         try:
-            return ShardResult.from_json(done, skipped=True)
-        except (KeyError, TypeError):
-            pass  # a marker of an older layout: redo the job
-    result = stage.run_one(job, state)
-    result = replace(result, stats={**result.stats, "inputs": job.inputs})
-    write_json_atomic(marker, result.to_json())
-    return result
+            results[job.shard] = ShardResult.from_json(done, skipped=True)
+        except (KeyError, TypeError):  # no marker (None), or one of an older layout: redo the job
+            todo.append(job)
+    if todo:
+        for job, result in zip(todo, stage.run_group(todo, state), strict=True):
+            result = replace(result, stats={**result.stats, "inputs": job.inputs})
+            write_json_atomic(paths.done_path(stage.out, job.shard), result.to_json())
+            results[job.shard] = result
+    return [results[job.shard] for job in jobs]
 
 
 LEFTOVER = re.compile(r"^\..+\.\d+\.tmp$")  # io.atomic_path's `.<name>.<pid>.tmp`
@@ -303,17 +316,19 @@ def run_stage(stage: Stage, *, executor: str = "local", workers: int = 1, ray: R
         # the bar counts this run's work only: a skipped shard leaves its total, so tqdm's rate (averaged over the
         # run, smoothing 0) is the run's own, as the report's
         try:
+            groups = [plan.jobs[i:i + stage.group] for i in range(0, len(plan.jobs), stage.group)]
             with tqdm(total=sum(size.values()), desc=stage.name, unit=stage.unit, smoothing=0,
                       disable=not stage.bar) as bar:
-                for result in run(execute, stage, plan.jobs, executor=executor, workers=workers, ray=ray,
-                                  facts=facts):
-                    results.append(result)
-                    if result.skipped:
-                        bar.total -= size[result.shard]
-                        bar.refresh()
-                    else:
-                        done += size[result.shard]
-                        bar.update(size[result.shard])
+                for group in run(execute_group, stage, groups, executor=executor, workers=workers, ray=ray,
+                                 facts=facts):
+                    for result in group:
+                        results.append(result)
+                        if result.skipped:
+                            bar.total -= size[result.shard]
+                            bar.refresh()
+                        else:
+                            done += size[result.shard]
+                            bar.update(size[result.shard])
                     extra = stage.progress(results)
                     if extra:
                         bar.set_postfix_str(extra)

@@ -139,9 +139,17 @@ class RolloutConfig:
                                                  "venv: premover-data setup-arena); vla_arena also runs LIBERO's "
                                                  "tasks.")
     threads: int = parameters.threads(DEFAULT_THREADS)
+    envs_per_worker: int = param(1, "Episodes a worker runs together, each in its own environment, in lockstep: "
+                                    "the forwards they need at a step are one batched forward of N rows of the "
+                                    "worker's policy (rollout/lockstep.py). A parameter of the bytes, like "
+                                    "--threads: the same episodes run to run, resumed or not, whichever executor, "
+                                    "but another N rounds a forward's last bits otherwise.", min=1, added=True)
 
     def __post_init__(self):
         parameters.check(self)
+        if self.envs_per_worker > 1 and RunClock.of(self.clock).measured:
+            raise ConfigError(f"--envs-per-worker {self.envs_per_worker}: the measured clock (--clock "
+                              f"{self.clock}) times one episode at a time; run it with 1")
         for p in self.protocols:
             if p not in PROTOCOLS:
                 raise ConfigError(f"protocol {p!r} is not one of {', '.join(PROTOCOLS)}")
@@ -184,6 +192,7 @@ class RolloutStage(Stage[RolloutConfig]):
         super().__init__(config.calibrated(), out)
         self.delivery = Delivery.parse(config.delivery)  # its file (schedule, hypotheses) read once, here
         self.clock = RunClock.of(config.clock)
+        self.group = config.envs_per_worker
         self.heads_file = Path(heads_file)
         self.checkpoint = resolve(config.checkpoint)  # resolved once: plan() and every worker's load() use it
         self.device = pick_device(config.device)
@@ -283,22 +292,47 @@ class RolloutStage(Stage[RolloutConfig]):
     def worker(self) -> RolloutWorker:
         return RolloutWorker(self)
 
-    def run_one(self, job: Job, worker: RolloutWorker) -> ShardResult:
+    def schedule(self, work: dict, worker: RolloutWorker):
         from premover_data.rollout.episode import Schedule
 
-        config, work = self.config, job.work
-        self.clock.before(worker, work)
+        config = self.config
         task = worker.task(config.suite, work["task_index"])
-        schedule = Schedule(config.steps_per_token, config.max_steps or task.max_steps, work["replan_steps"],
-                            config.commit_on_full_prompt, render_every_step=config.render_every_step,
-                            delivery=self.delivery, period_s=work.get("period_s"))
-        film = [] if work["film"] else None
-        record, task = worker.play(work, schedule, film)
+        return Schedule(config.steps_per_token, config.max_steps or task.max_steps, work["replan_steps"],
+                        config.commit_on_full_prompt, render_every_step=config.render_every_step,
+                        delivery=self.delivery, period_s=work.get("period_s"))
+
+    def run_one(self, job: Job, worker: RolloutWorker) -> ShardResult:
+        self.clock.before(worker, job.work)
+        schedule, film = self.schedule(job.work, worker), [] if job.work["film"] else None
+        record, task = worker.play(job.work, schedule, film)
+        return self.episode_result(job, worker, record, task, schedule, film)
+
+    def run_group(self, jobs: list[Job], worker: RolloutWorker) -> list[ShardResult]:
+        """`--envs-per-worker` episodes in lockstep, each in an environment of its own (and at its job's slot in
+        the batch: its place in the plan, modulo the group), their forwards batched (rollout/lockstep.py); a job
+        whose scene cannot be built fails alone."""
+        from premover_data.rollout.episode import EpisodeRecord
+        from premover_data.rollout.lockstep import run_lockstep
+
+        schedules = [self.schedule(job.work, worker) for job in jobs]
+        films = [[] if job.work["film"] else None for job in jobs]
+        made = [worker.episode(job.work, schedule, film, slot=job.shard % self.group)
+                for job, schedule, film in zip(jobs, schedules, films)]
+        ready = [episode for episode, _ in made if not isinstance(episode, EpisodeRecord)]
+        records = iter(run_lockstep(ready, self.group))
+        return [self.episode_result(job, worker, episode if isinstance(episode, EpisodeRecord) else next(records),
+                                    task, schedule, film)
+                for job, (episode, task), schedule, film in zip(jobs, made, schedules, films)]
+
+    def episode_result(self, job: Job, worker: RolloutWorker, record, task, schedule, film) -> ShardResult:
+        """The job's row (and film) from its episode's record."""
+        config, work = self.config, job.work
         protocol, instruction = Protocol(work["protocol"]), task.instruction
         premover = worker.policy()[0]
+        alpha, top_k = work["alpha"], work["top_k"] or premover.heads.config.top_k
         row = {"suite": task.suite, "task_index": work["task_index"], "task": work["task"],
-               "episode": work["episode"], "protocol": str(protocol), "alpha": premover.alpha,
-               "top_k": premover.top_k, "instruction": instruction,
+               "episode": work["episode"], "protocol": str(protocol), "alpha": alpha, "top_k": top_k,
+               "instruction": instruction,
                "prompt_tokens": record.prompt_tokens, "success": record.success, "steps": record.steps,
                "horizon": record.horizon, "held_steps": record.held_steps,
                "acting_steps": record.steps - record.held_steps, "replan_steps": work["replan_steps"],

@@ -1,0 +1,57 @@
+"""Many episodes advanced together (`--envs-per-worker N`): one worker's episodes, each in its own environment,
+step by step in lockstep, and every policy forward they need at a step (a replan, a gated protocol's held step)
+one batched forward of the shared policy, the heads included (one per (alpha, K) setting among them).
+
+Each episode keeps its own noise stream (its generator draws its row's noise), clock, delivery, gate, memory (the
+focus map that reweights its next forward) and record, so it runs as it runs alone: `Episode.run`'s steps
+(rollout/episode.py), in the same order per episode. An exception ends only its episode, as a failure with its
+error; a forward that raises ends the episodes it served. Every forward has `size` rows (--envs-per-worker), each
+episode at its own slot (its job's place in the plan, modulo the size): a row's rounding can depend on both, so
+they are fixed and recorded, and an episode's bytes are the same run to run, resumed or not, whichever executor;
+not those of the same episode run alone, which differ in the last bits (docs/rollout.md)."""
+
+from __future__ import annotations
+
+from premover_data.rollout.episode import Episode, EpisodeRecord, forward, one_line
+
+
+def attempt(episode: Episode, fn, *args):
+    """`fn(*args)`, or the episode ended by its exception: (whether it ran, its value)."""
+    try:
+        return True, fn(*args)
+    except Exception as exc:  # noqa: BLE001 - recorded; the other episodes go on
+        episode.record.error = one_line(exc)
+        return False, None
+
+
+def run_lockstep(episodes: list[Episode], size: int) -> list[EpisodeRecord]:
+    """Run the episodes together, each to its own end (success, its horizon or an error), every forward `size` rows
+    with each episode at its `slot` (rollout/episode.py's `forward`); their records in order."""
+    live = [e for e in episodes if attempt(e, lambda e=e: (e.reset(), e.settle()))[0] and e.record.horizon > 0]
+    step = 0
+    while live:
+        asked = []  # (episode, its request) of those that forward at this step
+        for episode in live:
+            ran, request = attempt(episode, episode.ask, step)
+            if ran and request is not None:
+                asked.append((episode, request))
+        ended = {id(e) for e in live if e.record.error}
+        rows = {}  # id(episode) -> its row of the step's forward
+        if asked:
+            try:
+                rows = {id(e): row for (e, _), row in zip(asked, forward([e for e, _ in asked],
+                                                                         [r for _, r in asked], size))}
+            except Exception as exc:  # noqa: BLE001 - the forward's episodes end with its error
+                for episode, _ in asked:
+                    episode.record.error = one_line(exc)
+                    ended.add(id(episode))
+        for episode in live:
+            if id(episode) in ended:
+                continue
+            ran, decided = attempt(episode, episode.answer, step, rows.get(id(episode)))
+            if not ran or attempt(episode, episode.move, step, *decided) != (True, False) \
+                    or step + 1 >= episode.record.horizon:
+                ended.add(id(episode))
+        live = [e for e in live if id(e) not in ended]
+        step += 1
+    return [e.finish() for e in episodes]
