@@ -510,13 +510,13 @@ def test_word_delivery_and_the_revisions_baselines_on_the_scripted_clock(premove
     from premover_data.transforms.resize import Resize
 
     schedule = Schedule(steps_per_token=2, acting_budget=12, replan_steps=5, delivery=Delivery.parse("speaking:150"))
-    forward = episode.policy_forward
+    forward = episode.batched_forward
     for protocol, named_at, commit in ((Protocol.full, None, 21), (Protocol.noun, 5, 21), (Protocol.noun, 2, 6),
                                        (Protocol.fixed_50, None, 11), (Protocol.fixed_0, None, 0)):
         scripted(premover, monkeypatch, ready_at=10**6)
         prompts = {}
-        monkeypatch.setattr(episode, "policy_forward", lambda p, batch, visible, state, g: (
-            prompts.setdefault(len(prompts), visible), forward(p, batch, visible, state, g))[1])
+        monkeypatch.setattr(episode, "batched_forward", lambda p, requests, *rows: (
+            prompts.setdefault(len(prompts), requests[0].visible), forward(p, requests, *rows))[1])
         record = run_episode(ScriptedEnv(), None, "pick up the black bowl", premover, protocol, schedule,
                              Resize.openpi, lambda a: a.numpy()[..., :7], torch.Generator().manual_seed(0),
                              named_at=named_at)

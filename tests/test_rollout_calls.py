@@ -54,9 +54,9 @@ def episode(env, task, loaded, protocol, every_step: bool, monkeypatch):
     premover.alpha = 0.2 if protocol.injects else 1.0
     read, forward = [], premover.step
 
-    def reading(batch, tokens, noise=None):
+    def reading(batch, tokens, noise=None, **rows):  # rows: the memories and settings of a batched forward
         read.append(hashlib.sha256(b"".join(batch[k].numpy().tobytes() for k in sorted(batch))).hexdigest())
-        return forward(batch, tokens, noise=noise)
+        return forward(batch, tokens, noise=noise, **rows)
 
     monkeypatch.setattr(premover, "step", reading)
     init, seed = task.start(EPISODE)
