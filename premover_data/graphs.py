@@ -59,10 +59,14 @@ class Step:
     def folder(self) -> str:
         return self.out or FOLDERS[self.entry.writes].as_posix()
 
+    @property
+    def arguments(self) -> tuple[str, ...]:
+        """Its positional inputs: `args`, or the command's `reads` under data/."""
+        return self.args if self.args is not None else tuple(under_data(r) for r in self.entry.reads)
+
     def cmd(self) -> str:
         entry = self.entry
-        args = self.args if self.args is not None else tuple(under_data(r) for r in entry.reads)
-        parts = ["premover-data", self.command, *([self.sub] if self.sub else []), *args,
+        parts = ["premover-data", self.command, *([self.sub] if self.sub else []), *self.arguments,
                  *([f"--params params.yaml:{entry.section}"] if self.section and entry.section else []),
                  *(f"{flag} {path}" for flag, path in self.inputs.items()),
                  *([self.flags] if self.flags else []), f"--out {self.folder}"]
@@ -70,14 +74,13 @@ class Step:
 
     def stage(self, prefix: str) -> dict:
         """The stage's entries, in dvc.yaml's order: cmd, deps (inputs, then code), params, outs, metrics, plots."""
-        args = self.args if self.args is not None else tuple(under_data(r) for r in self.entry.reads)
         commands = re.findall(r"premover-data ([\w-]+)", self.cmd())
         params = self.params if self.params is not None else (
             (self.entry.section,) if self.section and self.entry.section else ())
         outputs = [*(self.outputs if self.outputs is not None else self.entry.outputs), *self.extra]
         if not self.cache:
             outputs = [replace(o, cache=False) if o.section == "outs" else o for o in outputs]
-        inputs = [*args, *self.deps, *self.inputs.values()]
+        inputs = [*self.arguments, *self.deps, *self.inputs.values()]
         inputs = [d for d in inputs if not any(d.startswith(f"{e}/") for e in inputs)]  # a folder's file: the folder
         body = {"cmd": self.cmd(), "deps": [*inputs, *(prefix + path for path in code_dependencies(commands))]}
         if params:
