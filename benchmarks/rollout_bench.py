@@ -4,7 +4,7 @@ run.
 
     .venv/bin/python benchmarks/rollout_bench.py [--checkpoint data/backbone --heads data/heads/heads.safetensors]
     .venv/bin/python benchmarks/rollout_bench.py --full-size   # full-size random-init pi05 (bf16 on a GPU)
-    .venv/bin/python benchmarks/rollout_bench.py --episodes 4  # the rollout stage: --workers 2 against 1
+    .venv/bin/python benchmarks/rollout_bench.py --episodes 4  # the stage: 1 worker, 2, 2 simulators on 1 policy
     .venv/bin/python benchmarks/rollout_bench.py --rendering   # cameras on demand against every step rendered
 
 Target: a premover step at most 1.10x a plain step (the hook and two small MLPs are all it adds). With
@@ -57,7 +57,8 @@ def main() -> None:
     parser.add_argument("--full-size", action="store_true", help="full-size random-init pi05 and heads (bf16 on a "
                                                                  "GPU, fp32 on a CPU: about 15 GB)")
     parser.add_argument("--repeats", type=int, default=10)
-    parser.add_argument("--episodes", type=int, default=0, help="also time the stage: N episodes, 1 vs 2 workers")
+    parser.add_argument("--episodes", type=int, default=0, help="also time the stage: N episodes, 1 worker, 2, "
+                                                                   "and 2 simulator processes on 1 policy")
     parser.add_argument("--rendering", action="store_true", help="episodes/s with the cameras rendered on demand "
                                                                  "against every step rendered, per protocol")
     parser.add_argument("--suite", default="libero_spatial", help="with --rendering: the LIBERO suite")
@@ -121,22 +122,29 @@ def main() -> None:
 
 
 def episodes_per_second(args) -> None:
+    """The same episodes through the stage in three layouts: one worker; two workers, each with its own policy
+    copy; one worker with two simulator processes feeding its one policy, their forwards batched (--envs-per-worker
+    2 --sim-processes)."""
     import tempfile
+    from dataclasses import replace
 
     from premover_data import api
     from premover_data.stages.rollout import RolloutConfig
 
     config = RolloutConfig(checkpoint=args.checkpoint, tasks=(0,), episodes=tuple(range(15, 15 + args.episodes)),
                            protocols=("premover",), steps_per_token=1, max_steps=24, device="cpu")
+    layouts = {"--workers 1": (config, 1), "--workers 2": (config, 2),
+               "--envs-per-worker 2 --sim-processes": (replace(config, envs_per_worker=2, sim_processes=True), 1)}
     rates = {}
-    for workers in (1, 2):
+    for name, (layout, workers) in layouts.items():
         with tempfile.TemporaryDirectory() as out:
             start = time.perf_counter()
-            api.rollout(args.heads, Path(out), config, workers=workers)
-            rates[workers] = args.episodes / (time.perf_counter() - start)
+            api.rollout(args.heads, Path(out), layout, workers=workers)
+            rates[name] = args.episodes / (time.perf_counter() - start)
     print(f"rollout stage, {args.episodes} premover episodes of 24 steps, {os.cpu_count()} cores")
-    for workers, rate in rates.items():
-        print(f"--workers {workers}   {rate:6.3f} episodes/s   {rate / rates[1]:.2f}x one worker")
+    first = rates["--workers 1"]
+    for name, rate in rates.items():
+        print(f"{name:36s} {rate:6.3f} episodes/s   {rate / first:.2f}x one worker")
 
 
 class Traced:

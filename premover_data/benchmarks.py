@@ -50,7 +50,8 @@ class TaskSpec:
 
 class Env(Protocol):
     """The environment a rollout drives, whichever simulator: `sim/libero_env.RolloutEnv` (LIBERO's robosuite, in
-    this process) and `sim/remote.RemoteEnv` (VLA-Arena's, in its own process) both are one."""
+    this process) and `sim/remote.RemoteEnv` (VLA-Arena's, or LIBERO's, in a process of its own: its
+    `step_later` sends a step whose result is taken later) both are one."""
 
     def seed(self, seed: int) -> None: ...
 
@@ -69,18 +70,23 @@ class Simulator:
 
     name: str
     runs: tuple[str, ...]  # the benchmarks whose tasks it can run
-    make: Callable[..., Env]  # (bddl_file, camera_size, horizon) -> Env
+    make: Callable[..., Env]  # (bddl_file, camera_size, horizon, own_process) -> Env
     ready: Callable[[], Any] = lambda: None  # raises, in one line, when it is not set up
 
 
-def _libero_env(bddl_file, camera_size: int, horizon: int) -> Env:
+def _libero_env(bddl_file, camera_size: int, horizon: int, own_process: bool = False) -> Env:
+    if own_process:
+        from premover_data.sim.remote import RemoteEnv, libero_command
+
+        return RemoteEnv(bddl_file, camera_size=camera_size, command=libero_command(), name="LIBERO",
+                         horizon=horizon)
     from premover_data.sim.libero_env import RolloutEnv
 
     return RolloutEnv(bddl_file, camera_size=camera_size, horizon=horizon)
 
 
-def _arena_env(bddl_file, camera_size: int, horizon: int) -> Env:
-    from premover_data.sim.remote import RemoteEnv
+def _arena_env(bddl_file, camera_size: int, horizon: int, own_process: bool = True) -> Env:
+    from premover_data.sim.remote import RemoteEnv  # always in its own process: its own venv
 
     return RemoteEnv(bddl_file, camera_size=camera_size, horizon=horizon)
 

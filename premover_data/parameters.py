@@ -21,22 +21,26 @@ from premover_data.recipes import Recipe
 
 
 def param(default: Any = MISSING, help: str = "", *, flag: str | None = None, min: float | None = None,
-          repeat: bool = False, cli: bool = True, default_factory: Any = MISSING, added: bool = False):
+          repeat: bool = False, cli: bool = True, default_factory: Any = MISSING, added: bool = False,
+          execution: bool = False):
     """A config field with what its command-line option needs: `help`; `flag`, the option's name where it is not
     the field's (`--protocol` for `protocols`); `min`, the smallest value accepted; `repeat`, a tuple of paths
     given as a repeatable option; `cli=False`, a field no command offers (set in code only); `added`, a field
     that came after outputs were made without it: at its default it is left out of the record (`recorded`), so
-    those outputs keep their bytes, and any other value is recorded and fingerprinted."""
+    those outputs keep their bytes, and any other value is recorded and fingerprinted; `execution`, a field of how
+    a run goes, never of what it makes (a test shows the bytes equal either way): never recorded, as --workers is
+    not, so a run resumes under another value."""
     return field(default=default, default_factory=default_factory,
-                 metadata={"help": help, "flag": flag, "min": min, "repeat": repeat, "cli": cli, "added": added})
+                 metadata={"help": help, "flag": flag, "min": min, "repeat": repeat, "cli": cli, "added": added,
+                           "execution": execution})
 
 
 def recorded(config) -> dict[str, Any]:
     """What an output records of its config (meta/info.json, each file's metadata, the fingerprint): every field,
-    but an `added` one at its default."""
+    but an `added` one at its default and an `execution` one."""
     out = asdict(config)
     for f in fields(config):
-        if f.metadata.get("added") and getattr(config, f.name) == f.default:
+        if f.metadata.get("execution") or (f.metadata.get("added") and getattr(config, f.name) == f.default):
             del out[f.name]
     return out
 

@@ -74,6 +74,80 @@ def test_workers_close_their_gl_contexts_before_exit(demo_file, tmp_path):
     assert "EGL" not in done.stderr and "Exception ignored" not in done.stderr, done.stderr[-2000:]
 
 
+def test_a_ctrl_c_inside_robosuites_render_context_constructor_stops_at_the_next_check(monkeypatch):
+    """The signal lands as robosuite's MjRenderContext.__init__ starts (its first line, by a trace function, not
+    at a random point): the context is built whole, the stop is raised at the next check, and nothing is printed.
+    Raised there, it left a context without `con` whose `__del__` printed a traceback (seen in CI's Ctrl-C test)."""
+    import gc
+    import signal
+
+    from premover_data.executors import stopping
+    from premover_data.sim.libero_env import quiet_robosuite  # the offscreen GL set up before robosuite's import
+
+    quiet_robosuite()
+    from robosuite.utils.binding_utils import MjRenderContext, MjRenderContextOffscreen, MjSim
+
+    def signal_on_entry(frame, event, arg):
+        if event == "call" and frame.f_code is MjRenderContext.__init__.__code__:
+            signal.raise_signal(signal.SIGINT)
+        return None
+
+    sim = MjSim.from_xml_string("<mujoco><worldbody><geom size='0.1'/></worldbody></mujoco>")
+    context = None
+    with pytest.raises(stopping.Stopped) as stopped, stopping.stoppable():
+        sys.settrace(signal_on_entry)
+        try:
+            context = MjRenderContextOffscreen(sim, device_id=-1)
+        finally:
+            sys.settrace(None)
+        assert context.con is not None  # built whole
+        stopping.check()
+        pytest.fail("check() did not raise the stop")
+    code = stopped.value.exit_code
+    ignored = []  # what Python would print as "Exception ignored in ..."
+    monkeypatch.setattr(sys, "unraisablehook", ignored.append)
+    del context, sim, stopped  # the traceback too, which holds a half-built context's frame
+    gc.collect()
+    assert [repr(u.exc_value) for u in ignored] == [] and code == 130
+
+
+LIBERO_RESET_STOPPED = """
+import signal, sys
+from premover_data.executors import stopping
+from premover_data.rollout.tasks import suite_tasks
+from premover_data.sim.libero_env import make_env
+from robosuite.environments.base import MujocoEnv
+
+env, resets = make_env(suite_tasks("libero_spatial")[0].bddl, camera_size=64), []
+reset = MujocoEnv.reset
+MujocoEnv.reset = lambda self: (resets.append(self), reset(self))[1]  # counted
+
+def signal_in_reset(frame, event, arg):
+    if event == "call" and frame.f_code is MujocoEnv._destroy_sim.__code__ and len(resets) == 1:
+        signal.raise_signal(signal.SIGINT)
+    return None
+
+try:
+    with stopping.stoppable():
+        sys.settrace(signal_in_reset)
+        env.reset()
+        sys.settrace(None)
+        print("resets", len(resets), flush=True)
+        stopping.check()
+except stopping.Stopped as stopped:
+    print("stopped", stopped.exit_code, flush=True)
+"""
+
+
+def test_a_ctrl_c_inside_liberos_reset_is_held_for_the_next_check():
+    """LIBERO's ControlEnv.reset retries in a `finally: continue`, which swallows any exception: a stop raised
+    there was lost and the reset retried (forever, where the stop left it half-done: a Ctrl-C test's hang). The
+    signal lands as the reset frees the old scene (by a trace function): robosuite's reset runs once, whole, and
+    the next check raises the stop. In a process of its own, bounded, as a regression would hang."""
+    done = subprocess.run([sys.executable, "-c", LIBERO_RESET_STOPPED], capture_output=True, text=True, timeout=300)
+    assert done.stdout.split() == ["resets", "1", "stopped", "130"], (done.stdout, done.stderr[-2000:])
+
+
 class AbortOnce:
     """Four jobs; job 1 aborts its process the first time it runs, as a native crash would (heap corruption in a
     GL driver was seen once in CI)."""

@@ -469,7 +469,7 @@ def test_observation_is_what_openpis_libero_client_sends():
                                                                           "it")
     from robosuite.utils.transform_utils import quat2axisangle
 
-    from premover_data.rollout.episode import observation as our_observation
+    from premover_data.rollout.observation import observation as our_observation
     from premover_data.transforms.resize import Resize
 
     obs = ScriptedEnv().obs

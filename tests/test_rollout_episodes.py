@@ -85,14 +85,14 @@ def test_rerun_skips_and_bytes_repeat(rolled, heads_file, backbone_dir, tmp_path
 
 
 @ROLLED
-@pytest.mark.slow(seconds=150)
+@pytest.mark.slow(seconds=200)
 def test_episodes_in_lockstep_batch_their_forwards_and_resume_to_the_same_bytes(rolled, heads_file, backbone_dir,
                                                                                  tmp_path):
     """--envs-per-worker 3: the three protocols' episodes in lockstep, each in its own environment, every forward
     they need at a step (full's and naive's replans, premover's held steps and its injection) one of three rows.
     The episodes are those run alone but for the forwards' last bits (a row's rounding depends on the batch: a
     recorded parameter); with a shard lost, the rerun remakes it byte for byte (its slot kept, the others' rows
-    filled)."""
+    filled); with each environment in a process of its own (--sim-processes), the same bytes again."""
     _, alone = rolled
     report = api.rollout(heads_file, tmp_path, config(backbone_dir, envs_per_worker=3))
     by = {r["protocol"]: r for r in ds.dataset(tmp_path / "data", format="parquet").to_table().to_pylist()}
@@ -109,6 +109,13 @@ def test_episodes_in_lockstep_batch_their_forwards_and_resume_to_the_same_bytes(
     shard.unlink()
     again = api.rollout(heads_file, tmp_path, config(backbone_dir, envs_per_worker=3))
     assert again.skipped == 2 and shard.read_bytes() == made
+    # each environment in a process of its own, the three simulating at once: the same bytes, and a run resumes
+    # under either (where the simulators run is not recorded)
+    shards = {p: p.read_bytes() for p in (tmp_path / "data").glob("*.parquet")}
+    for p in shards:
+        p.unlink()
+    remote = api.rollout(heads_file, tmp_path, config(backbone_dir, envs_per_worker=3, sim_processes=True))
+    assert remote.rows == 3 and {p: p.read_bytes() for p in shards} == shards
     with pytest.raises(ConfigError, match="--envs-per-worker 2: the measured clock .* run it with 1"):
         config(backbone_dir, envs_per_worker=2, clock="host")
 

@@ -21,7 +21,11 @@ from tests.test_nothing_lost import tree
 
 pytestmark = [pytest.mark.long]
 
-STOP_WITHIN_S = 10.0  # from the signal to the process's exit, on a loaded 2-core machine
+# from the signal to the process's exit, on a loaded 2-core machine. Python runs a signal's handler only between
+# bytecodes, so a signal waits for the C call it lands in: measured with the other tests running, MuJoCo compiling
+# a scene (MjModel.from_xml_string) held one 5.2 s and a GL context's creation 3.7 s; then the interpreter's exit
+# takes 2 to 3 s. 12.2 s and 10.0 s were seen in CI against a bound of 10.
+STOP_WITHIN_S = 20.0
 ROLLOUT = ["--policy", "scripted", "--episodes", "15,16", "--protocol", "full,naive", "--max-steps", "5",
            "--steps-per-token", "1"]
 

@@ -11,6 +11,7 @@ stages:
       - ../../premover_data/__init__.py
       - ../../premover_data/benchmarks.py
       - ../../premover_data/errors.py
+      - ../../premover_data/executors
       - ../../premover_data/io.py
       - ../../premover_data/manifest.py
       - ../../premover_data/numerics.py

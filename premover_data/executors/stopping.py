@@ -3,10 +3,14 @@ the processes it started.
 
 Python raises KeyboardInterrupt wherever the main thread is when the signal lands, and an exception raised inside a
 `__del__` or a weakref finaliser is printed and dropped ("Exception ignored in ..."): robosuite's and MuJoCo's GL
-contexts are closed in `__del__`, so a Ctrl-C landing there was lost and the run went on. So the handler records
-the signal, raises `Stopped` unless it interrupted a finaliser, and the loops that take time (a stage's jobs, an
-episode's steps, a replay's or a synthesis's frames, the local pool's wait) call `check()`, which raises it: a stop
-that landed in a finaliser stops the run at the next check, a step or a frame later. The CLI exits 128 + the
+contexts are closed in `__del__`, so a Ctrl-C landing there was lost and the run went on. A raise inside the
+`__init__` of such an object is no better: the half-built object's `__del__` fails on what `__init__` had not set yet
+and prints its traceback (robosuite's render context: "'MjRenderContextOffscreen' object has no attribute 'con'").
+Nor inside a function that swallows every exception (`hold_stops_in`): LIBERO's `ControlEnv.reset` retries in a
+`finally: continue`, so a stop raised in it was lost and, the reset left half-done, it retried forever. So the
+handler records the signal, raises `Stopped` unless it interrupted one of those, and the loops that take time (a
+stage's jobs, an episode's steps, a replay's or a synthesis's frames, the local pool's wait) call `check()`, which
+raises it: a stop that landed there stops the run at the next check, a step or a frame later. The CLI exits 128 + the
 signal's number (130 for Ctrl-C).
 
 Worker processes (the local executor's, VLA-Arena's simulator) ignore SIGINT, which a terminal sends to the whole
@@ -26,6 +30,7 @@ from typing import Iterator
 PR_SET_PDEATHSIG = 1  # linux/prctl.h
 
 _requested: int | None = None  # the signal that asked this process to stop, once one has
+_swallowing: set = set()  # the code of functions that swallow every exception raised in them (hold_stops_in)
 
 
 class Stopped(BaseException):
@@ -47,17 +52,27 @@ class Stopped(BaseException):
 def _stop(signum, frame) -> None:
     global _requested
     _requested = signum
-    if not in_finaliser(frame):  # there, a raise would be printed and dropped: the next check() raises it
+    if not unsafe_to_raise(frame):  # there, a raise would print a traceback: the next check() raises it
         raise Stopped(signum)
 
 
-def in_finaliser(frame) -> bool:
+def hold_stops_in(function) -> None:
+    """Declare that `function` swallows every exception raised while it runs: a stop that lands inside it is held
+    for the next `check()`."""
+    _swallowing.add(function.__code__)
+
+
+def unsafe_to_raise(frame) -> bool:
     """Whether the interrupted code runs inside a `__del__` or a weakref finaliser, whose exceptions Python prints
-    and drops."""
+    and drops, inside the `__init__` of an object that has a `__del__`, which a raise would leave half-built for
+    that `__del__` to fail on, or inside a function `hold_stops_in` names."""
     import weakref
 
     while frame is not None:
-        if frame.f_code.co_name == "__del__" or frame.f_code is weakref.finalize.__call__.__code__:
+        code = frame.f_code
+        if code.co_name == "__del__" or code is weakref.finalize.__call__.__code__ or code in _swallowing:
+            return True
+        if code.co_name == "__init__" and hasattr(type(frame.f_locals.get("self")), "__del__"):
             return True
         frame = frame.f_back
     return False

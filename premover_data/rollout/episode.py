@@ -21,6 +21,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field, replace
+from typing import Callable
 
 import numpy as np
 import torch
@@ -32,9 +33,9 @@ from premover_data.io import config_hash
 from premover_data.rollout.clock import Gate, Protocol
 from premover_data.rollout.delivery import Delivery, Tokens
 from premover_data.rollout.hostclock import PacedClock
+from premover_data.rollout.observation import observation, policy_image
 from premover_data.rollout.policy import Memory, Request, batched_forward
 from premover_data.transforms.resize import Resize
-from premover_data.transforms.steps import ROBOT_STATE, UnitFloat, policy_images
 
 SETTLE_STEPS = 10  # openpi's and VLA-Arena's num_steps_wait: the simulator drops the objects in the first steps
 REPLAN_STEPS = 5  # openpi's replan_steps
@@ -107,36 +108,6 @@ def start_points(protocol: Protocol, prefixes: list[str], conveys: list[int], na
     if named_at is None:
         raise ValueError("the noun-triggered protocol needs the word count naming the target")
     return tuple(c >= named_at for c in conveys)
-
-
-def policy_image(obs: dict, view: str, method: Resize, size: int = 224) -> np.ndarray:
-    """A view's picture as the policy sees it: upright as openpi turns it, resized as the prompt format's training
-    pipeline resized its frames (uint8, H x W x 3)."""
-    raw = obs["agentview_image"] if view == "agentview" else obs["robot0_eye_in_hand_image"]
-    return np.asarray(policy_images(size, method)(raw))
-
-
-def policy_batch(images: dict[str, np.ndarray], state: np.ndarray, slots) -> dict:
-    """LeRobot's policy batch from the views as the policy sees them (uint8 H x W x 3 by view name) and the 8-d
-    state: images keyed by the checkpoint's camera names, float in [0, 1], channels first; `observation.state`."""
-    batch = {"observation.state": torch.as_tensor(np.asarray(state, dtype=np.float32))[None]}
-    for name, view in slots:
-        if view is not None:
-            batch[name] = UnitFloat()(images[view])
-    return batch
-
-
-def observation(obs: dict, slots, method: Resize, size: int = 224) -> tuple[dict, np.ndarray]:
-    """LeRobot's policy batch of a simulator observation and the raw 8-d state (eef position, eef axis-angle,
-    gripper qpos)."""
-    state = ROBOT_STATE(obs)
-    images = {view: policy_image(obs, view, method, size) for _, view in slots if view is not None}
-    return policy_batch(images, state, slots), state
-
-
-def observation_transforms(method: Resize, size: int = 224) -> dict[str, list]:
-    """What `observation` applies, as the stage's meta/info.json records it."""
-    return {"image": policy_images(size, method).then(UnitFloat()).describe(), "state": ROBOT_STATE.describe()}
 
 
 def episode_noise(seed: int, task: str, episode: int) -> torch.Generator:
@@ -230,16 +201,29 @@ class Episode:
                                                                    or self.forwards(self.gate.would_act(step))))
 
     def advance(self, action, render: bool):
+        return self.send(action, render)()
+
+    def send(self, action, render: bool) -> Callable[[], tuple]:
+        """A simulator step sent (to a simulator process: sim/remote.py; in this one it runs now), its result
+        taken by calling what this returns; both parts timed as the simulator's."""
         start = time.perf_counter()
-        out = self.env.step(action, render=render)
+        later = step_later(self.env, action, render)
         self.record.simulator_seconds += time.perf_counter() - start
-        self.record.rendered_steps += render
-        return out
+
+        def result():
+            begin = time.perf_counter()
+            out = later()
+            self.record.simulator_seconds += time.perf_counter() - begin
+            self.record.rendered_steps += render
+            return out
+
+        return result
 
     def reset(self) -> None:
         self.clock.begin()
         self.env.seed(self.env_seed)  # numpy's global seed, in the simulator's process: per episode, so none
         self.env.reset()  # depends on the last
+        check()  # a stop held while the reset rebuilt a GL context (executors/stopping.py)
         self.obs = self.env.set_init_state(self.init_state)
 
     def settle(self) -> None:
@@ -288,18 +272,27 @@ class Episode:
 
     def move(self, step: int, visible: str, acting: bool) -> bool:
         """The step's film frame, its action (the plan's next, or the hold), the simulator step and the record;
-        whether the episode succeeded."""
-        record = self.record
+        whether the episode succeeded: `push`, then `land`."""
+        return self.land(step, acting, self.push(step, visible, acting))
+
+    def push(self, step: int, visible: str, acting: bool) -> Callable[[], tuple]:
+        """The step's film frame and its action (the plan's next, or the hold), sent to the simulator; `land` takes
+        what this returns (so the episodes of a lockstep group simulate at once, each in its process)."""
         if self.film is not None:
             self.film.append(film_frame(self.obs, self.premover, self.method, visible,
-                                        status(self.protocol, step, record, self.premover, acting,
+                                        status(self.protocol, step, self.record, self.premover, acting,
                                                self.schedule.delivery), self.heard, self.memory.previous))
         if acting:
             action = self.plan.pop(0).tolist()
         else:
-            record.held_steps += 1
+            self.record.held_steps += 1
             action = HOLD_ACTION
-        self.obs, _, done, _ = self.advance(action, self.reads(step + 1))
+        return self.send(action, self.reads(step + 1))
+
+    def land(self, step: int, acting: bool, sent: Callable[[], tuple]) -> bool:
+        """The simulator step's result and the record; whether the episode succeeded."""
+        record = self.record
+        self.obs, _, done, _ = sent()
         record.steps = step + 1
         self.clock.tock(held=not acting)
         record.success = bool(done)
@@ -358,6 +351,16 @@ def run_episode(env, init_state, instruction: str, premover, protocol: Protocol,
     `RolloutTask.hearing`; language/hypotheses.py), needed where the prefixes are a recogniser's hypotheses."""
     return Episode.of(env, init_state, instruction, premover, protocol, schedule, method, postprocess, generator,
                       film, env_seed, named_at, actor, hearing).run()
+
+
+def step_later(env, action, render: bool) -> Callable[[], tuple]:
+    """`env.step(action, render)` sent now and its result taken later where the environment's class can (a
+    simulator process's `step_later`: sim/remote.py); else run now. The class's, not the object's: a wrapper that
+    watches `step` and hands on the rest (the tests' recorders) sees every step."""
+    if hasattr(type(env), "step_later"):
+        return env.step_later(action, render=render)
+    out = env.step(action, render=render)
+    return lambda: out
 
 
 def one_line(exc: BaseException) -> str:

@@ -1,6 +1,8 @@
 """Many episodes advanced together (`--envs-per-worker N`): one worker's episodes, each in its own environment,
 step by step in lockstep, and every policy forward they need at a step (a replan, a gated protocol's held step)
-one batched forward of the shared policy, the heads included (one per (alpha, K) setting among them).
+one batched forward of the shared policy, the heads included (one per (alpha, K) setting among them). Every
+simulator step of a step is sent before any result is taken, so environments in processes of their own
+(`--sim-processes`, VLA-Arena's always) simulate at once: N episodes on N cores, one policy copy for them all.
 
 Each episode keeps its own noise stream (its generator draws its row's noise), clock, delivery, gate, memory (the
 focus map that reweights its next forward) and record, so it runs as it runs alone: `Episode.run`'s steps
@@ -45,11 +47,18 @@ def run_lockstep(episodes: list[Episode], size: int) -> list[EpisodeRecord]:
                 for episode, _ in asked:
                     episode.record.error = one_line(exc)
                     ended.add(id(episode))
-        for episode in live:
+        sent = []  # (episode, whether it acts, its simulator step): every step sent before any result is taken,
+        for episode in live:  # so simulator processes (--sim-processes, VLA-Arena's) step at once
             if id(episode) in ended:
                 continue
             ran, decided = attempt(episode, episode.answer, step, rows.get(id(episode)))
-            if not ran or attempt(episode, episode.move, step, *decided) != (True, False) \
+            ran, later = attempt(episode, episode.push, step, *decided) if ran else (False, None)
+            if ran:
+                sent.append((episode, decided[1], later))
+            else:
+                ended.add(id(episode))
+        for episode, acting, later in sent:
+            if attempt(episode, episode.land, step, acting, later) != (True, False) \
                     or step + 1 >= episode.record.horizon:
                 ended.add(id(episode))
         live = [e for e in live if id(e) not in ended]

@@ -7,10 +7,10 @@ action dict, `{"actions": (chunk, 7)}`; a reply that is a string is an error, wh
 observation is openpi's LIBERO one: `observation/image` and `observation/wrist_image` (uint8, already resized by
 the client with openpi_client's `image_tools.resize_with_pad`), `observation/state` (8-d), `prompt`.
 
-Each request is one forward of the rollout's own policy path (rollout/episode.py's `policy_batch`,
-rollout/policy.py's `policy_forward`; backbones/actions.py), on the whole prompt, with the noise of `episode_noise(seed, task,
-episode)`: the forwards the rollout's `full` protocol runs for that episode with the prompt visible from the first
-step (`--steps-per-token 0`). `alpha` < 1 serves Premover's injection too.
+Each request is one forward of the rollout's own policy path (rollout/observation.py's `policy_batch`,
+rollout/policy.py's `policy_forward`; backbones/actions.py), on the whole prompt, with the noise of
+`episode_noise(seed, task, episode)`: the forwards the rollout's `full` protocol runs for that episode with the
+prompt visible from the first step (`--steps-per-token 0`). `alpha` < 1 serves Premover's injection too.
 
 With `--actions FILE.npy` it serves a recorded episode instead, (T, 7) robot commands as the simulator took them:
 request i gets rows 5 i on (`REPLAN_STEPS` of them then the next request's, as openpi's client executes 5 of each
@@ -37,7 +37,7 @@ OPENPI_VIEWS = {"observation/image": "agentview", "observation/wrist_image": "ey
 def make_handler(premover, postprocess, generator, max_requests: int, served: list):
     from openpi_client import msgpack_numpy
 
-    from premover_data.rollout.episode import policy_batch
+    from premover_data.rollout.observation import policy_batch
     from premover_data.rollout.policy import policy_forward
 
     packer = msgpack_numpy.Packer()

@@ -7,6 +7,7 @@ from dataclasses import dataclass, field
 
 from premover_data.backbones.options import PromptFormat
 from premover_data.benchmarks import SIMULATORS
+from premover_data.executors.stopping import check
 from premover_data.executors.threads import torch_threads
 from premover_data.rollout.clock import Protocol
 from premover_data.rollout.hostclock import ENV_STEPS
@@ -43,7 +44,9 @@ class RolloutWorker:
         600 steps); `slot`: which of the episodes a worker runs together (each its own environment)."""
         key = (bddl, simulator, steps, slot)
         if key not in self.envs:
-            self.envs[key] = SIMULATORS[simulator].make(bddl, camera_size=256, horizon=steps + 1)
+            self.envs[key] = SIMULATORS[simulator].make(bddl, camera_size=256, horizon=steps + 1,
+                                                        own_process=self.stage.config.sim_processes)
+            check()  # a stop held while the environment built its GL context (executors/stopping.py)
         return self.envs[key]
 
     def __post_init__(self):

@@ -2,7 +2,8 @@
 share one with LIBERO's robosuite 1.4.0, so the rollout runs it as openpi runs its LIBERO client beside the policy
 server. `sim/remote.py` starts this file with the VLA-Arena environment's Python (sim/arena_setup.py); of
 premover_data it imports only `sim/rollout_calls.py` (numpy only, from beside it); else the standard library, numpy
-and vla_arena.
+and vla_arena. LIBERO's environment in a process of its own (`rollout --sim-processes`) is served by the same loop
+and protocol (sim/libero_server.py: `serve` with LIBERO's `make`).
 
 Protocol, on stdin and stdout: each message is a 4-byte big-endian length and a pickle of builtins only (arrays
 travel as (dtype, shape, bytes)), so the two sides' numpy versions need not agree.
@@ -74,20 +75,28 @@ def receive(stream) -> dict | None:
     return unpack(pickle.loads(stream.read(size)))
 
 
-def serve(requests, replies) -> None:
-    import numpy as np
-    from rollout_calls import construction_samplers, first_reset, step  # beside this file: no premover_data here
+def make_arena_env(bddl: str, camera_size: int, env_kwargs: dict):
+    from vla_arena.vla_arena.envs.env_wrapper import OffScreenRenderEnv
 
+    return OffScreenRenderEnv(bddl_file_name=bddl, camera_heights=camera_size, camera_widths=camera_size,
+                              **env_kwargs)
+
+
+def serve(requests, replies, make=make_arena_env, calls=None) -> None:
+    """Answer requests until `close` or the end of `requests`: the environment `make(bddl, camera_size,
+    env_kwargs)` builds, driven by `calls` (sim/rollout_calls.py: imported from beside this file where none is
+    given, as no premover_data is importable in VLA-Arena's environment)."""
+    import numpy as np
+
+    if calls is None:
+        import rollout_calls as calls
     env = samplers = None
     while (request := receive(requests)) is not None:
         op = request["op"]
         try:
             if op == "make":
-                from vla_arena.vla_arena.envs.env_wrapper import OffScreenRenderEnv
-
-                env = OffScreenRenderEnv(bddl_file_name=request["bddl"], camera_heights=request["camera_size"],
-                                         camera_widths=request["camera_size"], **request.get("env_kwargs", {}))
-                samplers = construction_samplers(env)
+                env = make(request["bddl"], request["camera_size"], request.get("env_kwargs", {}))
+                samplers = calls.construction_samplers(env)
                 send(replies, {})
             elif op == "seed":
                 np.random.seed(request["seed"])  # what LIBERO's env.seed does; VLA-Arena's seed() calls a None
@@ -99,11 +108,11 @@ def serve(requests, replies) -> None:
                 return
             else:
                 if op == "reset":
-                    obs, reward, done = first_reset(env, samplers), 0.0, False
+                    obs, reward, done = calls.first_reset(env, samplers), 0.0, False
                 elif op == "set_init_state":
                     obs, reward, done = env.set_init_state(request["state"]), 0.0, False
                 elif op == "step":
-                    obs, reward, done, _ = step(env, request["action"], request.get("render", True))
+                    obs, reward, done, _ = calls.step(env, request["action"], request.get("render", True))
                 else:
                     raise ValueError(f"unknown request {op!r}")
                 kept = {k: np.asarray(obs[k]) for k in obs if k in OBS_KEYS or object_position(k)}
@@ -159,7 +168,8 @@ def die_with_parent(parent: int) -> None:
         sys.exit(0)
 
 
-def main(argv: list[str]) -> None:
+def main(argv: list[str], **serving) -> None:
+    """`serving`: `serve`'s make and calls (sim/libero_server.py's)."""
     if argv[:1] == ["link-assets"]:
         print(link_assets(argv[1:]))
         return
@@ -168,7 +178,7 @@ def main(argv: list[str]) -> None:
     # the protocol owns the real stdout; anything the simulator prints goes to stderr
     replies = os.fdopen(os.dup(sys.stdout.fileno()), "wb")
     os.dup2(sys.stderr.fileno(), sys.stdout.fileno())
-    serve(sys.stdin.buffer, replies)
+    serve(sys.stdin.buffer, replies, **serving)
 
 
 if __name__ == "__main__":

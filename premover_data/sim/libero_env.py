@@ -9,6 +9,7 @@ import sys
 import types
 from pathlib import Path
 
+from premover_data.executors.stopping import hold_stops_in
 from premover_data.sim.gl import configure_offscreen_gl
 
 configure_offscreen_gl()
@@ -27,7 +28,9 @@ def make_env(bddl_file: str | Path, camera_size: int = 128, segmentation: str | 
     constructor (robosuite's `horizon`, say)."""
     with contextlib.redirect_stdout(io.StringIO()):
         from libero.libero.envs import OffScreenRenderEnv
+        from libero.libero.envs.env_wrapper import ControlEnv
 
+        hold_stops_in(ControlEnv.reset)  # its `finally: continue` swallows any exception (executors/stopping.py)
         env = OffScreenRenderEnv(bddl_file_name=str(bddl_file), camera_heights=camera_size,
                                  camera_widths=camera_size, camera_segmentations=segmentation, **env_kwargs)
     return env

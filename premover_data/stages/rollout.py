@@ -144,6 +144,11 @@ class RolloutConfig:
                                     "worker's policy (rollout/lockstep.py). A parameter of the bytes, like "
                                     "--threads: the same episodes run to run, resumed or not, whichever executor, "
                                     "but another N rounds a forward's last bits otherwise.", min=1, added=True)
+    sim_processes: bool = param(False, "Each of a worker's environments in a process of its own (LIBERO's; "
+                                       "VLA-Arena's always are): the --envs-per-worker episodes' simulator steps "
+                                       "run at once, N on N cores, fed by the one policy the worker holds. The "
+                                       "same bytes as in the worker's process (not recorded, as --workers is "
+                                       "not).", execution=True)
 
     def __post_init__(self):
         parameters.check(self)
@@ -205,7 +210,7 @@ class RolloutStage(Stage[RolloutConfig]):
         task's initial states, VLA-Arena without its venv."""
         from premover_data.backbones.actions import action_postprocessor, replan_interval
         from premover_data.backbones.pi05 import check_action_expert, default_precision
-        from premover_data.rollout.episode import observation_transforms
+        from premover_data.rollout.observation import observation_transforms
         from premover_data.rollout.policy import heads_identity
 
         config, checkpoint = self.config, self.checkpoint
