@@ -12,7 +12,9 @@ Each step is the project's own command or benchmark, run as a user runs it, on d
    seconds (the `--smoke` run: the tiny pi05, float32);
 3. the raw forward of the same backbone (`cache_bench.py --full-size`: achieved TFLOP/s);
 4. heads training samples/s from the memory-mapped cache of step 2 (`heads_bench.py`);
-5. a premover rollout step against a plain pi05 step (`rollout_bench.py --full-size`).
+5. a premover rollout step against a plain pi05 step (`rollout_bench.py --full-size`);
+6. the premover forward at each batch size from 1 to 64, as an `--envs-per-worker` group forwards (`rollout_bench.py
+   --full-size --batch-sizes`), and the peak GPU memory.
 
 A step that fails is reported and the others still run; the exit code is the number of failed steps. The last
 lines are the summary, one per number, with the card's name: what the GPU table of docs/scale.md takes.
@@ -171,6 +173,13 @@ def main() -> int:
             if out:
                 plain, premover = (line.strip() for line in out.strip().splitlines()[-2:])
                 check.note(f"rollout step: {plain}; {premover}")
+            sizes = ["--batch-sizes", "1,2" if smoke else "1,2,4,8,16,32,64", "--repeats", "2" if smoke else "5"]
+            out = check.run("premover forward per batch size (rollout_bench.py --batch-sizes)",
+                            [*bench, "benchmarks/rollout_bench.py", *step[:-2], *sizes],  # its model, own repeats
+                            timeout=300)
+            if out:
+                for line in out.strip().splitlines()[1:]:
+                    check.note(f"batched forward: {line.strip()}")
     finally:
         if args.keep is None:
             shutil.rmtree(work, ignore_errors=True)

@@ -6,6 +6,7 @@ run.
     .venv/bin/python benchmarks/rollout_bench.py --full-size   # full-size random-init pi05 (bf16 on a GPU)
     .venv/bin/python benchmarks/rollout_bench.py --episodes 4  # the stage: 1 worker, 2, 2 simulators on 1 policy
     .venv/bin/python benchmarks/rollout_bench.py --rendering   # cameras on demand against every step rendered
+    .venv/bin/python benchmarks/rollout_bench.py --batch-sizes 1,2,4,8,16,32,64 [--full-size]  # a forward per size
 
 Target: a premover step at most 1.10x a plain step (the hook and two small MLPs are all it adds). With
 --episodes, the same episodes (LIBERO libero_spatial task 0, premover, 24 steps) run through the stage with one
@@ -64,6 +65,9 @@ def main() -> None:
     parser.add_argument("--suite", default="libero_spatial", help="with --rendering: the LIBERO suite")
     parser.add_argument("--task", type=int, default=4, help="with --rendering: the task index")
     parser.add_argument("--protocols", default="full,naive,premover,gate,inject", help="with --rendering")
+    parser.add_argument("--batch-sizes", default="", help="instead of the step's ratio: the premover forward's time "
+                                                          "per batch size, e.g. 1,2,4,8,16,32,64 (the rows an "
+                                                          "--envs-per-worker group forwards), and the peak memory")
     args = parser.parse_args()
     if args.episodes:
         episodes_per_second(args)
@@ -114,11 +118,49 @@ def main() -> None:
         with torch.inference_mode():
             policy.predict_action_chunk(full, noise=noise)
 
+    if args.batch_sizes:
+        batch_sizes(premover, batch, args, sync, device)
+        return
     plain, with_heads = interleaved(plain_step, lambda: premover.step(batch, tokens, noise=noise), args.repeats,
                                     sync)
     print(f"{'full-size' if args.full_size else args.checkpoint} pi05 on {device}, {args.repeats} steps each")
     print(f"plain pi05 step      {plain * 1000:8.1f} ms")
     print(f"premover step        {with_heads * 1000:8.1f} ms   {with_heads / plain:.3f}x plain (target <= 1.10x)")
+
+
+def batch_sizes(premover, batch: dict, args, sync, device: str) -> None:
+    """The premover forward (rollout/policy.py's `batched_forward`, as a lockstep group runs it: every row its own
+    noise stream and prompt) at each batch size, `--repeats` forwards each after one warm-up; the ms a forward
+    and a row, and a row's cost against one forward alone (where the sizes start at 1). Then the process's peak
+    memory."""
+    import resource
+
+    import numpy as np
+    import torch
+
+    from premover_data.rollout.policy import Request, batched_forward
+
+    sizes = [int(n) for n in args.batch_sizes.split(",")]
+    text = "pick up the black bowl between the plate and the ramekin"
+    print(f"{'full-size' if args.full_size else args.checkpoint} pi05 premover forward on {device}, "
+          f"{torch.get_num_threads()} threads, {args.repeats} forwards a size")
+    alone = None
+    for size in sizes:
+        requests = [Request(batch, text, np.zeros(8, dtype=np.float32), torch.Generator().manual_seed(i))
+                    for i in range(size)]
+        batched_forward(premover, requests)
+        sync()
+        start = time.perf_counter()
+        for _ in range(args.repeats):
+            batched_forward(premover, requests)
+        sync()
+        seconds = (time.perf_counter() - start) / args.repeats
+        alone = seconds if size == 1 else alone
+        ratio = f"a row {seconds / size / alone:.2f}x a forward alone" if alone else ""
+        print(f"batch {size:3d}   {seconds * 1000:9.1f} ms a forward   {seconds / size * 1000:8.1f} ms a row   {ratio}")
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20
+    gpu = f", GPU peak {torch.cuda.max_memory_allocated() / 2**30:.1f} GiB" if device == "cuda" else ""
+    print(f"peak memory: {peak:.1f} GiB resident{gpu}")
 
 
 def episodes_per_second(args) -> None:

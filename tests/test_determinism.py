@@ -95,6 +95,7 @@ def test_a_rollout_gives_the_same_bytes_on_one_core_or_two_and_one_worker_or_two
                       "--device", "cpu", "--videos", 0, "--out", tmp_path, "--workers", workers], cores(count))
     assert digests(tmp_path, "data/*.parquet") == rolled_here and recorded_threads(tmp_path) == 1
     assert (CROWDED in done.stderr) == (workers > count)  # said, and the same bytes
+    assert "full 0% premover 0% success" in done.stderr  # the bar's running success, per protocol
 
 
 def test_the_thread_count_is_restored_after_a_stage_in_this_process(cached, replayed, prefixes_dir, tmp_path):

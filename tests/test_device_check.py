@@ -27,7 +27,10 @@ def test_the_device_check_runs_every_step_in_smoke_mode(tmp_path):
                 r"cache-hidden, tiny pi05, float32, end to end: [\d.]+ pairs/s",
                 r"raw forward: cache-hidden +[\d.]+ samples/s +cache / raw: [\d.]+x",
                 r"heads training, memory-mapped, read-ahead +[\d.]+ samples/s",
-                r"rollout step: plain pi05 step +[\d.]+ ms; premover step +[\d.]+ ms +[\d.]+x plain"]
+                r"rollout step: plain pi05 step +[\d.]+ ms; premover step +[\d.]+ ms +[\d.]+x plain",
+                *(rf"batched forward: batch +{n} +[\d.]+ ms a forward +[\d.]+ ms a row +a row [\d.]+x a forward alone"
+                  for n in (1, 2)),
+                r"batched forward: peak memory: [\d.]+ GiB resident"]
     assert len(lines) == len(expected), lines
     for pattern, line in zip(expected, lines):
         assert re.match(r"- " + pattern, line), (pattern, line)

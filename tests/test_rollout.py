@@ -330,6 +330,27 @@ def test_video_overlay_tints_exactly_the_patches_at_or_above_08():
     assert (frame[:224, 224:] == 100).all()  # the second view has no map yet
 
 
+def test_a_video_is_the_same_bytes_whatever_vector_units_the_cpu_has(tmp_path):
+    """x264 told to use no SIMD at all, or at most AVX2, writes the bytes it writes with every unit this CPU has
+    (AVX-512 on some machines); without `cpu-independent` the three differ (measured: three sizes)."""
+    from premover_data.io import sha256_file
+    from premover_data.rollout.video import X264, write_mp4
+
+    rng = np.random.default_rng(0)
+    ramp = np.linspace(0, 255, 96, dtype=np.uint8)[None, :, None]
+    frames = [np.clip(ramp + rng.integers(0, 40, (64, 96, 3)) + 3 * i, 0, 255).astype(np.uint8) for i in range(30)]
+
+    def written(name, **options):
+        path = tmp_path / f"{name}.mp4"
+        write_mp4(frames, path, x264={**X264, **options})
+        return sha256_file(path)
+
+    pinned = X264["x264-params"]
+    assert written("any") == written("none", **{"x264-params": f"{pinned}:asm=0"}) == written(
+        "avx2", **{"x264-params": f"{pinned}:asm=AVX2"})
+    assert written("any-free", **{"x264-params": ""}) != written("none-free", **{"x264-params": "asm=0"})
+
+
 def test_a_calibration_file_sets_alpha_and_k_and_a_bad_one_is_one_line(tmp_path):
     pytest.importorskip("lerobot")
     import json

@@ -120,6 +120,55 @@ def test_episodes_in_lockstep_batch_their_forwards_and_resume_to_the_same_bytes(
         config(backbone_dir, envs_per_worker=2, clock="host")
 
 
+def simulator_processes() -> list[int]:
+    """The LIBERO simulator processes this process started (`--sim-processes`: sim/libero_server.py)."""
+    import os
+    from pathlib import Path
+
+    found = []
+    for entry in Path("/proc").iterdir():
+        try:
+            args = (entry / "cmdline").read_bytes().split(b"\0")
+        except OSError:  # not a process, or gone
+            continue
+        if b"premover_data.sim.libero_server" in args and str(os.getpid()).encode() in args:
+            found.append(int(entry.name))
+    return sorted(found)
+
+
+@pytest.mark.long
+def test_a_simulator_process_killed_mid_group_costs_its_episode_only(heads_file, backbone_dir, tmp_path):
+    """--envs-per-worker 2 --sim-processes on three jobs (full, naive, premover): a few seconds after the first
+    group's two simulator processes start, slot 0's is killed (SIGKILL, as an out-of-memory kill). Its episode is
+    recorded as errored, in one line; its companion runs to its end; the next group's episode on slot 0 gets a new
+    simulator process and runs to its end."""
+    import os
+    import signal
+    import threading
+    import time
+
+    killed = []
+
+    def kill_slot_0():
+        deadline = time.monotonic() + 600
+        while time.monotonic() < deadline:
+            if len(found := simulator_processes()) == 2:
+                time.sleep(3.0)  # into the episodes' resets or steps
+                os.kill(found[0], signal.SIGKILL)  # the first started: slot 0's
+                killed.append(found[0])
+                return
+            time.sleep(0.1)
+
+    killer = threading.Thread(target=kill_slot_0, daemon=True)
+    killer.start()
+    report = api.rollout(heads_file, tmp_path, config(backbone_dir, envs_per_worker=2, sim_processes=True))
+    killer.join()
+    rows = [ds.dataset(tmp_path / "data" / f"shard-{i:05d}.parquet").to_table().to_pylist()[0] for i in range(3)]
+    assert killed and report.rows == 3
+    assert rows[0]["error"].startswith("SimulatorError: the LIBERO simulator process exited (code -9) during "), rows[0]
+    assert [(r["error"], r["steps"]) for r in rows[1:]] == [(None, r["horizon"]) for r in rows[1:]]
+
+
 def test_bad_requests_are_refused_before_any_episode(heads_file, backbone_dir, tmp_path):
     with pytest.raises(ConfigError, match="task 0 of libero_spatial has initial states 0-49"):
         api.rollout(heads_file, tmp_path, config(backbone_dir, episodes=(50,)))

@@ -2,7 +2,8 @@
 step by step in lockstep, and every policy forward they need at a step (a replan, a gated protocol's held step)
 one batched forward of the shared policy, the heads included (one per (alpha, K) setting among them). Every
 simulator step of a step is sent before any result is taken, so environments in processes of their own
-(`--sim-processes`, VLA-Arena's always) simulate at once: N episodes on N cores, one policy copy for them all.
+(`--sim-processes`, VLA-Arena's always) simulate at once: N episodes on N cores, one policy copy for them all;
+their resets and settle steps run at once too (`started`).
 
 Each episode keeps its own noise stream (its generator draws its row's noise), clock, delivery, gate, memory (the
 focus map that reweights its next forward) and record, so it runs as it runs alone: `Episode.run`'s steps
@@ -13,6 +14,8 @@ they are fixed and recorded, and an episode's bytes are the same run to run, res
 not those of the same episode run alone, which differ in the last bits (docs/rollout.md)."""
 
 from __future__ import annotations
+
+from concurrent.futures import ThreadPoolExecutor
 
 from premover_data.rollout.episode import Episode, EpisodeRecord, forward, one_line
 
@@ -26,10 +29,26 @@ def attempt(episode: Episode, fn, *args):
         return False, None
 
 
+def started(episodes: list[Episode]) -> list[Episode]:
+    """The episodes reset and settled: those that have steps to take. Each in a simulator process of its own (an
+    environment with `step_later`: sim/remote.py), they start at once, a thread each waiting on its process (these
+    steps touch nothing the episodes share); in this process, one after another (robosuite draws from numpy's
+    global generator, which the episodes' seeds set)."""
+    def start(episode: Episode) -> bool:
+        return attempt(episode, lambda: (episode.reset(), episode.settle()))[0] and episode.record.horizon > 0
+
+    if len(episodes) > 1 and all(hasattr(type(e.env), "step_later") for e in episodes):
+        with ThreadPoolExecutor(len(episodes)) as pool:
+            ready = list(pool.map(start, episodes))
+    else:
+        ready = [start(e) for e in episodes]
+    return [e for e, ok in zip(episodes, ready) if ok]
+
+
 def run_lockstep(episodes: list[Episode], size: int) -> list[EpisodeRecord]:
     """Run the episodes together, each to its own end (success, its horizon or an error), every forward `size` rows
     with each episode at its `slot` (rollout/episode.py's `forward`); their records in order."""
-    live = [e for e in episodes if attempt(e, lambda e=e: (e.reset(), e.settle()))[0] and e.record.horizon > 0]
+    live = started(episodes)
     step = 0
     while live:
         asked = []  # (episode, its request) of those that forward at this step

@@ -1,7 +1,9 @@
 """An episode's MP4, as the paper's rollout timeline figure shows one: the views as the policy sees them, the patches
 where the last forward's focus map p >= 0.8 tinted, and under them the prefix revealed so far and what the robot is
 doing (holding, with r_t against tau, or acting). One video frame per simulator step, at POLICY_HZ, so the video's
-time is the paper's wall-clock time. Encoded with libx264 on one thread: the same frames give the same bytes."""
+time is the paper's wall-clock time. Encoded with libx264 on one thread and `cpu-independent` (x264's own switch:
+otherwise it picks other algorithms by the CPU's vector units, and the same frames came out as other bytes on a
+machine with AVX-512 than on one with AVX2 only): the same frames give the same bytes on any x86-64 machine."""
 
 from __future__ import annotations
 
@@ -43,8 +45,11 @@ def compose(views: list[np.ndarray], focus: list[np.ndarray | None], caption: st
     return np.asarray(frame)
 
 
-def write_mp4(frames: list[np.ndarray], path: Path, fps: float = POLICY_HZ) -> None:
-    """H.264 in MP4 (yuv420p, so every player shows it), atomically."""
+X264 = {"crf": "23", "preset": "medium", "x264-params": "cpu-independent=1"}
+
+
+def write_mp4(frames: list[np.ndarray], path: Path, fps: float = POLICY_HZ, x264: dict = X264) -> None:
+    """H.264 in MP4 (yuv420p, so every player shows it), atomically; `x264`: the encoder's options."""
     from fractions import Fraction
 
     import av
@@ -58,7 +63,7 @@ def write_mp4(frames: list[np.ndarray], path: Path, fps: float = POLICY_HZ) -> N
             stream.width, stream.height = width - width % 2, height - height % 2
             stream.pix_fmt = "yuv420p"
             stream.thread_count = 1
-            stream.options = {"crf": "23", "preset": "medium"}
+            stream.options = dict(x264)
             for image in frames:
                 frame = av.VideoFrame.from_ndarray(np.ascontiguousarray(image[:stream.height, :stream.width]),
                                                    format="rgb24")

@@ -43,6 +43,8 @@ class RolloutWorker:
         episode at its horizon, LIBERO's default 1000, shorter than a long VLA-Arena prompt's typing window plus
         600 steps); `slot`: which of the episodes a worker runs together (each its own environment)."""
         key = (bddl, simulator, steps, slot)
+        if key in self.envs and not getattr(self.envs[key], "alive", True):  # its simulator process died (and
+            self.envs.pop(key).close()  # took its episode with it): the next episode gets a new one
         if key not in self.envs:
             self.envs[key] = SIMULATORS[simulator].make(bddl, camera_size=256, horizon=steps + 1,
                                                         own_process=self.stage.config.sim_processes)

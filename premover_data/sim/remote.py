@@ -51,6 +51,11 @@ class RemoteEnv:
         weakref.finalize(self, kill_if_running, self.process)
         self.call("make", bddl=str(bddl_file), camera_size=camera_size, env_kwargs=env_kwargs)
 
+    @property
+    def alive(self) -> bool:
+        """Whether the simulator process still runs (a dead one fails every call: the worker replaces it)."""
+        return self.process.poll() is None
+
     def call(self, op: str, **fields) -> dict:
         return self.send(op, **fields)()
 
@@ -115,7 +120,10 @@ class RemoteEnv:
             except subprocess.TimeoutExpired:
                 self.process.kill()
         for stream in (self.process.stdin, self.process.stdout, self.log):
-            stream.close()
+            try:
+                stream.close()
+            except OSError:  # a dead process's pipe, with a request still in its buffer: nothing to flush it to
+                pass
 
 
 def kill_if_running(process: subprocess.Popen) -> None:

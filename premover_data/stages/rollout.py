@@ -198,6 +198,7 @@ class RolloutStage(Stage[RolloutConfig]):
         self.delivery = Delivery.parse(config.delivery)  # its file (schedule, hypotheses) read once, here
         self.clock = RunClock.of(config.clock)
         self.group = config.envs_per_worker
+        self.protocol_of: dict[int, str] = {}  # each job's protocol, by shard: set by the plan, for the progress bar
         self.heads_file = Path(heads_file)
         self.checkpoint = resolve(config.checkpoint)  # resolved once: plan() and every worker's load() use it
         self.device = pick_device(config.device)
@@ -266,6 +267,7 @@ class RolloutStage(Stage[RolloutConfig]):
         timing = self.clock.timing(self, works, inputs)
         jobs = [self.job(i, inputs, {**work, **({"period_s": timing["period_s"]} if timing else {})})
                 for i, work in enumerate(works)]
+        self.protocol_of = {job.shard: job.work["protocol"] for job in jobs}
         return Plan(jobs, notes=tuple(notes),
                     facts={"backbone": backbone, "precision": precision, "layer": identity["layer"],
                            "prompt_format": str(prompt_format), "benchmark": tasks[0].benchmark,
@@ -366,8 +368,13 @@ class RolloutStage(Stage[RolloutConfig]):
                                        "rendered_steps": record.rendered_steps})
 
     def progress(self, results: list[ShardResult]) -> str:
-        done = [r.stats["success"] for r in results if "success" in r.stats]
-        return f"{sum(done) / len(done):.0%} success" if done else ""
+        """The running success rate of each protocol, over the episodes done (this run's and those it skips)."""
+        done: dict[str, list[bool]] = {p: [] for p in dict.fromkeys(self.protocol_of.values())}  # the plan's order
+        for r in results:
+            if "success" in r.stats:
+                done[self.protocol_of[r.shard]].append(r.stats["success"])
+        shown = [f"{p} {sum(s) / len(s):.0%}" for p, s in done.items() if s]
+        return " ".join(shown) + " success" if shown else ""
 
     def finish(self, results: list[ShardResult], run: Run) -> Report:
         import pyarrow.parquet as pq
