@@ -138,7 +138,7 @@ def batch_sizes(premover, batch: dict, args, sync, device: str) -> None:
     import numpy as np
     import torch
 
-    from premover_data.rollout.policy import Request, batched_forward
+    from premover_data.rollout.policy import Memory, Request, batched_forward
 
     sizes = [int(n) for n in args.batch_sizes.split(",")]
     text = "pick up the black bowl between the plate and the ramekin"
@@ -148,11 +148,12 @@ def batch_sizes(premover, batch: dict, args, sync, device: str) -> None:
     for size in sizes:
         requests = [Request(batch, text, np.zeros(8, dtype=np.float32), torch.Generator().manual_seed(i))
                     for i in range(size)]
-        batched_forward(premover, requests)
+        memories = [Memory() for _ in range(size)]  # each row's focus map: the warm-up's, injected after it
+        batched_forward(premover, requests, memories)
         sync()
         start = time.perf_counter()
         for _ in range(args.repeats):
-            batched_forward(premover, requests)
+            batched_forward(premover, requests, memories)
         sync()
         seconds = (time.perf_counter() - start) / args.repeats
         alone = seconds if size == 1 else alone
