@@ -353,11 +353,16 @@ def run_episode(env, init_state, instruction: str, premover, protocol: Protocol,
                       film, env_seed, named_at, actor, hearing).run()
 
 
+def in_own_process(env) -> bool:
+    """Whether the environment's class is a simulator process's (its `step_later`: sim/remote.py). The class's,
+    not the object's: a wrapper that watches `step` and hands on the rest (the tests' recorders) sees every step."""
+    return hasattr(type(env), "step_later")
+
+
 def step_later(env, action, render: bool) -> Callable[[], tuple]:
-    """`env.step(action, render)` sent now and its result taken later where the environment's class can (a
-    simulator process's `step_later`: sim/remote.py); else run now. The class's, not the object's: a wrapper that
-    watches `step` and hands on the rest (the tests' recorders) sees every step."""
-    if hasattr(type(env), "step_later"):
+    """`env.step(action, render)` sent now and its result taken later where the environment runs in a process of
+    its own (`in_own_process`); else run now."""
+    if in_own_process(env):
         return env.step_later(action, render=render)
     out = env.step(action, render=render)
     return lambda: out

@@ -17,7 +17,7 @@ from __future__ import annotations
 
 from concurrent.futures import ThreadPoolExecutor
 
-from premover_data.rollout.episode import Episode, EpisodeRecord, forward, one_line
+from premover_data.rollout.episode import Episode, EpisodeRecord, forward, in_own_process, one_line
 
 
 def attempt(episode: Episode, fn, *args):
@@ -30,14 +30,14 @@ def attempt(episode: Episode, fn, *args):
 
 
 def started(episodes: list[Episode]) -> list[Episode]:
-    """The episodes reset and settled: those that have steps to take. Each in a simulator process of its own (an
-    environment with `step_later`: sim/remote.py), they start at once, a thread each waiting on its process (these
+    """The episodes reset and settled: those that have steps to take. Each in a simulator process of its own
+    (`in_own_process`), they start at once, a thread each waiting on its process (these
     steps touch nothing the episodes share); in this process, one after another (robosuite draws from numpy's
     global generator, which the episodes' seeds set)."""
     def start(episode: Episode) -> bool:
         return attempt(episode, lambda: (episode.reset(), episode.settle()))[0] and episode.record.horizon > 0
 
-    if len(episodes) > 1 and all(hasattr(type(e.env), "step_later") for e in episodes):
+    if len(episodes) > 1 and all(in_own_process(e.env) for e in episodes):
         with ThreadPoolExecutor(len(episodes)) as pool:
             ready = list(pool.map(start, episodes))
     else:
