@@ -290,8 +290,8 @@ LIBERO = Graph("pipelines/libero/dvc.yaml", benchmark_header("libero"), (
          outputs=(Output("rates.png"), Output("rates.json", cache=False)),
          note="Figure 6: success and wall-clock against words a minute, a line per method"),
     Step("speech",
-         note="LIBERO's 130 instructions spoken at 150 WPM and recognised as a stream; schedule.json is their "
-              "recognised word times, for `--delivery schedule:data/speech/schedule.json`, hypotheses.json every "
+         note="LIBERO's 130 instructions spoken at 150 WPM and recognised as a stream (faster-whisper, as the "
+              "revision's: params.yaml); schedule.json is their recognised word times, for `--delivery schedule:data/speech/schedule.json`, hypotheses.json every "
               "hypothesis as it was made, for `--delivery hypotheses:data/speech/hypotheses.json` (table2's "
               "conditions)"),
 ), tail="""\
@@ -335,7 +335,8 @@ VLA_ARENA = Graph("pipelines/vla_arena/dvc.yaml", benchmark_header("vla_arena"),
          outputs=(Output("tables.md"), Output("tables.png"), Output("tables.json", cache=False)),
          note="the revision's VLA-Arena row of Table 2, from table2's folders, beside the paper's numbers"),
     Step("speech",
-         note="the rollout suites' level-1 instructions spoken at 150 WPM and recognised as a stream; "
+         note="the rollout suites' level-1 instructions spoken at 150 WPM and recognised as a stream "
+              "(faster-whisper, as the revision's: params.yaml); "
               "schedule.json is their recognised word times, for `--delivery schedule:data/speech/schedule.json` "
               "(table2's), hypotheses.json every hypothesis as it was made, for "
               "`--delivery hypotheses:data/speech/hypotheses.json`"),

@@ -320,7 +320,7 @@ def rollout_episodes(*parts: Columns) -> TableSchema:
                        (*ROLLOUT_EPISODES.fields, *(f for p in parts for f in p.fields)))
 
 # The speech stage's instructions (stages/speech.py): one row per task, its instruction spoken and recognised.
-SPEECH_INSTRUCTIONS = TableSchema("speech_instructions", 2, (
+SPEECH_INSTRUCTIONS = TableSchema("speech_instructions", 3, (
     Field("suite", pa.string(), "the suite (LIBERO's, or VLA-Arena's <suite>/level_<n>)"),
     Field("task_index", pa.int32(), "the task's index in the suite"),
     Field("task", pa.string(), "the task's name"),
@@ -337,17 +337,30 @@ SPEECH_INSTRUCTIONS = TableSchema("speech_instructions", 2, (
     Field("audio", pa.binary(), "the audio as a WAV file, where --keep-audio asked", nullable=True),
     Field("recogniser", pa.string(), "the streaming recogniser and its language model"),
     Field("chunk_s", pa.float64(), "the audio fed to it at a time"),
+    Field("clock", pa.string(), "audio: a hypothesis at the end of the audio that made it; live: when this machine, "
+                                "decoding in real time, gave it (measured: speech/recognition.py)"),
     Field("partials", pa.list_(pa.struct([("time_s", pa.float64()), ("text", pa.string())])),
-          "every change of the streaming hypothesis, at the end of the chunk that made it: revisions included"),
+          "every change of the streaming hypothesis, when the chunk that made it was heard (`clock`): revisions "
+          "included"),
     Field("words", pa.list_(pa.struct([("word", pa.string()), ("start_s", pa.float64()), ("end_s", pa.float64()),
                                        ("settled_s", pa.float64())])),
           "the final hypothesis: each word's span in the audio (its end: its arrival) and when it settled"),
     Field("transcript", pa.string(), "the final hypothesis's text"),
+    Field("final_s", pa.float64(), "when the final hypothesis came: the audio's end, or on the live clock when its "
+                                   "pass ended"),
     Field("wer", pa.float64(), "its word error rate against the instruction (jiwer; case and punctuation aside)"),
     Field("live_wer", pa.float64(), "the word error rate of the stream's last partial as the audio ended (none: "
                                     "1): what a gate acting on the live stream had heard, where the final "
                                     "hypothesis comes after the audio"),
+    Field("said_s", pa.list_(pa.float64()), "when each instruction word had been said: its end in the audio, by "
+                                             "pocketsphinx's forced alignment to the words (none where it could "
+                                             "not place them all)", nullable=True),
+    Field("stream_wer", pa.float64(), "the live stream's word error rate as a gate sees it: the mean over its "
+                                      "partials of each against the words said by its time", nullable=True),
     Field("revisions", pa.int32(), "partials that changed or dropped a word the partial before held"),
     Field("arrival_s", pa.list_(pa.float64()), "each instruction word's arrival: its aligned recognised word's end "
                                                 "(a dropped word: the next one's), non-decreasing"),
+    Field("decode_s", pa.list_(pa.float64()), "on the live clock: each chunk's decode as measured here, in "
+                                              "seconds, then the final pass's (none on the audio clock)",
+          nullable=True),
 ))

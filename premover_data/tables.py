@@ -7,7 +7,8 @@ methods its rollouts ran.
 
 A folder's benchmark, suite, policy, clock and delivery are its own records (meta/info.json, metrics.json); its
 condition is the revision's name for its delivery (`CONDITIONS`: a recorded word schedule is its speaking condition,
-replayed). The spread is the seeds' standard deviation, numpy's
+replayed), and who heard its words where the file names it: two recognisers' speaking conditions are rows apart.
+The spread is the seeds' standard deviation, numpy's
 with ddof 0 (the population's: the paper does not say which), of per-seed values that are each the mean over the
 suites of that seed's suite means; a run without --seeds is one seed. Errored episodes are left out of the means,
 and counted in every table."""
@@ -55,6 +56,7 @@ class Run:
     suite: str
     policy: str
     metrics: dict
+    recogniser: str = ""  # who heard a speaking condition's words, where its file names it (the speech stage's do)
 
     def seeds(self) -> dict[str, dict]:
         """Each seed's per-protocol table (a run without --seeds: itself, as one seed)."""
@@ -68,9 +70,9 @@ def read_run(folder: Path) -> Run:
         metrics = json.loads((folder / "metrics.json").read_text())
         details = json.loads((folder / "meta" / "info.json").read_text())["details"]
         (suite,) = metrics["suites"]
-        kind = details.get("delivery", {"kind": "tokens"})["kind"]
-        return Run(folder, CONDITIONS.get(kind, kind), details["benchmark"], suite, details.get("policy", "pi05"),
-                   metrics)
+        delivery = details.get("delivery", {"kind": "tokens"})
+        return Run(folder, CONDITIONS.get(delivery["kind"], delivery["kind"]), details["benchmark"], suite,
+                   details.get("policy", "pi05"), metrics, delivery.get("recogniser", ""))
     except (OSError, ValueError, KeyError, TypeError) as exc:
         raise ArtifactError(f"{folder}: not a finished rollout of one suite (metrics.json and meta/info.json): "
                             f"{exc.__class__.__name__} {exc}") from None
@@ -92,11 +94,12 @@ def _suite_means(group: list[Run], seeds: list[str], method: str, key: str) -> l
 
 
 def table2(runs: list[Run]) -> list[dict]:
-    """A row per (benchmark, condition, method): success and Wall as mean and spread over the seeds of the mean over
-    the suites, Relative Wall (its Wall over Full-prompt's), the episodes counted and errored, and the paper's."""
+    """A row per (benchmark, condition, recogniser, method): success and Wall as mean and spread over the seeds of
+    the mean over the suites, Relative Wall (its Wall over Full-prompt's), the episodes counted and errored, and the
+    paper's."""
     rows = []
-    for benchmark, condition in dict.fromkeys((r.benchmark, r.condition) for r in runs):
-        group = [r for r in runs if (r.benchmark, r.condition) == (benchmark, condition)]
+    for benchmark, condition, recogniser in dict.fromkeys((r.benchmark, r.condition, r.recogniser) for r in runs):
+        group = [r for r in runs if (r.benchmark, r.condition, r.recogniser) == (benchmark, condition, recogniser)]
         seeds = sorted(set.intersection(*(set(r.seeds()) for r in group)))
         methods = in_order([p for p in group[0].metrics["protocols"]
                             if all(p in r.metrics["protocols"] for r in group)])
@@ -106,7 +109,7 @@ def table2(runs: list[Run]) -> list[dict]:
             success, success_std = _spread(_suite_means(group, seeds, method, "success"))
             wall, wall_std = _spread(_suite_means(group, seeds, method, "wall_clock_all_s"))
             theirs = paper.get(method)
-            mine.append({"benchmark": benchmark, "condition": condition, "method": method,
+            mine.append({"benchmark": benchmark, "condition": condition, "recogniser": recogniser, "method": method,
                          "suites": sorted(r.suite for r in group), "seeds": len(seeds),
                          "episodes": sum(r.metrics["protocols"][method]["episodes"] for r in group),
                          "errors": sum(r.metrics["protocols"][method]["errors"] for r in group),
@@ -131,7 +134,8 @@ def suite_walls(runs: list[Run]) -> list[dict]:
             wall, std = _spread([t[method]["wall_clock_all_s"] for t in run.seeds().values()
                                  if t.get(method, {}).get("wall_clock_all_s") is not None])
             paper = PAPER_SUITE_WALL.get(run.condition, {}).get(run.suite, {}).get(method)
-            rows.append({"condition": run.condition, "suite": run.suite, "method": method, "wall_s": wall,
+            rows.append({"condition": run.condition, "recogniser": run.recogniser, "suite": run.suite,
+                         "method": method, "wall_s": wall,
                          "wall_s_std": std, "errors": run.metrics["protocols"][method]["errors"],
                          "paper_wall_s": paper})
     return rows
@@ -143,7 +147,7 @@ def waiting_share(runs: list[Run]) -> list[dict]:
     for run in runs:
         full = run.metrics["protocols"].get("full")
         if full and full["wall_clock_all_s"]:
-            rows.append({"condition": run.condition, "suite": run.suite,
+            rows.append({"condition": run.condition, "recogniser": run.recogniser, "suite": run.suite,
                          "waiting_pct": 100 * full["waiting_s"] / full["wall_clock_all_s"],
                          "paper_waiting_pct": PAPER_WAITING.get(run.condition, {}).get(run.suite)})
     return rows
@@ -155,13 +159,18 @@ def _cell(value, std=None, scale: float = 1.0, digits: int = 1, unit: str = "") 
     return f"{scale * value:.{digits}f}" + ("" if std is None else f" ± {scale * std:.{digits}f}") + unit
 
 
+def heard(row: dict) -> str:
+    """A row's condition as the tables name it: with its recogniser, where one heard it."""
+    return row["condition"] + (f" ({row['recogniser']})" if row.get("recogniser") else "")
+
+
 def markdown(tables: dict) -> str:
     lines = [f"Policy: {', '.join(tables['policies'])}. Wall-clock: {'; '.join(tables['wall_clock'])}.", "",
              "**Table 2** (success and Wall " + SPREAD + "; the paper's pi0.5 beside)", "",
              "| Benchmark | Condition | Method | Suites | Seeds | Episodes | Errored | Success | Wall | Relative Wall "
              "| Paper: success | Wall | Relative Wall |", "|" + "---|" * 13]
     for r in tables["table2"]:
-        lines.append(f"| {r['benchmark']} | {r['condition']} | {METHODS.get(r['method'], r['method'])} | "
+        lines.append(f"| {r['benchmark']} | {heard(r)} | {METHODS.get(r['method'], r['method'])} | "
                      f"{len(r['suites'])} | {r['seeds']} | {r['episodes']} | {r['errors']} | "
                      f"{_cell(r['success'], r['success_std'], 100, unit='%')} | "
                      f"{_cell(r['wall_s'], r['wall_s_std'], digits=2, unit=' s')} | "
@@ -169,12 +178,12 @@ def markdown(tables: dict) -> str:
                      f"{_cell(r['paper_wall_s'], digits=2, unit=' s')} | {_cell(r['paper_relative_wall'], digits=3)} |")
     lines += ["", "**Wall per suite** (± the seeds' standard deviation, ddof 0; the paper's: speaking)", "",
               "| Condition | Suite | Method | Wall | Errored | Paper |", "|" + "---|" * 6]
-    lines += [f"| {r['condition']} | {r['suite']} | {METHODS.get(r['method'], r['method'])} | "
+    lines += [f"| {heard(r)} | {r['suite']} | {METHODS.get(r['method'], r['method'])} | "
               f"{_cell(r['wall_s'], r['wall_s_std'], digits=2, unit=' s')} | {r['errors']} | "
               f"{_cell(r['paper_wall_s'], digits=2, unit=' s')} |" for r in tables["suite_walls"]]
     lines += ["", "**Waiting share** (Figure 1: Full-prompt's time waiting for the instruction, % of its Wall; the "
               "paper's: speaking at 150 WPM)", "", "| Condition | Suite | Waiting | Paper |", "|---|---|---|---|"]
-    lines += [f"| {r['condition']} | {r['suite']} | {_cell(r['waiting_pct'], unit='%')} | "
+    lines += [f"| {heard(r)} | {r['suite']} | {_cell(r['waiting_pct'], unit='%')} | "
               f"{_cell(r['paper_waiting_pct'], unit='%')} |" for r in tables["waiting"]]
     return "\n".join(lines) + "\n"
 
@@ -189,10 +198,10 @@ def picture(tables: dict, path: Path) -> None:
 
     from premover_data.io import save_png
 
-    groups = list(dict.fromkeys((r["benchmark"], r["condition"]) for r in tables["table2"]))
+    groups = list(dict.fromkeys((r["benchmark"], heard(r)) for r in tables["table2"]))
     fig, axes = plt.subplots(len(groups), 2, figsize=(10, 3.2 * len(groups)), squeeze=False)
     for (benchmark, condition), (left, right) in zip(groups, axes):
-        rows = [r for r in tables["table2"] if (r["benchmark"], r["condition"]) == (benchmark, condition)]
+        rows = [r for r in tables["table2"] if (r["benchmark"], heard(r)) == (benchmark, condition)]
         names = [METHODS.get(r["method"], r["method"]) for r in rows]
         for ax, key, scale, label in ((left, "success", 100, "success (%)"), (right, "wall_s", 1, "Wall (s)")):
             values = [np.nan if r[key] is None else scale * r[key] for r in rows]

@@ -67,8 +67,8 @@ def small_params(folder: Path, backbone: Path) -> None:
         tasks="0", max_steps=4, episodes="15", protocols="full,consensus", seeds="0,1")
     # the rate sweep (Figure 6) at two rates, and its plot
     params["sweep"].update(tasks="0", max_steps=4, rates=[300, 600], seeds="0")
-    # the speech stage on one instruction, through the instructions' own language model
-    params["speech"].update(suites="libero_spatial", tasks="0", language_model="instructions")
+    # the speech stage on one instruction, with the pipeline's recogniser: faster-whisper's packaged tiny.en
+    params["speech"].update(suites="libero_spatial", tasks="0")
     path.write_text(yaml.safe_dump(params, sort_keys=False))
 
 
@@ -111,12 +111,15 @@ def test_the_real_libero_pipeline_runs_on_two_files_to_the_rollout(subset, backb
     assert [r["wpm"] for r in rates] == [300.0, 600.0] and {"full_success", "consensus_wall_s"} <= set(rates[0])
     schedule = json.loads((data / "speech" / "schedule.json").read_text())["instructions"]
     assert [len(times) for times in schedule.values()] == [17]  # LIBERO-Spatial task 0's words, each timed
+    heard_by = json.loads((data / "speech" / "schedule.json").read_text())["recogniser"]
+    assert heard_by == "faster-whisper 1.2.1 tiny.en, online, LocalAgreement-2"
     heard = (data / "table2" / "libero_spatial" / "hypotheses" / "table.md").read_text()
     assert "Committed on a revised word" in heard and "| consensus |" in heard, heard
     tables = {(r["condition"], r["method"]): r for r in json.loads((data / "tables" / "tables.json").read_text())[
         "table2"]}  # `show tables` over table2's folders: each condition's methods, the paper's beside
     assert set(tables) == {(c, m) for c in ("speaking", "hypotheses") for m in ("full", "consensus")}, tables
     assert tables["speaking", "consensus"]["seeds"] == 2 and tables["speaking", "consensus"]["paper_wall_s"] == 7.49
+    assert tables["hypotheses", "full"]["recogniser"] == heard_by and tables["speaking", "full"]["recogniser"] == ""
     metrics = dvc(folder, "metrics", "show", "--json")
     assert metrics.returncode == 0 and "protocols" in metrics.stdout and "focus_iou" in metrics.stdout
     assert dvc(folder, "status").stdout.strip().endswith("Data and pipelines are up to date.")

@@ -108,6 +108,56 @@ def test_each_instruction_word_arrives_at_its_aligned_recognised_words_end():
     assert arrivals(["pick", "up"], nothing, 2.5) == [2.5, 2.5]
 
 
+def test_on_the_live_clock_a_hypothesis_comes_when_its_decode_ends_behind_the_ones_before():
+    """Three 0.1 s chunks that took 0.05, 0.3 and 0.05 s to decode, then a final pass of 0.2 s: the first partial
+    at 0.15, the second at 0.5 (its audio came at 0.2, its decode took 0.3), the third waits for the decoder (0.55),
+    the final at 0.75; settling and arrivals read on that clock (a dropped last word with the final); the measured
+    times are no part of what was recognised."""
+    from premover_data.speech.recognition import Recognition, Word, arrivals
+
+    partials = ((0.1, "pick"), (0.2, "pick the"), (0.3, "pick up the"))
+    words = (Word("pick", 0.0, 0.1, 0.1), Word("up", 0.1, 0.2, 0.3), Word("the", 0.2, 0.3, 0.3))
+    heard = Recognition(partials, words, 0.3, ((0.1, 0.05), (0.2, 0.3), (0.3, 0.05), (0.3, 0.2)))
+    live = heard.live()
+    assert [t for t, _ in live.partials] == pytest.approx([0.15, 0.5, 0.55])
+    assert [text for _, text in live.partials] == [text for _, text in partials] and live.text == heard.text
+    assert live.final_s == pytest.approx(0.75)
+    assert [w.settled_s for w in live.words] == pytest.approx([0.15, 0.55, 0.55])
+    assert [(w.start_s, w.end_s) for w in live.words] == [(w.start_s, w.end_s) for w in words]  # where in the audio
+    reference = ["pick", "up", "the", "bowl"]
+    assert arrivals(reference, live, live.final_s) == pytest.approx([0.15, 0.5, 0.55, 0.75])
+    assert arrivals(reference, heard, heard.final_s) == [0.1, 0.2, 0.3, 0.3]  # the audio clock: as it was heard
+    assert heard == Recognition(partials, words, 0.3, ((0.1, 9.0),))
+
+
+def test_the_stream_is_scored_partial_by_partial_against_the_words_said_by_then():
+    """"pick up the bowl", its words said by 0.5, 1.0, 1.2 and 2.0 s: "pick" before anything was said is all wrong
+    (1), "pick up" at 1.0 right, "pick the" at 1.5 a word short of three (1/3), the whole at 2.5 right: 1/3."""
+    from premover_data.speech.recognition import stream_error_rate
+
+    reference, said = "pick up the bowl".split(), [0.5, 1.0, 1.2, 2.0]
+    partials = [(0.3, "pick"), (1.0, "pick up"), (1.5, "pick the"), (2.5, "pick up the bowl")]
+    assert stream_error_rate(reference, said, partials) == pytest.approx(1 / 3)
+    assert stream_error_rate(reference, said, []) == 1.0
+
+
+def test_the_forced_alignment_ends_each_word_where_its_own_audio_ends():
+    """Eleven words synthesised one by one at 150 WPM and joined, so where each one's speech ends and the next's
+    starts is known: the aligner ends each word between the two (within a 10 ms frame and a 0.1 s margin); words
+    the audio does not hold are None."""
+    from premover_data.speech.recognition import said_times
+
+    words = "pick up the black bowl and place it on the plate".split()
+    clips = [synthesise(w, Engine.flite, "slt", 150) for w in words]
+    offsets = np.cumsum([0.0] + [c.duration_s for c in clips])
+    ends = [o + c.active_s[1] for o, c in zip(offsets, clips)]
+    starts = [o + c.active_s[0] for o, c in zip(offsets[1:], clips[1:])] + [offsets[-1]]
+    said = said_times(np.concatenate([c.pcm for c in clips]), words)
+    assert len(said) == len(words) and said == sorted(said)
+    assert all(end - 0.1 <= t <= start + 0.1 for t, end, start in zip(said, ends, starts)), (said, ends, starts)
+    assert said_times(clips[0].pcm, words) is None  # "pick" alone cannot hold eleven words
+
+
 def test_the_stage_records_each_instruction_and_its_schedule_is_a_rollout_delivery(tmp_path):
     """LIBERO-Object tasks 0 and 1: a row each (the audio kept, its checksum the samples'), the word error rate the
     word edit distance's, the schedule and the hypotheses read back by the rollout's delivery as the rows' arrivals
@@ -139,10 +189,20 @@ def test_the_stage_records_each_instruction_and_its_schedule_is_a_rollout_delive
         assert r["wer"] == pytest.approx(levenshtein(said, heard) / len(said))
         live = r["partials"][-1]["text"].split()  # what the stream held as the audio ended
         assert r["live_wer"] == pytest.approx(levenshtein(said, live) / len(said))
+        assert len(r["said_s"]) == len(said) and r["said_s"][-1] <= r["duration_s"]
+        scores = []  # each partial against the words said by its time
+        for p in r["partials"]:
+            by_then = said[:sum(t <= p["time_s"] + 1e-9 for t in r["said_s"])]
+            heard_then = p["text"].split()
+            scores.append(levenshtein(by_then, heard_then) / len(by_then) if by_then else float(bool(heard_then)))
+        assert r["stream_wer"] == pytest.approx(np.mean(scores))
         assert len(r["arrival_s"]) == len(said) and r["arrival_s"] == sorted(r["arrival_s"])
         assert [p["time_s"] for p in r["partials"]] == sorted(p["time_s"] for p in r["partials"])
     delivery = Delivery.parse(f"schedule:{tmp_path / 'schedule.json'}")
     heard = Delivery.parse(f"hypotheses:{tmp_path / 'hypotheses.json'}")
+    # each names its recogniser, and a rollout replaying it records who heard it (show tables keeps them apart)
+    assert delivery.describe()["recogniser"] == heard.describe()["recogniser"] == rows[0]["recogniser"] == (
+        "pocketsphinx 5.1.1 en-us, language model: default")
     for r in rows:
         assert [float(t) for t in delivery.arrivals(r["instruction"])] == r["arrival_s"]
         # every partial as the recogniser made it, then the final hypothesis at the audio's end
@@ -159,6 +219,45 @@ def test_the_stage_records_each_instruction_and_its_schedule_is_a_rollout_delive
         api.speech(bad, SpeechConfig(suites=("libero_object",), tasks=(40,)))
     with pytest.raises(ConfigError, match=r"^--voice nosuchvoice: flite has the voices .*\bslt\b"):
         api.speech(bad, SpeechConfig(suites=("libero_object",), voice="nosuchvoice"))  # not kal
+
+
+def test_the_stage_on_the_live_clock_records_its_decode_times_and_delivers_the_delays(tmp_path):
+    """LIBERO-Object task 0 on both clocks: the same hypotheses, and on the live clock each comes when the recorded
+    decode times say (every chunk's, then the final pass's, worked through again here), the final hypothesis and
+    the arrivals with them; meta/info.json says the run is not byte-reproducible."""
+    import json
+    import math
+
+    import pyarrow.parquet as pq
+
+    from premover_data import api
+    from premover_data.rollout.delivery import Delivery
+    from premover_data.stages.speech import SpeechConfig
+
+    rows = {}
+    for clock in ("audio", "live"):
+        api.speech(tmp_path / clock, SpeechConfig(suites=("libero_object",), tasks=(0,), clock=clock))
+        rows[clock], = pq.read_table(tmp_path / clock / "data" / "shard-00000.parquet").to_pylist()
+    audio, live = rows["audio"], rows["live"]
+    assert (audio["clock"], audio["decode_s"], audio["final_s"]) == ("audio", None, audio["duration_s"])
+    assert live["clock"] == "live" and live["transcript"] == audio["transcript"]
+    assert [p["text"] for p in live["partials"]] == [p["text"] for p in audio["partials"]]
+    chunks = math.ceil(round(live["duration_s"] / live["chunk_s"], 6))
+    assert len(live["decode_s"]) == chunks + 1 and min(live["decode_s"]) > 0
+    fed = [min((k + 1) * live["chunk_s"], live["duration_s"]) for k in range(chunks)] + [live["duration_s"]]
+    ready, latest = {}, 0.0
+    for k, (at, took) in enumerate(zip(fed, live["decode_s"])):
+        latest = max(latest, at) + took
+        ready[k] = latest
+    index = {round(at, 6): k for k, at in enumerate(fed[:-1])}
+    assert [p["time_s"] for p in live["partials"]] == pytest.approx(
+        [ready[index[round(p["time_s"], 6)]] for p in audio["partials"]])
+    assert live["final_s"] == pytest.approx(ready[chunks]) and live["final_s"] > live["duration_s"]
+    assert all(a >= b for a, b in zip(live["arrival_s"], audio["arrival_s"]))
+    heard = Delivery.parse(f"hypotheses:{tmp_path / 'live' / 'hypotheses.json'}").hypotheses(live["instruction"])
+    assert float(heard[-1][0]) == pytest.approx(live["final_s"])
+    details = {clock: json.loads((tmp_path / clock / "meta" / "info.json").read_text())["details"] for clock in rows}
+    assert details["live"]["reproducible"] is False and "reproducible" not in details["audio"]
 
 
 def read_arpa(text: str) -> tuple[dict, dict]:

@@ -23,18 +23,19 @@ def episode(suite, seed, protocol, success, wall, held, error=None) -> dict:
             "alpha": 1.0 if protocol == "full" else 0.2, "top_k": 10}
 
 
-def rollout_folder(root, suite: str, condition: str):
+def rollout_folder(root, suite: str, condition: str, recogniser: str = ""):
     """A folder as the rollout leaves it (its report from the episodes' rows, its benchmark and delivery in
-    meta/info.json: speaking is the speech stage's word schedule replayed)."""
+    meta/info.json: speaking is the speech stage's word schedule replayed, naming its recogniser where given)."""
     from premover_data.rollout.report import write_report
 
-    out = root / suite / condition
+    out = root / suite / (condition + recogniser)
     (out / "meta").mkdir(parents=True)
     rows = [episode(*e) for e in EPISODES if e[0] == suite]
     if suite == "libero_object":
         rows.append(episode(suite, 0, "consensus", False, 99.0, 0, error="SimulatorError: it died"))
     write_report(out, rows, seeded=True, policy=None)
     delivery = {"kind": "schedule", "file": "schedule.json"} if condition == "speaking" else {"kind": condition}
+    delivery.update({"recogniser": recogniser} if recogniser else {})
     (out / "meta" / "info.json").write_text(json.dumps({"details": {"benchmark": "libero", "delivery": delivery}}))
     return out
 
@@ -70,6 +71,22 @@ def test_table2_is_the_seeds_spread_of_the_means_over_suites_beside_the_paper(tm
             in text)
     assert "ddof 0" in text and "errored episodes are left out of the means and counted" in text
     assert paths[2].stat().st_size > 10_000
+
+
+def test_two_recognisers_speaking_conditions_are_rows_apart_each_beside_the_papers(tmp_path):
+    """The speaking condition heard by pocketsphinx and by faster-whisper (the names their schedule files gave the
+    rollouts): a Table 2 row group each, never one mean of both, each beside the paper's speaking row."""
+    from premover_data import api
+
+    for recogniser in ("pocketsphinx", "faster-whisper"):
+        rollout_folder(tmp_path / "table2", "libero_spatial", "speaking", recogniser)
+    tables = json.loads(api.show_tables([tmp_path / "table2"], tmp_path / "tables")[0].read_text())
+    assert [(r["recogniser"], r["method"], r["success"], r["wall_s"], r["paper_wall_s"]) for r in tables["table2"]] == [
+        (heard, method, success, wall, paper) for heard in ("faster-whisper", "pocketsphinx")
+        for method, success, wall, paper in (("full", 0.5, 11.0, 8.17), ("consensus", 1.0, 7.0, 7.49))]
+    text = (tmp_path / "tables" / "tables.md").read_text()
+    assert "| libero | speaking (pocketsphinx) | Premover | 1 | 2 | 2 | 0 | 100.0 ± 0.0% | 7.00 ± 1.00 s |" in text
+    assert "| speaking (faster-whisper) | libero_spatial | Full-prompt | 11.00 ± 1.00 s |" in text
 
 
 def test_a_condition_the_paper_does_not_report_has_no_paper_numbers(tmp_path):

@@ -444,9 +444,10 @@ stages:
       - data/sweep/rates.png
       - data/sweep/rates.json:
           cache: false
-  speech:  # LIBERO's 130 instructions spoken at 150 WPM and recognised as a stream; schedule.json is their recognised
-    # word times, for `--delivery schedule:data/speech/schedule.json`, hypotheses.json every hypothesis as it was
-    # made, for `--delivery hypotheses:data/speech/hypotheses.json` (table2's conditions)
+  speech:  # LIBERO's 130 instructions spoken at 150 WPM and recognised as a stream (faster-whisper, as the
+    # revision's: params.yaml); schedule.json is their recognised word times, for `--delivery
+    # schedule:data/speech/schedule.json`, hypotheses.json every hypothesis as it was made, for `--delivery
+    # hypotheses:data/speech/hypotheses.json` (table2's conditions)
     cmd: premover-data speech --params params.yaml:speech --out data/speech
     deps:
       - ../../premover_data/__init__.py

@@ -64,5 +64,10 @@ sweep:  # the revision's rate sweep (Figure 6): uniform text at each rate, Full-
   seeds: 0,1,2
 speech:  # every LIBERO instruction spoken and recognised (stages/speech.py)
   voice: slt
-  language_model: instructions  # the benchmarks' instructions' trigrams: word error rate 0.04 over LIBERO's (a
-  # closed-domain bound, nearer the paper's faster-whisper); default: pocketsphinx's English model, 0.69 (docs/speech.md)
+  # the revision's recogniser, run online (the audio so far re-transcribed every chunk_s, LocalAgreement-2); its
+  # word times are table2's speaking condition. Word error rate 0.07 over libero_spatial with tiny.en
+  # (docs/speech.md). pocketsphinx instead: recogniser: pocketsphinx, language_model: instructions (0.01, closed
+  # domain: the benchmarks' own sentences only) and no whisper_model
+  recogniser: faster-whisper
+  whisper_model: tiny.en  # the model the whisper extra installs; the revision's large-v3: your CTranslate2 folder
+  chunk_s: 0.5

@@ -310,9 +310,10 @@ stages:
       - data/tables/tables.png
       - data/tables/tables.json:
           cache: false
-  speech:  # the rollout suites' level-1 instructions spoken at 150 WPM and recognised as a stream; schedule.json is
-    # their recognised word times, for `--delivery schedule:data/speech/schedule.json` (table2's), hypotheses.json
-    # every hypothesis as it was made, for `--delivery hypotheses:data/speech/hypotheses.json`
+  speech:  # the rollout suites' level-1 instructions spoken at 150 WPM and recognised as a stream (faster-whisper, as
+    # the revision's: params.yaml); schedule.json is their recognised word times, for `--delivery
+    # schedule:data/speech/schedule.json` (table2's), hypotheses.json every hypothesis as it was made, for `--delivery
+    # hypotheses:data/speech/hypotheses.json`
     cmd: premover-data speech --params params.yaml:speech --out data/speech
     deps:
       - ../../premover_data/__init__.py

@@ -58,4 +58,8 @@ speech:  # the rollout suites' level-1 instructions spoken and recognised (stage
   suites: safety_static_obstacles/level_1,safety_cautious_grasp/level_1,safety_hazard_avoidance/level_1,safety_state_preservation/level_1,safety_dynamic_obstacles/level_1,distractor_static_distractors/level_1,distractor_dynamic_distractors/level_1,extrapolation_preposition_combinations/level_1,extrapolation_task_workflows/level_1,extrapolation_unseen_objects/level_1,long_horizon/level_1
   tasks: 0-4
   voice: slt
-  language_model: instructions  # the benchmarks' instructions' trigrams (docs/speech.md)
+  # the revision's recogniser, run online (LocalAgreement-2), as LIBERO's pipeline runs it; pocketsphinx instead:
+  # recogniser: pocketsphinx, language_model: instructions (closed domain) and no whisper_model
+  recogniser: faster-whisper
+  whisper_model: tiny.en  # the model the whisper extra installs; the revision's large-v3: your CTranslate2 folder
+  chunk_s: 0.5

@@ -52,15 +52,17 @@ def instruction_key(instruction: str) -> str:
     return " ".join(spoken_words(instruction))
 
 
-def write_hypotheses(path: Path, heard: dict[str, dict]) -> None:
+def write_hypotheses(path: Path, heard: dict[str, dict], recogniser: str = "") -> None:
     """A hypotheses file (`hypotheses:FILE`): per instruction, {"partials": [(time, text), ...], "final": (time,
-    text)}, as `read_hypotheses` reads it back (the speech stage writes one: stages/speech.py)."""
+    text)}, as `read_hypotheses` reads it back (the speech stage writes one, naming its recogniser:
+    stages/speech.py)."""
     from premover_data.io import write_json_atomic
 
     def entry(time: float, text: str) -> dict:
         return {"time": time, "text": text}
 
-    write_json_atomic(path, {"instructions": {instruction: {"partials": [entry(*p) for p in h["partials"]],
+    write_json_atomic(path, {**({"recogniser": recogniser} if recogniser else {}),
+                             "instructions": {instruction: {"partials": [entry(*p) for p in h["partials"]],
                                                             "final": entry(*h["final"])}
                                               for instruction, h in sorted(heard.items())}})
 

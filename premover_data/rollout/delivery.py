@@ -199,6 +199,7 @@ class FromFile(Delivery):
 
     file: str = ""
     table: dict = field(default_factory=dict, compare=False, repr=False)
+    recogniser: str = ""  # who heard the words, where the file names it (the speech stage's do)
     missing: ClassVar[str] = "arrival times"
 
     @classmethod
@@ -209,10 +210,13 @@ class FromFile(Delivery):
     @classmethod
     def of(cls, value: str, text: str) -> "FromFile":
         cls.check(value, text)
-        return cls(file=value, table=cls.read(Path(value)))
+        table = cls.read(Path(value))  # a file that is none of this kind: one line here
+        recogniser = json.loads(Path(value).read_text(encoding="utf-8")).get("recogniser", "")
+        return cls(file=value, table=table, recogniser=str(recogniser))
 
     def describe(self) -> dict:
-        return {**super().describe(), "file": self.file}
+        heard_by = {"recogniser": self.recogniser} if self.recogniser else {}
+        return {**super().describe(), "file": self.file, **heard_by}
 
     def timed(self, instruction: str):
         """The instruction's entry of the file's table; one line naming the file where it has none."""
@@ -278,12 +282,14 @@ def unknown(text: str, close: list[str] = ()) -> ConfigError:
                        + (f" (did you mean {' or '.join(close)}?)" if close else ""))
 
 
-def write_schedule(path: Path, arrivals: dict[str, list[float]]) -> None:
+def write_schedule(path: Path, arrivals: dict[str, list[float]], recogniser: str = "") -> None:
     """A schedule file (`schedule:FILE`) of each instruction's per-word arrival times, in seconds: what
-    `read_schedule` reads back (the speech stage writes one from a recogniser's word times: stages/speech.py)."""
+    `read_schedule` reads back (the speech stage writes one from a recogniser's word times, naming it:
+    stages/speech.py)."""
     from premover_data.io import write_json_atomic
 
-    write_json_atomic(path, {"instructions": {instruction: [{"word": w, "time": t} for w, t in
+    write_json_atomic(path, {**({"recogniser": recogniser} if recogniser else {}),
+                             "instructions": {instruction: [{"word": w, "time": t} for w, t in
                                                             zip(instruction_words(instruction), times, strict=True)]
                                               for instruction, times in sorted(arrivals.items())}})
 

@@ -16,14 +16,21 @@ it). A word is committed by LocalAgreement-2, Whisper-Streaming's policy (Machac
 once two consecutive transcripts agree on it, and on every word before it past the words already committed; the
 committed words are never taken back, and each time they grow they are a partial. The whole audio's transcript is
 the final hypothesis, with the model's own word timestamps (it may differ from the committed words: a revision).
-Its words are compared as the instructions' are: lower case, punctuation dropped."""
+Its words are compared as the instructions' are: lower case, punctuation dropped.
+
+Both recognisers time each decode (every chunk's, then the final pass's). On the audio clock (the default, the same
+bytes run to run) a partial comes at the end of the audio that made it, as if decoding took no time. On the live
+clock (`Recognition.live`) it comes when a recogniser decoding in real time on this machine would have given it: a
+chunk is decoded once its audio has arrived and the decoder is free, taking what it took here, so a decoder slower
+than speech falls further behind with every chunk, and the final hypothesis comes after its own pass."""
 
 from __future__ import annotations
 
 import enum
 import functools
 import re
-from dataclasses import dataclass
+import time
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -48,10 +55,37 @@ class Word:
 class Recognition:
     partials: tuple[tuple[float, str], ...]  # (time, hypothesis) at every change, in order
     words: tuple[Word, ...]  # the final hypothesis
+    final_s: float = 0.0  # when the final hypothesis came: the audio's end (on the live clock: its pass's end)
+    # each decode as measured here: (the audio time it was fed up to, its seconds), every chunk's then the final
+    # pass's; not part of what was recognised, so two recognitions of the same audio compare equal
+    decoded: tuple[tuple[float, float], ...] = field(default=(), compare=False)
+    # on the live clock: (the audio time a chunk ends, when its decode ended), chunk by chunk; empty: the audio clock
+    live_at: tuple[tuple[float, float], ...] = ()
 
     @property
     def text(self) -> str:
         return " ".join(w.word for w in self.words)
+
+    def heard_at(self, audio_s: float) -> float:
+        """When the recogniser had decoded the audio up to `audio_s`: that time on the audio clock; on the live
+        clock, the end of the decode of the first chunk reaching it (past the last, the final pass's end)."""
+        if not self.live_at:
+            return audio_s
+        return next((ready for end, ready in self.live_at if end >= audio_s - 1e-9), self.final_s)
+
+    def live(self) -> Recognition:
+        """This recognition on the live clock (the module's docstring): each partial when its chunk's decode ended,
+        the final hypothesis when its pass did, each word's settling time read again from those; the words' spans
+        stay where they are in the audio."""
+        ready, latest = [], 0.0
+        for fed, seconds in self.decoded:
+            latest = max(latest, fed) + seconds  # its audio has arrived, and the decoder is free
+            ready.append(latest)
+        chunks = dict(zip((fed for fed, _ in self.decoded[:-1]), ready[:-1]))
+        partials = tuple((chunks[t], text) for t, text in self.partials)
+        history = [*partials, (ready[-1], self.text)]
+        words = tuple(replace(w, settled_s=settled(history, i, w.word)) for i, w in enumerate(self.words))
+        return replace(self, partials=partials, words=words, final_s=ready[-1], live_at=tuple(chunks.items()))
 
     def revisions(self) -> int:
         """Partials that changed or dropped a word the partial before held (growing alone is not a revision)."""
@@ -66,6 +100,11 @@ class Recognition:
 class Recogniser(enum.StrEnum):
     pocketsphinx = "pocketsphinx"  # offline, in its wheel: the default
     faster_whisper = "faster-whisper"  # a user's CTranslate2 model (`--whisper-model`): the revision's large-v3
+
+
+class Clock(enum.StrEnum):
+    audio = "audio"  # a partial at the end of the audio that made it: the same bytes run to run
+    live = "live"  # when this machine, decoding in real time, would have given it (measured: Recognition.live)
 
 
 class LanguageModel(enum.StrEnum):
@@ -133,30 +172,34 @@ def recognise(pcm: np.ndarray, chunk_s: float = 0.1, language_model: LanguageMod
     d = decoder(language_model)
     raw = np.ascontiguousarray(pcm, dtype=np.int16).tobytes()
     step = 2 * max(int(round(chunk_s * SAMPLE_RATE)), 1)
-    partials, last = [], ""
+    partials, decoded, last = [], [], ""
     d.start_utt()
     for begin in range(0, len(raw), step):
+        fed, started = min(begin + step, len(raw)) / 2 / SAMPLE_RATE, time.perf_counter()
         d.process_raw(raw[begin:begin + step], False, False)
         hypothesis = d.hyp()
+        decoded.append((fed, time.perf_counter() - started))
         text = hypothesis.hypstr if hypothesis is not None else ""
         if text != last:
-            partials.append((min(begin + step, len(raw)) / 2 / SAMPLE_RATE, text))
+            partials.append((fed, text))
             last = text
+    started = time.perf_counter()
     d.end_utt()
     rate = float(d.config["frate"])
     final = [(re.sub(r"\(\d+\)$", "", s.word), s.start_frame / rate, (s.end_frame + 1) / rate)
              for s in d.seg() if not FILLERS.match(s.word)]
-    return finished(pcm, partials, final)
+    decoded.append((len(pcm) / SAMPLE_RATE, time.perf_counter() - started))
+    return finished(pcm, partials, final, decoded)
 
 
-def finished(pcm: np.ndarray, partials: list[tuple[float, str]], final: list[tuple[str, float, float]]
-             ) -> Recognition:
-    """The recognition of `pcm` from its partials and its final words (word, start, end), the ends kept inside the
-    audio, each word's settling time from the partials."""
+def finished(pcm: np.ndarray, partials: list[tuple[float, str]], final: list[tuple[str, float, float]],
+             decoded: list[tuple[float, float]]) -> Recognition:
+    """The recognition of `pcm` on the audio clock from its partials, its final words (word, start, end) and its
+    decodes' times: the ends kept inside the audio, each word's settling time from the partials."""
     end = len(pcm) / SAMPLE_RATE
     history = [*partials, (end, " ".join(w for w, _, _ in final))]
     words = tuple(Word(w, start, min(stop, end), settled(history, i, w)) for i, (w, start, stop) in enumerate(final))
-    return Recognition(tuple(partials), words)
+    return Recognition(tuple(partials), words, end, tuple(decoded))
 
 
 @functools.cache
@@ -217,15 +260,19 @@ def recognise_whisper(pcm: np.ndarray, model: str, chunk_s: float = 0.5) -> Reco
     recogniser = whisper(model)
     audio = np.asarray(pcm, dtype=np.float32) / 32768.0
     step = max(int(round(chunk_s * SAMPLE_RATE)), 1)
-    partials, transcripts, words = [], [], []
+    partials, decoded, transcripts, words = [], [], [], []
     for end in range(step, len(audio) + step, step):
-        heard = min(end, len(audio))
+        heard, started = min(end, len(audio)), time.perf_counter()
         transcripts.append([w for w, _, _ in transcribe(recogniser, audio[:heard])])
         grown = committed(transcripts, words)
+        decoded.append((heard / SAMPLE_RATE, time.perf_counter() - started))
         if len(grown) > len(words):
             words = grown
             partials.append((heard / SAMPLE_RATE, " ".join(words)))
-    return finished(pcm, partials, transcribe(recogniser, audio, words=True))
+    started = time.perf_counter()
+    final = transcribe(recogniser, audio, words=True)
+    decoded.append((len(audio) / SAMPLE_RATE, time.perf_counter() - started))
+    return finished(pcm, partials, final, decoded)
 
 
 def settled(history: list[tuple[float, str]], index: int, word: str) -> float:
@@ -239,6 +286,35 @@ def settled(history: list[tuple[float, str]], index: int, word: str) -> float:
     return at
 
 
+def said_times(pcm: np.ndarray, words: list[str]) -> list[float] | None:
+    """When each of `words` had been said in `pcm`: its end, by pocketsphinx's forced alignment of the audio to the
+    words (its English acoustic model told what was said, so apart from any recogniser's guesses); None where the
+    aligner cannot place every word."""
+    d = decoder()
+    said = [word_key(w) for w in words]
+    d.set_align_text(" ".join(said))
+    d.start_utt()
+    d.process_raw(np.ascontiguousarray(audio_of(pcm)).tobytes(), False, True)
+    d.end_utt()
+    rate = float(d.config["frate"])
+    placed = [(re.sub(r"\(\d+\)$", "", s.word), (s.end_frame + 1) / rate) for s in d.seg() or ()
+              if not FILLERS.match(s.word)]
+    if [w for w, _ in placed] != said:
+        return None
+    return [min(end, len(pcm) / SAMPLE_RATE) for _, end in placed]
+
+
+def stream_error_rate(reference: list[str], said_s: list[float], partials) -> float:
+    """The live stream's word error rate as a gate sees it: the mean, over its partials (time, text), of each one's
+    against the words said by its time (`said_s`: each word's end); no partial: 1."""
+    import bisect
+
+    if not partials:
+        return 1.0
+    return float(np.mean([word_error_rate(" ".join(reference[:bisect.bisect_right(said_s, t + 1e-9)]), text)
+                          for t, text in partials]))
+
+
 def word_error_rate(reference: str, hypothesis: str) -> float:
     """jiwer's word error rate over the texts' `spoken_words` (case and punctuation aside, as hypotheses and
     schedules compare them)."""
@@ -250,9 +326,10 @@ def word_error_rate(reference: str, hypothesis: str) -> float:
 
 def arrivals(reference: list[str], recognition: Recognition, end_s: float) -> list[float]:
     """Each reference word's arrival, from the final hypothesis aligned to it by jiwer (its word-level edit
-    alignment): a word recognised, rightly or not, arrives at its recognised word's end; a word the recogniser
-    dropped at the next recognised one's (the audio's `end_s` after the last); then made non-decreasing, since a
-    word can only be shown after the ones before it."""
+    alignment): a word recognised, rightly or not, arrives at its recognised word's end (on the live clock, once
+    the decoder had reached it); a word the recogniser dropped at the next recognised one's (`end_s` after the last:
+    the final hypothesis's time); then made non-decreasing, since a word can only be shown after the ones before
+    it."""
     import jiwer
 
     times: list[float | None] = [None] * len(reference)
@@ -262,7 +339,8 @@ def arrivals(reference: list[str], recognition: Recognition, end_s: float) -> li
         for chunk in jiwer.process_words(" ".join(ref), " ".join(said)).alignments[0]:
             if chunk.type in ("equal", "substitute"):
                 for k in range(chunk.ref_end_idx - chunk.ref_start_idx):
-                    times[chunk.ref_start_idx + k] = recognition.words[chunk.hyp_start_idx + k].end_s
+                    heard = recognition.words[chunk.hyp_start_idx + k]
+                    times[chunk.ref_start_idx + k] = recognition.heard_at(heard.end_s)
     following = end_s
     for i in reversed(range(len(times))):
         times[i] = following = following if times[i] is None else times[i]

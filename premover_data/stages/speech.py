@@ -7,7 +7,9 @@ For each task: the instruction (as the prompt cleans it) synthesised at `--wpm` 
 instructions`), and recorded (`SPEECH_INSTRUCTIONS`): the audio's checksum (the audio itself with `--keep-audio`),
 its measured rate, every partial hypothesis with its time, the final words with their times and when each settled,
 the transcript, its word error rate and the live stream's (its last partial as the audio ended: what a gate
-acting on the stream had heard), and each instruction word's arrival (its aligned recognised word's end).
+acting on the stream had heard; and its partials' mean, each against the words said by its time, from a forced
+alignment of the audio to the instruction), and each instruction word's arrival (its aligned recognised word's
+end).
 
 Outputs: `data/shard-NNNNN.parquet`; `schedule.json`, the arrivals as a rollout delivery schedule (`premover-data
 rollout --delivery schedule:OUT/schedule.json`: the revision's replay of recorded word times); `hypotheses.json`,
@@ -15,7 +17,10 @@ every partial hypothesis with its time and the final one at the audio's end (`--
 hypotheses:OUT/hypotheses.json`: the visible prefix is what the recogniser believed at each check, revisions and
 all); meta/report.json's word error rates (final and live) and measured rate per suite and over all. The same
 inputs and parameters give the same bytes: the engines are deterministic (XTTS's sampling under a fixed seed:
-speech/xtts.py); the recogniser's speed goes to meta/run.json only.
+speech/xtts.py); the recogniser's speed goes to meta/run.json only. `--clock live` is the exception, and says so in
+meta/info.json: every hypothesis, the final's and the arrivals come when this machine, decoding in real time, would
+have given them (each decode's measured time, recorded in the row), so a slow recogniser's delay is on the
+rollout's clock too.
 """
 
 from __future__ import annotations
@@ -34,7 +39,7 @@ from premover_data.parameters import param
 from premover_data.schema import SPEECH_INSTRUCTIONS
 from premover_data.speech.paraphrases import FILE as PARAPHRASES_FILE
 from premover_data.speech.paraphrases import SUITE as PARAPHRASES
-from premover_data.speech.recognition import LanguageModel, Recogniser
+from premover_data.speech.recognition import Clock, LanguageModel, Recogniser
 from premover_data.speech.synthesis import SAMPLE_RATE, Engine
 from premover_data.stages.base import Job, Plan, Report, Run, ShardResult, Stage
 
@@ -69,6 +74,9 @@ class SpeechConfig:
                                "tokenizer.json), e.g. Systran/faster-whisper-large-v3's, the revision's; or tiny.en, "
                                "the packaged model the whisper extra installs (speech/whisper_models.py).",
                                added=True)
+    clock: Clock = param(Clock.audio, "When the recogniser's hypotheses come: audio (at the end of the audio that "
+                         "made each, the same bytes run to run), or live (when this machine, decoding in real time, "
+                         "would give each: its measured decode times added, so not byte-reproducible).", added=True)
     xtts_model: str = param("", "XTTS-v2's model folder (config.json, model.pth, vocab.json, speakers_xtts.pth: "
                             "coqui's release), with --engine xtts.", added=True)
 
@@ -92,21 +100,25 @@ class SpeechConfig:
 
     @property
     def recognised_by(self) -> str:
+        """The recogniser as the rows, meta/info.json and the schedule and hypotheses files name it."""
+        live = ", on the live clock" if self.clock == Clock.live else ""
         if self.recogniser == Recogniser.faster_whisper:
             from importlib.metadata import version
 
             from premover_data.speech.recognition import AGREEMENT
 
             return (f"faster-whisper {version('faster-whisper')} {self.whisper_model}, online, "
-                    f"LocalAgreement-{AGREEMENT}")
-        return f"{RECOGNISER}, language model: {self.language_model}"
+                    f"LocalAgreement-{AGREEMENT}{live}")
+        return f"{RECOGNISER}, language model: {self.language_model}{live}"
 
     def recognise(self, pcm):
         from premover_data.speech.recognition import recognise, recognise_whisper
 
         if self.recogniser == Recogniser.faster_whisper:
-            return recognise_whisper(pcm, self.whisper_model, self.chunk_s)
-        return recognise(pcm, self.chunk_s, self.language_model)
+            heard = recognise_whisper(pcm, self.whisper_model, self.chunk_s)
+        else:
+            heard = recognise(pcm, self.chunk_s, self.language_model)
+        return heard.live() if self.clock == Clock.live else heard
 
 
 def wordings(suite: str):
@@ -167,11 +179,13 @@ class SpeechStage(Stage[SpeechConfig]):
                     raise ConfigError(f"--tasks {index}: {suite} has tasks 0-{len(tasks) - 1}")
             indices = list(config.tasks) or list(range(len(tasks)))
             jobs.append(self.job(len(jobs), inputs, {"suite": suite, "tasks": indices}, size=1))
-        return Plan(jobs, facts={"recogniser": config.recognised_by, "engine": config.spoken_by})
+        clock = ({"clock": "live: the recogniser's decode times measured on this machine, so not byte-reproducible",
+                  "reproducible": False} if config.clock == Clock.live else {})
+        return Plan(jobs, facts={"recogniser": config.recognised_by, "engine": config.spoken_by, **clock})
 
     def run_one(self, job: Job, state) -> ShardResult:
         from premover_data.rollout.delivery import instruction_words
-        from premover_data.speech.recognition import arrivals, word_error_rate
+        from premover_data.speech.recognition import arrivals, said_times, stream_error_rate, word_error_rate
         from premover_data.speech.synthesis import synthesise
 
         config, suite = self.config, job.work["suite"]
@@ -184,6 +198,7 @@ class SpeechStage(Stage[SpeechConfig]):
             started = time.perf_counter()
             heard = config.recognise(spoken.pcm)
             seconds += time.perf_counter() - started
+            said = said_times(spoken.pcm, words)
             rows.append({
                 "suite": task.suite, "task_index": index, "task": task.name, "instruction": " ".join(words),
                 "engine": config.spoken_by, "target_wpm": config.wpm, "control": spoken.control,
@@ -191,13 +206,16 @@ class SpeechStage(Stage[SpeechConfig]):
                 "active_end_s": float(spoken.active_s[1]), "wpm": spoken.wpm,
                 "audio_sha256": hashlib.sha256(spoken.pcm.tobytes()).hexdigest(),
                 "audio": wav_bytes(spoken.pcm) if config.keep_audio else None, "recogniser": config.recognised_by,
-                "chunk_s": config.chunk_s,
+                "chunk_s": config.chunk_s, "clock": config.clock,
                 "partials": [{"time_s": t, "text": text} for t, text in heard.partials],
-                "words": [vars(w) for w in heard.words], "transcript": heard.text,
+                "words": [vars(w) for w in heard.words], "transcript": heard.text, "final_s": heard.final_s,
                 "wer": word_error_rate(" ".join(words), heard.text),
                 "live_wer": word_error_rate(" ".join(words), heard.partials[-1][1] if heard.partials else ""),
+                "said_s": said,
+                "stream_wer": None if said is None else stream_error_rate(words, said, heard.partials),
                 "revisions": heard.revisions(),
-                "arrival_s": arrivals(words, heard, spoken.duration_s)})
+                "arrival_s": arrivals(words, heard, heard.final_s),
+                "decode_s": [s for _, s in heard.decoded] if config.clock == Clock.live else None})
         audio_s = sum(r["duration_s"] for r in rows)
         result = self.result(job, len(rows), [self.write_rows(job, rows)])
         return replace(result, timing={"recognition_seconds": seconds, "audio_seconds": audio_s})
@@ -210,15 +228,20 @@ class SpeechStage(Stage[SpeechConfig]):
         from premover_data.rollout.delivery import write_schedule
 
         rows = [r for res in results for r in pq.read_table(self.out / next(iter(res.files))).to_pylist()]
-        write_schedule(self.out / "schedule.json", {r["instruction"]: r["arrival_s"] for r in rows})
-        write_hypotheses(self.out / "hypotheses.json",  # the final hypothesis once the audio has ended
+        heard_by = self.config.recognised_by
+        write_schedule(self.out / "schedule.json", {r["instruction"]: r["arrival_s"] for r in rows}, heard_by)
+        write_hypotheses(self.out / "hypotheses.json",  # the final hypothesis once its pass has ended
                          {r["instruction"]: {"partials": [(p["time_s"], p["text"]) for p in r["partials"]],
-                                             "final": (r["duration_s"], r["transcript"])} for r in rows})
+                                             "final": (r["final_s"], r["transcript"])} for r in rows}, heard_by)
 
         def summary(group: list[dict]) -> dict:
             return {"instructions": len(group), "wer": float(np.mean([r["wer"] for r in group])),
                     "live_wer": float(np.mean([r["live_wer"] for r in group])),
+                    "stream_wer": float(np.mean(stream)) if (stream := [r["stream_wer"] for r in group
+                                                                        if r["stream_wer"] is not None]) else None,
                     "wpm": float(np.mean([r["wpm"] for r in group])),
+                    # how long after the audio's end the final hypothesis came (0 on the audio clock)
+                    "final_lag_s": float(np.mean([r["final_s"] - r["duration_s"] for r in group])),
                     "revisions": float(np.mean([r["revisions"] for r in group]))}
 
         suites = {s: summary([r for r in rows if r["suite"] == s]) for s in dict.fromkeys(r["suite"] for r in rows)}
@@ -229,6 +252,10 @@ class SpeechStage(Stage[SpeechConfig]):
             timing={**spent, "real_time_factor": spent["recognition_seconds"] / max(spent["audio_seconds"], 1e-9)},
             headline=(f"{len(rows)} instructions spoken at {self.config.wpm:g} WPM ({self.config.spoken_by}): "
                       f"word error rate {overall.get('wer', 0):.2f} (the live stream's as the audio ended: "
-                      f"{overall.get('live_wer', 0):.2f}), {overall.get('wpm', 0):.0f} WPM measured, "
-                      f"{overall.get('revisions', 0):.1f} revisions each; schedule: {self.out / 'schedule.json'}, "
+                      f"{overall.get('live_wer', 0):.2f}; its partials' against the words said by then: "
+                      f"{overall.get('stream_wer') or 0:.2f}), {overall.get('wpm', 0):.0f} WPM measured, "
+                      f"{overall.get('revisions', 0):.1f} revisions each"
+                      + (f", the final {overall.get('final_lag_s', 0):.2f} s after the audio on the live clock"
+                         if self.config.clock == Clock.live else "")
+                      + f"; schedule: {self.out / 'schedule.json'}, "
                       f"hypotheses: {self.out / 'hypotheses.json'}"))
