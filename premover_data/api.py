@@ -120,9 +120,10 @@ def show_frames(frames_dir: Path, out: Path, count: int = 4) -> Path:
     return frames_picture(Path(frames_dir), Path(out), count)
 
 
-def show_tables(folders: list[Path], out: Path) -> list[Path]:
-    """The revision's tables (Table 2's layout, Wall per suite, Figure 1's waiting share) from rollout folders:
-    tables.json, tables.md and tables.png under `out` (tables.py)."""
+def show_tables(folders: list[Path], out: Path, title: str = "Table 2", conditions: tuple[str, ...] = ()
+                ) -> list[Path]:
+    """The revision's tables (Table 2's layout, Wall per suite, Figure 1's waiting share) from rollout folders,
+    those of `conditions` alone where given: tables.json, tables.md and tables.png under `out` (tables.py)."""
     from premover_data.tables import write_tables
 
-    return write_tables([Path(f) for f in folders], Path(out))
+    return write_tables([Path(f) for f in folders], Path(out), title, tuple(conditions))

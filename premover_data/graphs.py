@@ -187,6 +187,7 @@ CALIBRATION = (Output("calibration.json"), Output("calibration.png"),
 HEADS_CONFIG = ("data/heads/config.json",)
 CUTOFF = (Output("plots/cutoff.png", note="recipe v2's heads only (the revision's Figure 5): drop both for v1's"),
           Output("cutoff.json", "plots", cache=False, plot=("position", "readiness")))
+TABLES = (Output("tables.md"), Output("tables.png"), Output("tables.json", cache=False))  # show tables' outputs
 SEEDED = Output("metrics.json", "metrics", cache=False,
                 note="mean +/- the seeds' standard deviation of success and wall-clock, and each seed's table")
 
@@ -256,6 +257,15 @@ LIBERO = Graph("pipelines/libero/dvc.yaml", benchmark_header("libero"), (
          params=("rollout",),
          note="the paper's Table 1: 35 evaluation episodes per task, the same initial states for each protocol, "
               "premover at its suite's calibrated alpha; a few episodes filmed"),
+    Step("rollout", name="ablations", loop=PER_SUITE, section=False, out="data/ablations/${key}",
+         deps=("data/calibrate/${key}/calibration.json", *HEADS_CONFIG),
+         flags="--checkpoint ${cache.checkpoint} --suite ${key} --tasks ${item.tasks} --max-steps ${item.max_steps} "
+               f"{ROLLOUT} --episodes ${{rollout.episodes}} --protocol ${{ablations.protocols}} "
+               "--calibration data/calibrate/${key}/calibration.json --videos 0 "
+               "--workers ${rollout.workers} --executor ${rollout.executor}",
+         params=("ablations", "rollout"),
+         note="the first paper's Table 3 (component ablation): the gate alone and the injection alone, on Table "
+              "1's episodes and alpha; `table3` joins them to Table 1's folders"),
     Step("rollout", name="table2", section=False, out="data/table2/${item.suite}/${item.condition.name}",
          loop=("matrix:", "  suite: ${table2.suites}",
                "  condition: ${table2.conditions}  # {name, delivery}: data/table2/<suite>/<name>"),
@@ -282,18 +292,34 @@ LIBERO = Graph("pipelines/libero/dvc.yaml", benchmark_header("libero"), (
          outputs=table_outputs(SEEDED),
          note="the revision's rate sweep (Figure 6): Full-prompt and Premover under uniform text at 25..200 words a "
               "minute on one suite, three seeds; `sweep-plot` joins them"),
+    Step("rollout", name="fixed", section=False, out="data/fixed/${item}", loop=("foreach: ${table2.suites}",),
+         deps=("data/speech/schedule.json", *HEADS_CONFIG),
+         flags="--checkpoint ${cache.checkpoint} --suite ${item} --tasks ${table2.tasks} "
+               "--max-steps ${table2.max_steps} --delivery ${fixed.delivery} --clock ${table2.clock} "
+               "--seeds ${table2.seeds} --episodes ${table2.episodes} --protocol ${fixed.protocols} "
+               "--videos 0 --workers ${rollout.workers} --executor ${rollout.executor}",
+         params=("fixed", "table2", "rollout.workers", "rollout.executor"), outputs=table_outputs(SEEDED),
+         note="the revision's fixed-fraction baselines (its Table 5's layout, here under pi05): act once 0, 25, 50, "
+              "75 or 100% of the instruction is heard, on table2's speaking episodes and seeds; `table5` joins "
+              "them to table2's speaking folders"),
     Step("show", name="tables", sub="tables", args=("data/table2",), out="data/tables", section=False,
-         outputs=(Output("tables.md"), Output("tables.png"), Output("tables.json", cache=False)),
+         outputs=TABLES,
          note="the revision's Table 2 (LIBERO the mean over its suites, per condition), the Wall per suite and "
               "Figure 1's waiting share, from table2's folders, beside the paper's numbers"),
+    Step("show", name="table3", sub="tables", args=("data/rollout", "data/ablations"), out="data/table3",
+         section=False, flags='--title "Table 3"', outputs=TABLES,
+         note="the first paper's Table 3: Table 1's protocols and the ablations, mean success over the suites"),
+    Step("show", name="table5", sub="tables", args=("data/table2", "data/fixed"), out="data/table5", section=False,
+         flags='--title "Table 5" --condition speaking', outputs=TABLES,
+         note="the revision's Table 5 layout: the fixed fractions beside table2's methods, speaking"),
     Step("show", name="sweep-plot", sub="rates", args=("data/sweep/runs",), out="data/sweep", section=False,
          outputs=(Output("rates.png"), Output("rates.json", cache=False)),
          note="Figure 6: success and wall-clock against words a minute, a line per method"),
     Step("speech",
          note="LIBERO's 130 instructions spoken at 150 WPM and recognised as a stream (faster-whisper, as the "
-              "revision's: params.yaml); schedule.json is their recognised word times, for `--delivery schedule:data/speech/schedule.json`, hypotheses.json every "
-              "hypothesis as it was made, for `--delivery hypotheses:data/speech/hypotheses.json` (table2's "
-              "conditions)"),
+              "revision's: params.yaml); schedule.json is their recognised word times, for `--delivery "
+              "schedule:data/speech/schedule.json`, hypotheses.json every hypothesis as it was made, for `--delivery "
+              "hypotheses:data/speech/hypotheses.json` (table2's conditions)"),
 ), tail="""\
 plots:
   - data/sweep/rates.json:
@@ -332,7 +358,7 @@ VLA_ARENA = Graph("pipelines/vla_arena/dvc.yaml", benchmark_header("vla_arena"),
               "(its Premover: the consensus protocol, region weighting at its alpha), three evaluation seeds, the "
               "episodes matched by (seed, task, episode); the speaking condition reads the speech stage's schedule"),
     Step("show", name="tables", sub="tables", args=("data/table2",), out="data/tables", section=False,
-         outputs=(Output("tables.md"), Output("tables.png"), Output("tables.json", cache=False)),
+         outputs=TABLES,
          note="the revision's VLA-Arena row of Table 2, from table2's folders, beside the paper's numbers"),
     Step("speech",
          note="the rollout suites' level-1 instructions spoken at 150 WPM and recognised as a stream "

@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from premover_data.errors import ArtifactError
+from premover_data.errors import ArtifactError, ConfigError
 
 # the revision's pi0.5 numbers: success %, Wall s (Section 4, Table 2), keyed by the protocol that runs each method
 # here: its Premover is the consensus protocol (premover's gate and injection, then consensus-guided execution)
@@ -96,23 +96,28 @@ def _suite_means(group: list[Run], seeds: list[str], method: str, key: str) -> l
 def table2(runs: list[Run]) -> list[dict]:
     """A row per (benchmark, condition, recogniser, method): success and Wall as mean and spread over the seeds of
     the mean over the suites, Relative Wall (its Wall over Full-prompt's), the episodes counted and errored, and the
-    paper's."""
+    paper's. A method's row is over the folders that ran it (the ablations' beside Table 1's, say), a suite each:
+    the same suite's method in two folders is one line."""
     rows = []
     for benchmark, condition, recogniser in dict.fromkeys((r.benchmark, r.condition, r.recogniser) for r in runs):
         group = [r for r in runs if (r.benchmark, r.condition, r.recogniser) == (benchmark, condition, recogniser)]
-        seeds = sorted(set.intersection(*(set(r.seeds()) for r in group)))
-        methods = in_order([p for p in group[0].metrics["protocols"]
-                            if all(p in r.metrics["protocols"] for r in group)])
         paper = PAPER_TABLE2.get((benchmark, condition), {})
         mine = []
-        for method in methods:
-            success, success_std = _spread(_suite_means(group, seeds, method, "success"))
-            wall, wall_std = _spread(_suite_means(group, seeds, method, "wall_clock_all_s"))
+        for method in in_order(dict.fromkeys(p for r in group for p in r.metrics["protocols"])):
+            ran = [r for r in group if method in r.metrics["protocols"]]  # its folders: a suite each
+            suites = [r.suite for r in ran]
+            if len(set(suites)) < len(suites):
+                twice = next(s for s in suites if suites.count(s) > 1)
+                raise ArtifactError(f"show tables: {method} of {twice} ({heard({"condition": condition, "recogniser": recogniser})}) is in two folders: "
+                                    f"{', '.join(str(r.folder) for r in ran if r.suite == twice)}; give one")
+            seeds = sorted(set.intersection(*(set(r.seeds()) for r in ran)))
+            success, success_std = _spread(_suite_means(ran, seeds, method, "success"))
+            wall, wall_std = _spread(_suite_means(ran, seeds, method, "wall_clock_all_s"))
             theirs = paper.get(method)
             mine.append({"benchmark": benchmark, "condition": condition, "recogniser": recogniser, "method": method,
-                         "suites": sorted(r.suite for r in group), "seeds": len(seeds),
-                         "episodes": sum(r.metrics["protocols"][method]["episodes"] for r in group),
-                         "errors": sum(r.metrics["protocols"][method]["errors"] for r in group),
+                         "suites": sorted(suites), "seeds": len(seeds),
+                         "episodes": sum(r.metrics["protocols"][method]["episodes"] for r in ran),
+                         "errors": sum(r.metrics["protocols"][method]["errors"] for r in ran),
                          "success": success, "success_std": success_std, "wall_s": wall, "wall_s_std": wall_std,
                          "paper_success": theirs[0] / 100 if theirs else None,
                          "paper_wall_s": theirs[1] if theirs else None})
@@ -166,7 +171,7 @@ def heard(row: dict) -> str:
 
 def markdown(tables: dict) -> str:
     lines = [f"Policy: {', '.join(tables['policies'])}. Wall-clock: {'; '.join(tables['wall_clock'])}.", "",
-             "**Table 2** (success and Wall " + SPREAD + "; the paper's pi0.5 beside)", "",
+             f"**{tables['title']}** (success and Wall " + SPREAD + "; the paper's pi0.5 beside)", "",
              "| Benchmark | Condition | Method | Suites | Seeds | Episodes | Errored | Success | Wall | Relative Wall "
              "| Paper: success | Wall | Relative Wall |", "|" + "---|" * 13]
     for r in tables["table2"]:
@@ -228,14 +233,19 @@ def rollout_folders(paths: list[Path]) -> list[Path]:
     return found
 
 
-def write_tables(folders: list[Path], out: Path) -> list[Path]:
-    """tables.json, tables.md and tables.png under `out` from the rollout folders (or folders holding them)."""
+def write_tables(folders: list[Path], out: Path, title: str = "Table 2", conditions: tuple[str, ...] = ()
+                 ) -> list[Path]:
+    """tables.json, tables.md and tables.png under `out` from the rollout folders (or folders holding them), those
+    of `conditions` alone where given (e.g. speaking: Table 5's), the main table named `title`."""
     from premover_data.io import write_json_atomic, write_text_atomic
 
-    runs = [read_run(f) for f in rollout_folders(folders)]
+    for name in set(conditions) - set(CONDITIONS.values()):
+        raise ConfigError(f"--condition {name}: one of {', '.join(dict.fromkeys(CONDITIONS.values()))}")
+    runs = [r for r in map(read_run, rollout_folders(folders)) if not conditions or r.condition in conditions]
     if not runs:
-        raise ArtifactError(f"show tables: no rollout folder in {', '.join(map(str, folders)) or 'nothing given'}")
-    tables = {"spread": SPREAD, "policies": sorted({r.policy for r in runs}),
+        raise ArtifactError(f"show tables: no rollout folder in {', '.join(map(str, folders)) or 'nothing given'}"
+                            + (f" of the condition {' or '.join(conditions)}" if conditions else ""))
+    tables = {"title": title, "spread": SPREAD, "policies": sorted({r.policy for r in runs}),
               "wall_clock": sorted({r.metrics.get("wall_clock", "") for r in runs} - {""}),
               "folders": [str(r.folder) for r in runs],
               "table2": table2(runs), "suite_walls": suite_walls(runs), "waiting": waiting_share(runs)}

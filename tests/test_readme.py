@@ -103,9 +103,9 @@ def test_every_option_the_readme_mentions_is_an_option_of_what_it_is_said_of():
                 pool |= set().union(*map(options, known.values()))  # nothing to attribute it to
             for found in re.finditer(r"(?<![\w-])--[a-z][a-z0-9-]*", block):
                 option, before = found.group(0), block[max(0, found.start() - 80):found.start()]
-                quoted = re.search(r"`premover-data ([a-z-]+)[^`]*$", before)
-                if quoted and quoted.group(1) in known:
-                    continue  # inside a quoted command line
+                quoted = re.search(r"`premover-data ([^`]*)$", before)
+                if quoted and any(quoted.group(1).startswith(f"{name} ") for name in known):
+                    continue  # inside a quoted command line (`show tables` one too)
                 said_of = re.search(r"(?<![\w-])([a-z-]+)'s? `$", before)
                 allowed = options(known[said_of.group(1)]) if said_of and said_of.group(1) in known else pool
                 if option not in allowed:

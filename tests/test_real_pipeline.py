@@ -65,6 +65,9 @@ def small_params(folder: Path, backbone: Path) -> None:
         {"name": "speaking", "delivery": "speaking:600"},
         {"name": "hypotheses", "delivery": "hypotheses:data/speech/hypotheses.json"}],
         tasks="0", max_steps=4, episodes="15", protocols="full,consensus", seeds="0,1")
+    # Table 3's ablations (the gate alone) beside Table 1's folder, Table 5's fixed fractions (one) beside table2's
+    params["ablations"].update(protocols="gate")
+    params["fixed"].update(protocols="fixed:50", delivery="speaking:600")
     # the rate sweep (Figure 6) at two rates, and its plot
     params["sweep"].update(tasks="0", max_steps=4, rates=[300, 600], seeds="0")
     # the speech stage on one instruction, with the pipeline's recogniser: faster-whisper's packaged tiny.en
@@ -120,6 +123,11 @@ def test_the_real_libero_pipeline_runs_on_two_files_to_the_rollout(subset, backb
     assert set(tables) == {(c, m) for c in ("speaking", "hypotheses") for m in ("full", "consensus")}, tables
     assert tables["speaking", "consensus"]["seeds"] == 2 and tables["speaking", "consensus"]["paper_wall_s"] == 7.49
     assert tables["hypotheses", "full"]["recogniser"] == heard_by and tables["speaking", "full"]["recogniser"] == ""
+    table3 = [(r["method"], r["suites"]) for r in json.loads((data / "table3" / "tables.json").read_text())["table2"]]
+    assert table3 == [(m, ["libero_spatial"]) for m in ("full", "naive", "noun", "premover", "fixed:50", "gate")], table3
+    table5 = json.loads((data / "table5" / "tables.json").read_text())
+    assert [(r["condition"], r["method"]) for r in table5["table2"]] == [
+        ("speaking", m) for m in ("full", "consensus", "fixed:50")] and table5["title"] == "Table 5"
     metrics = dvc(folder, "metrics", "show", "--json")
     assert metrics.returncode == 0 and "protocols" in metrics.stdout and "focus_iou" in metrics.stdout
     assert dvc(folder, "status").stdout.strip().endswith("Data and pipelines are up to date.")

@@ -254,6 +254,9 @@ def test_the_stage_on_the_live_clock_records_its_decode_times_and_delivers_the_d
         [ready[index[round(p["time_s"], 6)]] for p in audio["partials"]])
     assert live["final_s"] == pytest.approx(ready[chunks]) and live["final_s"] > live["duration_s"]
     assert all(a >= b for a, b in zip(live["arrival_s"], audio["arrival_s"]))
+    said = live["instruction"].split()  # the live stream as the audio ended: its last partial by then
+    by_end = [p["text"].split() for p in live["partials"] if p["time_s"] <= live["duration_s"] + 1e-9]
+    assert live["live_wer"] == pytest.approx(levenshtein(said, by_end[-1]) / len(said) if by_end else 1.0)
     heard = Delivery.parse(f"hypotheses:{tmp_path / 'live' / 'hypotheses.json'}").hypotheses(live["instruction"])
     assert float(heard[-1][0]) == pytest.approx(live["final_s"])
     details = {clock: json.loads((tmp_path / clock / "meta" / "info.json").read_text())["details"] for clock in rows}

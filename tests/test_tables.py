@@ -23,15 +23,18 @@ def episode(suite, seed, protocol, success, wall, held, error=None) -> dict:
             "alpha": 1.0 if protocol == "full" else 0.2, "top_k": 10}
 
 
-def rollout_folder(root, suite: str, condition: str, recogniser: str = ""):
+def rollout_folder(root, suite: str, condition: str, recogniser: str = "", renamed: dict | None = None):
     """A folder as the rollout leaves it (its report from the episodes' rows, its benchmark and delivery in
-    meta/info.json: speaking is the speech stage's word schedule replayed, naming its recogniser where given)."""
+    meta/info.json: speaking is the speech stage's word schedule replayed, naming its recogniser where given);
+    `renamed`: the protocols it ran instead (old -> new; the others left out)."""
     from premover_data.rollout.report import write_report
 
-    out = root / suite / (condition + recogniser)
+    out = root / suite / (condition + recogniser + "".join((renamed or {}).values()))
     (out / "meta").mkdir(parents=True)
     rows = [episode(*e) for e in EPISODES if e[0] == suite]
-    if suite == "libero_object":
+    if renamed:
+        rows = [{**r, "protocol": renamed[r["protocol"]]} for r in rows if r["protocol"] in renamed]
+    if suite == "libero_object" and not renamed:
         rows.append(episode(suite, 0, "consensus", False, 99.0, 0, error="SimulatorError: it died"))
     write_report(out, rows, seeded=True, policy=None)
     delivery = {"kind": "schedule", "file": "schedule.json"} if condition == "speaking" else {"kind": condition}
@@ -87,6 +90,31 @@ def test_two_recognisers_speaking_conditions_are_rows_apart_each_beside_the_pape
     text = (tmp_path / "tables" / "tables.md").read_text()
     assert "| libero | speaking (pocketsphinx) | Premover | 1 | 2 | 2 | 0 | 100.0 ± 0.0% | 7.00 ± 1.00 s |" in text
     assert "| speaking (faster-whisper) | libero_spatial | Full-prompt | 11.00 ± 1.00 s |" in text
+
+
+def test_an_ablations_folder_joins_table_1s_and_a_method_run_twice_is_one_line(tmp_path):
+    """Table 3's way: libero_spatial's Table 1 folder (full, consensus) and its ablations' folder (gate alone) give
+    one table, gate's row over its own folder, its Relative Wall against Table 1's Full-prompt; `--condition` keeps
+    a condition's folders alone, an unknown one is one line, and consensus of one suite from two folders is too."""
+    from premover_data import api
+    from premover_data.errors import ArtifactError, ConfigError
+
+    rollout_folder(tmp_path / "runs", "libero_spatial", "tokens")
+    rollout_folder(tmp_path / "runs", "libero_spatial", "tokens", renamed={"consensus": "gate"})
+    rollout_folder(tmp_path / "runs", "libero_object", "typing")
+    paths = api.show_tables([tmp_path / "runs"], tmp_path / "t3", title="Table 3", conditions=("tokens",))
+    tables = json.loads(paths[0].read_text())
+    assert [(r["condition"], r["method"], r["suites"], r["success"], r["wall_s"]) for r in tables["table2"]] == [
+        ("tokens", "full", ["libero_spatial"], 0.5, 11.0), ("tokens", "consensus", ["libero_spatial"], 1.0, 7.0),
+        ("tokens", "gate", ["libero_spatial"], 1.0, 7.0)]
+    assert tables["table2"][2]["relative_wall"] == pytest.approx(7 / 11)
+    assert "**Table 3** (success and Wall" in paths[1].read_text()
+    with pytest.raises(ConfigError, match=r"^--condition speakin: one of tokens, typing, speaking, hypotheses$"):
+        api.show_tables([tmp_path / "runs"], tmp_path / "bad", conditions=("speakin",))
+    rollout_folder(tmp_path / "runs", "libero_spatial", "tokens", renamed={"consensus": "consensus"})
+    with pytest.raises(ArtifactError, match=r"^show tables: consensus of libero_spatial \(tokens\) is in two "
+                                            r"folders: .*/tokens, .*/tokensconsensus; give one$"):
+        api.show_tables([tmp_path / "runs"], tmp_path / "bad")
 
 
 def test_a_condition_the_paper_does_not_report_has_no_paper_numbers(tmp_path):

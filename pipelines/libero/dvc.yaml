@@ -296,6 +296,58 @@ stages:
       metrics:
         - data/rollout/${key}/metrics.json:  # Table 1: success and wall-clock per protocol
             cache: false
+  ablations:  # the first paper's Table 3 (component ablation): the gate alone and the injection alone, on Table 1's
+    # episodes and alpha; `table3` joins them to Table 1's folders
+    foreach: ${rollout.suites}  # suite -> its tasks and acting budget
+    do:
+      cmd: >-
+        premover-data rollout data/heads/heads.safetensors --checkpoint ${cache.checkpoint} --suite ${key}
+        --tasks ${item.tasks} --max-steps ${item.max_steps} --steps-per-token ${rollout.steps_per_token}
+        --delivery ${rollout.delivery} --episodes ${rollout.episodes} --protocol ${ablations.protocols}
+        --calibration data/calibrate/${key}/calibration.json --videos 0 --workers ${rollout.workers}
+        --executor ${rollout.executor} --out data/ablations/${key}
+      deps:
+        - data/heads/heads.safetensors
+        - data/calibrate/${key}/calibration.json
+        - data/heads/config.json
+        - ../../premover_data/__init__.py
+        - ../../premover_data/artifacts
+        - ../../premover_data/backbones
+        - ../../premover_data/benchmarks.py
+        - ../../premover_data/errors.py
+        - ../../premover_data/executors
+        - ../../premover_data/heads
+        - ../../premover_data/io.py
+        - ../../premover_data/language
+        - ../../premover_data/numerics.py
+        - ../../premover_data/paper.py
+        - ../../premover_data/parameters.py
+        - ../../premover_data/paths.py
+        - ../../premover_data/recipes.py
+        - ../../premover_data/rollout
+        - ../../premover_data/schema.py
+        - ../../premover_data/sim
+        - ../../premover_data/sources
+        - ../../premover_data/stages/base.py
+        - ../../premover_data/stages/outputs.py
+        - ../../premover_data/stages/rollout.py
+        - ../../premover_data/transforms
+      params:
+        - ablations
+        - rollout
+      outs:
+        - data/ablations/${key}/data:
+            persist: true
+        - data/ablations/${key}/meta:
+            persist: true
+        - data/ablations/${key}/videos:
+            persist: true
+        - data/ablations/${key}/table.md
+        - data/ablations/${key}/table.png
+        - data/ablations/${key}/split.png
+      metrics:
+        - data/ablations/${key}/metrics.json:  # Table 1: success and wall-clock per protocol
+            cache: false
   table2:  # the revision's Table 2 (arXiv 2605.12160, Section 4): typing and speaking, its four methods (its
     # Premover: the consensus protocol, region weighting at its alpha), three evaluation seeds, the episodes matched
     # by (seed, task, initial state); the speaking conditions read the speech stage's files
@@ -409,6 +461,61 @@ stages:
         - data/sweep/runs/${item}/metrics.json:  # mean +/- the seeds' standard deviation of success and wall-clock,
           # and each seed's table
             cache: false
+  fixed:  # the revision's fixed-fraction baselines (its Table 5's layout, here under pi05): act once 0, 25, 50, 75 or
+    # 100% of the instruction is heard, on table2's speaking episodes and seeds; `table5` joins them to table2's
+    # speaking folders
+    foreach: ${table2.suites}
+    do:
+      cmd: >-
+        premover-data rollout data/heads/heads.safetensors --checkpoint ${cache.checkpoint} --suite ${item}
+        --tasks ${table2.tasks} --max-steps ${table2.max_steps} --delivery ${fixed.delivery} --clock ${table2.clock}
+        --seeds ${table2.seeds} --episodes ${table2.episodes} --protocol ${fixed.protocols} --videos 0
+        --workers ${rollout.workers} --executor ${rollout.executor} --out data/fixed/${item}
+      deps:
+        - data/heads/heads.safetensors
+        - data/speech/schedule.json
+        - data/heads/config.json
+        - ../../premover_data/__init__.py
+        - ../../premover_data/artifacts
+        - ../../premover_data/backbones
+        - ../../premover_data/benchmarks.py
+        - ../../premover_data/errors.py
+        - ../../premover_data/executors
+        - ../../premover_data/heads
+        - ../../premover_data/io.py
+        - ../../premover_data/language
+        - ../../premover_data/numerics.py
+        - ../../premover_data/paper.py
+        - ../../premover_data/parameters.py
+        - ../../premover_data/paths.py
+        - ../../premover_data/recipes.py
+        - ../../premover_data/rollout
+        - ../../premover_data/schema.py
+        - ../../premover_data/sim
+        - ../../premover_data/sources
+        - ../../premover_data/stages/base.py
+        - ../../premover_data/stages/outputs.py
+        - ../../premover_data/stages/rollout.py
+        - ../../premover_data/transforms
+      params:
+        - fixed
+        - table2
+        - rollout.workers
+        - rollout.executor
+      outs:
+        - data/fixed/${item}/data:
+            persist: true
+        - data/fixed/${item}/meta:
+            persist: true
+        - data/fixed/${item}/videos:
+            persist: true
+        - data/fixed/${item}/table.md
+        - data/fixed/${item}/table.png
+        - data/fixed/${item}/split.png
+      metrics:
+        - data/fixed/${item}/metrics.json:  # mean +/- the seeds' standard deviation of success and wall-clock, and
+          # each seed's table
+            cache: false
   tables:  # the revision's Table 2 (LIBERO the mean over its suites, per condition), the Wall per suite and Figure
     # 1's waiting share, from table2's folders, beside the paper's numbers
     cmd: premover-data show tables data/table2 --out data/tables
@@ -423,6 +530,36 @@ stages:
       - data/tables/tables.md
       - data/tables/tables.png
       - data/tables/tables.json:
+          cache: false
+  table3:  # the first paper's Table 3: Table 1's protocols and the ablations, mean success over the suites
+    cmd: premover-data show tables data/rollout data/ablations --title "Table 3" --out data/table3
+    deps:
+      - data/rollout
+      - data/ablations
+      - ../../premover_data/__init__.py
+      - ../../premover_data/errors.py
+      - ../../premover_data/io.py
+      - ../../premover_data/numerics.py
+      - ../../premover_data/tables.py
+    outs:
+      - data/table3/tables.md
+      - data/table3/tables.png
+      - data/table3/tables.json:
+          cache: false
+  table5:  # the revision's Table 5 layout: the fixed fractions beside table2's methods, speaking
+    cmd: premover-data show tables data/table2 data/fixed --title "Table 5" --condition speaking --out data/table5
+    deps:
+      - data/table2
+      - data/fixed
+      - ../../premover_data/__init__.py
+      - ../../premover_data/errors.py
+      - ../../premover_data/io.py
+      - ../../premover_data/numerics.py
+      - ../../premover_data/tables.py
+    outs:
+      - data/table5/tables.md
+      - data/table5/tables.png
+      - data/table5/tables.json:
           cache: false
   sweep-plot:  # Figure 6: success and wall-clock against words a minute, a line per method
     cmd: premover-data show rates data/sweep/runs --out data/sweep

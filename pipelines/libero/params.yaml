@@ -36,6 +36,8 @@ rollout:  # the paper's Table 1 (Section 4, Appendix A): tasks 0-9, evaluation e
   videos: 2  # episodes 15 and 16 of each task filmed under every protocol
   workers: 4  # each worker holds its own pi05 (about 7 GB in bf16); --executor ray: one GPU per actor
   executor: local
+ablations:  # the first paper's Table 3 (component ablation) on Table 1's episodes and calibrated alpha
+  protocols: gate,inject  # the readiness gate alone, the injection alone (Table 1 has full, naive and premover)
 table2:  # the revision's Table 2 (arXiv 2605.12160): both deliveries, four methods, three seeds x 35 episodes per task
   suites: [libero_spatial, libero_object, libero_goal, libero_10]
   conditions:
@@ -54,6 +56,10 @@ table2:  # the revision's Table 2 (arXiv 2605.12160): both deliveries, four meth
   seeds: 0,1,2
   clock: simulated  # host: the revision's measured time, calibrated on states 10 and 11 (rollout/hostclock.py);
   # its bytes differ run to run
+fixed:  # the revision's fixed-fraction baselines (its Table 5 is GR00T's; here pi05's), on table2's suites, tasks,
+  # episodes and seeds
+  delivery: "schedule:data/speech/schedule.json"  # table2's speaking condition: table5 joins the two
+  protocols: fixed:0,fixed:25,fixed:50,fixed:75,fixed:100
 sweep:  # the revision's rate sweep (Figure 6): uniform text at each rate, Full-prompt and Premover, three seeds
   suite: libero_spatial
   tasks: 0-9

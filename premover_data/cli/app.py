@@ -183,14 +183,19 @@ def show_tables(
     folders: Annotated[list[Path], typer.Argument(help="Rollout folders, one a suite and a delivery each, or "
                                                        "folders holding them (a pipeline's data/table2).")],
     out: Annotated[Path, typer.Option("--out", help="Where tables.json, tables.md and tables.png go.")] = Path("."),
+    title: Annotated[str, typer.Option("--title", help="The main table's name, e.g. Table 5.")] = "Table 2",
+    condition: Annotated[list[str] | None, typer.Option("--condition", help="Only the folders of this condition "
+                                                        "(typing, speaking, hypotheses, tokens); repeatable.")]
+    = None,
 ) -> None:
     """The revision's tables from its rollouts: Table 2's layout (per condition, each method's success and Wall
     with the seeds' spread and its Relative Wall; LIBERO the mean over its suites, VLA-Arena's row beside), Wall per
     suite and Figure 1's waiting share, each beside the paper's pi0.5 numbers, with how the spread is computed and
-    how many episodes errored. The ablations' and the fixed fractions' rollouts give Tables 3 and 5 the same way."""
+    how many episodes errored. The ablations' and the fixed fractions' rollouts give Tables 3 and 5 the same way: a
+    method's row is over the folders that ran it, so the ablations' folders join Table 1's."""
     from premover_data import api
 
-    for path in api.show_tables(folders, out):
+    for path in api.show_tables(folders, out, title, tuple(condition or ())):
         typer.echo(str(path))
 
 

@@ -199,6 +199,8 @@ class SpeechStage(Stage[SpeechConfig]):
             heard = config.recognise(spoken.pcm)
             seconds += time.perf_counter() - started
             said = said_times(spoken.pcm, words)
+            # what the stream held as the audio ended (on the live clock, a partial may come after)
+            heard_by_end = [text for t, text in heard.partials if t <= spoken.duration_s + 1e-9]
             rows.append({
                 "suite": task.suite, "task_index": index, "task": task.name, "instruction": " ".join(words),
                 "engine": config.spoken_by, "target_wpm": config.wpm, "control": spoken.control,
@@ -210,7 +212,7 @@ class SpeechStage(Stage[SpeechConfig]):
                 "partials": [{"time_s": t, "text": text} for t, text in heard.partials],
                 "words": [vars(w) for w in heard.words], "transcript": heard.text, "final_s": heard.final_s,
                 "wer": word_error_rate(" ".join(words), heard.text),
-                "live_wer": word_error_rate(" ".join(words), heard.partials[-1][1] if heard.partials else ""),
+                "live_wer": word_error_rate(" ".join(words), heard_by_end[-1] if heard_by_end else ""),
                 "said_s": said,
                 "stream_wer": None if said is None else stream_error_rate(words, said, heard.partials),
                 "revisions": heard.revisions(),
