@@ -192,6 +192,24 @@ SEEDED = Output("metrics.json", "metrics", cache=False,
                 note="mean +/- the seeds' standard deviation of success and wall-clock, and each seed's table")
 
 
+def table1_flags(protocols: str, videos: str) -> str:
+    """A LIBERO suite's Table 1 rollout (rollout@, and ablations@ on the same episodes): its tasks, budget and
+    delivery, the evaluation episodes, the suite's calibrated alpha."""
+    return ("--checkpoint ${cache.checkpoint} --suite ${key} --tasks ${item.tasks} --max-steps ${item.max_steps} "
+            f"{ROLLOUT} --episodes ${{rollout.episodes}} --protocol {protocols} "
+            f"--calibration data/calibrate/${{key}}/calibration.json --videos {videos} "
+            "--workers ${rollout.workers} --executor ${rollout.executor}")
+
+
+def table2_flags(suite: str, delivery: str, protocols: str, weighting: str = "") -> str:
+    """A LIBERO suite's rollout on table2's tasks, budget, clock, seeds and episodes (table2@, and fixed@ on the
+    same episodes); `weighting`: the injection's flags, for the methods that inject."""
+    return (f"--checkpoint ${{cache.checkpoint}} --suite {suite} --tasks ${{table2.tasks}} "
+            f"--max-steps ${{table2.max_steps}} --delivery {delivery} --clock ${{table2.clock}} "
+            f"--seeds ${{table2.seeds}} --episodes ${{table2.episodes}} --protocol {protocols} "
+            f"{weighting}--videos 0 --workers ${{rollout.workers}} --executor ${{rollout.executor}}")
+
+
 def table_outputs(metrics: Output) -> tuple[Output, ...]:
     """A rollout's outputs with another metrics note."""
     return (*ROLLOUT_OUTPUTS[:-1], metrics)
@@ -250,19 +268,13 @@ LIBERO = Graph("pipelines/libero/dvc.yaml", benchmark_header("libero"), (
          note="App. A: alpha swept on the calibration episodes 10-14, the highest mean success chosen"),
     Step("rollout", loop=PER_SUITE, section=False, out="data/rollout/${key}",
          deps=("data/calibrate/${key}/calibration.json", *HEADS_CONFIG),
-         flags="--checkpoint ${cache.checkpoint} --suite ${key} --tasks ${item.tasks} --max-steps ${item.max_steps} "
-               f"{ROLLOUT} --episodes ${{rollout.episodes}} --protocol ${{rollout.protocols}} "
-               "--calibration data/calibrate/${key}/calibration.json --videos ${rollout.videos} "
-               "--workers ${rollout.workers} --executor ${rollout.executor}",
+         flags=table1_flags("${rollout.protocols}", "${rollout.videos}"),
          params=("rollout",),
          note="the paper's Table 1: 35 evaluation episodes per task, the same initial states for each protocol, "
               "premover at its suite's calibrated alpha; a few episodes filmed"),
     Step("rollout", name="ablations", loop=PER_SUITE, section=False, out="data/ablations/${key}",
          deps=("data/calibrate/${key}/calibration.json", *HEADS_CONFIG),
-         flags="--checkpoint ${cache.checkpoint} --suite ${key} --tasks ${item.tasks} --max-steps ${item.max_steps} "
-               f"{ROLLOUT} --episodes ${{rollout.episodes}} --protocol ${{ablations.protocols}} "
-               "--calibration data/calibrate/${key}/calibration.json --videos 0 "
-               "--workers ${rollout.workers} --executor ${rollout.executor}",
+         flags=table1_flags("${ablations.protocols}", "0"),
          params=("ablations", "rollout"),
          note="the first paper's Table 3 (component ablation): the gate alone and the injection alone, on Table "
               "1's episodes and alpha; `table3` joins them to Table 1's folders"),
@@ -270,11 +282,8 @@ LIBERO = Graph("pipelines/libero/dvc.yaml", benchmark_header("libero"), (
          loop=("matrix:", "  suite: ${table2.suites}",
                "  condition: ${table2.conditions}  # {name, delivery}: data/table2/<suite>/<name>"),
          deps=("data/speech/schedule.json", "data/speech/hypotheses.json", *HEADS_CONFIG),
-         flags="--checkpoint ${cache.checkpoint} --suite ${item.suite} --tasks ${table2.tasks} "
-               "--max-steps ${table2.max_steps} --delivery ${item.condition.delivery} --clock ${table2.clock} "
-               "--seeds ${table2.seeds} --episodes ${table2.episodes} --protocol ${table2.protocols} "
-               "--weighting ${table2.weighting} --alpha ${table2.alpha} --videos 0 --workers ${rollout.workers} "
-               "--executor ${rollout.executor}",
+         flags=table2_flags("${item.suite}", "${item.condition.delivery}", "${table2.protocols}",
+                            "--weighting ${table2.weighting} --alpha ${table2.alpha} "),
          params=("table2", "rollout.workers", "rollout.executor"), outputs=table_outputs(SEEDED),
          note="the revision's Table 2 (arXiv 2605.12160, Section 4): typing and speaking, its four methods (its "
               "Premover: the consensus protocol, region weighting at its alpha), three evaluation seeds, the "
@@ -294,10 +303,7 @@ LIBERO = Graph("pipelines/libero/dvc.yaml", benchmark_header("libero"), (
               "minute on one suite, three seeds; `sweep-plot` joins them"),
     Step("rollout", name="fixed", section=False, out="data/fixed/${item}", loop=("foreach: ${table2.suites}",),
          deps=("data/speech/schedule.json", *HEADS_CONFIG),
-         flags="--checkpoint ${cache.checkpoint} --suite ${item} --tasks ${table2.tasks} "
-               "--max-steps ${table2.max_steps} --delivery ${fixed.delivery} --clock ${table2.clock} "
-               "--seeds ${table2.seeds} --episodes ${table2.episodes} --protocol ${fixed.protocols} "
-               "--videos 0 --workers ${rollout.workers} --executor ${rollout.executor}",
+         flags=table2_flags("${item}", "${fixed.delivery}", "${fixed.protocols}"),
          params=("fixed", "table2", "rollout.workers", "rollout.executor"), outputs=table_outputs(SEEDED),
          note="the revision's fixed-fraction baselines (its Table 5's layout, here under pi05): act once 0, 25, 50, "
               "75 or 100% of the instruction is heard, on table2's speaking episodes and seeds; `table5` joins "
