@@ -78,13 +78,16 @@ def speech(out: Path, config, workers: int = 1, executor: str = Executor.local,
     return run_stage(SpeechStage(config, out), executor=executor, workers=workers, ray=ray, force=force)
 
 
-def make_backbone(out: Path, seed: int = 0, demos: Path | None = None, force: bool = False) -> Path:
+def make_backbone(out: Path, seed: int = 0, demos: Path | None = None, force: bool = False,
+                  backbone: str = "pi05") -> Path:
     """The embedded default backbone: a seeded tiny random-init pi05 checkpoint directory; with `demos` (a folder
     of LIBERO-layout demo files), openpi's action and state statistics computed from them beside it, as a
-    checkpoint converted from openpi carries its training data's."""
+    checkpoint converted from openpi carries its training data's. `backbone="groot"`: a tiny random-init
+    GR00T-N1.7 in NVIDIA's raw checkpoint layout, its statistics.json from `demos`."""
+    from premover_data.backbones.options import Backbone
     from premover_data.stages.backbone import make_backbone as make
 
-    return make(Path(out), seed, demos, force)
+    return make(Path(out), seed, demos, force, Backbone(backbone))
 
 
 def train_heads(hidden: Path, frames: Path, out: Path, config, prefixes: Path | None = None, force: bool = False):

@@ -173,6 +173,16 @@ def backbone_dir(demo_file, tmp_path_factory):
 
 
 @pytest.fixture(scope="session")
+def groot_dir(demo_file, tmp_path_factory):
+    """The tiny random-init GR00T-N1.7 checkpoint (seed 0), its statistics.json from the test demos."""
+    pytest.importorskip("diffusers")
+    from premover_data import api
+
+    return built_once(tmp_path_factory, "groot", lambda out: api.make_backbone(out, demos=demo_file.parent,
+                                                                               backbone="groot"))
+
+
+@pytest.fixture(scope="session")
 def prefixes_dir(replayed, tmp_path_factory):
     from premover_data import api
     from premover_data.stages.prefixes import PrefixesConfig

@@ -212,9 +212,23 @@ class Checkpoint:
         return hashlib.sha256(canonical_json(record).encode()).hexdigest()
 
 
+GROOT_MODEL_TYPE = "Gr00tN1d7"  # a GR00T-N1.7 checkpoint's config.json (backbones/groot.py reads those)
+
+
 def resolve(checkpoint: str | Path | Checkpoint) -> Checkpoint:
-    """A Checkpoint for a local folder or a hub id (itself when it is one)."""
-    return checkpoint if isinstance(checkpoint, Checkpoint) else Checkpoint(str(checkpoint))
+    """A Checkpoint for a local folder or a hub id (itself when it is one); a local GR00T-N1.7 folder is refused in
+    one line: what takes a Checkpoint runs pi05."""
+    if isinstance(checkpoint, Checkpoint):
+        return checkpoint
+    config = Path(checkpoint) / CONFIG
+    try:
+        model_type = json.loads(config.read_text()).get("model_type") if config.is_file() else None
+    except (OSError, json.JSONDecodeError, AttributeError):
+        model_type = None  # facts says what is wrong with it, when asked
+    if model_type == GROOT_MODEL_TYPE:
+        raise ConfigError(f"{checkpoint}: a GR00T-N1.7 checkpoint; this command runs pi05 only so far (GR00T is a "
+                          f"backbone to load and read layers from: backbones/groot.py)")
+    return Checkpoint(str(checkpoint))
 
 
 # The questions asked of a checkpoint by name, as functions of a path, an id or a Checkpoint.

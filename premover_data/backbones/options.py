@@ -7,6 +7,11 @@ from enum import StrEnum
 DEFAULT_LAYER = 12
 
 
+class Backbone(StrEnum):
+    pi05 = "pi05"  # LeRobot's pi05 (backbones/pi05.py): the embedded default's
+    groot = "groot"  # LeRobot's GR00T-N1.7 (backbones/groot.py): needs the groot extra
+
+
 class PromptFormat(StrEnum):
     auto = "auto"  # the checkpoint's own (backbones/prompts.py says how it is read)
     openpi = "openpi"  # openpi's pi05_libero (discrete_state_input=False): BOS, the text, then a tokenized "\n"

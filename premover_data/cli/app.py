@@ -17,6 +17,7 @@ from typing import Annotated, Optional
 import typer
 
 from premover_data import __version__
+from premover_data.backbones.options import Backbone
 from premover_data.cli.commands import Force, Out, stage_command
 from premover_data.cli.derive import derive
 from premover_data.errors import EXIT_REJECTED, EXIT_USAGE, PremoverError
@@ -73,15 +74,18 @@ def backbone(
     force: Force = False,
     seed: Annotated[int, typer.Option(help=SEED_HELP)] = 0,
     demos: Annotated[Optional[Path], typer.Option(
-        help="A folder of LIBERO-layout demo files: openpi's action and state statistics (norm_stats.json) are "
-             "computed from them and written beside the weights, so the rollout un-normalises the tiny policy's "
-             "actions as an openpi checkpoint's.")] = None,
+        help="A folder of LIBERO-layout demo files: the action and state statistics are computed from them and "
+             "written beside the weights (pi05: openpi's norm_stats.json; groot: statistics.json), so the rollout "
+             "un-normalises the tiny policy's actions as a real checkpoint's.")] = None,
+    kind: Annotated[Backbone, typer.Option("--backbone", help=(
+        "pi05: LeRobot's pi05. groot: LeRobot's GR00T-N1.7 (the groot extra), in NVIDIA's raw checkpoint layout "
+        "with its Qwen3-VL processor files made offline."))] = Backbone.pi05,
 ) -> None:
     """Write the embedded default backbone: a tiny random-init pi05 of LeRobot's exact architecture (small widths,
-    the same 18 layers), as a checkpoint directory that loads like a real one."""
+    the same 18 layers), as a checkpoint directory that loads like a real one; or a tiny GR00T-N1.7."""
     from premover_data import api
 
-    typer.echo(str(api.make_backbone(out, seed=seed, demos=demos, force=force)))
+    typer.echo(str(api.make_backbone(out, seed=seed, demos=demos, force=force, backbone=kind)))
 
 
 @app.command("setup-arena")
@@ -199,6 +203,25 @@ def show_tables(
         typer.echo(str(path))
 
 
+# Notices from the dependencies about the dependencies, not about the run: PEFT (which LeRobot imports once the groot
+# extra installs it) warns at import that transformers 5.5 (LeRobot's pin) will not be supported by its next release
+DEPENDENCY_NOTICES = ("ignore:Support for Transformers < 5.6 is deprecated in PEFT:FutureWarning",)
+
+
+def quiet_dependency_notices() -> None:
+    """DEPENDENCY_NOTICES ignored here and in the processes this one starts (workers, simulators, Ray actors read
+    PYTHONWARNINGS at start)."""
+    import builtins
+    import os
+    import warnings
+
+    given = [w for w in os.environ.get("PYTHONWARNINGS", "").split(",") if w]
+    for notice in DEPENDENCY_NOTICES:
+        action, message, category = notice.split(":")
+        warnings.filterwarnings(action, message=message, category=getattr(builtins, category))
+    os.environ["PYTHONWARNINGS"] = ",".join([*given, *(n for n in DEPENDENCY_NOTICES if n not in given)])
+
+
 def main(argv: list[str] | None = None) -> None:
     """The entry point: `--debug` anywhere on the line (before or after the command) shows the traceback of an error
     the user would see as one line; either way such an error exits 2. Ctrl-C (or SIGTERM) stops any command in one
@@ -210,6 +233,7 @@ def main(argv: list[str] | None = None) -> None:
 
     args = list(sys.argv[1:] if argv is None else argv)
     settings = Settings(debug="--debug" in args)
+    quiet_dependency_notices()
     try:
         with stoppable():
             app(args=[a for a in args if a != "--debug"], obj=settings)
