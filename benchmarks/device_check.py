@@ -14,7 +14,10 @@ Each step is the project's own command or benchmark, run as a user runs it, on d
 4. heads training samples/s from the memory-mapped cache of step 2 (`heads_bench.py`);
 5. a premover rollout step against a plain pi05 step (`rollout_bench.py --full-size`);
 6. the premover forward at each batch size from 1 to 64, as an `--envs-per-worker` group forwards (`rollout_bench.py
-   --full-size --batch-sizes`), and the peak GPU memory.
+   --full-size --batch-sizes`), and the peak GPU memory;
+7. GR00T-N1.7's forward at each batch size from 1 to 64 (`groot_bench.py --full-size`: a random-init model at the
+   real sizes, bf16, through LeRobot's own processors): the preprocessing, the backbone with the layer hook, a whole
+   action chunk (the `--smoke` run: the tiny GR00T-N1.7 that `backbone --backbone groot` writes).
 
 A step that fails is reported and the others still run; the exit code is the number of failed steps. The last
 lines are the summary, one per number, with the card's name: what the GPU table of docs/scale.md takes.
@@ -180,6 +183,21 @@ def main() -> int:
             if out:
                 for line in out.strip().splitlines()[1:]:
                     check.note(f"batched forward: {line.strip()}")
+
+        groot = work / "groot"
+        if smoke:
+            made = check.run("tiny GR00T-N1.7 checkpoint", [*check.cli, "backbone", "--backbone", "groot", "--out",
+                                                            str(groot)], timeout=300)
+            source = ["--checkpoint", str(groot)]
+        else:
+            made, source = "", ["--full-size"]
+        if made is not None:
+            sizes = ["--batch-sizes", "1,2" if smoke else "1,2,4,8,16,32,64", "--repeats", "2" if smoke else "5"]
+            out = check.run("GR00T-N1.7 forward per batch size (groot_bench.py)",
+                            [*bench, "benchmarks/groot_bench.py", *source, *sizes], timeout=300)
+            if out:
+                for line in out.strip().splitlines()[1:]:
+                    check.note(f"GR00T forward: {line.strip()}")
     finally:
         if args.keep is None:
             shutil.rmtree(work, ignore_errors=True)

@@ -30,7 +30,10 @@ def test_the_device_check_runs_every_step_in_smoke_mode(tmp_path):
                 r"rollout step: plain pi05 step +[\d.]+ ms; premover step +[\d.]+ ms +[\d.]+x plain",
                 *(rf"batched forward: batch +{n} +[\d.]+ ms a forward +[\d.]+ ms a row +a row [\d.]+x a forward alone"
                   for n in (1, 2)),
-                r"batched forward: peak memory: [\d.]+ GiB resident"]
+                r"batched forward: peak memory: [\d.]+ GiB resident",
+                *(rf"GR00T forward: batch +{n} +preprocess +[\d.]+ ms +backbone with the layer hook +[\d.]+ ms +"
+                  rf"action chunk +[\d.]+ ms +a row +[\d.]+ ms" for n in (1, 2)),
+                r"GR00T forward: peak memory: [\d.]+ GiB resident"]
     assert len(lines) == len(expected), lines
     for pattern, line in zip(expected, lines):
         assert re.match(r"- " + pattern, line), (pattern, line)

@@ -181,3 +181,30 @@ def test_the_backbone_command_writes_the_same_bytes_in_another_folder(groot_dir,
     files = sorted(p.relative_to(groot_dir) for p in groot_dir.rglob("*") if p.is_file())
     assert sorted(p.relative_to(again) for p in again.rglob("*") if p.is_file()) == files
     assert [p for p in files if (groot_dir / p).read_bytes() != (again / p).read_bytes()] == []
+
+
+def test_a_hub_checkpoint_in_a_subfolder_resolves_from_the_hub_cache(groot_dir, tmp_path, monkeypatch):
+    """NVIDIA's LIBERO checkpoints are subfolders of one hub repository (nvidia/GR00T-N1.7-LIBERO/<suite>): found
+    in huggingface_hub's own cache layout (refs/main -> snapshots/<commit>/<suite>), offline."""
+    import huggingface_hub.constants
+
+    from premover_data.backbones.hub import hub_reachable
+
+    monkeypatch.setattr(huggingface_hub.constants, "HF_HUB_CACHE", str(tmp_path))
+    monkeypatch.setenv("HF_HUB_OFFLINE", "1")
+    hub_reachable.cache_clear()
+    repo = tmp_path / "models--nvidia--GR00T-N1.7-LIBERO"
+    (repo / "refs").mkdir(parents=True)
+    (repo / "refs" / "main").write_text("a" * 40)
+    (repo / "snapshots" / ("a" * 40)).mkdir(parents=True)
+    suite = sidecars_only(groot_dir, repo / "snapshots" / ("a" * 40) / "libero_spatial")
+    try:
+        assert groot.check_checkpoint("nvidia/GR00T-N1.7-LIBERO/libero_spatial") == suite
+        assert groot.facts("nvidia/GR00T-N1.7-LIBERO/libero_spatial") == groot.facts(groot_dir)
+        with pytest.raises(ConfigError, match=r"^nvidia/GR00T-N1\.7-LIBERO/libero_goal: the hub repository "
+                                              r"nvidia/GR00T-N1\.7-LIBERO has no folder libero_goal$"):
+            groot.check_checkpoint("nvidia/GR00T-N1.7-LIBERO/libero_goal")
+        with pytest.raises(ConfigError, match=r"^nvidia/other: not in the hub cache, and the hub cannot be reached"):
+            groot.check_checkpoint("nvidia/other")
+    finally:
+        hub_reachable.cache_clear()

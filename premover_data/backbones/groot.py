@@ -69,11 +69,13 @@ def own_backbone_folder():
         log.removeFilter(keep)
 
 
-def qwen3_vl_config(sizes: TinyGrootSizes):
-    """Cosmos-Reason2-2B's Qwen3-VL config (LeRobot's hard-coded copy) with these sizes."""
+def qwen3_vl_config(sizes: TinyGrootSizes | None):
+    """Cosmos-Reason2-2B's Qwen3-VL config (LeRobot's hard-coded copy) with these sizes (None: its own)."""
     from lerobot.policies.groot.groot_n1_7 import _cosmos_reason2_qwen3_vl_config
 
     config = _cosmos_reason2_qwen3_vl_config()
+    if sizes is None:
+        return config
     text, vision = config.text_config, config.vision_config
     text.hidden_size, text.intermediate_size = sizes.text_width, sizes.mlp_dim
     text.num_hidden_layers, text.num_attention_heads = sizes.text_layers, sizes.text_heads
@@ -88,10 +90,13 @@ def qwen3_vl_config(sizes: TinyGrootSizes):
     return config
 
 
-def groot_config(sizes: TinyGrootSizes):
+def groot_config(sizes: TinyGrootSizes | None):
+    """GR00T-N1.7's config (LeRobot's defaults, the public checkpoint's) with these sizes (None: its own)."""
     from lerobot.policies.groot.groot_n1_7 import GR00T_N1_7_DEFAULTS, GR00TN17Config
 
     defaults = GR00T_N1_7_DEFAULTS
+    if sizes is None:
+        return GR00TN17Config(model_name=BACKBONE_FOLDER, architectures=[MODEL_TYPE])
     return GR00TN17Config(
         model_name=BACKBONE_FOLDER, select_layer=sizes.select_layer, backbone_embedding_dim=sizes.text_width,
         hidden_size=sizes.action_width, input_embedding_dim=sizes.dit_heads * sizes.dit_head_dim,
@@ -148,13 +153,30 @@ def processor_config() -> dict:
             "language": {"delta_indices": [0], "modality_keys": ["annotation.human.action.task_description"]}}}}}
 
 
-def make_tiny_groot(out: Path, seed: int = 0, sizes: TinyGrootSizes = TinyGrootSizes(), stats: dict | None = None
-                    ) -> Path:
-    """Write a seeded random-init tiny GR00T-N1.7 checkpoint to `out` (idempotent for its arguments)."""
+def random_init_model(backbone: Path, sizes: TinyGrootSizes | None = TinyGrootSizes(), seed: int = 0,
+                      device: str = "cpu"):
+    """LeRobot's `GR00TN17`, seeded random-init, of these sizes (None: the real ones, 3.1B parameters), built on
+    `device`; its Qwen3-VL config and processor files written to the folder `backbone`, which its config names
+    relative to the checkpoint (`model_name: "backbone"`)."""
     import torch
     from lerobot.policies.groot.groot_n1_7 import GR00TN17
 
     from premover_data.backbones.qwen_assets import write_processor_assets
+
+    write_processor_assets(backbone)
+    qwen3_vl_config(sizes).save_pretrained(backbone)
+    torch.manual_seed(seed)
+    config = groot_config(sizes)
+    config.model_name = str(backbone)
+    with own_backbone_folder(), torch.device(device):
+        model = GR00TN17(config, load_backbone_weights=False)
+    model.config.model_name = BACKBONE_FOLDER
+    return model.eval()
+
+
+def make_tiny_groot(out: Path, seed: int = 0, sizes: TinyGrootSizes = TinyGrootSizes(), stats: dict | None = None
+                    ) -> Path:
+    """Write a seeded random-init tiny GR00T-N1.7 checkpoint to `out` (idempotent for its arguments)."""
     from premover_data.backbones.tiny import building
     from premover_data.io import config_hash
 
@@ -166,15 +188,7 @@ def make_tiny_groot(out: Path, seed: int = 0, sizes: TinyGrootSizes = TinyGrootS
     if marker.is_file() and json.loads(marker.read_text()) == record and (out / WEIGHTS_INDEX).is_file():
         return out
     with building(out) as build:
-        backbone = build / BACKBONE_FOLDER
-        write_processor_assets(backbone)
-        qwen3_vl_config(sizes).save_pretrained(backbone)
-        torch.manual_seed(seed)
-        config = groot_config(sizes)
-        config.model_name = str(backbone)
-        with own_backbone_folder():
-            model = GR00TN17(config, load_backbone_weights=False)
-        model.config.model_name = BACKBONE_FOLDER  # saved relative: the checkpoint's own folder
+        model = random_init_model(build / BACKBONE_FOLDER, sizes, seed)
         # sharded, as NVIDIA's checkpoints are: LeRobot takes a folder with one model.safetensors for its own
         # fine-tuned layout, not a raw GR00T-N1.7 one
         model.save_pretrained(build, max_shard_size="24MB")
@@ -185,19 +199,19 @@ def make_tiny_groot(out: Path, seed: int = 0, sizes: TinyGrootSizes = TinyGrootS
     return out
 
 
-def is_groot(checkpoint: str | Path) -> bool:
-    """A local folder whose config.json is a GR00T-N1.7's (LeRobot's own test), or a GR00T-N1.7 hub id."""
+def is_groot(folder: Path) -> bool:
+    """A folder whose config.json is a GR00T-N1.7's (LeRobot's own test: its model_type or model_version)."""
     from lerobot.policies.groot.configuration_groot import GROOT_N1_7, infer_groot_model_version
 
-    return infer_groot_model_version(str(checkpoint)) == GROOT_N1_7
+    return infer_groot_model_version(str(folder)) == GROOT_N1_7
 
 
-def backbone_source(checkpoint: str | Path) -> str:
-    """Where its processor files are: its config's `model_name`, a folder relative to the checkpoint when one is
-    there (the tiny checkpoint's), else as written (a hub id)."""
-    config = json.loads((Path(checkpoint) / "config.json").read_text())
+def backbone_source(folder: Path) -> str:
+    """Where a checkpoint folder's processor files are: its config's `model_name`, a folder relative to the
+    checkpoint when one is there (the tiny checkpoint's), else as written (a hub id)."""
+    config = json.loads((Path(folder) / "config.json").read_text())
     name = config.get("model_name", "nvidia/Cosmos-Reason2-2B")
-    local = Path(checkpoint) / name
+    local = Path(folder) / name
     return str(local) if local.is_dir() else name
 
 
@@ -211,11 +225,14 @@ def require_extra(what) -> None:
                           f"pip install -e '.[groot]'") from None
 
 
-def check_checkpoint(checkpoint: str | Path) -> None:
-    """One line before any work for what LeRobot's GR00T cannot use: no GR00T extra, not a GR00T-N1.7 folder, no
-    sidecars, no statistics for LIBERO's embodiment, no processor files."""
+def check_checkpoint(checkpoint: str | Path) -> Path:
+    """The checkpoint's local folder (hub.py: a local folder, or a hub repository's snapshot or subfolder); one line
+    before any work for what LeRobot's GR00T cannot use: no GR00T extra, not a GR00T-N1.7 folder, no sidecars, no
+    statistics for LIBERO's embodiment, no processor files."""
+    from premover_data.backbones.hub import checkpoint_folder
+
     require_extra(checkpoint)
-    path = Path(checkpoint)
+    path = checkpoint_folder(checkpoint)
     if not (path / "config.json").is_file() or not is_groot(path):
         raise ConfigError(f"{checkpoint}: not a GR00T-N1.7 checkpoint (no config.json of model_type {MODEL_TYPE})")
     missing = [name for name in SIDECARS if not (path / name).is_file()]
@@ -229,6 +246,7 @@ def check_checkpoint(checkpoint: str | Path) -> None:
     source = backbone_source(path)
     if Path(source).is_dir() and not (Path(source) / "tokenizer.json").is_file():
         raise ConfigError(f"{source}: no tokenizer.json: the Qwen3-VL processor files GR00T's preprocessing loads")
+    return path
 
 
 @dataclass(frozen=True)
@@ -248,8 +266,7 @@ def facts(checkpoint: str | Path) -> GrootFacts:
     from lerobot.policies.groot.configuration_groot import (infer_groot_n1_7_action_execution_horizon,
                                                              infer_groot_n1_7_action_horizon)
 
-    check_checkpoint(checkpoint)
-    path = Path(checkpoint)
+    path = check_checkpoint(checkpoint)
     config = json.loads((path / "config.json").read_text())
     kwargs = json.loads((path / "processor_config.json").read_text()).get("processor_kwargs", {})
     cameras = kwargs.get("modality_configs", {}).get(EMBODIMENT, {}).get("video", {}).get("modality_keys")
@@ -276,8 +293,7 @@ def identity(checkpoint: str | Path, precision: str) -> str:
 
     from premover_data.io import canonical_json, sha256_file
 
-    check_checkpoint(checkpoint)
-    path = Path(checkpoint)
+    path = check_checkpoint(checkpoint)
     names = ["config.json", *SIDECARS, "embodiment_id.json", WEIGHTS_INDEX, "model.safetensors"]
     files = [path / n for n in names] + sorted(path.glob("model-*.safetensors"))
     source = Path(backbone_source(path))
@@ -291,11 +307,12 @@ def identity(checkpoint: str | Path, precision: str) -> str:
 def load_model(checkpoint: str | Path, device: str = "cpu"):
     """LeRobot's `GR00TN17.from_pretrained` on the checkpoint, its backbone config found as `backbone_source`
     says; fp32, as LeRobot's GrootPolicy casts it (`model_params_fp32`)."""
-    from lerobot.policies.groot.groot_n1_7 import GR00TN17
+    from lerobot.policies.groot.groot_n1_7 import GR00TN17, _tie_unused_qwen_lm_head
 
-    check_checkpoint(checkpoint)
+    path = check_checkpoint(checkpoint)
     with own_backbone_folder():
-        model = GR00TN17.from_pretrained(str(checkpoint), model_name=backbone_source(checkpoint))
+        model = GR00TN17.from_pretrained(str(path), model_name=backbone_source(path))
+    _tie_unused_qwen_lm_head(model.backbone.model)  # as GrootPolicy does after loading: the unused head saved none
     return model.float().to(device).eval()
 
 
@@ -304,10 +321,11 @@ def policy_config(checkpoint: str | Path, device: str = "cpu"):
     from lerobot.configs import FeatureType, PolicyFeature
     from lerobot.policies.groot.configuration_groot import GrootConfig
 
+    path = check_checkpoint(checkpoint)
     features = {f"observation.images.{name}": PolicyFeature(type=FeatureType.VISUAL, shape=(3, 256, 256))
-                for name in facts(checkpoint).cameras}
+                for name in facts(path).cameras}
     features["observation.state"] = PolicyFeature(type=FeatureType.STATE, shape=(sum(STATE_WIDTHS),))
-    return GrootConfig(base_model_path=str(checkpoint), embodiment_tag=EMBODIMENT, input_features=features,
+    return GrootConfig(base_model_path=str(path), embodiment_tag=EMBODIMENT, input_features=features,
                        output_features={"action": PolicyFeature(type=FeatureType.ACTION, shape=(len(ACTION_KEYS),))},
                        device=device, use_bf16=False)
 
@@ -317,8 +335,9 @@ def processors(checkpoint: str | Path, device: str = "cpu"):
     makes them), its Qwen3-VL processor files from `backbone_source`."""
     from lerobot.policies.factory import make_pre_post_processors
 
-    overrides = {"groot_n1_7_vlm_encode_v1": {"model_name": backbone_source(checkpoint)}}
-    return make_pre_post_processors(policy_config(checkpoint, device), pretrained_path=str(checkpoint),
+    path = check_checkpoint(checkpoint)
+    overrides = {"groot_n1_7_vlm_encode_v1": {"model_name": backbone_source(path)}}
+    return make_pre_post_processors(policy_config(path, device), pretrained_path=str(path),
                                     preprocessor_overrides=overrides)
 
 
@@ -359,3 +378,11 @@ def last_language_token(input_ids):
         raise ValueError("a GR00T prompt row without <|im_end|>")
     last = input_ids.shape[1] - 1 - torch.flip(ends, [1]).argmax(1)
     return last - 1
+
+
+def model_inputs(batch: dict) -> dict:
+    """A preprocessed batch as LeRobot's GrootPolicy hands it to the model for an action chunk: its own filter
+    (`_filter_groot_inputs`, without the action: it is predicted)."""
+    from lerobot.policies.groot.modeling_groot import GrootPolicy
+
+    return GrootPolicy._filter_groot_inputs(None, batch, include_action=False)

@@ -62,3 +62,37 @@ def hub_reachable(timeout: float = 3.0) -> bool:
         return True
     except OSError:
         return False
+
+
+HUB_FOLDER = re.compile(r"^([A-Za-z0-9][\w.-]*/[\w.-]+)(?:/([\w./-]+))?$")  # org/name, or org/name/subfolder
+
+
+def checkpoint_folder(checkpoint: str | Path) -> Path:
+    """A checkpoint as a local folder: itself, or a hub repository's snapshot (`org/name`, or `org/name/sub` for a
+    checkpoint in a subfolder, as NVIDIA's nvidia/GR00T-N1.7-LIBERO/<suite>): the hub cache first, then the hub
+    when it answers; one line when neither has it."""
+    local = Path(checkpoint)
+    if local.is_dir():
+        return local
+    found = HUB_FOLDER.match(str(checkpoint))
+    if found is None or local.parts[0] in (".", "..") or Path(local.parts[0]).is_dir():
+        raise ConfigError(f"{checkpoint}: no such checkpoint directory, and not a hub id (<org>/<name>, or "
+                          f"<org>/<name>/<subfolder>): put the checkpoint there, or name it by its hub id")
+    from huggingface_hub import snapshot_download
+
+    repo, sub = found.groups()
+    patterns = [f"{sub}/**"] if sub else None
+    try:
+        root = snapshot_download(repo, allow_patterns=patterns, local_files_only=True)
+    except Exception:  # noqa: BLE001 - not in the cache: ask the hub, if it answers
+        if not hub_reachable():
+            raise ConfigError(f"{checkpoint}: not in the hub cache, and the hub cannot be reached (offline?): "
+                              f"download it once, or give its local directory") from None
+        try:
+            root = snapshot_download(repo, allow_patterns=patterns)
+        except Exception as exc:  # noqa: BLE001 - any hub failure is one line
+            raise ConfigError(f"{checkpoint}: could not be fetched from the hub ({exc.__class__.__name__})") from None
+    folder = Path(root) / sub if sub else Path(root)
+    if not folder.is_dir():
+        raise ConfigError(f"{checkpoint}: the hub repository {repo} has no folder {sub}")
+    return folder
