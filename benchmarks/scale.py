@@ -40,6 +40,9 @@ FORWARD_S = 0.10  # P: one full-size pi05 action chunk in bf16 on one GPU
 FRAME_BYTES = 127_000  # M: frames Parquet bytes per frame (two PNGs, masks): the embedded default, 38.2 MB / 300
 LAYERS = 18  # pi05's language model (Gemma 2B); layer 12 is 13 of them
 WIDTH, PROMPT_PAIR_TOKENS = 2048, 12  # a pair's hidden width and its ~12 prefix tokens
+# GR00T-N1.7 (backbones/groot.py): 16 language layers kept (select_layer), width 2048 as pi05's, 64 image tokens
+# a 256 px camera (16 px patches, 2x2 merge), a chunk every 8 steps on LIBERO (LeRobot's replan)
+GROOT_LAYERS, GROOT_IMAGE_TOKENS, GROOT_REPLAN = 16, 64, 8
 
 
 def split_demos(rule: dict, evaluation_cap: int = 3) -> int:
@@ -102,6 +105,16 @@ def rollout_cost(params: dict, name: str) -> tuple[int, float]:
     return episodes, seconds
 
 
+def chunks_per_episode(params: dict, replan: int) -> float:
+    """Action chunks (policy forwards) of an episode run to its step limit, the mean over the rollout's suites."""
+    from premover_data.benchmarks import Libero, VlaArena
+
+    budgets = [setting["max_steps"] or (Libero.MAX_STEPS.get(suite) or (
+        VlaArena.LONG_HORIZON_MAX_STEPS if suite == "long_horizon" else VlaArena.MAX_STEPS))
+        for suite, setting in params["rollout"]["suites"].items()]
+    return sum(-(-b // replan) for b in budgets) / len(budgets)
+
+
 def stored_layers(cache: dict) -> int:
     """How many layers' states a pipeline's v2 cache stores (`cache.layers`: "6,9,12,15"; empty: every one)."""
     layers = str(cache.get("layers") or "").replace(" ", "")
@@ -113,7 +126,9 @@ def hours(seconds: float, gpus: int) -> str:
 
 
 def tables() -> str:
-    rows, cost_rows, v2_rows = [], [], []
+    from premover_data.schema import PATCHES  # pi05: a view's 16 x 16 image tokens
+
+    rows, cost_rows, v2_rows, backbone_rows = [], [], [], []
     for name, label in (("libero", "LIBERO, 4 suites"), ("vla_arena", "VLA-Arena, level 1")):
         d = dataset(name)
         episodes, rollout_s = rollout_cost(d["params"], name)
@@ -136,13 +151,23 @@ def tables() -> str:
         forward = v2 / (PAIRS_PER_GPU_SECOND * 13 / LAYERS)  # every layer: 18/13 of layer 12's FLOPs
         v2_rows.append(f"| {label} | {v2:,} | {layer / 1e12:.2f} TB | {LAYERS * layer / 1e12:.2f} TB | "
                        f"{stored * layer / 1e12:.2f} TB | {pooled / 1e9:.1f} GB | {hours(forward, 1)} |")
+        for backbone, image, depth, replan in (("pi05", 2 * PATCHES, LAYERS, REPLAN),
+                                               ("GR00T-N1.7", 2 * GROOT_IMAGE_TOKENS, GROOT_LAYERS, GROOT_REPLAN)):
+            one = v2 * (image + PROMPT_PAIR_TOKENS) * WIDTH * 2
+            backbone_rows.append(f"| {label} | {backbone} | {image} + {PROMPT_PAIR_TOKENS} | {one / 1e12:.2f} TB | "
+                                 f"{depth} | {depth * one / 1e12:.2f} TB | {replan} | "
+                                 f"{chunks_per_episode(d['params'], replan):.1f} |")
     head = ("| data | files | demos replayed | frames | (frame, prefix) pairs | frames bytes | full-size cache | "
             "rollout episodes |\n|---|---|---|---|---|---|---|---|")
     cost_head = "| data | stage | hours, 1 GPU | 8 GPUs | 64 GPUs |\n|---|---|---|---|---|"
     v2_head = ("| data (recipe v2) | (frame, prefix) pairs | cache, one layer | every layer (18) | the pipelines' "
                "stored layers | pooled readiness features, every layer | every layer's forward, hours on 1 GPU (P) "
                "|\n|---|---|---|---|---|---|---|")
-    return "\n".join([head, *rows, "", cost_head, *cost_rows, "", v2_head, *v2_rows])
+    backbone_head = ("| data (recipe v2) | backbone | tokens a pair (image + prefix) | cache, one layer | layers | "
+                     "every layer | steps a chunk | chunks an episode at the step limit |\n"
+                     "|---|---|---|---|---|---|---|---|")
+    return "\n".join([head, *rows, "", cost_head, *cost_rows, "", v2_head, *v2_rows, "", backbone_head,
+                      *backbone_rows])
 
 
 if __name__ == "__main__":

@@ -215,6 +215,17 @@ def test_the_scale_tables_numbers_follow_from_what_they_rest_on():
         assert f"| {label} | cache-hidden (P) | {v2 / (200 * 13 / 18) / 3600:.2g} |" in held
         heads = params["heads"]["epochs"] * v2 * (split["train"][1] - split["train"][0] + 1) / per_file * stored / 950
         assert f"| {label} | train-heads (P, one GPU) | {heads / 3600:.2g} |" in held
+        # the backbones beside each other: GR00T-N1.7's two 256 px cameras are 64 tokens each (16 px patches, 2x2
+        # merge), 16 language layers kept, a chunk every 8 steps (LeRobot on LIBERO) where openpi's pi05 replans
+        # every 5; the chunks of an episode at each rollout suite's step limit (LIBERO: 220, 280, 300, 520)
+        limits = {"libero_spatial": 220, "libero_object": 280, "libero_goal": 300, "libero_10": 520}
+        budgets = [s["max_steps"] or limits.get(suite, 600 if suite == "long_horizon" else 300)
+                   for suite, s in rollout["suites"].items()]
+        for backbone, image, depth, replan in (("pi05", 512, 18, 5), ("GR00T-N1.7", 128, 16, 8)):
+            one = v2 * (image + 12) * 2048 * 2
+            chunks = sum(math.ceil(b / replan) for b in budgets) / len(budgets)
+            assert (f"| {label} | {backbone} | {image} + 12 | {one / 1e12:.2f} TB | {depth} | "
+                    f"{depth * one / 1e12:.2f} TB | {replan} | {chunks:.1f} |") in held.splitlines(), backbone
 
 
 def test_the_readme_shows_the_embedded_defaults_table_as_pinned_beside_the_papers():
