@@ -123,10 +123,11 @@ def statistics(state=None, actions=None, seed: int = 0) -> dict:
 
     rng = np.random.default_rng(seed)
     out = {}
-    for group, rows, widths in (("state", state, STATE_WIDTHS), ("action", actions, (1,) * len(ACTION_KEYS))):
+    for group, rows, keys, widths in (("state", state, STATE_KEYS, STATE_WIDTHS),
+                                      ("action", actions, ACTION_KEYS, (1,) * len(ACTION_KEYS))):
         at = 0
         out[group] = {}
-        for key, width in zip(STATE_KEYS, widths):
+        for key, width in zip(keys, widths):
             if rows is None:
                 out[group][key] = _stats(rng.normal(0, 0.3, width), rng.uniform(0.05, 0.5, width))
             else:
@@ -266,14 +267,14 @@ def facts(checkpoint: str | Path) -> GrootFacts:
     from lerobot.policies.groot.configuration_groot import (infer_groot_n1_7_action_execution_horizon,
                                                              infer_groot_n1_7_action_horizon)
 
+    from premover_data.backbones.qwen_assets import IMAGE_PROCESSOR
+
     path = check_checkpoint(checkpoint)
     config = json.loads((path / "config.json").read_text())
     kwargs = json.loads((path / "processor_config.json").read_text()).get("processor_kwargs", {})
     cameras = kwargs.get("modality_configs", {}).get(EMBODIMENT, {}).get("video", {}).get("modality_keys")
     size = (kwargs.get("image_target_size") or config.get("image_target_size") or [256, 256])[0]
     source = Path(backbone_source(path))
-    from premover_data.backbones.qwen_assets import IMAGE_PROCESSOR
-
     image = json.loads((source / "preprocessor_config.json").read_text()) if source.is_dir() else IMAGE_PROCESSOR
     horizon = infer_groot_n1_7_action_horizon(path, EMBODIMENT)
     replan = infer_groot_n1_7_action_execution_horizon(path, EMBODIMENT)
@@ -348,14 +349,14 @@ def layer_states(model, batch: dict, layers) -> tuple[dict, dict]:
     0-2 return), and LeRobot's own backbone output (`backbone_features`, `image_mask`, `backbone_attention_mask`)."""
     import torch
 
-    decoder = model.backbone.language_model.layers
-    captured, hooks = {}, []
-    for k in layers:
-        if not 0 <= k < len(decoder):
-            raise ConfigError(f"layer {k}: GR00T's backbone keeps language layers 0..{len(decoder) - 1} "
-                              f"(select_layer {len(decoder)})")
-        hooks.append(decoder[k].register_forward_hook(
-            lambda _m, _i, out, k=k: captured.__setitem__(k, out[0] if isinstance(out, tuple) else out)))
+    decoder, layers = model.backbone.language_model.layers, list(layers)
+    outside = [k for k in layers if not 0 <= k < len(decoder)]
+    if outside:
+        raise ConfigError(f"layer {outside[0]}: GR00T's backbone keeps language layers 0..{len(decoder) - 1} "
+                          f"(select_layer {len(decoder)})")
+    captured = {}
+    hooks = [decoder[k].register_forward_hook(
+        lambda _m, _i, out, k=k: captured.__setitem__(k, out[0] if isinstance(out, tuple) else out)) for k in layers]
     try:
         with torch.no_grad():
             backbone_inputs, _ = model.prepare_input(batch)
