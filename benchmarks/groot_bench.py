@@ -15,13 +15,15 @@ Printed per batch size: the three times and a row's share of the chunk, then the
 from __future__ import annotations
 
 import argparse
-import resource
 import sys
 import tempfile
 import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from rollout_bench import peak_memory  # noqa: E402
 
 TASK = "put the black bowl between the plate and the ramekin on the plate"
 
@@ -89,9 +91,7 @@ def main() -> None:
             chunk = timed(lambda: model.get_action(inputs), args.repeats, sync)
         print(f"batch {n:>3}  preprocess {preprocess:8.1f} ms  backbone with the layer hook {backbone:8.1f} ms  "
               f"action chunk {chunk:8.1f} ms  a row {chunk / n:7.1f} ms")
-    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20
-    gpu = f", GPU peak {torch.cuda.max_memory_allocated() / 2**30:.1f} GiB" if device == "cuda" else ""
-    print(f"peak memory: {peak:.1f} GiB resident{gpu}")
+    print(peak_memory(device))
 
 
 if __name__ == "__main__":

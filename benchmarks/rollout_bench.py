@@ -133,8 +133,6 @@ def batch_sizes(premover, batch: dict, args, sync, device: str) -> None:
     noise stream and prompt) at each batch size, `--repeats` forwards each after one warm-up; the ms a forward
     and a row, and a row's cost against one forward alone (where the sizes start at 1). Then the process's peak
     memory."""
-    import resource
-
     import numpy as np
     import torch
 
@@ -159,9 +157,18 @@ def batch_sizes(premover, batch: dict, args, sync, device: str) -> None:
         alone = seconds if size == 1 else alone
         ratio = f"a row {seconds / size / alone:.2f}x a forward alone" if alone else ""
         print(f"batch {size:3d}   {seconds * 1000:9.1f} ms a forward   {seconds / size * 1000:8.1f} ms a row   {ratio}")
+    print(peak_memory(device))
+
+
+def peak_memory(device: str) -> str:
+    """The process's peak resident memory, and the GPU's peak allocation on a GPU (groot_bench.py prints it too)."""
+    import resource
+
+    import torch
+
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20
     gpu = f", GPU peak {torch.cuda.max_memory_allocated() / 2**30:.1f} GiB" if device == "cuda" else ""
-    print(f"peak memory: {peak:.1f} GiB resident{gpu}")
+    return f"peak memory: {peak:.1f} GiB resident{gpu}"
 
 
 def episodes_per_second(args) -> None:
